@@ -1,0 +1,1 @@
+//! brdf: to be written.

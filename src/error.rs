@@ -1,0 +1,63 @@
+//! The library's error type. Every variant that comes from user data names the file
+//! (and where it applies the frame, line or field) and what was wrong with it.
+
+use std::path::PathBuf;
+
+/// Errors of the library. Library code never panics on user data; it returns one of these.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// An operating-system error while reading or writing `path`.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or folder concerned.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A mesh file that could not be used.
+    #[error("mesh {path}: {reason}")]
+    Mesh {
+        /// The mesh file.
+        path: PathBuf,
+        /// What was wrong, in words.
+        reason: String,
+    },
+    /// An image (frame, depth map) that could not be decoded or has the wrong shape.
+    #[error("image {path}: {reason}")]
+    Image {
+        /// The image file.
+        path: PathBuf,
+        /// What was wrong.
+        reason: String,
+    },
+    /// A sequence folder, or one of its index files, that could not be used.
+    #[error("sequence {path}: {reason}")]
+    Sequence {
+        /// The sequence folder or the index file (traj.txt, rgb.txt, ...).
+        path: PathBuf,
+        /// What was wrong; names the line or frame where it applies.
+        reason: String,
+    },
+    /// A scene description (JSON) that could not be used.
+    #[error("scene {path}: {reason}")]
+    Scene {
+        /// The scene file.
+        path: PathBuf,
+        /// What was wrong; names the field where it applies.
+        reason: String,
+    },
+    /// Invalid arguments to a core routine (for example a non-rigid pose).
+    #[error("invalid input: {0}")]
+    Invalid(String),
+}
+
+/// Shorthand for results of this crate.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    /// Wraps an IO error with the path it concerns.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io { path: path.into(), source }
+    }
+}

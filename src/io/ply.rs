@@ -1,0 +1,1 @@
+//! PLY meshes (binary little endian and ASCII). To be written.

@@ -1,0 +1,4 @@
+//! The `matfusion` command line.
+fn main() -> anyhow::Result<()> {
+    Ok(())
+}

@@ -1,0 +1,184 @@
+//! Triangle meshes with per-face object ids: the geometry every estimate hangs on.
+//!
+//! A [`Mesh`] is validated on construction ([`Mesh::new`]): finite positions, indices in
+//! range, at least one face. Object ids are per face; a mesh read without ids gets one
+//! object per connected component of faces sharing vertices ([`connected_component_ids`]).
+
+use glam::Vec3;
+
+/// An indexed triangle mesh with per-face object ids.
+#[derive(Clone, Debug, Default)]
+pub struct Mesh {
+    /// Vertex positions, metres, world frame.
+    pub positions: Vec<Vec3>,
+    /// Optional per-vertex shading normals (unit length where given).
+    pub normals: Option<Vec<Vec3>>,
+    /// Triangles as vertex indices, counter-clockwise seen from the front.
+    pub triangles: Vec<[u32; 3]>,
+    /// Object id of each triangle (same length as `triangles`).
+    pub face_object: Vec<u32>,
+}
+
+impl Mesh {
+    /// Builds a mesh and checks it. `face_object = None` assigns one object per connected
+    /// component. Errors name the fault (first offending face or vertex).
+    pub fn new(
+        positions: Vec<Vec3>,
+        normals: Option<Vec<Vec3>>,
+        triangles: Vec<[u32; 3]>,
+        face_object: Option<Vec<u32>>,
+    ) -> Result<Self, String> {
+        if triangles.is_empty() {
+            return Err("mesh has no faces".into());
+        }
+        if let Some(i) = positions.iter().position(|p| !p.is_finite()) {
+            return Err(format!("vertex {i} has a non-finite position {:?}", positions[i]));
+        }
+        let nv = positions.len() as u64;
+        if let Some((f, t)) = triangles.iter().enumerate().find(|(_, t)| t.iter().any(|&i| i as u64 >= nv)) {
+            return Err(format!("face {f} has vertex index out of range ({:?}, {} vertices)", t, nv));
+        }
+        let normals = match normals {
+            Some(n) if n.len() != positions.len() => {
+                return Err(format!("{} normals for {} vertices", n.len(), positions.len()));
+            }
+            Some(n) => Some(
+                n.into_iter()
+                    .map(|v| if v.is_finite() { v.normalize_or_zero() } else { Vec3::ZERO })
+                    .collect(),
+            ),
+            None => None,
+        };
+        let face_object = match face_object {
+            Some(ids) if ids.len() != triangles.len() => {
+                return Err(format!("{} object ids for {} faces", ids.len(), triangles.len()));
+            }
+            Some(ids) => ids,
+            None => connected_component_ids(positions.len(), &triangles),
+        };
+        Ok(Mesh { positions, normals, triangles, face_object })
+    }
+
+    /// Number of triangles.
+    pub fn num_triangles(&self) -> usize {
+        self.triangles.len()
+    }
+
+    /// The three corner positions of triangle `t`.
+    #[inline]
+    pub fn corners(&self, t: usize) -> [Vec3; 3] {
+        let [a, b, c] = self.triangles[t];
+        [self.positions[a as usize], self.positions[b as usize], self.positions[c as usize]]
+    }
+
+    /// Unnormalised geometric normal (cross product of the edges; length = 2 x area).
+    #[inline]
+    pub fn face_cross(&self, t: usize) -> Vec3 {
+        let [a, b, c] = self.corners(t);
+        (b - a).cross(c - a)
+    }
+
+    /// Area of triangle `t`, square metres.
+    pub fn face_area(&self, t: usize) -> f32 {
+        0.5 * self.face_cross(t).length()
+    }
+
+    /// Unit geometric normal of triangle `t` (zero for a degenerate triangle).
+    pub fn face_normal(&self, t: usize) -> Vec3 {
+        self.face_cross(t).normalize_or_zero()
+    }
+
+    /// The sorted, distinct object ids present in the mesh.
+    pub fn object_ids(&self) -> Vec<u32> {
+        let mut ids = self.face_object.clone();
+        ids.sort_unstable();
+        ids.dedup();
+        ids
+    }
+
+    /// Appends another mesh (its vertex indices shifted), keeping its object ids.
+    pub fn append(&mut self, other: &Mesh) {
+        let base = self.positions.len() as u32;
+        match (&mut self.normals, &other.normals) {
+            (Some(a), Some(b)) => a.extend_from_slice(b),
+            (Some(a), None) => a.extend(other.positions.iter().map(|_| Vec3::ZERO)),
+            (None, Some(b)) if self.positions.is_empty() => self.normals = Some(b.clone()),
+            (None, Some(_)) => {}
+            (None, None) => {}
+        }
+        self.positions.extend_from_slice(&other.positions);
+        self.triangles.extend(other.triangles.iter().map(|t| [t[0] + base, t[1] + base, t[2] + base]));
+        self.face_object.extend_from_slice(&other.face_object);
+    }
+
+    /// Axis-aligned bounds (min, max) of the vertices.
+    pub fn bounds(&self) -> (Vec3, Vec3) {
+        self.positions.iter().fold((Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)), |(lo, hi), p| {
+            (lo.min(*p), hi.max(*p))
+        })
+    }
+}
+
+/// One object id per connected component of faces that share a vertex, numbered 0.. in
+/// order of each component's first face. This is the documented rule for meshes without
+/// per-face object ids.
+pub fn connected_component_ids(num_vertices: usize, triangles: &[[u32; 3]]) -> Vec<u32> {
+    // Union-find over vertices.
+    let mut parent: Vec<u32> = (0..num_vertices as u32).collect();
+    fn find(parent: &mut [u32], mut x: u32) -> u32 {
+        while parent[x as usize] != x {
+            let p = parent[x as usize];
+            parent[x as usize] = parent[p as usize];
+            x = p;
+        }
+        x
+    }
+    for t in triangles {
+        let a = find(&mut parent, t[0]);
+        for &v in &t[1..] {
+            let b = find(&mut parent, v);
+            if a != b {
+                let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+                parent[hi as usize] = lo;
+            }
+        }
+    }
+    let mut label = vec![u32::MAX; num_vertices];
+    let mut next = 0u32;
+    triangles
+        .iter()
+        .map(|t| {
+            let r = find(&mut parent, t[0]) as usize;
+            if label[r] == u32::MAX {
+                label[r] = next;
+                next += 1;
+            }
+            label[r]
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn components_label_in_first_face_order() {
+        // Two disjoint triangles, second listed first.
+        let tris = vec![[3, 4, 5], [0, 1, 2], [2, 1, 6]];
+        let ids = connected_component_ids(7, &tris);
+        assert_eq!(ids, vec![0, 1, 1]);
+    }
+
+    #[test]
+    fn rejects_bad_meshes() {
+        let p = vec![Vec3::ZERO, Vec3::X, Vec3::Y];
+        assert!(Mesh::new(p.clone(), None, vec![], None).unwrap_err().contains("no faces"));
+        assert!(Mesh::new(p.clone(), None, vec![[0, 1, 3]], None).unwrap_err().contains("out of range"));
+        let mut q = p.clone();
+        q[1].x = f32::NAN;
+        assert!(Mesh::new(q, None, vec![[0, 1, 2]], None).unwrap_err().contains("non-finite"));
+        let m = Mesh::new(p, None, vec![[0, 1, 2]], None).unwrap();
+        assert!((m.face_area(0) - 0.5).abs() < 1e-6);
+    }
+}

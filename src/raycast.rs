@@ -1,0 +1,1 @@
+//! raycast: to be written.

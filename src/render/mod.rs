@@ -1,0 +1,1 @@
+//! Rendering: the reference path tracer. To be written.
