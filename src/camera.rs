@@ -78,7 +78,7 @@ impl Pose {
         if z == Vec3::ZERO {
             return Err("look_at: eye and target coincide".into());
         }
-        let x = z.cross(-world_up).normalize_or_zero();
+        let x = (-world_up).cross(z).normalize_or_zero();
         if x == Vec3::ZERO {
             return Err("look_at: view direction is parallel to up".into());
         }

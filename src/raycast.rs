@@ -1,1 +1,321 @@
-//! raycast: to be written.
+//! Ray casting against the scene mesh: closest hits (triangle, object, barycentrics, t) and
+//! occlusion queries, on one compressed wide BVH (obvhs' CWBVH) shared by all threads.
+//!
+//! The triangles are stored in the BVH's primitive order (so a traversal's primitive slot
+//! indexes them directly) with precomputed edges, and intersected with our own
+//! double-sided Möller-Trumbore test, which also yields the barycentrics. (obvhs'
+//! `Triangle::compute_barycentric` is wrong for triangles whose edge cross product is not of
+//! unit length; see the tests.)
+
+use glam::{Vec3, Vec3A};
+use obvhs::cwbvh::CwBvh;
+use obvhs::ray::{Ray, RayHit};
+use obvhs::triangle::Triangle;
+use obvhs::BvhBuildParams;
+
+use crate::mesh::Mesh;
+
+/// A closest hit.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hit {
+    /// Index of the triangle in the mesh.
+    pub triangle: u32,
+    /// Object id of that triangle.
+    pub object: u32,
+    /// Distance along the (unit) ray direction.
+    pub t: f32,
+    /// Barycentric weight of the triangle's second vertex.
+    pub b1: f32,
+    /// Barycentric weight of the third vertex (the first has `1 - b1 - b2`).
+    pub b2: f32,
+}
+
+/// Build quality of the BVH.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum BuildQuality {
+    /// Fastest build, slower traversal (for meshes that change).
+    Fast,
+    /// Balanced (default).
+    #[default]
+    Medium,
+    /// Slow build, fastest traversal.
+    High,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct PreTri {
+    v0: Vec3A,
+    e1: Vec3A,
+    e2: Vec3A,
+}
+
+/// Double-sided Möller-Trumbore. Returns (t, b1, b2) when the ray hits within [tmin, tmax].
+#[inline(always)]
+fn intersect(tri: &PreTri, o: Vec3A, d: Vec3A, tmin: f32, tmax: f32) -> Option<(f32, f32, f32)> {
+    let p = d.cross(tri.e2);
+    let det = tri.e1.dot(p);
+    if det == 0.0 || !det.is_finite() {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let s = o - tri.v0;
+    let b1 = s.dot(p) * inv;
+    if !(0.0..=1.0).contains(&b1) {
+        return None;
+    }
+    let q = s.cross(tri.e1);
+    let b2 = d.dot(q) * inv;
+    if b2 < 0.0 || b1 + b2 > 1.0 {
+        return None;
+    }
+    let t = tri.e2.dot(q) * inv;
+    if t >= tmin && t < tmax {
+        Some((t, b1, b2))
+    } else {
+        None
+    }
+}
+
+/// The ray caster: one BVH over the mesh's triangles. `Send + Sync`; share it by reference.
+pub struct RayCaster {
+    bvh: CwBvh,
+    tris: Vec<PreTri>,
+    /// BVH slot -> mesh triangle index.
+    slot_face: Vec<u32>,
+    /// BVH slot -> object id.
+    slot_object: Vec<u32>,
+    scene_scale: f32,
+}
+
+impl RayCaster {
+    /// Builds the BVH over `mesh` with the default quality.
+    pub fn new(mesh: &Mesh) -> Self {
+        Self::with_quality(mesh, BuildQuality::default())
+    }
+
+    /// Builds the BVH over `mesh` with the given quality.
+    pub fn with_quality(mesh: &Mesh, quality: BuildQuality) -> Self {
+        let obvhs_tris: Vec<Triangle> = (0..mesh.num_triangles())
+            .map(|t| {
+                let [a, b, c] = mesh.corners(t);
+                Triangle { v0: a.into(), v1: b.into(), v2: c.into() }
+            })
+            .collect();
+        let params = match quality {
+            BuildQuality::Fast => BvhBuildParams::very_fast_build(),
+            BuildQuality::Medium => BvhBuildParams::medium_build(),
+            BuildQuality::High => BvhBuildParams::slow_build(),
+        };
+        let mut build_time = std::time::Duration::ZERO;
+        let bvh = obvhs::cwbvh::builder::build_cwbvh_from_tris(&obvhs_tris, params, &mut build_time);
+        let slot_face: Vec<u32> = bvh.primitive_indices.clone();
+        let tris = slot_face
+            .iter()
+            .map(|&f| {
+                let t = &obvhs_tris[f as usize];
+                PreTri { v0: t.v0, e1: t.v1 - t.v0, e2: t.v2 - t.v0 }
+            })
+            .collect();
+        let slot_object = slot_face.iter().map(|&f| mesh.face_object[f as usize]).collect();
+        let (lo, hi) = mesh.bounds();
+        let scene_scale = lo.abs().max(hi.abs()).max_element().max(1.0);
+        RayCaster { bvh, tris, slot_face, slot_object, scene_scale }
+    }
+
+    /// The underlying obvhs BVH (for benchmarks that compare against raw traversal).
+    pub fn bvh(&self) -> &CwBvh {
+        &self.bvh
+    }
+
+    /// Largest absolute coordinate of the scene (at least 1): the scale of ray offsets.
+    pub fn scene_scale(&self) -> f32 {
+        self.scene_scale
+    }
+
+    /// A safe distance to move a ray origin off a surface at this scene's scale: a few
+    /// hundred ulps of the largest coordinate, so that a scene far from the origin
+    /// (1e4 m) still escapes its own surface.
+    #[inline]
+    pub fn ray_epsilon(&self) -> f32 {
+        self.scene_scale * 3e-6
+    }
+
+    /// Moves a point off a surface with geometric normal `n_geom`, to the side `towards` points to.
+    #[inline]
+    pub fn offset_origin(&self, p: Vec3, n_geom: Vec3, towards: Vec3) -> Vec3 {
+        let eps = self.ray_epsilon();
+        if n_geom.dot(towards) >= 0.0 {
+            p + n_geom * eps
+        } else {
+            p - n_geom * eps
+        }
+    }
+
+    /// The closest hit along `origin + t dir` for t in [tmin, tmax]. `dir` need not be unit;
+    /// `t` is in units of `dir`'s length.
+    #[inline]
+    pub fn closest_hit(&self, origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> Option<Hit> {
+        let o = Vec3A::from(origin);
+        let d = Vec3A::from(dir);
+        if !o.is_finite() || !d.is_finite() || d == Vec3A::ZERO {
+            return None;
+        }
+        let ray = Ray::new(o, d, tmin, tmax);
+        let mut hit = RayHit::none();
+        let mut best = (0.0f32, 0.0f32);
+        let tris = &self.tris;
+        let found = self.bvh.ray_traverse(ray, &mut hit, |r, slot| {
+            match intersect(&tris[slot], r.origin, r.direction, r.tmin, r.tmax) {
+                Some((t, b1, b2)) => {
+                    best = (b1, b2);
+                    t
+                }
+                None => f32::INFINITY,
+            }
+        });
+        if !found {
+            return None;
+        }
+        let slot = hit.primitive_id as usize;
+        // `best` holds the barycentrics of the last accepted candidate, which is the closest:
+        // obvhs shrinks tmax to each accepted t, so later candidates only pass when closer.
+        Some(Hit {
+            triangle: self.slot_face[slot],
+            object: self.slot_object[slot],
+            t: hit.t,
+            b1: best.0,
+            b2: best.1,
+        })
+    }
+
+    /// True when anything lies along `origin + t dir` for t in [tmin, tmax] (shadow rays;
+    /// stops at the first hit).
+    #[inline]
+    pub fn occluded(&self, origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> bool {
+        let o = Vec3A::from(origin);
+        let d = Vec3A::from(dir);
+        if !o.is_finite() || !d.is_finite() || d == Vec3A::ZERO {
+            return false;
+        }
+        let ray = Ray::new(o, d, tmin, tmax);
+        let tris = &self.tris;
+        !self.bvh.ray_traverse_miss(ray, |r, slot| {
+            intersect(&tris[slot], r.origin, r.direction, r.tmin, r.tmax).map_or(f32::INFINITY, |h| h.0)
+        })
+    }
+
+    /// True when the segment from `a` to `b` is unobstructed, ignoring `eps` at both ends.
+    pub fn visible(&self, a: Vec3, b: Vec3) -> bool {
+        let d = b - a;
+        let len = d.length();
+        if len <= 0.0 {
+            return true;
+        }
+        let eps = self.ray_epsilon();
+        !self.occluded(a, d / len, eps, len - eps)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn two_quads() -> Mesh {
+        // A 2x4 quad at z = 0 (object 3) and a 0.5x0.5 one at z = 1 (object 8).
+        let p = vec![
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(2.0, 0.0, 0.0),
+            Vec3::new(2.0, 4.0, 0.0),
+            Vec3::new(0.0, 4.0, 0.0),
+            Vec3::new(0.5, 0.5, 1.0),
+            Vec3::new(1.0, 0.5, 1.0),
+            Vec3::new(1.0, 1.0, 1.0),
+            Vec3::new(0.5, 1.0, 1.0),
+        ];
+        let t = vec![[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]];
+        Mesh::new(p, None, t, Some(vec![3, 3, 8, 8])).unwrap()
+    }
+
+    #[test]
+    fn barycentrics_on_non_unit_triangles() {
+        let mesh = two_quads();
+        let rc = RayCaster::new(&mesh);
+        // Point on triangle 0 (corners (0,0,0),(2,0,0),(2,4,0)) with weights (0.2, 0.5, 0.3).
+        let [a, b, c] = mesh.corners(0);
+        let p = a * 0.2 + b * 0.5 + c * 0.3;
+        let h = rc.closest_hit(p + Vec3::new(0.0, 0.0, 0.5), Vec3::NEG_Z, 0.0, 10.0).unwrap();
+        assert_eq!((h.triangle, h.object), (0, 3));
+        assert!((h.t - 0.5).abs() < 1e-5);
+        assert!((h.b1 - 0.5).abs() < 1e-5 && (h.b2 - 0.3).abs() < 1e-5, "{h:?}");
+        // obvhs' own barycentrics are wrong on this (non-unit) triangle: the pitfall we avoid.
+        let tri = Triangle { v0: a.into(), v1: b.into(), v2: c.into() };
+        let ray = Ray::new_inf((p + Vec3::new(0.0, 0.0, 0.5)).into(), Vec3A::NEG_Z);
+        let theirs = tri.compute_barycentric(&ray);
+        assert!((theirs.x - 0.5).abs() > 1e-3 || (theirs.y - 0.3).abs() > 1e-3);
+    }
+
+    #[test]
+    fn closest_of_several_and_backfaces() {
+        let mesh = two_quads();
+        let rc = RayCaster::new(&mesh);
+        let h = rc.closest_hit(Vec3::new(0.7, 0.7, 3.0), Vec3::NEG_Z, 0.0, f32::INFINITY).unwrap();
+        assert_eq!(h.object, 8);
+        assert!((h.t - 2.0).abs() < 1e-5);
+        // From below (back faces): first the floor.
+        let h = rc.closest_hit(Vec3::new(0.7, 0.7, -1.0), Vec3::Z, 0.0, f32::INFINITY).unwrap();
+        assert_eq!(h.object, 3);
+        assert!((h.t - 1.0).abs() < 1e-5);
+        assert!(rc.closest_hit(Vec3::new(5.0, 5.0, 3.0), Vec3::NEG_Z, 0.0, f32::INFINITY).is_none());
+        assert!(rc.occluded(Vec3::new(0.7, 0.7, 3.0), Vec3::NEG_Z, 0.0, 2.5));
+        assert!(!rc.occluded(Vec3::new(0.7, 0.7, 3.0), Vec3::NEG_Z, 0.0, 1.5));
+        assert!(!rc.visible(Vec3::new(0.7, 0.7, 3.0), Vec3::new(0.7, 0.7, 0.5)));
+        assert!(rc.visible(Vec3::new(1.5, 3.0, 3.0), Vec3::new(1.5, 3.0, 0.0)));
+    }
+
+    #[test]
+    fn matches_brute_force_on_random_rays() {
+        let sphere = crate::scene::shape_mesh(
+            &crate::scene::ShapeDesc::Sphere { center: [0.2, -0.1, 0.3], radius: 1.3, subdivisions: 3 },
+            1,
+        )
+        .unwrap();
+        let rc = RayCaster::new(&sphere);
+        let mut rng = crate::rng::Pcg32::new(5, 0);
+        let pre: Vec<PreTri> = (0..sphere.num_triangles())
+            .map(|t| {
+                let [a, b, c] = sphere.corners(t);
+                PreTri { v0: a.into(), e1: (b - a).into(), e2: (c - a).into() }
+            })
+            .collect();
+        for _ in 0..2000 {
+            let o = Vec3::new(rng.next_f32() * 6.0 - 3.0, rng.next_f32() * 6.0 - 3.0, rng.next_f32() * 6.0 - 3.0);
+            let d = (Vec3::new(rng.next_f32(), rng.next_f32(), rng.next_f32()) * 2.0 - 1.0).normalize();
+            let brute = pre
+                .iter()
+                .enumerate()
+                .filter_map(|(i, t)| intersect(t, o.into(), d.into(), 0.0, f32::INFINITY).map(|h| (i, h.0)))
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            let got = rc.closest_hit(o, d, 0.0, f32::INFINITY);
+            match (brute, got) {
+                (None, None) => {}
+                (Some((_, t)), Some(h)) => assert!((t - h.t).abs() < 1e-5),
+                other => panic!("mismatch {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn far_from_origin_offsets_escape_the_surface() {
+        let mut mesh = two_quads();
+        for p in &mut mesh.positions {
+            *p += Vec3::splat(1.0e4);
+        }
+        let rc = RayCaster::new(&mesh);
+        let p = Vec3::new(1.0e4 + 1.3, 1.0e4 + 2.7, 1.0e4);
+        let n = Vec3::Z;
+        let o = rc.offset_origin(p, n, Vec3::new(0.3, 0.2, 1.0));
+        // Shooting away from the floor must not hit the floor itself.
+        let h = rc.closest_hit(o, Vec3::new(0.3, 0.2, 1.0).normalize(), 0.0, f32::INFINITY);
+        assert!(h.is_none_or(|h| h.object != 3), "{h:?}");
+    }
+}

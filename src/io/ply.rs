@@ -1,1 +1,6 @@
-//! PLY meshes (binary little endian and ASCII). To be written.
+//! TEMPORARY stub.
+use crate::{mesh::Mesh, Result};
+/// stub
+pub fn read_ply(path: &std::path::Path) -> Result<Mesh> {
+    Err(crate::Error::Mesh { path: path.into(), reason: "stub".into() })
+}
