@@ -1,4 +1,217 @@
-//! The `matfusion` command line.
-fn main() -> anyhow::Result<()> {
+//! The `matfusion` command line: the edge of the program, where errors become messages.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use matfusion::io::image::{write_exr, ExrPrecision};
+use matfusion::raycast::RayCaster;
+use matfusion::render::{PathTracer, RenderSettings, ShadedScene};
+use matfusion::scene::Scene;
+use matfusion::synth::{scene_materials, synthesize, SynthOptions};
+
+/// matfusion estimates surface materials (diffuse albedo per surface element and a
+/// simplified Disney BRDF per object) from the HDR frames and camera poses of a room
+/// capture, and renders scenes with them.
+///
+/// Conventions: radiance is linear RGB; poses are camera-to-world with OpenCV axes
+/// (x right, y down, z forward); roughness is perceptual (GGX alpha = roughness^2).
+#[derive(Parser)]
+#[command(name = "matfusion", version, about, long_about)]
+struct Cli {
+    /// Worker threads for data-parallel work (default: all cores).
+    #[arg(long, global = true)]
+    threads: Option<usize>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Render a scene description (JSON) into a ground-truth HDR sequence: frames, poses,
+    /// depth, the mesh with object ids, the true materials and the held-out views.
+    Synth {
+        /// The scene file (see `src/scene.rs` or README for the format).
+        scene: PathBuf,
+        /// Output sequence folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Samples per pixel (default: the scene's `render.spp`).
+        #[arg(long)]
+        spp: Option<u32>,
+        /// Render only the first N trajectory frames.
+        #[arg(long)]
+        frames: Option<usize>,
+    },
+    /// Path trace one camera of a scene description into a float EXR (linear radiance).
+    RenderScene {
+        /// The scene file.
+        scene: PathBuf,
+        /// Camera index: trajectory frames first, then held-out views.
+        #[arg(long, default_value_t = 0)]
+        camera: usize,
+        /// Samples per pixel.
+        #[arg(long, default_value_t = 64)]
+        spp: u32,
+        /// Seed of the random streams.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Maximum path depth (1 = emitters only, 2 = direct light; default: the scene's).
+        #[arg(long)]
+        max_depth: Option<u32>,
+        /// Output EXR file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Export a scene description as one PLY per object plus a JSON of materials and
+    /// cameras (what the Mitsuba cross-check reads).
+    ExportScene {
+        /// The scene file.
+        scene: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Describe a sequence folder (any supported layout): frames, intrinsics, poses.
+    Inspect {
+        /// The sequence folder.
+        seq: PathBuf,
+    },
+}
+
+fn progress_bar(len: u64, what: &str) -> ProgressBar {
+    if !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} {elapsed_precise} eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    pb.set_prefix(what.to_string());
+    pb
+}
+
+fn main() -> Result<()> {
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
+    let cli = Cli::parse();
+    if let Some(n) = cli.threads {
+        rayon::ThreadPoolBuilder::new().num_threads(n).build_global().context("setting up threads")?;
+    }
+    match cli.command {
+        Command::Synth { scene, out, spp, frames } => cmd_synth(&scene, &out, spp, frames),
+        Command::RenderScene { scene, camera, spp, seed, max_depth, out } => {
+            cmd_render_scene(&scene, camera, spp, seed, max_depth, &out)
+        }
+        Command::ExportScene { scene, out } => cmd_export_scene(&scene, &out),
+        Command::Inspect { seq } => cmd_inspect(&seq),
+    }
+}
+
+fn cmd_synth(scene_path: &Path, out: &Path, spp: Option<u32>, frames: Option<usize>) -> Result<()> {
+    let scene = Scene::load(scene_path)?;
+    let n = frames.unwrap_or(usize::MAX).min(scene.trajectory.len()) + scene.holdout.len();
+    let pb = progress_bar(n as u64, "synth");
+    let start = Instant::now();
+    let mut done = 0u64;
+    let report = synthesize(&scene, out, &SynthOptions { spp, max_frames: frames }, &mut |_, _| {
+        done += 1;
+        pb.set_position(done);
+    })?;
+    pb.finish_and_clear();
+    let secs = start.elapsed().as_secs_f64();
+    let rays = report.stats.closest_rays + report.stats.shadow_rays;
+    println!(
+        "synth {}: {} frames + {} held-out views into {} in {:.1} s ({:.2} M rays/s)",
+        scene.name,
+        report.frames,
+        report.holdout_frames,
+        out.display(),
+        secs,
+        rays as f64 / secs / 1e6
+    );
     Ok(())
+}
+
+fn cmd_render_scene(
+    scene_path: &Path,
+    camera: usize,
+    spp: u32,
+    seed: u64,
+    max_depth: Option<u32>,
+    out: &Path,
+) -> Result<()> {
+    let scene = Scene::load(scene_path)?;
+    let cams: Vec<_> = scene.trajectory.iter().chain(scene.holdout.iter()).collect();
+    let Some(cam) = cams.get(camera) else {
+        bail!("camera {camera} does not exist: {} has {} cameras", scene_path.display(), cams.len());
+    };
+    let caster = RayCaster::new(&scene.mesh);
+    let shaded = ShadedScene::new(&scene.mesh, &caster, scene_materials(&scene));
+    let settings = RenderSettings { spp, max_depth: max_depth.unwrap_or(scene.render.max_depth), rr_depth: 5, seed };
+    let start = Instant::now();
+    let (img, stats) = PathTracer::new(&shaded, settings).render(cam);
+    let secs = start.elapsed().as_secs_f64();
+    write_exr(out, &img, ExrPrecision::Float)?;
+    let rays = stats.closest_rays + stats.shadow_rays;
+    println!(
+        "rendered camera {camera} at {spp} spp in {secs:.2} s: {rays} rays ({:.2} M rays/s) -> {}",
+        rays as f64 / secs / 1e6,
+        out.display()
+    );
+    Ok(())
+}
+
+fn cmd_export_scene(scene_path: &Path, out: &Path) -> Result<()> {
+    let scene = Scene::load(scene_path)?;
+    let objdir = out.join("objects");
+    std::fs::create_dir_all(&objdir).with_context(|| format!("creating {}", objdir.display()))?;
+    let mut objects = Vec::new();
+    for m in &scene.materials {
+        let tris: Vec<usize> = (0..scene.mesh.num_triangles()).filter(|&t| scene.mesh.face_object[t] == m.id).collect();
+        let mut positions = Vec::new();
+        let mut triangles = Vec::new();
+        for &t in &tris {
+            let b = positions.len() as u32;
+            positions.extend_from_slice(&scene.mesh.corners(t));
+            triangles.push([b, b + 1, b + 2]);
+        }
+        let n = triangles.len();
+        let part = matfusion::mesh::Mesh::new(positions, None, triangles, Some(vec![m.id; n]))
+            .map_err(|e| anyhow::anyhow!("object {}: {e}", m.id))?;
+        let rel = format!("objects/obj_{}.ply", m.id);
+        matfusion::io::ply::write_ply(&out.join(&rel), &part, &[], false)?;
+        objects.push(serde_json::json!({
+            "id": m.id, "name": m.name, "ply": rel,
+            "albedo": m.brdf.albedo.to_array(), "roughness": m.brdf.roughness, "specular": m.brdf.specular,
+            "emission": if m.is_emitter() { Some(m.emission.to_array()) } else { None },
+        }));
+    }
+    let cams: Vec<_> = scene
+        .trajectory
+        .iter()
+        .enumerate()
+        .map(|(i, c)| (format!("traj_{i:06}"), c))
+        .chain(scene.holdout.iter().enumerate().map(|(i, c)| (format!("holdout_{i:06}"), c)))
+        .map(|(name, c)| {
+            let k = c.intrinsics;
+            serde_json::json!({"name": name, "c2w": c.pose.to_row_major(), "width": k.width, "height": k.height,
+                "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy})
+        })
+        .collect();
+    let doc = serde_json::json!({"name": scene.name, "max_depth": scene.render.max_depth, "objects": objects, "cameras": cams});
+    let path = out.join("scene.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&doc)? + "\n").with_context(|| format!("writing {}", path.display()))?;
+    println!("exported {} objects and {} cameras to {}", scene.materials.len(), doc["cameras"].as_array().map_or(0, |a| a.len()), out.display());
+    Ok(())
+}
+
+fn cmd_inspect(seq: &Path) -> Result<()> {
+    let _ = seq;
+    bail!("inspect: not yet available")
 }
