@@ -128,9 +128,24 @@ def check_camera_rays(mi, dr, scene, cam):
 
 def object_coverage(mi, dr, scene, meta, cam, sub=8):
     """Per pixel fraction of the footprint covered by each object (primary hits
-    on a sub x sub stratified grid); returns (H, W, n_objects+1), last = miss."""
+    on a sub x sub stratified grid; 4 x 4 in scalar variants); returns (H, W, n_objects+1), last = miss."""
     W, H = int(cam["width"]), int(cam["height"])
     sensor = scene.sensors()[0]
+    by_name = {f"obj_{o['id']}": k for k, o in enumerate(meta["objects"])}
+    if mi.variant().startswith("scalar"):
+        sub = 4
+        ids = np.full((H * sub, W * sub), len(meta["objects"]), dtype=np.int64)
+        for i in range(H * sub):
+            for j in range(W * sub):
+                ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f((j + 0.5) / (W * sub), (i + 0.5) / (H * sub)),
+                                           mi.Point2f(0.5, 0.5))
+                si = scene.ray_intersect(ray)
+                if si.is_valid():
+                    ids[i, j] = by_name.get(si.shape.id(), len(meta["objects"]))
+        cov = np.zeros((H, W, len(meta["objects"]) + 1))
+        for k in range(len(meta["objects"]) + 1):
+            cov[..., k] = (ids == k).reshape(H, sub, W, sub).mean(axis=(1, 3))
+        return cov
     j, i = np.meshgrid(np.arange(W * sub), np.arange(H * sub))
     px = ((j + 0.5) / (W * sub)).ravel().astype(np.float32)
     py = ((i + 0.5) / (H * sub)).ravel().astype(np.float32)
@@ -138,7 +153,6 @@ def object_coverage(mi, dr, scene, meta, cam, sub=8):
     si = scene.ray_intersect(ray)
     shapes = scene.shapes()
     ids = np.full(px.shape[0], len(meta["objects"]), dtype=np.int64)
-    by_name = {f"obj_{o['id']}": k for k, o in enumerate(meta["objects"])}
     for s in shapes:
         k = by_name.get(s.id())
         if k is None:

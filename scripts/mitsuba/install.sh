@@ -20,7 +20,9 @@ have_llvm_ge16() {
     ls /usr/lib/x86_64-linux-gnu/libLLVM-1[6-9]*.so* /usr/lib/x86_64-linux-gnu/libLLVM.so.1[6-9]* \
        /usr/lib/llvm-1[6-9]/lib/libLLVM*.so* /usr/lib/x86_64-linux-gnu/libLLVM-2[0-9]*.so* >/dev/null 2>&1
 }
-if have_llvm_ge16; then
+if [ -n "${MF_LIBLLVM+set}" ]; then
+    log "MF_LIBLLVM set: skipping the LLVM install"
+elif have_llvm_ge16; then
     log "LLVM >= 16 already present"
 elif [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
     log "installing libllvm19 via apt-get (best effort)"
@@ -42,8 +44,9 @@ fi
 
 # 3. find the LLVM library for Dr.Jit and probe the variant in a subprocess
 #    (an incompatible LLVM can abort the interpreter, so never in-process).
-LIBLLVM=""
-for f in /usr/lib/x86_64-linux-gnu/libLLVM-19.so* /usr/lib/x86_64-linux-gnu/libLLVM.so.19* \
+# MF_LIBLLVM (testing) forces a library; MF_LIBLLVM= (empty) forces scalar_rgb.
+LIBLLVM="${MF_LIBLLVM-}"
+[ -n "${MF_LIBLLVM+set}" ] || for f in /usr/lib/x86_64-linux-gnu/libLLVM-19.so* /usr/lib/x86_64-linux-gnu/libLLVM.so.19* \
          /usr/lib/llvm-19/lib/libLLVM*.so* /usr/lib/x86_64-linux-gnu/libLLVM-1[6-8].so* \
          /usr/lib/llvm-1[6-8]/lib/libLLVM*.so*; do
     if [ -e "$f" ]; then LIBLLVM="$f"; break; fi
@@ -68,5 +71,6 @@ if [ "$VARIANT" = scalar_rgb ]; then
     log "llvm_ad_rgb not usable; checking scalar_rgb"
     "$VENV/bin/python" -c 'import mitsuba as mi; mi.set_variant("scalar_rgb"); print("scalar_rgb OK")' >&2
 fi
+[ "$VARIANT" = scalar_rgb ] && LIBLLVM=""
 printf '%s\n%s\n' "$VARIANT" "$LIBLLVM" > "$VENV/mitsuba_variant"
 log "variant: $VARIANT${LIBLLVM:+ (DRJIT_LIBLLVM_PATH=$LIBLLVM)}"
