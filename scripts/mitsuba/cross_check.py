@@ -390,6 +390,7 @@ def main():
     if skipped_glossy:
         log("NOTE: glossy part skipped (scalar variant): diffuse-only comparison")
     log(f"cross-check {'PASSED' if ok else 'FAILED'}; report: {os.path.join(work, 'report.json')}")
+    log(f"cross-check: {len(rows) - report['n_failed']} passed, {report['n_failed']} failed")
     sys.exit(0 if ok else 1)
 
 
