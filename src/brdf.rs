@@ -121,8 +121,7 @@ pub fn non_diffuse_parts(n: Vec3, wo: Vec3, wi: Vec3, alpha: f32) -> (f32, f32) 
 /// non-zero below the horizon too, where reflected half vectors land.
 ///
 /// Returns 0 when `wo` is at or below the surface (the sampler is then not used), and
-/// drops the GGX part where `wi` is within f32 resolution of `-wo` (`h` undefined; a
-/// null set).
+/// drops the GGX part at `wi == -wo` exactly (`h` undefined; a null set).
 #[inline]
 pub fn mixture_pdf(n: Vec3, wo: Vec3, wi: Vec3, alpha: f32) -> f32 {
     if !(n.dot(wo) > 0.0) {
@@ -131,7 +130,9 @@ pub fn mixture_pdf(n: Vec3, wo: Vec3, wi: Vec3, alpha: f32) -> f32 {
     let p_cos = cosine_hemisphere_pdf(n.dot(wi));
     let sum = wo + wi;
     let len2 = sum.length_squared();
-    let p_ggx = if len2 > 1e-14 {
+    // No threshold on |wo + wi|: for any representable non-zero length the GGX term stays
+    // finite (D <= 1 / (pi MIN_ALPHA^2) ~ 3e7, 1 / len <= ~1e23).
+    let p_ggx = if len2 > 0.0 {
         let len = len2.sqrt();
         let h = sum / len;
         // |wo.h| = |wo + wi| / 2 exactly for unit vectors; the dot product can round to 0
