@@ -20,7 +20,9 @@
 //! solid angle over the *whole* sphere. Angles come from dot products (and, for the
 //! GGX `sin^2`, a cross product); there is no `acos`/`atan2` on these paths.
 
-use crate::sampling::{cosine_hemisphere_pdf, ggx_d_sin_cos, sample_cosine_hemisphere, sample_ggx_half, ShadingFrame};
+use crate::sampling::{
+    cosine_hemisphere_pdf, ggx_d_sin_cos, sample_cosine_hemisphere, sample_ggx_half, ShadingFrame,
+};
 use crate::Rgb;
 use glam::Vec3;
 use std::f32::consts::FRAC_1_PI;
@@ -188,7 +190,11 @@ pub struct BrdfSample {
 impl DisneyBrdf {
     /// A BRDF from its three parameters (not clamped; see the fields' ranges).
     pub fn new(albedo: Rgb, roughness: f32, specular: f32) -> Self {
-        DisneyBrdf { albedo, roughness, specular }
+        DisneyBrdf {
+            albedo,
+            roughness,
+            specular,
+        }
     }
 
     /// GGX width `alpha = max(roughness^2, MIN_ALPHA)` (pbrt's clamp, see [`MIN_ALPHA`]).
@@ -256,7 +262,11 @@ impl DisneyBrdf {
             return None;
         }
         let cos_i = n.dot(wi);
-        let weight = if cos_i > 0.0 { self.eval(n, wo, wi) * (cos_i / pdf) } else { Rgb::ZERO };
+        let weight = if cos_i > 0.0 {
+            self.eval(n, wo, wi) * (cos_i / pdf)
+        } else {
+            Rgb::ZERO
+        };
         Some(BrdfSample { wi, pdf, weight })
     }
 }
@@ -322,9 +332,17 @@ mod tests {
         let wi = Vec3::Z;
         let rel = |a: f32, b: f32| (a - b).abs() / b;
         assert!(rel(smith_g2(0.25, 1.0, 0.5), 0.957_063_85) < 1e-5);
-        assert!(rel(b.eval_nd(n, wo, wi), 0.004_325_173) < 1e-4, "{}", b.eval_nd(n, wo, wi));
+        assert!(
+            rel(b.eval_nd(n, wo, wi), 0.004_325_173) < 1e-4,
+            "{}",
+            b.eval_nd(n, wo, wi)
+        );
         let f = b.eval(n, wo, wi);
-        for (got, want) in f.to_array().into_iter().zip([0.163_480_1, 0.083_902_64, 0.036_156_16]) {
+        for (got, want) in f
+            .to_array()
+            .into_iter()
+            .zip([0.163_480_1, 0.083_902_64, 0.036_156_16])
+        {
             assert!(rel(got, want) < 1e-5, "{got} vs {want}");
         }
         assert!(rel(b.pdf(n, wo, wi), 0.187_370_78) < 1e-5);
@@ -346,7 +364,10 @@ mod tests {
                 // Equal to 1 / (1 + Lambda_i + Lambda_o) and between the separable
                 // product and the smaller G1.
                 let lam = 1.0 / (1.0 + smith_lambda(alpha, ci) + smith_lambda(alpha, co));
-                assert!((g - lam).abs() < 2e-4 * lam.max(1e-3), "{alpha} {ci} {co}: {g} {lam}");
+                assert!(
+                    (g - lam).abs() < 2e-4 * lam.max(1e-3),
+                    "{alpha} {ci} {co}: {g} {lam}"
+                );
                 let (g1i, g1o) = (smith_g1(alpha, ci), smith_g1(alpha, co));
                 assert!(g >= g1i * g1o * (1.0 - 1e-4) && g <= g1i.min(g1o) * (1.0 + 1e-4));
             }
@@ -363,17 +384,29 @@ mod tests {
         let mut r = Pcg32::new(3, 1);
         for i in 0..4000 {
             let n = normal(i);
-            let b = DisneyBrdf::new(Rgb::new(0.7, 0.4, 0.2), ROUGHNESS[i % 4], (i % 5) as f32 / 4.0);
+            let b = DisneyBrdf::new(
+                Rgb::new(0.7, 0.4, 0.2),
+                ROUGHNESS[i % 4],
+                (i % 5) as f32 / 4.0,
+            );
             let wo = sample_uniform_sphere(r.next_f32(), r.next_f32());
             let wi = sample_uniform_sphere(r.next_f32(), r.next_f32());
             let (f, g) = (b.eval(n, wo, wi), b.eval(n, wi, wo));
-            assert!((f - g).abs().max_element() <= 1e-5 * f.max_element().max(1e-3), "{f} {g}");
+            assert!(
+                (f - g).abs().max_element() <= 1e-5 * f.max_element().max(1e-3),
+                "{f} {g}"
+            );
             let (a, c) = b.nd_parts(n, wo, wi);
             let nd = b.eval_nd(n, wo, wi);
             assert!((b.f0() * a + c - nd).abs() <= 1e-6 * nd.max(1e-6));
             assert!(a >= 0.0 && c >= 0.0);
             if n.dot(wo) > 0.0 && n.dot(wi) > 0.0 {
-                assert!(((f - b.albedo * FRAC_1_PI) - Rgb::splat(nd)).abs().max_element() <= 1e-5 * f.max_element());
+                assert!(
+                    ((f - b.albedo * FRAC_1_PI) - Rgb::splat(nd))
+                        .abs()
+                        .max_element()
+                        <= 1e-5 * f.max_element()
+                );
             } else {
                 assert_eq!(f, Rgb::ZERO);
                 assert_eq!(nd, 0.0);
@@ -390,8 +423,14 @@ mod tests {
                 let wo = view(n, deg, 0.3 * case as f32);
                 let alpha = alpha_from_roughness(rough);
                 let bins = lobe_binning(n, wo, alpha, 20, 40);
-                let total: f64 = bins.integrate(&|d| mixture_pdf(n, wo, d, alpha) as f64, 1e-7).iter().sum();
-                assert!((total - 1.0).abs() < 2e-3, "roughness {rough}, view {deg}: {total}");
+                let total: f64 = bins
+                    .integrate(&|d| mixture_pdf(n, wo, d, alpha) as f64, 1e-7)
+                    .iter()
+                    .sum();
+                assert!(
+                    (total - 1.0).abs() < 2e-3,
+                    "roughness {rough}, view {deg}: {total}"
+                );
                 case += 1;
             }
         }
@@ -461,13 +500,18 @@ mod tests {
                 let m = 100_000;
                 let (mut s, mut s2) = (0.0f64, 0.0f64);
                 for _ in 0..m {
-                    let w = spec.sample(n, wo, uniforms(&mut r)).map_or(0.0, |x| x.weight.x as f64);
+                    let w = spec
+                        .sample(n, wo, uniforms(&mut r))
+                        .map_or(0.0, |x| x.weight.x as f64);
                     s += w;
                     s2 += w * w;
                 }
                 let mean = s / m as f64;
                 let se = ((s2 / m as f64 - mean * mean).max(0.0) / m as f64).sqrt();
-                assert!((mean - q).abs() <= 5.0 * se + 2e-3 * q, "roughness {rough} view {deg}: MC {mean} +- {se}, quadrature {q}");
+                assert!(
+                    (mean - q).abs() <= 5.0 * se + 2e-3 * q,
+                    "roughness {rough} view {deg}: MC {mean} +- {se}, quadrature {q}"
+                );
                 // The diffuse part alone is Lambert: albedo exactly.
                 let full = DisneyBrdf::new(Rgb::new(1.0, 0.5, 0.25), rough, 1.0);
                 let bins = lobe_binning(n, wo, full.alpha(), 20, 40);
@@ -489,7 +533,14 @@ mod tests {
         let n = Vec3::new(0.3, -0.5, 0.8).normalize();
         let (t, _) = n.any_orthonormal_pair();
         let grazing = |c: f32| (n * c + t * (1.0 - c * c).sqrt()).normalize();
-        let mut dirs = vec![n, -n, grazing(1e-6), grazing(0.0), grazing(-1e-6), -grazing(1e-6)];
+        let mut dirs = vec![
+            n,
+            -n,
+            grazing(1e-6),
+            grazing(0.0),
+            grazing(-1e-6),
+            -grazing(1e-6),
+        ];
         // Mirror pairs, h at 90 degrees to n (wo + wi in the tangent plane).
         dirs.push((t - n * 1e-3).normalize());
         dirs.push((t + n * 1e-3).normalize());
@@ -504,7 +555,10 @@ mod tests {
                 for &wi in &dirs {
                     let f = b.eval(n, wo, wi);
                     let p = b.pdf(n, wo, wi);
-                    assert!(f.is_finite() && f.min_element() >= 0.0, "{rough} {wo} {wi}: {f}");
+                    assert!(
+                        f.is_finite() && f.min_element() >= 0.0,
+                        "{rough} {wo} {wi}: {f}"
+                    );
                     assert!(p.is_finite() && p >= 0.0, "{rough} {wo} {wi}: {p}");
                     let (a, c) = b.nd_parts(n, wo, wi);
                     assert!(a.is_finite() && c.is_finite() && a >= 0.0 && c >= 0.0);
@@ -526,11 +580,17 @@ mod tests {
 
     fn check_sample(b: &DisneyBrdf, n: Vec3, wo: Vec3, u: [f32; 3]) {
         match b.sample(n, wo, u) {
-            None => assert!(!(n.dot(wo) > 0.0) || !(b.pdf(n, wo, sample_mixture_dir(n, wo, b.alpha(), u)) > 0.0)),
+            None => assert!(
+                !(n.dot(wo) > 0.0)
+                    || !(b.pdf(n, wo, sample_mixture_dir(n, wo, b.alpha(), u)) > 0.0)
+            ),
             Some(s) => {
                 assert!(n.dot(wo) > 0.0);
                 assert!(s.pdf > 0.0 && s.pdf.is_finite(), "{u:?}: {s:?}");
-                assert!(s.weight.is_finite() && s.weight.min_element() >= 0.0, "{u:?}: {s:?}");
+                assert!(
+                    s.weight.is_finite() && s.weight.min_element() >= 0.0,
+                    "{u:?}: {s:?}"
+                );
                 assert!((s.wi.length() - 1.0).abs() < 1e-5);
                 assert_eq!(s.pdf, b.pdf(n, wo, s.wi));
                 if n.dot(s.wi) <= 0.0 {

@@ -281,7 +281,15 @@ pub mod chi2 {
             }
             let t1 = r.normalize();
             let t2 = pole.cross(t1);
-            let mut b = SphereBinning { pole, t1, t2, n_theta, n_phi, beta, theta_edges: Vec::new() };
+            let mut b = SphereBinning {
+                pole,
+                t1,
+                t2,
+                n_theta,
+                n_phi,
+                beta,
+                theta_edges: Vec::new(),
+            };
             b.theta_edges = (0..=n_theta)
                 .map(|i| b.invert_warp(i as f64 / n_theta as f64))
                 .collect();
@@ -305,7 +313,11 @@ pub mod chi2 {
                 let t = (0.5 * theta).tan();
                 t * t
             };
-            let sharp = if r2.is_finite() { r2 / (r2 + self.beta * self.beta) } else { 1.0 };
+            let sharp = if r2.is_finite() {
+                r2 / (r2 + self.beta * self.beta)
+            } else {
+                1.0
+            };
             let area = 0.5 * (1.0 - theta.cos());
             0.5 * sharp + 0.5 * area
         }
@@ -421,8 +433,16 @@ pub mod chi2 {
         depth: u32,
     ) -> f64 {
         let (tm, pm) = (0.5 * (t0 + t1), 0.5 * (p0 + p1));
-        let subs = [(t0, tm, p0, pm), (t0, tm, pm, p1), (tm, t1, p0, pm), (tm, t1, pm, p1)];
-        let q: Vec<f64> = subs.iter().map(|&(a, b, c, d)| gauss_cell(f, a, b, c, d)).collect();
+        let subs = [
+            (t0, tm, p0, pm),
+            (t0, tm, pm, p1),
+            (tm, t1, p0, pm),
+            (tm, t1, pm, p1),
+        ];
+        let q: Vec<f64> = subs
+            .iter()
+            .map(|&(a, b, c, d)| gauss_cell(f, a, b, c, d))
+            .collect();
         let split: f64 = q.iter().sum();
         if depth >= MAX_DEPTH || (split - whole).abs() <= tol {
             return split;
@@ -492,7 +512,16 @@ pub mod chi2 {
         let expected: Vec<f64> = mass.iter().map(|m| m * n_samples as f64).collect();
         let (statistic, dof, pooled, in_empty_cells) = pearson(&observed, &expected, min_expected);
         let p_value = chi2_sf(statistic, dof as f64);
-        Chi2Outcome { statistic, dof, p_value, total_mass, failed, invalid, in_empty_cells, pooled }
+        Chi2Outcome {
+            statistic,
+            dof,
+            p_value,
+            total_mass,
+            failed,
+            invalid,
+            in_empty_cells,
+            pooled,
+        }
     }
 
     /// Pearson's statistic with Mitsuba's pooling: cells of expected count below
@@ -500,7 +529,11 @@ pub mod chi2 {
     /// below the threshold, together with its observations; observations in cells of
     /// exactly zero expectation are reported separately). Returns
     /// `(statistic, dof, pooled cells, observations in zero-expectation cells)`.
-    pub fn pearson(observed: &[u64], expected: &[f64], min_expected: f64) -> (f64, usize, usize, u64) {
+    pub fn pearson(
+        observed: &[u64],
+        expected: &[f64],
+        min_expected: f64,
+    ) -> (f64, usize, usize, u64) {
         let (mut stat, mut cells, mut pooled) = (0.0, 0usize, 0usize);
         let (mut pool_o, mut pool_e, mut empty) = (0.0f64, 0.0f64, 0u64);
         for (&o, &e) in observed.iter().zip(expected) {
@@ -651,7 +684,8 @@ pub mod chi2 {
 
         #[test]
         fn binning_cells_cover_the_sphere_with_exact_solid_angle() {
-            let b = SphereBinning::new(Vec3::new(0.2, -0.3, 0.9).normalize(), Vec3::X, 20, 40, 0.01);
+            let b =
+                SphereBinning::new(Vec3::new(0.2, -0.3, 0.9).normalize(), Vec3::X, 20, 40, 0.01);
             let area: f64 = b.integrate(&|_| 1.0, 1e-9).iter().sum();
             assert!((area - 4.0 * PI).abs() < 1e-9, "{area}");
             // Cells from cell_of agree with the cells' angular ranges.
@@ -668,8 +702,20 @@ pub mod chi2 {
         #[test]
         fn uniform_sphere_passes_and_a_wrong_pdf_fails() {
             let b = SphereBinning::new(Vec3::Z, Vec3::X, 10, 20, 1.0);
-            let sample = |r: &mut Pcg32| Some(crate::sampling::sample_uniform_sphere(r.next_f32(), r.next_f32()));
-            let ok = chi2_test(&b, 200_000, &mut Pcg32::new(1, 1), sample, |_| 0.25 / PI, 5.0);
+            let sample = |r: &mut Pcg32| {
+                Some(crate::sampling::sample_uniform_sphere(
+                    r.next_f32(),
+                    r.next_f32(),
+                ))
+            };
+            let ok = chi2_test(
+                &b,
+                200_000,
+                &mut Pcg32::new(1, 1),
+                sample,
+                |_| 0.25 / PI,
+                5.0,
+            );
             assert!(ok.passes(0.001), "{ok:?}");
             // A density 5% too high on the upper half and 5% too low on the lower half.
             let wrong = |d: Vec3| 0.25 / PI * if d.z > 0.0 { 1.05 } else { 0.95 };
@@ -708,7 +754,10 @@ mod tests {
             for t in [f.t1, f.t2, f.n] {
                 assert!((t.length() - 1.0).abs() < 1e-6, "{n}");
             }
-            assert!((f.t1.cross(f.t2) - f.n).length() < 1e-6, "{n}: not right-handed");
+            assert!(
+                (f.t1.cross(f.t2) - f.n).length() < 1e-6,
+                "{n}: not right-handed"
+            );
             let w = Vec3::new(0.3, -0.4, 0.866);
             assert!((f.to_local(f.to_world(w)) - w).length() < 1e-6);
             assert!((f.to_world(Vec3::Z) - n).length() < 1e-6);
@@ -773,7 +822,12 @@ mod tests {
                 let theta = std::f64::consts::FRAC_PI_2 * x * x;
                 let dtheta = std::f64::consts::FRAC_PI_2 * 2.0 * x / n as f64;
                 let c = theta.cos() as f32;
-                s += ggx_d(alpha, c) as f64 * theta.cos() * theta.sin() * 2.0 * std::f64::consts::PI * dtheta;
+                s += ggx_d(alpha, c) as f64
+                    * theta.cos()
+                    * theta.sin()
+                    * 2.0
+                    * std::f64::consts::PI
+                    * dtheta;
             }
             assert!((s - 1.0).abs() < 2e-3, "alpha {alpha}: {s}");
             let c = 0.8f32;
@@ -806,7 +860,13 @@ mod tests {
             300_000,
             &mut Pcg32::new(1, 3),
             |r| Some(sample_uniform_hemisphere(r.next_f32(), r.next_f32())),
-            |d| if d.z >= 0.0 { uniform_hemisphere_pdf() as f64 } else { 0.0 },
+            |d| {
+                if d.z >= 0.0 {
+                    uniform_hemisphere_pdf() as f64
+                } else {
+                    0.0
+                }
+            },
             5.0,
         );
         assert!(hemi.passes(level), "{hemi:?}");
@@ -817,7 +877,13 @@ mod tests {
             300_000,
             &mut Pcg32::new(1, 4),
             |r| Some(sample_ggx_half(alpha, r.next_f32(), r.next_f32())),
-            |d| if d.z > 0.0 { (ggx_d(alpha, d.z) * d.z) as f64 } else { 0.0 },
+            |d| {
+                if d.z > 0.0 {
+                    (ggx_d(alpha, d.z) * d.z) as f64
+                } else {
+                    0.0
+                }
+            },
             5.0,
         );
         assert!(ggx.passes(level), "{ggx:?}");
@@ -833,7 +899,10 @@ mod tests {
         let mut r = Pcg32::new(9, 9);
         for _ in 0..n {
             let (_, b1, b2) = sample_triangle(r.next_f32(), r.next_f32());
-            let (i, j) = (((b1 * k as f32) as usize).min(k - 1), ((b2 * k as f32) as usize).min(k - 1));
+            let (i, j) = (
+                ((b1 * k as f32) as usize).min(k - 1),
+                ((b2 * k as f32) as usize).min(k - 1),
+            );
             obs[i * k + j] += 1;
         }
         let exp: Vec<f64> = (0..k * k)
