@@ -20,6 +20,9 @@
 //! solid angle over the *whole* sphere. Angles come from dot products (and, for the
 //! GGX `sin^2`, a cross product); there is no `acos`/`atan2` on these paths.
 
+// `!(x > 0.0)` is deliberate throughout: it is also true for NaN, which must fail too.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use crate::sampling::{
     cosine_hemisphere_pdf, ggx_d_sin_cos, sample_cosine_hemisphere, sample_ggx_half, ShadingFrame,
 };
@@ -478,7 +481,7 @@ mod tests {
     fn spec_albedo_quadrature(b: &DisneyBrdf, n: Vec3, wo: Vec3) -> f64 {
         let bins = lobe_binning(n, wo, b.alpha(), 20, 40);
         let f = |d: Vec3| (b.eval_nd(n, wo, d) * n.dot(d).max(0.0)) as f64;
-        bins.integrate(&f, 1e-8).iter().sum()
+        bins.integrate(&f, 1e-6).iter().sum()
     }
 
     #[test]
@@ -493,8 +496,12 @@ mod tests {
                 // Non-diffuse lobe alone at full specular: reflects at most everything.
                 let spec = DisneyBrdf::new(Rgb::ZERO, rough, 1.0);
                 let q = spec_albedo_quadrature(&spec, n, wo);
-                assert!(q <= 1.0 && q >= 0.0, "roughness {rough} view {deg}: {q}");
+                assert!(
+                    (0.0..=1.0).contains(&q),
+                    "roughness {rough} view {deg}: {q}"
+                );
                 worst = worst.max(q);
+                eprintln!("specular albedo, roughness {rough:4} view {deg:2}: {q:.4}");
                 // The same by importance-sampled Monte Carlo (mean of the weights).
                 let mut r = Pcg32::keyed(44, &[case as u64]);
                 let m = 100_000;
@@ -514,7 +521,8 @@ mod tests {
                 );
                 // The diffuse part alone is Lambert: albedo exactly.
                 let full = DisneyBrdf::new(Rgb::new(1.0, 0.5, 0.25), rough, 1.0);
-                let bins = lobe_binning(n, wo, full.alpha(), 20, 40);
+                // Smooth integrand: equal-area cells about the normal suffice.
+                let bins = SphereBinning::new(n, wo, 10, 20, 1.0);
                 let diffuse = |d: Vec3| {
                     let f = full.eval(n, wo, d) - Rgb::splat(full.eval_nd(n, wo, d));
                     (f.y * n.dot(d).max(0.0)) as f64

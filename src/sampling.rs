@@ -13,6 +13,9 @@
 //! tests every direction sampler of the crate against its pdf (pbrt's `bsdfs_test.cpp`,
 //! Mitsuba's `chi2.py`).
 
+// `!(x > 0.0)` is deliberate throughout: it is also true for NaN, which must fail too.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use glam::Vec3;
 use std::f32::consts::{FRAC_1_PI, PI};
 
