@@ -15,6 +15,12 @@
 //!   [`smith_g2`]), which keeps grazing angles finite;
 //! - `F`: Schlick with `F0 = 0.08 specular`.
 //!
+//! **Energy.** The two parts are simply added (the fixed model), so `albedo = 1` plus
+//! any specular reflects more than it receives: the non-diffuse directional albedo at
+//! `specular = 1` is 0.08 at normal view and up to 0.92 at 89 degrees for a smooth
+//! surface (test `energy_conservation` prints the table). Each part alone is bounded
+//! by 1; the estimator must not assume `I_d + I_nd <= E`.
+//!
 //! **Conventions.** All directions are world-space unit vectors; `n` the shading
 //! normal, `wo` towards the camera, `wi` towards the light. Densities are per unit
 //! solid angle over the *whole* sphere. Angles come from dot products (and, for the
