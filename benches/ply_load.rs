@@ -1,0 +1,129 @@
+//! Load time of a 1M-quad binary little endian PLY (1001 x 1001 vertices, 2M triangles).
+//!
+//! `matfusion_read_ply` is the crate's reader. The `ply_rs_bw_*` benches read the same file
+//! through ply-rs-bw alone (payload only, no mesh assembly) for comparison: with its
+//! `PropertyAccess` trait into small structs, and with its generic `DefaultElement` map.
+
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+use ply_rs_bw::parser::{Parser, Reader};
+use ply_rs_bw::ply::{BeginList, DefaultElement, PropertyAccess, PropertyAccessResult};
+
+fn main() {
+    divan::main();
+}
+
+const N: usize = 1000;
+
+/// The test file, written once per bench run into a temporary folder.
+fn grid_file() -> &'static PathBuf {
+    static FILE: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
+    &FILE
+        .get_or_init(|| {
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("grid.ply");
+            std::fs::write(&path, grid_bytes(N)).unwrap();
+            (dir, path)
+        })
+        .1
+}
+
+/// `n x n` quads, `int object_id` = row, vertex colours after the position.
+fn grid_bytes(n: usize) -> Vec<u8> {
+    let nv = (n + 1) * (n + 1);
+    let head = format!(
+        "ply\nformat binary_little_endian 1.0\nelement vertex {nv}\nproperty float x\n\
+property float y\nproperty float z\nproperty uchar red\nproperty uchar green\n\
+property uchar blue\nelement face {}\nproperty list uchar int vertex_indices\n\
+property int object_id\nend_header\n",
+        n * n
+    );
+    let mut b = Vec::with_capacity(head.len() + nv * 15 + n * n * 21);
+    b.extend_from_slice(head.as_bytes());
+    for j in 0..=n {
+        for i in 0..=n {
+            for c in [i as f32 * 0.01, j as f32 * 0.01, 0.5] {
+                b.extend_from_slice(&c.to_le_bytes());
+            }
+            b.extend_from_slice(&[10, 20, 30]);
+        }
+    }
+    for j in 0..n {
+        for i in 0..n {
+            let v = (j * (n + 1) + i) as i32;
+            let w = v + (n + 1) as i32;
+            b.push(4);
+            for k in [v, v + 1, w + 1, w] {
+                b.extend_from_slice(&k.to_le_bytes());
+            }
+            b.extend_from_slice(&(j as i32).to_le_bytes());
+        }
+    }
+    b
+}
+
+#[divan::bench(sample_count = 10)]
+fn matfusion_read_ply() -> usize {
+    let mesh = matfusion::io::ply::read_ply(grid_file()).unwrap();
+    mesh.triangles.len()
+}
+
+struct V([f32; 3]);
+
+impl PropertyAccess for V {
+    fn new() -> Self {
+        V([0.0; 3])
+    }
+    fn set_float(&mut self, name: &str, v: f32) -> PropertyAccessResult {
+        match name {
+            "x" => self.0[0] = v,
+            "y" => self.0[1] = v,
+            "z" => self.0[2] = v,
+            _ => return PropertyAccessResult::Ignored,
+        }
+        PropertyAccessResult::Set
+    }
+}
+
+#[derive(Default)]
+struct F {
+    idx: Vec<i32>,
+    id: i32,
+}
+
+impl PropertyAccess for F {
+    fn new() -> Self {
+        F::default()
+    }
+    fn begin_list_int(&mut self, _name: &str, _len: usize) -> BeginList<'_, i32> {
+        BeginList::Fill(&mut self.idx)
+    }
+    fn set_int(&mut self, _name: &str, v: i32) -> PropertyAccessResult {
+        self.id = v;
+        PropertyAccessResult::Set
+    }
+}
+
+#[divan::bench(sample_count = 3)]
+fn ply_rs_bw_property_access() -> usize {
+    let f = std::fs::File::open(grid_file()).unwrap();
+    let mut r = Reader::new(std::io::BufReader::new(f));
+    let vp = Parser::<V>::new();
+    let fp = Parser::<F>::new();
+    let header = vp.read_header(&mut r).unwrap();
+    let verts = vp
+        .read_payload_for_element(&mut r, &header.elements["vertex"], &header)
+        .unwrap();
+    let faces = fp
+        .read_payload_for_element(&mut r, &header.elements["face"], &header)
+        .unwrap();
+    verts.len() + faces.len()
+}
+
+#[divan::bench(sample_count = 2)]
+fn ply_rs_bw_default_element() -> usize {
+    let mut f = std::io::BufReader::new(std::fs::File::open(grid_file()).unwrap());
+    let ply = Parser::<DefaultElement>::new().read_ply(&mut f).unwrap();
+    ply.payload["face"].len()
+}
