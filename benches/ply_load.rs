@@ -23,21 +23,35 @@ fn grid_file() -> &'static PathBuf {
         .get_or_init(|| {
             let dir = tempfile::tempdir().unwrap();
             let path = dir.path().join("grid.ply");
-            std::fs::write(&path, grid_bytes(N)).unwrap();
+            std::fs::write(&path, grid_bytes(N, true)).unwrap();
             (dir, path)
         })
         .1
 }
 
-/// `n x n` quads, `int object_id` = row, vertex colours after the position.
-fn grid_bytes(n: usize) -> Vec<u8> {
+/// The same grid without `object_id` (the reader then labels connected components).
+fn grid_file_no_ids() -> &'static PathBuf {
+    static FILE: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
+    &FILE
+        .get_or_init(|| {
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("grid_no_ids.ply");
+            std::fs::write(&path, grid_bytes(N, false)).unwrap();
+            (dir, path)
+        })
+        .1
+}
+
+/// `n x n` quads, `int object_id` = row (if `ids`), vertex colours after the position.
+fn grid_bytes(n: usize, ids: bool) -> Vec<u8> {
     let nv = (n + 1) * (n + 1);
     let head = format!(
         "ply\nformat binary_little_endian 1.0\nelement vertex {nv}\nproperty float x\n\
 property float y\nproperty float z\nproperty uchar red\nproperty uchar green\n\
 property uchar blue\nelement face {}\nproperty list uchar int vertex_indices\n\
-property int object_id\nend_header\n",
-        n * n
+{}end_header\n",
+        n * n,
+        if ids { "property int object_id\n" } else { "" }
     );
     let mut b = Vec::with_capacity(head.len() + nv * 15 + n * n * 21);
     b.extend_from_slice(head.as_bytes());
@@ -57,7 +71,9 @@ property int object_id\nend_header\n",
             for k in [v, v + 1, w + 1, w] {
                 b.extend_from_slice(&k.to_le_bytes());
             }
-            b.extend_from_slice(&(j as i32).to_le_bytes());
+            if ids {
+                b.extend_from_slice(&(j as i32).to_le_bytes());
+            }
         }
     }
     b
@@ -67,6 +83,12 @@ property int object_id\nend_header\n",
 fn matfusion_read_ply() -> usize {
     let mesh = matfusion::io::ply::read_ply(grid_file()).unwrap();
     mesh.triangles.len()
+}
+
+#[divan::bench(sample_count = 10)]
+fn matfusion_read_ply_no_ids() -> usize {
+    let mesh = matfusion::io::ply::read_ply(grid_file_no_ids()).unwrap();
+    mesh.object_ids().len()
 }
 
 struct V([f32; 3]);

@@ -566,11 +566,9 @@ fn walk_record<'a>(
 fn binary_skip(cur: &mut Cursor, big: bool, el: &ElemPlan) -> Got {
     let count = el.def.count;
     if let Some(stride) = fixed_stride(el) {
-        let have = if stride == 0 {
-            count
-        } else {
-            (cur.data.len() - cur.pos) / stride
-        };
+        let have = (cur.data.len() - cur.pos)
+            .checked_div(stride)
+            .unwrap_or(count);
         if have < count {
             cur.pos += have * stride;
             return Got::Short(have);
