@@ -15,7 +15,8 @@
 //! corner, `(0,1,2), (0,2,3), ..., (0,n-2,n-1)`, so a quad becomes `(0,1,2),(0,2,3)`. All
 //! triangles of a face share the face's object id. Without an `object_id` property,
 //! [`Mesh::new`] assigns one object per connected component of faces sharing vertices
-//! ([`crate::mesh::connected_component_ids`]).
+//! ([`crate::mesh::connected_component_ids`]). A negative `object_id` is an error. Bytes
+//! (binary) or non-blank lines (ASCII) after the last element are ignored with a warning.
 //!
 //! # Truncated files
 //! By default a payload that ends before the header's promised element counts is an error
@@ -28,8 +29,10 @@
 //! # Implementation
 //! The header is parsed with `ply-rs-bw`. ASCII payloads are parsed line by line with
 //! `ply-rs-bw` into small [`PropertyAccess`] structs. Binary payloads are read directly from
-//! the file's bytes (one read of the whole file, then byte slices), which is several times
-//! faster than going through `ply-rs-bw`'s per-property callbacks on large meshes.
+//! the file's bytes (one read of the whole file, then byte slices); that keeps exact counts
+//! of whole records for the truncation messages and reads a 1M-quad file (1M vertices, 2M
+//! triangles) in about 0.1 s in release, about as fast as `ply-rs-bw`'s `PropertyAccess`
+//! path and some 20 times faster than its generic `DefaultElement`.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
