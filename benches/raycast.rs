@@ -16,18 +16,43 @@ use obvhs::triangle::Triangle;
 use rayon::prelude::*;
 
 fn main() {
-    let subdiv: u32 = std::env::var("MATFUSION_BENCH_SUBDIV").ok().and_then(|s| s.parse().ok()).unwrap_or(5);
+    let subdiv: u32 = std::env::var("MATFUSION_BENCH_SUBDIV")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(5);
     // A room (inward box) with a grid of icospheres.
-    let mut mesh = shape_mesh(&ShapeDesc::Box { min: [-4.0, -4.0, 0.0], max: [4.0, 4.0, 3.0], inward: true }, 0).unwrap();
+    let mut mesh = shape_mesh(
+        &ShapeDesc::Box {
+            min: [-4.0, -4.0, 0.0],
+            max: [4.0, 4.0, 3.0],
+            inward: true,
+        },
+        0,
+    )
+    .unwrap();
     for i in 0..4 {
         for j in 0..4 {
             let c = [-3.0 + 2.0 * i as f32, -3.0 + 2.0 * j as f32, 1.0];
-            mesh.append(&shape_mesh(&ShapeDesc::Sphere { center: c, radius: 0.6, subdivisions: subdiv }, 1 + i * 4 + j).unwrap());
+            mesh.append(
+                &shape_mesh(
+                    &ShapeDesc::Sphere {
+                        center: c,
+                        radius: 0.6,
+                        subdivisions: subdiv,
+                    },
+                    1 + i * 4 + j,
+                )
+                .unwrap(),
+            );
         }
     }
     let t0 = Instant::now();
     let caster = RayCaster::new(&mesh);
-    println!("mesh: {} triangles, BVH built in {:.3} s", mesh.num_triangles(), t0.elapsed().as_secs_f64());
+    println!(
+        "mesh: {} triangles, BVH built in {:.3} s",
+        mesh.num_triangles(),
+        t0.elapsed().as_secs_f64()
+    );
 
     // Rays: half camera-like (coherent, from one point), half random (incoherent, from surfaces).
     let n_rays = 1_000_000usize;
@@ -37,7 +62,11 @@ fn main() {
             let o = if i % 2 == 0 {
                 Vec3::new(0.1, -3.5, 1.6)
             } else {
-                Vec3::new(rng.next_f32() * 7.0 - 3.5, rng.next_f32() * 7.0 - 3.5, rng.next_f32() * 2.8 + 0.1)
+                Vec3::new(
+                    rng.next_f32() * 7.0 - 3.5,
+                    rng.next_f32() * 7.0 - 3.5,
+                    rng.next_f32() * 2.8 + 0.1,
+                )
             };
             let d = loop {
                 let v = Vec3::new(rng.next_f32(), rng.next_f32(), rng.next_f32()) * 2.0 - 1.0;
@@ -56,12 +85,18 @@ fn main() {
         .iter()
         .map(|&f| {
             let [a, b, c] = mesh.corners(f as usize);
-            Triangle { v0: a.into(), v1: b.into(), v2: c.into() }
+            Triangle {
+                v0: a.into(),
+                v1: b.into(),
+                v2: c.into(),
+            }
         })
         .collect();
 
     let ours = || {
-        rays.par_iter().map(|&(o, d)| caster.closest_hit(o, d, 0.0, f32::INFINITY).map_or(0.0, |h| h.t as f64)).sum::<f64>()
+        rays.par_iter()
+            .map(|&(o, d)| caster.closest_hit(o, d, 0.0, f32::INFINITY).map_or(0.0, |h| h.t as f64))
+            .sum::<f64>()
     };
     let raw = || {
         rays.par_iter()
@@ -102,7 +137,11 @@ fn main() {
         mr / mo
     );
 
-    let occl = || rays.par_iter().filter(|&&(o, d)| caster.occluded(o, d, 0.0, 2.0)).count();
+    let occl = || {
+        rays.par_iter()
+            .filter(|&&(o, d)| caster.occluded(o, d, 0.0, 2.0))
+            .count()
+    };
     let mut t_occ = Vec::new();
     for _ in 0..reps {
         let t = Instant::now();
@@ -110,5 +149,8 @@ fn main() {
         t_occ.push(t.elapsed().as_secs_f64());
     }
     t_occ.sort_by(f64::total_cmp);
-    println!("occlusion (tmax 2 m): {:.2} M rays/s", n_rays as f64 / t_occ[reps / 2] / 1e6);
+    println!(
+        "occlusion (tmax 2 m): {:.2} M rays/s",
+        n_rays as f64 / t_occ[reps / 2] / 1e6
+    );
 }

@@ -18,7 +18,9 @@ impl Pose {
     pub const RIGID_TOLERANCE: f32 = 1e-3;
 
     /// The identity pose: camera at the origin looking along world +z.
-    pub const IDENTITY: Pose = Pose { cam_to_world: Affine3A::IDENTITY };
+    pub const IDENTITY: Pose = Pose {
+        cam_to_world: Affine3A::IDENTITY,
+    };
 
     /// Builds a pose from a row-major 4x4 camera-to-world matrix (OpenCV axes), as stored in
     /// `traj.txt` files. Fails when an entry is not finite, the last row is not (0,0,0,1), or the
@@ -28,7 +30,10 @@ impl Pose {
             return Err("pose has non-finite entries".into());
         }
         let last = [m[12], m[13], m[14], m[15]];
-        let ok_last = (last[0].abs() < 1e-6) && (last[1].abs() < 1e-6) && (last[2].abs() < 1e-6) && ((last[3] - 1.0).abs() < 1e-6);
+        let ok_last = (last[0].abs() < 1e-6)
+            && (last[1].abs() < 1e-6)
+            && (last[2].abs() < 1e-6)
+            && ((last[3] - 1.0).abs() < 1e-6);
         if !ok_last {
             return Err(format!("pose last row is {last:?}, expected [0, 0, 0, 1]"));
         }
@@ -48,12 +53,19 @@ impl Pose {
             return Err("pose has non-finite entries".into());
         }
         let rtr = rot.transpose() * rot;
-        let dev = (rtr - Mat3::IDENTITY).to_cols_array().iter().fold(0.0f32, |a, v| a.max(v.abs()));
+        let dev = (rtr - Mat3::IDENTITY)
+            .to_cols_array()
+            .iter()
+            .fold(0.0f32, |a, v| a.max(v.abs()));
         let det = rot.determinant();
         if dev > Self::RIGID_TOLERANCE || (det - 1.0).abs() > Self::RIGID_TOLERANCE {
-            return Err(format!("pose rotation is not rigid (|R^T R - I| = {dev:.2e}, det = {det:.4})"));
+            return Err(format!(
+                "pose rotation is not rigid (|R^T R - I| = {dev:.2e}, det = {det:.4})"
+            ));
         }
-        Ok(Pose { cam_to_world: Affine3A::from_mat3_translation(rot, centre) })
+        Ok(Pose {
+            cam_to_world: Affine3A::from_mat3_translation(rot, centre),
+        })
     }
 
     /// Builds a pose from a unit quaternion (x, y, z, w) and a translation, camera-to-world,
@@ -67,7 +79,12 @@ impl Pose {
         if !(n > 1e-6) {
             return Err("pose quaternion has zero length".into());
         }
-        let quat = glam::Quat::from_xyzw((q[0] / n) as f32, (q[1] / n) as f32, (q[2] / n) as f32, (q[3] / n) as f32);
+        let quat = glam::Quat::from_xyzw(
+            (q[0] / n) as f32,
+            (q[1] / n) as f32,
+            (q[2] / n) as f32,
+            (q[3] / n) as f32,
+        );
         Self::from_rotation_translation(Mat3::from_quat(quat), Vec3::new(t[0] as f32, t[1] as f32, t[2] as f32))
     }
 
@@ -152,7 +169,10 @@ impl Intrinsics {
             }
         }
         if self.fx <= 0.0 || self.fy <= 0.0 {
-            return Err(format!("focal lengths must be positive (fx = {}, fy = {})", self.fx, self.fy));
+            return Err(format!(
+                "focal lengths must be positive (fx = {}, fy = {})",
+                self.fx, self.fy
+            ));
         }
         Ok(())
     }
@@ -160,7 +180,14 @@ impl Intrinsics {
     /// Intrinsics of a centred pinhole with the given horizontal field of view in degrees.
     pub fn from_fov_x(width: u32, height: u32, fov_x_deg: f32) -> Self {
         let fx = 0.5 * width as f32 / (0.5 * fov_x_deg.to_radians()).tan();
-        Intrinsics { width, height, fx, fy: fx, cx: (width as f32 - 1.0) * 0.5, cy: (height as f32 - 1.0) * 0.5 }
+        Intrinsics {
+            width,
+            height,
+            fx,
+            fy: fx,
+            cx: (width as f32 - 1.0) * 0.5,
+            cy: (height as f32 - 1.0) * 0.5,
+        }
     }
 
     /// The intrinsics scaled to another image size (e.g. a depth map at a different
@@ -208,7 +235,10 @@ impl Camera {
     /// The normalised world-space ray direction through pixel (u, v) and the ray origin.
     #[inline]
     pub fn ray(&self, u: f32, v: f32) -> (Vec3, Vec3) {
-        let d = self.pose.dir_to_world(self.intrinsics.ray_cam_unnormalised(u, v)).normalize();
+        let d = self
+            .pose
+            .dir_to_world(self.intrinsics.ray_cam_unnormalised(u, v))
+            .normalize();
         (self.pose.centre(), d)
     }
 
@@ -226,7 +256,10 @@ mod tests {
     #[test]
     fn pixel_ray_and_projection_round_trip() {
         let pose = Pose::look_at(Vec3::new(1.0, 2.0, 3.0), Vec3::new(0.0, 0.0, 0.0), Vec3::Z).unwrap();
-        let cam = Camera { pose, intrinsics: Intrinsics::from_fov_x(64, 48, 70.0) };
+        let cam = Camera {
+            pose,
+            intrinsics: Intrinsics::from_fov_x(64, 48, 70.0),
+        };
         let (o, d) = cam.ray(10.0, 40.0);
         let p = o + d * 2.5;
         let (u, v) = cam.project(p).unwrap();
@@ -245,7 +278,9 @@ mod tests {
 
     #[test]
     fn rejects_non_rigid_and_nan() {
-        let mut m = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0];
+        let mut m = [
+            1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+        ];
         assert!(Pose::from_row_major(&m).is_ok());
         m[0] = 2.0;
         assert!(Pose::from_row_major(&m).is_err());

@@ -28,7 +28,12 @@ pub struct HdrImage {
 impl HdrImage {
     /// A black image.
     pub fn new(width: u32, height: u32) -> Self {
-        HdrImage { width, height, pixels: vec![Rgb::ZERO; width as usize * height as usize], flags: Vec::new() }
+        HdrImage {
+            width,
+            height,
+            pixels: vec![Rgb::ZERO; width as usize * height as usize],
+            flags: Vec::new(),
+        }
     }
 
     /// The pixel at (x, y).

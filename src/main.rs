@@ -101,13 +101,26 @@ fn main() -> Result<()> {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
     let cli = Cli::parse();
     if let Some(n) = cli.threads {
-        rayon::ThreadPoolBuilder::new().num_threads(n).build_global().context("setting up threads")?;
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .context("setting up threads")?;
     }
     match cli.command {
-        Command::Synth { scene, out, spp, frames } => cmd_synth(&scene, &out, spp, frames),
-        Command::RenderScene { scene, camera, spp, seed, max_depth, out } => {
-            cmd_render_scene(&scene, camera, spp, seed, max_depth, &out)
-        }
+        Command::Synth {
+            scene,
+            out,
+            spp,
+            frames,
+        } => cmd_synth(&scene, &out, spp, frames),
+        Command::RenderScene {
+            scene,
+            camera,
+            spp,
+            seed,
+            max_depth,
+            out,
+        } => cmd_render_scene(&scene, camera, spp, seed, max_depth, &out),
         Command::ExportScene { scene, out } => cmd_export_scene(&scene, &out),
         Command::Inspect { seq } => cmd_inspect(&seq),
     }
@@ -119,10 +132,18 @@ fn cmd_synth(scene_path: &Path, out: &Path, spp: Option<u32>, frames: Option<usi
     let pb = progress_bar(n as u64, "synth");
     let start = Instant::now();
     let mut done = 0u64;
-    let report = synthesize(&scene, out, &SynthOptions { spp, max_frames: frames }, &mut |_, _| {
-        done += 1;
-        pb.set_position(done);
-    })?;
+    let report = synthesize(
+        &scene,
+        out,
+        &SynthOptions {
+            spp,
+            max_frames: frames,
+        },
+        &mut |_, _| {
+            done += 1;
+            pb.set_position(done);
+        },
+    )?;
     pb.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
     let rays = report.stats.closest_rays + report.stats.shadow_rays;
@@ -149,11 +170,20 @@ fn cmd_render_scene(
     let scene = Scene::load(scene_path)?;
     let cams: Vec<_> = scene.trajectory.iter().chain(scene.holdout.iter()).collect();
     let Some(cam) = cams.get(camera) else {
-        bail!("camera {camera} does not exist: {} has {} cameras", scene_path.display(), cams.len());
+        bail!(
+            "camera {camera} does not exist: {} has {} cameras",
+            scene_path.display(),
+            cams.len()
+        );
     };
     let caster = RayCaster::new(&scene.mesh);
     let shaded = ShadedScene::new(&scene.mesh, &caster, scene_materials(&scene));
-    let settings = RenderSettings { spp, max_depth: max_depth.unwrap_or(scene.render.max_depth), rr_depth: 5, seed };
+    let settings = RenderSettings {
+        spp,
+        max_depth: max_depth.unwrap_or(scene.render.max_depth),
+        rr_depth: 5,
+        seed,
+    };
     let start = Instant::now();
     let (img, stats) = PathTracer::new(&shaded, settings).render(cam);
     let secs = start.elapsed().as_secs_f64();
@@ -173,7 +203,9 @@ fn cmd_export_scene(scene_path: &Path, out: &Path) -> Result<()> {
     std::fs::create_dir_all(&objdir).with_context(|| format!("creating {}", objdir.display()))?;
     let mut objects = Vec::new();
     for m in &scene.materials {
-        let tris: Vec<usize> = (0..scene.mesh.num_triangles()).filter(|&t| scene.mesh.face_object[t] == m.id).collect();
+        let tris: Vec<usize> = (0..scene.mesh.num_triangles())
+            .filter(|&t| scene.mesh.face_object[t] == m.id)
+            .collect();
         let mut positions = Vec::new();
         let mut triangles = Vec::new();
         for &t in &tris {
@@ -197,7 +229,13 @@ fn cmd_export_scene(scene_path: &Path, out: &Path) -> Result<()> {
         .iter()
         .enumerate()
         .map(|(i, c)| (format!("traj_{i:06}"), c))
-        .chain(scene.holdout.iter().enumerate().map(|(i, c)| (format!("holdout_{i:06}"), c)))
+        .chain(
+            scene
+                .holdout
+                .iter()
+                .enumerate()
+                .map(|(i, c)| (format!("holdout_{i:06}"), c)),
+        )
         .map(|(name, c)| {
             let k = c.intrinsics;
             serde_json::json!({"name": name, "c2w": c.pose.to_row_major(), "width": k.width, "height": k.height,
@@ -206,8 +244,14 @@ fn cmd_export_scene(scene_path: &Path, out: &Path) -> Result<()> {
         .collect();
     let doc = serde_json::json!({"name": scene.name, "max_depth": scene.render.max_depth, "objects": objects, "cameras": cams});
     let path = out.join("scene.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&doc)? + "\n").with_context(|| format!("writing {}", path.display()))?;
-    println!("exported {} objects and {} cameras to {}", scene.materials.len(), doc["cameras"].as_array().map_or(0, |a| a.len()), out.display());
+    std::fs::write(&path, serde_json::to_string_pretty(&doc)? + "\n")
+        .with_context(|| format!("writing {}", path.display()))?;
+    println!(
+        "exported {} objects and {} cameras to {}",
+        scene.materials.len(),
+        doc["cameras"].as_array().map_or(0, |a| a.len()),
+        out.display()
+    );
     Ok(())
 }
 

@@ -35,8 +35,15 @@ impl Mesh {
             return Err(format!("vertex {i} has a non-finite position {:?}", positions[i]));
         }
         let nv = positions.len() as u64;
-        if let Some((f, t)) = triangles.iter().enumerate().find(|(_, t)| t.iter().any(|&i| i as u64 >= nv)) {
-            return Err(format!("face {f} has vertex index out of range ({:?}, {} vertices)", t, nv));
+        if let Some((f, t)) = triangles
+            .iter()
+            .enumerate()
+            .find(|(_, t)| t.iter().any(|&i| i as u64 >= nv))
+        {
+            return Err(format!(
+                "face {f} has vertex index out of range ({:?}, {} vertices)",
+                t, nv
+            ));
         }
         let normals = match normals {
             Some(n) if n.len() != positions.len() => {
@@ -44,7 +51,13 @@ impl Mesh {
             }
             Some(n) => Some(
                 n.into_iter()
-                    .map(|v| if v.is_finite() { v.normalize_or_zero() } else { Vec3::ZERO })
+                    .map(|v| {
+                        if v.is_finite() {
+                            v.normalize_or_zero()
+                        } else {
+                            Vec3::ZERO
+                        }
+                    })
                     .collect(),
             ),
             None => None,
@@ -56,7 +69,12 @@ impl Mesh {
             Some(ids) => ids,
             None => connected_component_ids(positions.len(), &triangles),
         };
-        Ok(Mesh { positions, normals, triangles, face_object })
+        Ok(Mesh {
+            positions,
+            normals,
+            triangles,
+            face_object,
+        })
     }
 
     /// Number of triangles.
@@ -68,7 +86,11 @@ impl Mesh {
     #[inline]
     pub fn corners(&self, t: usize) -> [Vec3; 3] {
         let [a, b, c] = self.triangles[t];
-        [self.positions[a as usize], self.positions[b as usize], self.positions[c as usize]]
+        [
+            self.positions[a as usize],
+            self.positions[b as usize],
+            self.positions[c as usize],
+        ]
     }
 
     /// Unnormalised geometric normal (cross product of the edges; length = 2 x area).
@@ -107,15 +129,17 @@ impl Mesh {
             (None, None) => {}
         }
         self.positions.extend_from_slice(&other.positions);
-        self.triangles.extend(other.triangles.iter().map(|t| [t[0] + base, t[1] + base, t[2] + base]));
+        self.triangles
+            .extend(other.triangles.iter().map(|t| [t[0] + base, t[1] + base, t[2] + base]));
         self.face_object.extend_from_slice(&other.face_object);
     }
 
     /// Axis-aligned bounds (min, max) of the vertices.
     pub fn bounds(&self) -> (Vec3, Vec3) {
-        self.positions.iter().fold((Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)), |(lo, hi), p| {
-            (lo.min(*p), hi.max(*p))
-        })
+        self.positions.iter().fold(
+            (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
+            |(lo, hi), p| (lo.min(*p), hi.max(*p)),
+        )
     }
 }
 
@@ -173,11 +197,17 @@ mod tests {
     #[test]
     fn rejects_bad_meshes() {
         let p = vec![Vec3::ZERO, Vec3::X, Vec3::Y];
-        assert!(Mesh::new(p.clone(), None, vec![], None).unwrap_err().contains("no faces"));
-        assert!(Mesh::new(p.clone(), None, vec![[0, 1, 3]], None).unwrap_err().contains("out of range"));
+        assert!(Mesh::new(p.clone(), None, vec![], None)
+            .unwrap_err()
+            .contains("no faces"));
+        assert!(Mesh::new(p.clone(), None, vec![[0, 1, 3]], None)
+            .unwrap_err()
+            .contains("out of range"));
         let mut q = p.clone();
         q[1].x = f32::NAN;
-        assert!(Mesh::new(q, None, vec![[0, 1, 2]], None).unwrap_err().contains("non-finite"));
+        assert!(Mesh::new(q, None, vec![[0, 1, 2]], None)
+            .unwrap_err()
+            .contains("non-finite"));
         let m = Mesh::new(p, None, vec![[0, 1, 2]], None).unwrap();
         assert!((m.face_area(0) - 0.5).abs() < 1e-6);
     }

@@ -98,7 +98,11 @@ impl RayCaster {
         let obvhs_tris: Vec<Triangle> = (0..mesh.num_triangles())
             .map(|t| {
                 let [a, b, c] = mesh.corners(t);
-                Triangle { v0: a.into(), v1: b.into(), v2: c.into() }
+                Triangle {
+                    v0: a.into(),
+                    v1: b.into(),
+                    v2: c.into(),
+                }
             })
             .collect();
         let params = match quality {
@@ -113,13 +117,23 @@ impl RayCaster {
             .iter()
             .map(|&f| {
                 let t = &obvhs_tris[f as usize];
-                PreTri { v0: t.v0, e1: t.v1 - t.v0, e2: t.v2 - t.v0 }
+                PreTri {
+                    v0: t.v0,
+                    e1: t.v1 - t.v0,
+                    e2: t.v2 - t.v0,
+                }
             })
             .collect();
         let slot_object = slot_face.iter().map(|&f| mesh.face_object[f as usize]).collect();
         let (lo, hi) = mesh.bounds();
         let scene_scale = lo.abs().max(hi.abs()).max_element().max(1.0);
-        RayCaster { bvh, tris, slot_face, slot_object, scene_scale }
+        RayCaster {
+            bvh,
+            tris,
+            slot_face,
+            slot_object,
+            scene_scale,
+        }
     }
 
     /// The underlying obvhs BVH (for benchmarks that compare against raw traversal).
@@ -243,12 +257,18 @@ mod tests {
         // Point on triangle 0 (corners (0,0,0),(2,0,0),(2,4,0)) with weights (0.2, 0.5, 0.3).
         let [a, b, c] = mesh.corners(0);
         let p = a * 0.2 + b * 0.5 + c * 0.3;
-        let h = rc.closest_hit(p + Vec3::new(0.0, 0.0, 0.5), Vec3::NEG_Z, 0.0, 10.0).unwrap();
+        let h = rc
+            .closest_hit(p + Vec3::new(0.0, 0.0, 0.5), Vec3::NEG_Z, 0.0, 10.0)
+            .unwrap();
         assert_eq!((h.triangle, h.object), (0, 3));
         assert!((h.t - 0.5).abs() < 1e-5);
         assert!((h.b1 - 0.5).abs() < 1e-5 && (h.b2 - 0.3).abs() < 1e-5, "{h:?}");
         // obvhs' own barycentrics are wrong on this (non-unit) triangle: the pitfall we avoid.
-        let tri = Triangle { v0: a.into(), v1: b.into(), v2: c.into() };
+        let tri = Triangle {
+            v0: a.into(),
+            v1: b.into(),
+            v2: c.into(),
+        };
         let ray = Ray::new_inf((p + Vec3::new(0.0, 0.0, 0.5)).into(), Vec3A::NEG_Z);
         let theirs = tri.compute_barycentric(&ray);
         assert!((theirs.x - 0.5).abs() > 1e-3 || (theirs.y - 0.3).abs() > 1e-3);
@@ -258,14 +278,20 @@ mod tests {
     fn closest_of_several_and_backfaces() {
         let mesh = two_quads();
         let rc = RayCaster::new(&mesh);
-        let h = rc.closest_hit(Vec3::new(0.7, 0.7, 3.0), Vec3::NEG_Z, 0.0, f32::INFINITY).unwrap();
+        let h = rc
+            .closest_hit(Vec3::new(0.7, 0.7, 3.0), Vec3::NEG_Z, 0.0, f32::INFINITY)
+            .unwrap();
         assert_eq!(h.object, 8);
         assert!((h.t - 2.0).abs() < 1e-5);
         // From below (back faces): first the floor.
-        let h = rc.closest_hit(Vec3::new(0.7, 0.7, -1.0), Vec3::Z, 0.0, f32::INFINITY).unwrap();
+        let h = rc
+            .closest_hit(Vec3::new(0.7, 0.7, -1.0), Vec3::Z, 0.0, f32::INFINITY)
+            .unwrap();
         assert_eq!(h.object, 3);
         assert!((h.t - 1.0).abs() < 1e-5);
-        assert!(rc.closest_hit(Vec3::new(5.0, 5.0, 3.0), Vec3::NEG_Z, 0.0, f32::INFINITY).is_none());
+        assert!(rc
+            .closest_hit(Vec3::new(5.0, 5.0, 3.0), Vec3::NEG_Z, 0.0, f32::INFINITY)
+            .is_none());
         assert!(rc.occluded(Vec3::new(0.7, 0.7, 3.0), Vec3::NEG_Z, 0.0, 2.5));
         assert!(!rc.occluded(Vec3::new(0.7, 0.7, 3.0), Vec3::NEG_Z, 0.0, 1.5));
         assert!(!rc.visible(Vec3::new(0.7, 0.7, 3.0), Vec3::new(0.7, 0.7, 0.5)));
@@ -275,7 +301,11 @@ mod tests {
     #[test]
     fn matches_brute_force_on_random_rays() {
         let sphere = crate::scene::shape_mesh(
-            &crate::scene::ShapeDesc::Sphere { center: [0.2, -0.1, 0.3], radius: 1.3, subdivisions: 3 },
+            &crate::scene::ShapeDesc::Sphere {
+                center: [0.2, -0.1, 0.3],
+                radius: 1.3,
+                subdivisions: 3,
+            },
             1,
         )
         .unwrap();
@@ -284,11 +314,19 @@ mod tests {
         let pre: Vec<PreTri> = (0..sphere.num_triangles())
             .map(|t| {
                 let [a, b, c] = sphere.corners(t);
-                PreTri { v0: a.into(), e1: (b - a).into(), e2: (c - a).into() }
+                PreTri {
+                    v0: a.into(),
+                    e1: (b - a).into(),
+                    e2: (c - a).into(),
+                }
             })
             .collect();
         for _ in 0..2000 {
-            let o = Vec3::new(rng.next_f32() * 6.0 - 3.0, rng.next_f32() * 6.0 - 3.0, rng.next_f32() * 6.0 - 3.0);
+            let o = Vec3::new(
+                rng.next_f32() * 6.0 - 3.0,
+                rng.next_f32() * 6.0 - 3.0,
+                rng.next_f32() * 6.0 - 3.0,
+            );
             let d = (Vec3::new(rng.next_f32(), rng.next_f32(), rng.next_f32()) * 2.0 - 1.0).normalize();
             let brute = pre
                 .iter()

@@ -16,7 +16,10 @@ const MULT: u64 = 6364136223846793005;
 impl Pcg32 {
     /// A generator for `seed` on stream `stream`. Different streams are independent sequences.
     pub fn new(seed: u64, stream: u64) -> Self {
-        let mut r = Pcg32 { state: 0, inc: (stream << 1) | 1 };
+        let mut r = Pcg32 {
+            state: 0,
+            inc: (stream << 1) | 1,
+        };
         r.next_u32();
         r.state = r.state.wrapping_add(seed);
         r.next_u32();
@@ -88,7 +91,10 @@ mod tests {
         // Reference values of pcg32_random_r from the PCG paper's demo (seed 42, stream 54).
         let mut r = Pcg32::new(42, 54);
         let got: Vec<u32> = (0..6).map(|_| r.next_u32()).collect();
-        assert_eq!(got, vec![0xa15c02b7, 0x7b47f409, 0xba1d3330, 0x83d2f293, 0xbfa4784b, 0xcbed606e]);
+        assert_eq!(
+            got,
+            vec![0xa15c02b7, 0x7b47f409, 0xba1d3330, 0x83d2f293, 0xbfa4784b, 0xcbed606e]
+        );
     }
 
     #[test]

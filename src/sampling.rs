@@ -436,16 +436,8 @@ pub mod chi2 {
         depth: u32,
     ) -> f64 {
         let (tm, pm) = (0.5 * (t0 + t1), 0.5 * (p0 + p1));
-        let subs = [
-            (t0, tm, p0, pm),
-            (t0, tm, pm, p1),
-            (tm, t1, p0, pm),
-            (tm, t1, pm, p1),
-        ];
-        let q: Vec<f64> = subs
-            .iter()
-            .map(|&(a, b, c, d)| gauss_cell(f, a, b, c, d))
-            .collect();
+        let subs = [(t0, tm, p0, pm), (t0, tm, pm, p1), (tm, t1, p0, pm), (tm, t1, pm, p1)];
+        let q: Vec<f64> = subs.iter().map(|&(a, b, c, d)| gauss_cell(f, a, b, c, d)).collect();
         let split: f64 = q.iter().sum();
         if depth >= MAX_DEPTH || (split - whole).abs() <= tol {
             return split;
@@ -532,11 +524,7 @@ pub mod chi2 {
     /// below the threshold, together with its observations; observations in cells of
     /// exactly zero expectation are reported separately). Returns
     /// `(statistic, dof, pooled cells, observations in zero-expectation cells)`.
-    pub fn pearson(
-        observed: &[u64],
-        expected: &[f64],
-        min_expected: f64,
-    ) -> (f64, usize, usize, u64) {
+    pub fn pearson(observed: &[u64], expected: &[f64], min_expected: f64) -> (f64, usize, usize, u64) {
         let (mut stat, mut cells, mut pooled) = (0.0, 0usize, 0usize);
         let (mut pool_o, mut pool_e, mut empty) = (0.0f64, 0.0f64, 0u64);
         for (&o, &e) in observed.iter().zip(expected) {
@@ -687,8 +675,7 @@ pub mod chi2 {
 
         #[test]
         fn binning_cells_cover_the_sphere_with_exact_solid_angle() {
-            let b =
-                SphereBinning::new(Vec3::new(0.2, -0.3, 0.9).normalize(), Vec3::X, 20, 40, 0.01);
+            let b = SphereBinning::new(Vec3::new(0.2, -0.3, 0.9).normalize(), Vec3::X, 20, 40, 0.01);
             let area: f64 = b.integrate(&|_| 1.0, 1e-9).iter().sum();
             assert!((area - 4.0 * PI).abs() < 1e-9, "{area}");
             // Cells from cell_of agree with the cells' angular ranges.
@@ -705,20 +692,8 @@ pub mod chi2 {
         #[test]
         fn uniform_sphere_passes_and_a_wrong_pdf_fails() {
             let b = SphereBinning::new(Vec3::Z, Vec3::X, 10, 20, 1.0);
-            let sample = |r: &mut Pcg32| {
-                Some(crate::sampling::sample_uniform_sphere(
-                    r.next_f32(),
-                    r.next_f32(),
-                ))
-            };
-            let ok = chi2_test(
-                &b,
-                200_000,
-                &mut Pcg32::new(1, 1),
-                sample,
-                |_| 0.25 / PI,
-                5.0,
-            );
+            let sample = |r: &mut Pcg32| Some(crate::sampling::sample_uniform_sphere(r.next_f32(), r.next_f32()));
+            let ok = chi2_test(&b, 200_000, &mut Pcg32::new(1, 1), sample, |_| 0.25 / PI, 5.0);
             assert!(ok.passes(0.001), "{ok:?}");
             // A density 5% too high on the upper half and 5% too low on the lower half.
             let wrong = |d: Vec3| 0.25 / PI * if d.z > 0.0 { 1.05 } else { 0.95 };
@@ -757,10 +732,7 @@ mod tests {
             for t in [f.t1, f.t2, f.n] {
                 assert!((t.length() - 1.0).abs() < 1e-6, "{n}");
             }
-            assert!(
-                (f.t1.cross(f.t2) - f.n).length() < 1e-6,
-                "{n}: not right-handed"
-            );
+            assert!((f.t1.cross(f.t2) - f.n).length() < 1e-6, "{n}: not right-handed");
             let w = Vec3::new(0.3, -0.4, 0.866);
             assert!((f.to_local(f.to_world(w)) - w).length() < 1e-6);
             assert!((f.to_world(Vec3::Z) - n).length() < 1e-6);
@@ -825,12 +797,7 @@ mod tests {
                 let theta = std::f64::consts::FRAC_PI_2 * x * x;
                 let dtheta = std::f64::consts::FRAC_PI_2 * 2.0 * x / n as f64;
                 let c = theta.cos() as f32;
-                s += ggx_d(alpha, c) as f64
-                    * theta.cos()
-                    * theta.sin()
-                    * 2.0
-                    * std::f64::consts::PI
-                    * dtheta;
+                s += ggx_d(alpha, c) as f64 * theta.cos() * theta.sin() * 2.0 * std::f64::consts::PI * dtheta;
             }
             assert!((s - 1.0).abs() < 2e-3, "alpha {alpha}: {s}");
             let c = 0.8f32;

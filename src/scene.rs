@@ -288,18 +288,26 @@ impl Scene {
     /// Reads and builds a scene file.
     pub fn load(path: &Path) -> Result<Scene> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let desc: SceneDesc = serde_json::from_str(&text)
-            .map_err(|e| Error::Scene { path: path.into(), reason: e.to_string() })?;
+        let desc: SceneDesc = serde_json::from_str(&text).map_err(|e| Error::Scene {
+            path: path.into(),
+            reason: e.to_string(),
+        })?;
         let base = path.parent().unwrap_or(Path::new("."));
         desc.build(base).map_err(|reason| match reason {
-            BuildError::Msg(reason) => Error::Scene { path: path.into(), reason },
+            BuildError::Msg(reason) => Error::Scene {
+                path: path.into(),
+                reason,
+            },
             BuildError::Lib(e) => e,
         })
     }
 
     /// The material with object id `id`.
     pub fn material(&self, id: u32) -> Option<&ObjectMaterial> {
-        self.materials.binary_search_by_key(&id, |m| m.id).ok().map(|i| &self.materials[i])
+        self.materials
+            .binary_search_by_key(&id, |m| m.id)
+            .ok()
+            .map(|i| &self.materials[i])
     }
 }
 
@@ -384,8 +392,16 @@ impl SceneDesc {
             }
             materials.push(ObjectMaterial {
                 id: o.id,
-                name: if o.name.is_empty() { format!("object_{}", o.id) } else { o.name.clone() },
-                brdf: DisneyBrdf { albedo, roughness, specular },
+                name: if o.name.is_empty() {
+                    format!("object_{}", o.id)
+                } else {
+                    o.name.clone()
+                },
+                brdf: DisneyBrdf {
+                    albedo,
+                    roughness,
+                    specular,
+                },
                 emission,
             });
         }
@@ -401,9 +417,20 @@ impl SceneDesc {
             None => Vec::new(),
         };
         if !matches!(self.render.precision.as_str(), "half" | "float") {
-            return Err(format!("render.precision {:?} must be \"half\" or \"float\"", self.render.precision).into());
+            return Err(format!(
+                "render.precision {:?} must be \"half\" or \"float\"",
+                self.render.precision
+            )
+            .into());
         }
-        Ok(Scene { name: self.name.clone(), mesh, materials, trajectory, holdout, render: self.render.clone() })
+        Ok(Scene {
+            name: self.name.clone(),
+            mesh,
+            materials,
+            trajectory,
+            holdout,
+            render: self.render.clone(),
+        })
     }
 }
 
@@ -467,7 +494,11 @@ pub fn shape_mesh(shape: &ShapeDesc, id: u32) -> Result<Mesh, String> {
             }
             box_mesh(lo, hi, *inward)
         }
-        ShapeDesc::Sphere { center, radius, subdivisions } => {
+        ShapeDesc::Sphere {
+            center,
+            radius,
+            subdivisions,
+        } => {
             if !(*radius > 0.0) || *subdivisions > 6 {
                 return Err("sphere needs radius > 0 and subdivisions <= 6".into());
             }
@@ -482,15 +513,49 @@ pub fn shape_mesh(shape: &ShapeDesc, id: u32) -> Result<Mesh, String> {
 fn box_mesh(lo: Vec3, hi: Vec3, inward: bool) -> (Vec<Vec3>, Vec<[u32; 3]>) {
     // Six faces, each its own four vertices (sharp edges), outward counter-clockwise.
     let c = |x: bool, y: bool, z: bool| {
-        Vec3::new(if x { hi.x } else { lo.x }, if y { hi.y } else { lo.y }, if z { hi.z } else { lo.z })
+        Vec3::new(
+            if x { hi.x } else { lo.x },
+            if y { hi.y } else { lo.y },
+            if z { hi.z } else { lo.z },
+        )
     };
     let faces = [
-        [c(false, false, false), c(false, true, false), c(true, true, false), c(true, false, false)], // -z
-        [c(false, false, true), c(true, false, true), c(true, true, true), c(false, true, true)],     // +z
-        [c(false, false, false), c(true, false, false), c(true, false, true), c(false, false, true)], // -y
-        [c(false, true, false), c(false, true, true), c(true, true, true), c(true, true, false)],     // +y
-        [c(false, false, false), c(false, false, true), c(false, true, true), c(false, true, false)], // -x
-        [c(true, false, false), c(true, true, false), c(true, true, true), c(true, false, true)],     // +x
+        [
+            c(false, false, false),
+            c(false, true, false),
+            c(true, true, false),
+            c(true, false, false),
+        ], // -z
+        [
+            c(false, false, true),
+            c(true, false, true),
+            c(true, true, true),
+            c(false, true, true),
+        ], // +z
+        [
+            c(false, false, false),
+            c(true, false, false),
+            c(true, false, true),
+            c(false, false, true),
+        ], // -y
+        [
+            c(false, true, false),
+            c(false, true, true),
+            c(true, true, true),
+            c(true, true, false),
+        ], // +y
+        [
+            c(false, false, false),
+            c(false, false, true),
+            c(false, true, true),
+            c(false, true, false),
+        ], // -x
+        [
+            c(true, false, false),
+            c(true, true, false),
+            c(true, true, true),
+            c(true, false, true),
+        ], // +x
     ];
     let mut p = Vec::new();
     let mut t = Vec::new();
@@ -579,7 +644,15 @@ mod tests {
     fn box_normals_point_out_or_in() {
         let (lo, hi) = (Vec3::ZERO, Vec3::new(1.0, 2.0, 3.0));
         for inward in [false, true] {
-            let m = shape_mesh(&ShapeDesc::Box { min: lo.into(), max: hi.into(), inward }, 0).unwrap();
+            let m = shape_mesh(
+                &ShapeDesc::Box {
+                    min: lo.into(),
+                    max: hi.into(),
+                    inward,
+                },
+                0,
+            )
+            .unwrap();
             let c = (lo + hi) * 0.5;
             let mut area = 0.0;
             for t in 0..m.num_triangles() {
@@ -595,7 +668,15 @@ mod tests {
 
     #[test]
     fn icosphere_is_outward_and_on_the_sphere() {
-        let m = shape_mesh(&ShapeDesc::Sphere { center: [1.0, 2.0, 3.0], radius: 0.5, subdivisions: 2 }, 7).unwrap();
+        let m = shape_mesh(
+            &ShapeDesc::Sphere {
+                center: [1.0, 2.0, 3.0],
+                radius: 0.5,
+                subdivisions: 2,
+            },
+            7,
+        )
+        .unwrap();
         assert_eq!(m.num_triangles(), 20 * 16);
         for p in &m.positions {
             assert!(((*p - Vec3::new(1.0, 2.0, 3.0)).length() - 0.5).abs() < 1e-5);
@@ -613,9 +694,18 @@ mod tests {
             up: [0.0, 0.0, 1.0],
             frames: 5,
             keyframes: vec![
-                KeyframeDesc { eye: [0.0, 0.0, 1.0], target: [0.0, 5.0, 1.0] },
-                KeyframeDesc { eye: [1.0, 0.0, 1.0], target: [1.0, 5.0, 1.0] },
-                KeyframeDesc { eye: [4.0, 0.0, 1.0], target: [4.0, 5.0, 1.0] },
+                KeyframeDesc {
+                    eye: [0.0, 0.0, 1.0],
+                    target: [0.0, 5.0, 1.0],
+                },
+                KeyframeDesc {
+                    eye: [1.0, 0.0, 1.0],
+                    target: [1.0, 5.0, 1.0],
+                },
+                KeyframeDesc {
+                    eye: [4.0, 0.0, 1.0],
+                    target: [4.0, 5.0, 1.0],
+                },
             ],
         };
         let cams = cameras(&t, Intrinsics::from_fov_x(8, 6, 60.0)).unwrap();

@@ -84,7 +84,12 @@ struct Truth<'a> {
 
 /// Material lookup of a scene, for the renderer.
 pub fn scene_materials(scene: &Scene) -> impl Fn(u32) -> Option<SurfaceMaterial> + '_ {
-    move |id| scene.material(id).map(|m| SurfaceMaterial { brdf: m.brdf, emission: m.emission })
+    move |id| {
+        scene.material(id).map(|m| SurfaceMaterial {
+            brdf: m.brdf,
+            emission: m.emission,
+        })
+    }
 }
 
 fn write_text(path: &Path, text: &str) -> Result<()> {
@@ -96,7 +101,15 @@ fn write_text(path: &Path, text: &str) -> Result<()> {
 /// Writes `cam_params.json` for intrinsics and fps.
 pub fn write_cam_params(dir: &Path, k: &Intrinsics, fps: f32) -> Result<()> {
     let cp = CamParams {
-        camera: CamJson { w: k.width, h: k.height, fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy, scale: DEPTH_SCALE },
+        camera: CamJson {
+            w: k.width,
+            h: k.height,
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+            scale: DEPTH_SCALE,
+        },
         fps,
     };
     let text = serde_json::to_string_pretty(&cp).map_err(|e| Error::Invalid(e.to_string()))?;
@@ -120,12 +133,26 @@ pub fn write_depth_png(path: &Path, depth: &DepthMap) -> Result<()> {
     let data: Vec<u16> = depth
         .depth_m
         .iter()
-        .map(|&d| if d > 0.0 && d.is_finite() { (d * DEPTH_SCALE).round().clamp(1.0, 65535.0) as u16 } else { 0 })
+        .map(|&d| {
+            if d > 0.0 && d.is_finite() {
+                (d * DEPTH_SCALE).round().clamp(1.0, 65535.0) as u16
+            } else {
+                0
+            }
+        })
         .collect();
-    let img = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(depth.width, depth.height, data)
-        .ok_or_else(|| Error::Image { path: path.into(), reason: "depth buffer size mismatch".into() })?;
+    let img =
+        image::ImageBuffer::<image::Luma<u16>, _>::from_raw(depth.width, depth.height, data).ok_or_else(|| {
+            Error::Image {
+                path: path.into(),
+                reason: "depth buffer size mismatch".into(),
+            }
+        })?;
     let tmp = path.with_extension("tmp.png");
-    img.save(&tmp).map_err(|e| Error::Image { path: tmp.clone(), reason: e.to_string() })?;
+    img.save(&tmp).map_err(|e| Error::Image {
+        path: tmp.clone(),
+        reason: e.to_string(),
+    })?;
     std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
 }
 
@@ -153,7 +180,13 @@ fn render_sequence(
     for (i, cam) in cams.iter().enumerate() {
         // One random stream per frame: (seed, stream, frame).
         let frame_seed = crate::rng::splitmix64(job.settings.seed ^ crate::rng::splitmix64((stream << 32) | i as u64));
-        let t = PathTracer::new(job.scene, RenderSettings { seed: frame_seed, ..job.settings });
+        let t = PathTracer::new(
+            job.scene,
+            RenderSettings {
+                seed: frame_seed,
+                ..job.settings
+            },
+        );
         let (img, s) = t.render(cam);
         stats += s;
         write_exr(&results.join(format!("frame{i:06}.exr")), &img, job.precision)?;
@@ -180,17 +213,30 @@ pub fn synthesize(
         rr_depth: 5,
         seed: scene.render.seed,
     };
-    let precision = if scene.render.precision == "float" { ExrPrecision::Float } else { ExrPrecision::Half };
+    let precision = if scene.render.precision == "float" {
+        ExrPrecision::Float
+    } else {
+        ExrPrecision::Half
+    };
     let n = opts.max_frames.unwrap_or(usize::MAX).min(scene.trajectory.len());
     let traj = &scene.trajectory[..n];
-    let job = SeqJob { scene: &shaded, settings, precision, fps: scene.render.fps };
+    let job = SeqJob {
+        scene: &shaded,
+        settings,
+        precision,
+        fps: scene.render.fps,
+    };
     let mut stats = render_sequence(&job, out, traj, 0, progress)?;
     if !scene.holdout.is_empty() {
         stats += render_sequence(&job, &out.join("holdout"), &scene.holdout, 1, progress)?;
     }
     crate::io::ply::write_ply(&out.join("mesh.ply"), &scene.mesh, &[], true)?;
     write_truth(scene, &out.join("truth"))?;
-    Ok(SynthReport { frames: traj.len(), holdout_frames: scene.holdout.len(), stats })
+    Ok(SynthReport {
+        frames: traj.len(),
+        holdout_frames: scene.holdout.len(),
+        stats,
+    })
 }
 
 /// Writes `truth/materials.json` for a scene.
@@ -214,7 +260,10 @@ pub fn write_truth(scene: &Scene, dir: &Path) -> Result<()> {
             area_m2: area.get(&m.id).copied().unwrap_or(0.0),
         })
         .collect();
-    let truth = Truth { scene: &scene.name, objects };
+    let truth = Truth {
+        scene: &scene.name,
+        objects,
+    };
     let text = serde_json::to_string_pretty(&truth).map_err(|e| Error::Invalid(e.to_string()))?;
     write_text(&dir.join("materials.json"), &(text + "\n"))
 }

@@ -37,7 +37,16 @@ fn furnace(albedo: f32, max_depth: u32) -> (Vec3, Vec3) {
         "trajectory": {"frames": 1, "keyframes": [{"eye": [0.1, -0.2, 0.05], "target": [1, 0.3, 0.2]}]}
     }));
     let cam = scene.trajectory[0];
-    render_stats(&scene, &cam, RenderSettings { spp: 64, max_depth, rr_depth: 3, seed: 11 })
+    render_stats(
+        &scene,
+        &cam,
+        RenderSettings {
+            spp: 64,
+            max_depth,
+            rr_depth: 3,
+            seed: 11,
+        },
+    )
 }
 
 #[test]
@@ -49,7 +58,10 @@ fn furnace_reads_the_geometric_series() {
         let (mean, se) = furnace(rho, depth);
         for c in 0..3 {
             let tol = 4.0 * se[c] + 2e-3 * want;
-            assert!((mean[c] - want).abs() <= tol, "depth {depth}: {mean} (se {se}) vs {want}");
+            assert!(
+                (mean[c] - want).abs() <= tol,
+                "depth {depth}: {mean} (se {se}) vs {want}"
+            );
         }
     }
 }
@@ -70,10 +82,22 @@ fn plane_under_uniform_enclosure_has_irradiance_pi_l() {
     }));
     let cam = scene.trajectory[0];
     for depth in [2u32, 5] {
-        let (mean, se) = render_stats(&scene, &cam, RenderSettings { spp: 64, max_depth: depth, rr_depth: 5, seed: 3 });
+        let (mean, se) = render_stats(
+            &scene,
+            &cam,
+            RenderSettings {
+                spp: 64,
+                max_depth: depth,
+                rr_depth: 5,
+                seed: 3,
+            },
+        );
         let want = rho * le;
         for c in 0..3 {
-            assert!((mean[c] - want).abs() <= 4.0 * se[c] + 2e-3 * want, "depth {depth}: {mean} (se {se}) vs {want}");
+            assert!(
+                (mean[c] - want).abs() <= 4.0 * se[c] + 2e-3 * want,
+                "depth {depth}: {mean} (se {se}) vs {want}"
+            );
         }
     }
 }
@@ -104,9 +128,21 @@ fn small_square_light_gives_the_form_factor_irradiance() {
         "trajectory": {"frames": 1, "keyframes": [{"eye": [1.5, 0.5, 1.0], "target": [0.0, 0.0, 0.0]}]}
     }));
     let cam = scene.trajectory[0];
-    let (mean, se) = render_stats(&scene, &cam, RenderSettings { spp: 4096, max_depth: 2, rr_depth: 5, seed: 5 });
+    let (mean, se) = render_stats(
+        &scene,
+        &cam,
+        RenderSettings {
+            spp: 4096,
+            max_depth: 2,
+            rr_depth: 5,
+            seed: 5,
+        },
+    );
     for c in 0..3 {
-        assert!((mean[c] - want).abs() <= 4.0 * se[c] + 3e-3 * want, "{mean} (se {se}) vs {want}");
+        assert!(
+            (mean[c] - want).abs() <= 4.0 * se[c] + 3e-3 * want,
+            "{mean} (se {se}) vs {want}"
+        );
     }
 }
 
@@ -124,7 +160,12 @@ fn renders_are_deterministic_whatever_the_thread_count() {
     let cam = scene.trajectory[0];
     let caster = RayCaster::new(&scene.mesh);
     let shaded = ShadedScene::new(&scene.mesh, &caster, scene_materials(&scene));
-    let settings = RenderSettings { spp: 8, max_depth: 5, rr_depth: 3, seed: 9 };
+    let settings = RenderSettings {
+        spp: 8,
+        max_depth: 5,
+        rr_depth: 3,
+        seed: 9,
+    };
     let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     let three = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap();
     let (a, _) = one.install(|| PathTracer::new(&shaded, settings).render(&cam));
@@ -139,5 +180,9 @@ fn renders_are_deterministic_whatever_the_thread_count() {
     let (img, _) = PathTracer::new(&shaded, settings).render(&look(Vec3::new(0.0, 0.0, 2.495), Vec3::ZERO));
     assert_eq!(img.mean(), Vec3::ZERO);
     let (img, _) = PathTracer::new(&shaded, settings).render(&look(Vec3::new(0.0, 0.0, 2.0), Vec3::new(0.0, 0.0, 3.0)));
-    assert!((img.mean() - Vec3::splat(20.0)).abs().max_element() < 1e-4, "{}", img.mean());
+    assert!(
+        (img.mean() - Vec3::splat(20.0)).abs().max_element() < 1e-4,
+        "{}",
+        img.mean()
+    );
 }

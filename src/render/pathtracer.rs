@@ -66,7 +66,11 @@ impl<'a> ShadedScene<'a> {
         let mut materials = Vec::new();
         let mut index_of = std::collections::HashMap::new();
         let black = SurfaceMaterial {
-            brdf: DisneyBrdf { albedo: Rgb::ZERO, roughness: 1.0, specular: 0.0 },
+            brdf: DisneyBrdf {
+                albedo: Rgb::ZERO,
+                roughness: 1.0,
+                specular: 0.0,
+            },
             emission: Rgb::ZERO,
         };
         let tri_material: Vec<u32> = mesh
@@ -150,7 +154,12 @@ pub struct RenderSettings {
 
 impl Default for RenderSettings {
     fn default() -> Self {
-        RenderSettings { spp: 64, max_depth: 5, rr_depth: 5, seed: 1 }
+        RenderSettings {
+            spp: 64,
+            max_depth: 5,
+            rr_depth: 5,
+            seed: 1,
+        }
     }
 }
 
@@ -233,7 +242,9 @@ impl<'s, 'a> PathTracer<'s, 'a> {
         let mut depth = 1u32;
         while depth <= max_depth {
             stats.closest_rays += 1;
-            let Some(hit) = caster.closest_hit(o, d, 0.0, f32::INFINITY) else { break };
+            let Some(hit) = caster.closest_hit(o, d, 0.0, f32::INFINITY) else {
+                break;
+            };
             let sp = self.surface(hit.triangle, hit.b1, hit.b2);
             let mat = sc.material(hit.triangle);
             let wo = -d;
@@ -254,11 +265,18 @@ impl<'s, 'a> PathTracer<'s, 'a> {
                 break;
             }
             // Two-sided reflection: shade on the side the ray arrived from.
-            let (ng, mut ns) = if cos_front >= 0.0 { (sp.ng, sp.ns) } else { (-sp.ng, -sp.ns) };
+            let (ng, mut ns) = if cos_front >= 0.0 {
+                (sp.ng, sp.ns)
+            } else {
+                (-sp.ng, -sp.ns)
+            };
             if ns.dot(wo) <= 0.0 {
                 ns = ng;
             }
-            let brdf = DisneyBrdf { albedo: self.albedo(hit.triangle, hit.b1, hit.b2, mat), ..mat.brdf };
+            let brdf = DisneyBrdf {
+                albedo: self.albedo(hit.triangle, hit.b1, hit.b2, mat),
+                ..mat.brdf
+            };
             if brdf.albedo.max_element() <= 0.0 && brdf.specular <= 0.0 {
                 break;
             }
@@ -372,6 +390,13 @@ impl<'s, 'a> PathTracer<'s, 'a> {
                 }
             })
             .unzip();
-        (DepthMap { width: k.width, height: k.height, depth_m: depth }, ids)
+        (
+            DepthMap {
+                width: k.width,
+                height: k.height,
+                depth_m: depth,
+            },
+            ids,
+        )
     }
 }
