@@ -1,1 +1,486 @@
-//! Decoding and encoding of frames: EXR (half/float), PNG/JPEG (sRGB, linearised). To be written.
+//! Decoding and encoding of frames: OpenEXR (half or float RGB, linear), PNG and JPEG
+//! (sRGB, linearised, clipped pixels flagged), and 16-bit PNG depth maps.
+//!
+//! Every error names the file. Pixel values that are not observations of radiance are
+//! flagged in [`HdrImage::flags`] rather than rejected:
+//! - EXR: NaN, negative or `-inf` samples are [`pixel_flags::INVALID`]; `+inf` (an overflow) is
+//!   [`pixel_flags::CLIPPED`] | [`pixel_flags::INVALID`]; a half-float sample at the largest
+//!   finite half (65504) is [`pixel_flags::CLIPPED`] (a saturated half).
+//! - 8-bit PNG/JPEG: a pixel with any channel at 255 is [`pixel_flags::CLIPPED`]; 16-bit PNG: at
+//!   65535.
+
+use std::path::{Path, PathBuf};
+
+use exr::prelude::{ReadChannels, ReadLayers, ReadSpecificChannel};
+
+use crate::frame::{pixel_flags, DepthMap, HdrImage};
+use crate::{Error, Result, Rgb};
+
+/// Compression of written EXR files (re-exported from the `exr` crate): `Uncompressed`,
+/// `RLE`, `ZIP1`, `ZIP16`, `PIZ`, `PXR24`, `B44`, `B44A`, `DWAA`, `DWAB`. RLE is the fastest,
+/// PIZ and ZIP16 the smallest of the lossless ones for photographic content.
+pub use exr::compression::Compression as ExrCompression;
+
+/// Sample type of written EXR channels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ExrPrecision {
+    /// 16-bit half floats (largest finite value 65504; larger values become +inf).
+    Half,
+    /// 32-bit floats.
+    Float,
+}
+
+/// The largest finite half float. A half sample at (or above) it has saturated.
+const HALF_MAX: f32 = 65504.0;
+
+fn image_err(path: &Path, reason: impl Into<String>) -> Error {
+    Error::Image {
+        path: path.to_path_buf(),
+        reason: reason.into(),
+    }
+}
+
+/// Pixel storage filled by the exr crate's specific-channel reader.
+struct ExrPixels {
+    width: usize,
+    pixels: Vec<Rgb>,
+    any_half: bool,
+}
+
+/// Reads the R, G and B channels of the first layer of an OpenEXR file that has them, as
+/// linear radiance. Half, float and uint channels are accepted, with any compression; blocks
+/// are decompressed in parallel. Flags: see the module documentation.
+pub fn read_exr(path: impl AsRef<Path>) -> Result<HdrImage> {
+    let path = path.as_ref();
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let reader = std::io::BufReader::with_capacity(1 << 20, file);
+    let image = exr::prelude::read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .specific_channels()
+        .required("R")
+        .required("G")
+        .required("B")
+        .collect_pixels(
+            |size, (r, g, b)| {
+                let any_half = [r, g, b]
+                    .iter()
+                    .any(|c| c.sample_type == exr::meta::attribute::SampleType::F16);
+                ExrPixels {
+                    width: size.width(),
+                    pixels: vec![Rgb::ZERO; size.area()],
+                    any_half,
+                }
+            },
+            |px: &mut ExrPixels, pos, (r, g, b): (f32, f32, f32)| {
+                px.pixels[pos.y() * px.width + pos.x()] = Rgb::new(r, g, b);
+            },
+        )
+        .first_valid_layer()
+        .all_attributes()
+        .from_buffered(reader)
+        .map_err(|e| match e {
+            exr::error::Error::Io(io) => Error::io(path, io),
+            other => image_err(
+                path,
+                format!("cannot decode EXR (need R, G, B channels): {other}"),
+            ),
+        })?;
+    let size = image.layer_data.size;
+    let px = image.layer_data.channel_data.pixels;
+    let (width, height) = (u32::try_from(size.width()), u32::try_from(size.height()));
+    let (Ok(width), Ok(height)) = (width, height) else {
+        return Err(image_err(path, "image too large"));
+    };
+    let mut out = HdrImage {
+        width,
+        height,
+        pixels: px.pixels,
+        flags: Vec::new(),
+    };
+    flag_exr(&mut out, px.any_half);
+    Ok(out)
+}
+
+/// Sets INVALID / CLIPPED flags of a decoded EXR image.
+fn flag_exr(img: &mut HdrImage, half: bool) {
+    let mut flags: Vec<u8> = Vec::new();
+    for (i, p) in img.pixels.iter().enumerate() {
+        let mut f = 0u8;
+        for c in p.to_array() {
+            if c == f32::INFINITY {
+                f |= pixel_flags::CLIPPED | pixel_flags::INVALID;
+            } else if !(c >= 0.0) {
+                // NaN, negative, -inf
+                f |= pixel_flags::INVALID;
+            } else if half && c >= HALF_MAX {
+                f |= pixel_flags::CLIPPED;
+            }
+        }
+        if f != 0 {
+            if flags.is_empty() {
+                flags = vec![0; img.pixels.len()];
+            }
+            flags[i] = f;
+        }
+    }
+    img.flags = flags;
+}
+
+/// A sibling path to write to before renaming onto `path`.
+fn tmp_path(path: &Path) -> PathBuf {
+    let mut name = std::ffi::OsString::from(".");
+    name.push(path.file_name().unwrap_or_default());
+    name.push(format!(".tmp{}", std::process::id()));
+    path.with_file_name(name)
+}
+
+/// Writes `img` as an RGB OpenEXR file (scan lines, increasing line order, no time stamps
+/// or other varying attributes, so the same input gives the same bytes). The file is
+/// written to a temporary sibling and renamed onto `path`, so readers never see half a file.
+///
+/// With [`ExrPrecision::Half`], values above 65504 become +inf (which [`read_exr`] flags as
+/// clipped). Flags of `img` are not stored.
+pub fn write_exr(
+    path: impl AsRef<Path>,
+    img: &HdrImage,
+    precision: ExrPrecision,
+    compression: ExrCompression,
+) -> Result<()> {
+    use exr::prelude::{
+        f16, Blocks, Encoding, Image, LineOrder, SpecificChannels, Vec2, WritableImage,
+    };
+    let path = path.as_ref();
+    let (w, h) = (img.width as usize, img.height as usize);
+    if img.pixels.len() != w * h {
+        return Err(image_err(
+            path,
+            format!("{}x{} image holds {} pixels", w, h, img.pixels.len()),
+        ));
+    }
+    if w == 0 || h == 0 {
+        return Err(image_err(path, "cannot write an empty image"));
+    }
+    let encoding = Encoding {
+        compression,
+        blocks: Blocks::ScanLines,
+        line_order: LineOrder::Increasing,
+    };
+    let tmp = tmp_path(path);
+    let px = &img.pixels;
+    let result = match precision {
+        ExrPrecision::Half => {
+            let channels = SpecificChannels::rgb(|p: Vec2<usize>| {
+                let c = px[p.y() * w + p.x()];
+                (f16::from_f32(c.x), f16::from_f32(c.y), f16::from_f32(c.z))
+            });
+            Image::from_encoded_channels((w, h), encoding, channels)
+                .write()
+                .to_file(&tmp)
+        }
+        ExrPrecision::Float => {
+            let channels = SpecificChannels::rgb(|p: Vec2<usize>| {
+                let c = px[p.y() * w + p.x()];
+                (c.x, c.y, c.z)
+            });
+            Image::from_encoded_channels((w, h), encoding, channels)
+                .write()
+                .to_file(&tmp)
+        }
+    };
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(match e {
+            exr::error::Error::Io(io) => Error::io(path, io),
+            other => image_err(path, format!("cannot encode EXR: {other}")),
+        });
+    }
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        Error::io(path, e)
+    })
+}
+
+/// The sRGB EOTF (IEC 61966-2-1), piecewise: `c / 12.92` for `c <= 0.04045`, else
+/// `((c + 0.055) / 1.055)^2.4`, for an encoded value `c` in [0, 1].
+#[inline]
+pub fn srgb_to_linear(c: f32) -> f32 {
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// The 256-entry table of [`srgb_to_linear`] for 8-bit codes (computed in f64, then rounded).
+fn srgb8_table() -> &'static [f32; 256] {
+    static TABLE: std::sync::OnceLock<[f32; 256]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let mut t = [0.0f32; 256];
+        for (i, v) in t.iter_mut().enumerate() {
+            let c = i as f64 / 255.0;
+            *v = if c <= 0.04045 {
+                c / 12.92
+            } else {
+                ((c + 0.055) / 1.055).powf(2.4)
+            } as f32;
+        }
+        t
+    })
+}
+
+fn decode_image(path: &Path) -> Result<image::DynamicImage> {
+    let reader = image::ImageReader::open(path).map_err(|e| Error::io(path, e))?;
+    let reader = reader
+        .with_guessed_format()
+        .map_err(|e| Error::io(path, e))?;
+    reader.decode().map_err(|e| match e {
+        image::ImageError::IoError(io) => Error::io(path, io),
+        other => image_err(path, format!("cannot decode: {other}")),
+    })
+}
+
+/// Reads an 8-bit PNG or JPEG (grey, grey+alpha, RGB or RGBA; alpha ignored) as sRGB and
+/// linearises it exactly with the sRGB EOTF. Pixels with any channel at 255 are flagged
+/// [`pixel_flags::CLIPPED`]. 16-bit PNGs are accepted too (EOTF evaluated per value,
+/// clipped at 65535).
+pub fn read_ldr_srgb(path: impl AsRef<Path>) -> Result<HdrImage> {
+    let path = path.as_ref();
+    let img = decode_image(path)?;
+    let (width, height) = (img.width(), img.height());
+    let n = width as usize * height as usize;
+    let mut pixels = Vec::with_capacity(n);
+    let mut flags = Vec::new();
+    let mark = |i: usize, flags: &mut Vec<u8>| {
+        if flags.is_empty() {
+            *flags = vec![0u8; n];
+        }
+        flags[i] |= pixel_flags::CLIPPED;
+    };
+    use image::DynamicImage as D;
+    match img {
+        D::ImageLuma8(_) | D::ImageLumaA8(_) | D::ImageRgb8(_) | D::ImageRgba8(_) => {
+            let t = srgb8_table();
+            let rgb = img.into_rgb8();
+            for (i, p) in rgb.pixels().enumerate() {
+                let [r, g, b] = p.0;
+                pixels.push(Rgb::new(t[r as usize], t[g as usize], t[b as usize]));
+                if r == 255 || g == 255 || b == 255 {
+                    mark(i, &mut flags);
+                }
+            }
+        }
+        D::ImageLuma16(_) | D::ImageLumaA16(_) | D::ImageRgb16(_) | D::ImageRgba16(_) => {
+            let rgb = img.into_rgb16();
+            let f = |v: u16| srgb_to_linear(v as f32 / 65535.0);
+            for (i, p) in rgb.pixels().enumerate() {
+                let [r, g, b] = p.0;
+                pixels.push(Rgb::new(f(r), f(g), f(b)));
+                if r == u16::MAX || g == u16::MAX || b == u16::MAX {
+                    mark(i, &mut flags);
+                }
+            }
+        }
+        other => {
+            return Err(image_err(
+                path,
+                format!("unsupported LDR colour type {:?}", other.color()),
+            ));
+        }
+    }
+    Ok(HdrImage {
+        width,
+        height,
+        pixels,
+        flags,
+    })
+}
+
+/// Reads a 16-bit single-channel PNG depth map; depth in metres is `value / units_per_metre`
+/// and 0 means missing (kept as 0). Other colour types are an error.
+pub fn read_depth_png(path: impl AsRef<Path>, units_per_metre: f32) -> Result<DepthMap> {
+    let path = path.as_ref();
+    if !(units_per_metre.is_finite() && units_per_metre > 0.0) {
+        return Err(image_err(
+            path,
+            format!("depth units per metre must be positive, got {units_per_metre}"),
+        ));
+    }
+    let img = decode_image(path)?;
+    let image::DynamicImage::ImageLuma16(buf) = img else {
+        return Err(image_err(
+            path,
+            format!(
+                "depth map must be a 16-bit grey PNG, found {:?}",
+                img.color()
+            ),
+        ));
+    };
+    let inv = 1.0 / units_per_metre;
+    let (width, height) = buf.dimensions();
+    let depth_m = buf.into_raw().into_iter().map(|v| v as f32 * inv).collect();
+    Ok(DepthMap {
+        width,
+        height,
+        depth_m,
+    })
+}
+
+/// Reads a frame image by extension (case-insensitive): `.exr` with [`read_exr`]; `.png`,
+/// `.jpg`, `.jpeg` with [`read_ldr_srgb`]. Other extensions are an [`Error::Image`].
+pub fn read_frame_image(path: impl AsRef<Path>) -> Result<HdrImage> {
+    let path = path.as_ref();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase());
+    match ext.as_deref() {
+        Some("exr") => read_exr(path),
+        Some("png" | "jpg" | "jpeg") => read_ldr_srgb(path),
+        _ => Err(image_err(
+            path,
+            "unknown frame image extension (expected .exr, .png, .jpg or .jpeg)",
+        )),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmpdir() -> tempfile::TempDir {
+        tempfile::tempdir().unwrap()
+    }
+
+    fn test_image() -> HdrImage {
+        let mut img = HdrImage::new(5, 3);
+        for (i, p) in img.pixels.iter_mut().enumerate() {
+            *p = Rgb::new(i as f32 * 0.25, 1.0 / (i as f32 + 1.0), 3.5);
+        }
+        img
+    }
+
+    #[test]
+    fn srgb_table_matches_formula() {
+        let t = srgb8_table();
+        assert_eq!(t[0], 0.0);
+        assert_eq!(t[255], 1.0);
+        // 10/255 = 0.0392 < 0.04045: linear segment.
+        assert!((t[10] - (10.0 / 255.0) / 12.92).abs() < 1e-7);
+        // 128/255 -> 0.2158605
+        assert!((t[128] - 0.215_860_5).abs() < 1e-6, "{}", t[128]);
+        for i in 0..256 {
+            assert!((t[i] - srgb_to_linear(i as f32 / 255.0)).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn exr_round_trip_float_and_half_all_compressions() {
+        let dir = tmpdir();
+        let img = test_image();
+        for comp in [
+            ExrCompression::Uncompressed,
+            ExrCompression::RLE,
+            ExrCompression::ZIP16,
+            ExrCompression::PIZ,
+        ] {
+            let p = dir.path().join("f.exr");
+            write_exr(&p, &img, ExrPrecision::Float, comp).unwrap();
+            let back = read_exr(&p).unwrap();
+            assert_eq!(back.pixels, img.pixels, "{comp:?}");
+            assert!(back.flags.is_empty());
+            write_exr(&p, &img, ExrPrecision::Half, comp).unwrap();
+            let back = read_exr(&p).unwrap();
+            for (a, b) in back.pixels.iter().zip(&img.pixels) {
+                assert!(
+                    (*a - *b).abs().max_element() <= b.abs().max_element() * 1e-3,
+                    "{a} {b}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn exr_is_deterministic_and_leaves_no_tmp() {
+        let dir = tmpdir();
+        let img = test_image();
+        let (a, b) = (dir.path().join("a.exr"), dir.path().join("b.exr"));
+        write_exr(&a, &img, ExrPrecision::Half, ExrCompression::PIZ).unwrap();
+        write_exr(&b, &img, ExrPrecision::Half, ExrCompression::PIZ).unwrap();
+        assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+    }
+
+    #[test]
+    fn exr_flags_invalid_and_clipped() {
+        let dir = tmpdir();
+        let mut img = HdrImage::new(5, 1);
+        img.pixels[0] = Rgb::new(0.5, 0.5, 0.5);
+        img.pixels[1] = Rgb::new(f32::NAN, 0.5, 0.5);
+        img.pixels[2] = Rgb::new(0.5, -1.0, 0.5);
+        img.pixels[3] = Rgb::new(0.5, 0.5, 1e6); // overflows half -> +inf
+        img.pixels[4] = Rgb::new(65504.0, 0.0, 0.0); // largest half: saturated
+        let p = dir.path().join("h.exr");
+        write_exr(&p, &img, ExrPrecision::Half, ExrCompression::ZIP1).unwrap();
+        let back = read_exr(&p).unwrap();
+        assert_eq!(
+            back.flags,
+            vec![
+                0,
+                pixel_flags::INVALID,
+                pixel_flags::INVALID,
+                3,
+                pixel_flags::CLIPPED
+            ]
+        );
+        // As float, 1e6 and 65504 are ordinary values.
+        write_exr(&p, &img, ExrPrecision::Float, ExrCompression::ZIP1).unwrap();
+        let back = read_exr(&p).unwrap();
+        assert_eq!(
+            back.flags,
+            vec![0, pixel_flags::INVALID, pixel_flags::INVALID, 0, 0]
+        );
+        assert_eq!(back.pixels[3].z, 1e6);
+    }
+
+    #[test]
+    fn ldr_and_depth_png() {
+        let dir = tmpdir();
+        let p = dir.path().join("c.png");
+        let buf = image::RgbImage::from_raw(2, 1, vec![128, 10, 0, 255, 20, 30]).unwrap();
+        buf.save(&p).unwrap();
+        let img = read_frame_image(&p).unwrap();
+        assert!((img.get(0, 0).x - 0.215_860_5).abs() < 1e-6);
+        assert_eq!(img.flag(0, 0), 0);
+        assert_eq!(img.flag(1, 0), pixel_flags::CLIPPED);
+        let d = dir.path().join("d.png");
+        image::ImageBuffer::<image::Luma<u16>, _>::from_raw(2, 1, vec![0u16, 5000])
+            .unwrap()
+            .save(&d)
+            .unwrap();
+        let dm = read_depth_png(&d, 5000.0).unwrap();
+        assert_eq!(dm.depth_m, vec![0.0, 1.0]);
+        // An 8-bit PNG is not a depth map.
+        assert!(matches!(
+            read_depth_png(&p, 5000.0),
+            Err(Error::Image { .. })
+        ));
+    }
+
+    #[test]
+    fn errors_name_the_file() {
+        let dir = tmpdir();
+        let p = dir.path().join("missing.exr");
+        let e = read_frame_image(&p).unwrap_err().to_string();
+        assert!(e.contains("missing.exr"), "{e}");
+        let bad = dir.path().join("bad.exr");
+        std::fs::write(&bad, b"not an exr").unwrap();
+        let e = read_exr(&bad).unwrap_err();
+        assert!(
+            matches!(e, Error::Image { .. }) && e.to_string().contains("bad.exr"),
+            "{e}"
+        );
+        let e = read_frame_image(dir.path().join("x.tif")).unwrap_err();
+        assert!(matches!(e, Error::Image { .. }));
+    }
+}
