@@ -66,13 +66,11 @@ pub fn open_hdr_layout(path: impl AsRef<Path>) -> Result<IndexedSequence> {
     let results = root.join("results");
     let mut frame_files: BTreeMap<u64, String> = BTreeMap::new();
     let mut depth_files: BTreeSet<u64> = BTreeSet::new();
-    let mut ext_count: BTreeMap<String, usize> = BTreeMap::new();
     for name in list_dir(&results)? {
         if let Some((k, ext)) = numbered(&name, "frame") {
             let Some(rank) = FRAME_EXTS.iter().position(|e| *e == ext) else {
                 continue;
             };
-            *ext_count.entry(ext.clone()).or_default() += 1;
             let better = frame_files
                 .get(&k)
                 .is_none_or(|old| FRAME_EXTS.iter().position(|e| e == old).unwrap_or(9) > rank);
@@ -85,19 +83,22 @@ pub fn open_hdr_layout(path: impl AsRef<Path>) -> Result<IndexedSequence> {
             }
         }
     }
-    // Extension used to name a frame whose file is missing (reading it then fails).
-    let default_ext = ext_count
-        .iter()
-        .max_by_key(|(_, n)| **n)
-        .map(|(e, _)| e.clone())
-        .unwrap_or_else(|| {
-            if layout == Layout::NiceSlamReplica {
-                "jpg"
-            } else {
-                "exr"
-            }
-            .into()
-        });
+    // A frame whose file is missing is named with the extension of its nearest earlier frame
+    // (else the nearest later one, else the layout's usual one); reading it then fails.
+    let fallback_ext = if layout == Layout::NiceSlamReplica {
+        "jpg"
+    } else {
+        "exr"
+    }
+    .to_string();
+    let ext_for_missing = |k: u64| -> String {
+        frame_files
+            .range(..k)
+            .next_back()
+            .or_else(|| frame_files.range(k..).next())
+            .map(|(_, e)| e.clone())
+            .unwrap_or_else(|| fallback_ext.clone())
+    };
     if !depth_files.is_empty() && cam.scale.is_none() {
         return Err(Error::Sequence {
             path: cam_path,
@@ -119,7 +120,10 @@ pub fn open_hdr_layout(path: impl AsRef<Path>) -> Result<IndexedSequence> {
             diagnostics.bad_poses += 1;
         }
         let kk = k as u64;
-        let ext = frame_files.get(&kk).unwrap_or(&default_ext);
+        let ext = frame_files
+            .get(&kk)
+            .cloned()
+            .unwrap_or_else(|| ext_for_missing(kk));
         frames.push(FrameInfo {
             index: kk,
             source_index: kk,
