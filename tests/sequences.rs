@@ -634,3 +634,33 @@ fn generate_fixtures() {
         depth16(s.join(format!("depth/{i}.png")), 4, 3, &|_, _| 1500);
     }
 }
+
+/// Timing note (not a benchmark harness): decode a 1200x680 half-float PIZ frame 20 times.
+/// Run with `cargo test --release --test sequences -- --ignored time_read_exr --nocapture`.
+#[test]
+#[ignore]
+fn time_read_exr() {
+    let (w, h) = (1200u32, 680u32);
+    let mut img = HdrImage::new(w, h);
+    let mut state = 0x853c_49e6_748f_ea9bu64;
+    for (i, p) in img.pixels.iter_mut().enumerate() {
+        // Smooth shading plus a little noise, like a rendered frame.
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let noise = (state >> 40) as f32 / (1u64 << 24) as f32 * 0.05;
+        let (x, y) = ((i as u32 % w) as f32 / w as f32, (i as u32 / w) as f32 / h as f32);
+        *p = Rgb::new(0.2 + x * 3.0 + noise, 0.5 * y + noise, 1.0 + (x * y * 10.0).sin() + noise);
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("frame.exr");
+    write_exr(&path, &img, ExrPrecision::Half, ExrCompression::PIZ).unwrap();
+    let size = std::fs::metadata(&path).unwrap().len();
+    let _ = matfusion::io::image::read_exr(&path).unwrap(); // warm the page cache
+    let n = 20;
+    let t0 = std::time::Instant::now();
+    for _ in 0..n {
+        let back = matfusion::io::image::read_exr(&path).unwrap();
+        assert_eq!(back.pixels.len(), (w * h) as usize);
+    }
+    let ms = t0.elapsed().as_secs_f64() * 1e3 / n as f64;
+    println!("read_exr 1200x680 half PIZ ({size} bytes): {ms:.2} ms per frame");
+}

@@ -110,7 +110,7 @@ fn flag_exr(img: &mut HdrImage, half: bool) {
         for c in p.to_array() {
             if c == f32::INFINITY {
                 f |= pixel_flags::CLIPPED | pixel_flags::INVALID;
-            } else if !(c >= 0.0) {
+            } else if c.is_nan() || c < 0.0 {
                 // NaN, negative, -inf
                 f |= pixel_flags::INVALID;
             } else if half && c >= HALF_MAX {
@@ -369,8 +369,8 @@ mod tests {
         assert!((t[10] - (10.0 / 255.0) / 12.92).abs() < 1e-7);
         // 128/255 -> 0.2158605
         assert!((t[128] - 0.215_860_5).abs() < 1e-6, "{}", t[128]);
-        for i in 0..256 {
-            assert!((t[i] - srgb_to_linear(i as f32 / 255.0)).abs() < 1e-6);
+        for (i, v) in t.iter().enumerate() {
+            assert!((v - srgb_to_linear(i as f32 / 255.0)).abs() < 1e-6);
         }
     }
 

@@ -409,7 +409,7 @@ fn read_cam_params(path: &Path) -> Result<CamParams> {
     intrinsics.validate().map_err(err)?;
     let scale = num("scale")?.map(|s| s as f32);
     if let Some(s) = scale {
-        if !(s > 0.0) {
+        if s <= 0.0 {
             return Err(err(format!("field camera.scale = {s} must be positive")));
         }
     }
