@@ -513,6 +513,31 @@ fn scannet_malformed_pose_file() {
 }
 
 #[test]
+fn extra_frame_files_and_frames_without_depth_are_counted() {
+    // traj.txt shorter than results/: the extra image is ignored and counted.
+    let dir = copy_fixture(HDR);
+    let traj = dir.path().join("traj.txt");
+    let text = std::fs::read_to_string(&traj).unwrap();
+    let two: Vec<&str> = text.lines().take(2).collect();
+    std::fs::write(&traj, two.join("\n") + "\n").unwrap();
+    let seq = open_sequence(dir.path()).unwrap();
+    assert_eq!(seq.len(), 2);
+    assert_eq!(seq.diagnostics().unused_frame_files, 1);
+    // TUM: without depth .245000, rgb .243211 has no depth within 0.02 s (.226738 is taken
+    // by .211214): kept, without depth.
+    let dir = copy_fixture(TUM);
+    let depth = dir.path().join("depth.txt");
+    let text = std::fs::read_to_string(&depth).unwrap();
+    let kept: Vec<&str> = text.lines().filter(|l| !l.contains("245000")).collect();
+    std::fs::write(&depth, kept.join("\n") + "\n").unwrap();
+    let seq = open_sequence(dir.path()).unwrap();
+    assert_eq!(seq.len(), 3);
+    assert_eq!(seq.diagnostics().without_depth, 1);
+    assert!(seq.frame_info(2).unwrap().depth_path.is_none());
+    assert!(seq.read_frame(2).unwrap().depth.is_none());
+}
+
+#[test]
 fn decoding_in_another_thread() {
     let seq: std::sync::Arc<dyn SequenceReader> = open_sequence(fixture(HDR)).unwrap().into();
     let infos: Vec<_> = (0..seq.len())
@@ -645,22 +670,37 @@ fn time_read_exr() {
     let mut state = 0x853c_49e6_748f_ea9bu64;
     for (i, p) in img.pixels.iter_mut().enumerate() {
         // Smooth shading plus a little noise, like a rendered frame.
-        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         let noise = (state >> 40) as f32 / (1u64 << 24) as f32 * 0.05;
-        let (x, y) = ((i as u32 % w) as f32 / w as f32, (i as u32 / w) as f32 / h as f32);
-        *p = Rgb::new(0.2 + x * 3.0 + noise, 0.5 * y + noise, 1.0 + (x * y * 10.0).sin() + noise);
+        let (x, y) = (
+            (i as u32 % w) as f32 / w as f32,
+            (i as u32 / w) as f32 / h as f32,
+        );
+        *p = Rgb::new(
+            0.2 + x * 3.0 + noise,
+            0.5 * y + noise,
+            1.0 + (x * y * 10.0).sin() + noise,
+        );
     }
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("frame.exr");
-    write_exr(&path, &img, ExrPrecision::Half, ExrCompression::PIZ).unwrap();
-    let size = std::fs::metadata(&path).unwrap().len();
-    let _ = matfusion::io::image::read_exr(&path).unwrap(); // warm the page cache
-    let n = 20;
-    let t0 = std::time::Instant::now();
-    for _ in 0..n {
-        let back = matfusion::io::image::read_exr(&path).unwrap();
-        assert_eq!(back.pixels.len(), (w * h) as usize);
+    for comp in [
+        ExrCompression::PIZ,
+        ExrCompression::RLE,
+        ExrCompression::Uncompressed,
+    ] {
+        write_exr(&path, &img, ExrPrecision::Half, comp).unwrap();
+        let size = std::fs::metadata(&path).unwrap().len();
+        let _ = matfusion::io::image::read_exr(&path).unwrap(); // warm the page cache
+        let n = 20;
+        let t0 = std::time::Instant::now();
+        for _ in 0..n {
+            let back = matfusion::io::image::read_exr(&path).unwrap();
+            assert_eq!(back.pixels.len(), (w * h) as usize);
+        }
+        let ms = t0.elapsed().as_secs_f64() * 1e3 / n as f64;
+        println!("read_exr 1200x680 half {comp:?} ({size} bytes): {ms:.2} ms per frame");
     }
-    let ms = t0.elapsed().as_secs_f64() * 1e3 / n as f64;
-    println!("read_exr 1200x680 half PIZ ({size} bytes): {ms:.2} ms per frame");
 }
