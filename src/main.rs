@@ -8,7 +8,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use matfusion::io::image::{write_exr, ExrPrecision};
+use matfusion::io::image::{write_exr, ExrCompression, ExrPrecision};
 use matfusion::raycast::RayCaster;
 use matfusion::render::{PathTracer, RenderSettings, ShadedScene};
 use matfusion::scene::Scene;
@@ -187,7 +187,7 @@ fn cmd_render_scene(
     let start = Instant::now();
     let (img, stats) = PathTracer::new(&shaded, settings).render(cam);
     let secs = start.elapsed().as_secs_f64();
-    write_exr(out, &img, ExrPrecision::Float)?;
+    write_exr(out, &img, ExrPrecision::Float, ExrCompression::ZIP16)?;
     let rays = stats.closest_rays + stats.shadow_rays;
     println!(
         "rendered camera {camera} at {spp} spp in {secs:.2} s: {rays} rays ({:.2} M rays/s) -> {}",
@@ -256,6 +256,43 @@ fn cmd_export_scene(scene_path: &Path, out: &Path) -> Result<()> {
 }
 
 fn cmd_inspect(seq: &Path) -> Result<()> {
-    let _ = seq;
-    bail!("inspect: not yet available")
+    let reader = matfusion::io::sequence::open_sequence(seq)?;
+    let k = reader.intrinsics();
+    println!("sequence {} ({:?} layout)", seq.display(), reader.layout());
+    println!("  frames: {} at {:.2} fps", reader.len(), reader.fps());
+    println!("  intrinsics: {}x{} fx {:.3} fy {:.3} cx {:.3} cy {:.3}", k.width, k.height, k.fx, k.fy, k.cx, k.cy);
+    let d = reader.diagnostics();
+    println!(
+        "  bad poses {}, dropped without pose {}, dropped invalid pose {}, without depth {}, unused files {}",
+        d.bad_poses, d.dropped_without_pose, d.dropped_invalid_pose, d.without_depth, d.unused_frame_files
+    );
+    let (mut lo, mut hi) = (glam::Vec3::splat(f32::INFINITY), glam::Vec3::splat(f32::NEG_INFINITY));
+    for i in 0..reader.len() {
+        if let Some(Ok(p)) = reader.frame_info(i).map(|f| f.pose.as_ref()) {
+            lo = lo.min(p.centre());
+            hi = hi.max(p.centre());
+        }
+    }
+    println!("  camera centres within {lo} .. {hi} m");
+    let n = reader.len().min(3);
+    for i in 0..n {
+        let t = Instant::now();
+        match reader.read_frame(i) {
+            Ok(f) => println!(
+                "  frame {i}: t = {:.3} s, mean radiance {:.4}, {} flagged pixels, depth {}, decoded in {:.1} ms",
+                f.timestamp,
+                f.image.mean(),
+                f.image.flags.iter().filter(|&&x| x != 0).count(),
+                if f.depth.is_some() { "yes" } else { "no" },
+                t.elapsed().as_secs_f64() * 1e3
+            ),
+            Err(e) => println!("  frame {i}: {e}"),
+        }
+    }
+    let mesh = seq.join("mesh.ply");
+    if mesh.exists() {
+        let m = matfusion::io::ply::read_ply(&mesh)?;
+        println!("  mesh: {} triangles, {} objects", m.num_triangles(), m.object_ids().len());
+    }
+    Ok(())
 }

@@ -19,7 +19,7 @@ use serde::Serialize;
 use crate::camera::{Camera, Intrinsics};
 use crate::error::{Error, Result};
 use crate::frame::DepthMap;
-use crate::io::image::{write_exr, ExrPrecision};
+use crate::io::image::{write_exr, ExrCompression, ExrPrecision};
 use crate::raycast::RayCaster;
 use crate::render::{PathTracer, RenderSettings, RenderStats, ShadedScene, SurfaceMaterial};
 use crate::scene::Scene;
@@ -189,7 +189,12 @@ fn render_sequence(
         );
         let (img, s) = t.render(cam);
         stats += s;
-        write_exr(&results.join(format!("frame{i:06}.exr")), &img, job.precision)?;
+        write_exr(
+            &results.join(format!("frame{i:06}.exr")),
+            &img,
+            job.precision,
+            ExrCompression::PIZ,
+        )?;
         let (depth, _) = t.depth_and_ids(cam);
         write_depth_png(&results.join(format!("depth{i:06}.png")), &depth)?;
         progress(i + 1, cams.len());
