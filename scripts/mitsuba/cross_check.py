@@ -86,7 +86,11 @@ def build_scene(mi, export_dir, meta, cam, spp, glossy_ok, perturb=None, perturb
         if perturb is not None and int(o["id"]) == perturb:
             albedo = [a * perturb_factor for a in albedo]
         spec = float(o.get("specular", 0.0) or 0.0)
-        if spec == 0.0 or not glossy_ok:
+        # matfusion's model keeps the Schlick term (1 - wo.h)^5 even at specular 0 (the fixed
+        # convention F = F0 + (1 - F0)(1 - wo.h)^5): every reflecting object needs the plugin.
+        # A material with albedo 0 and specular 0 is a black body in matfusion (no reflection).
+        black = max(albedo) <= 0.0 and spec == 0.0
+        if black or not glossy_ok:
             inner = {"type": "diffuse", "reflectance": {"type": "rgb", "value": albedo}}
         else:
             inner = {"type": "matfusion_brdf", "albedo_r": albedo[0], "albedo_g": albedo[1],

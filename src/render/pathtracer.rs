@@ -277,6 +277,7 @@ impl<'s, 'a> PathTracer<'s, 'a> {
                 albedo: self.albedo(hit.triangle, hit.b1, hit.b2, mat),
                 ..mat.brdf
             };
+            // Albedo 0 and specular 0 is a black body (documented): nothing is reflected.
             if brdf.albedo.max_element() <= 0.0 && brdf.specular <= 0.0 {
                 break;
             }
