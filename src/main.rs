@@ -260,7 +260,10 @@ fn cmd_inspect(seq: &Path) -> Result<()> {
     let k = reader.intrinsics();
     println!("sequence {} ({:?} layout)", seq.display(), reader.layout());
     println!("  frames: {} at {:.2} fps", reader.len(), reader.fps());
-    println!("  intrinsics: {}x{} fx {:.3} fy {:.3} cx {:.3} cy {:.3}", k.width, k.height, k.fx, k.fy, k.cx, k.cy);
+    println!(
+        "  intrinsics: {}x{} fx {:.3} fy {:.3} cx {:.3} cy {:.3}",
+        k.width, k.height, k.fx, k.fy, k.cx, k.cy
+    );
     let d = reader.diagnostics();
     println!(
         "  bad poses {}, dropped without pose {}, dropped invalid pose {}, without depth {}, unused files {}",
@@ -292,7 +295,11 @@ fn cmd_inspect(seq: &Path) -> Result<()> {
     let mesh = seq.join("mesh.ply");
     if mesh.exists() {
         let m = matfusion::io::ply::read_ply(&mesh)?;
-        println!("  mesh: {} triangles, {} objects", m.num_triangles(), m.object_ids().len());
+        println!(
+            "  mesh: {} triangles, {} objects",
+            m.num_triangles(),
+            m.object_ids().len()
+        );
     }
     Ok(())
 }

@@ -26,7 +26,12 @@ fn sample_walk_sees_every_object_and_the_highlights() {
     }
     for m in &scene.materials {
         let n = frames_seeing.get(&m.id).copied().unwrap_or(0);
-        assert!(n >= 3, "object {} ({}) seen in only {n} frames: {frames_seeing:?}", m.id, m.name);
+        assert!(
+            n >= 3,
+            "object {} ({}) seen in only {n} frames: {frames_seeing:?}",
+            m.id,
+            m.name
+        );
     }
     // Highlights: some pixel of each glossy ball reflects the camera ray into an emitter.
     for m in scene.materials.iter().filter(|m| m.brdf.specular > 0.0) {
@@ -37,7 +42,9 @@ fn sample_walk_sees_every_object_and_the_highlights() {
             'px: for y in (0..k.height).step_by(2) {
                 for x in (0..k.width).step_by(2) {
                     let (o, d) = cam.ray(x as f32, y as f32);
-                    let Some(h) = caster.closest_hit(o, d, 0.0, f32::INFINITY) else { continue };
+                    let Some(h) = caster.closest_hit(o, d, 0.0, f32::INFINITY) else {
+                        continue;
+                    };
                     if h.object != m.id {
                         continue;
                     }
@@ -55,6 +62,10 @@ fn sample_walk_sees_every_object_and_the_highlights() {
             }
             highlight_frames += found as usize;
         }
-        assert!(highlight_frames >= 3, "{}: mirror highlight in only {highlight_frames} frames", m.name);
+        assert!(
+            highlight_frames >= 3,
+            "{}: mirror highlight in only {highlight_frames} frames",
+            m.name
+        );
     }
 }

@@ -30,7 +30,10 @@ fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
             if p.is_dir() {
                 stack.push(p);
             } else {
-                out.push((p.strip_prefix(dir).unwrap().display().to_string(), std::fs::read(&p).unwrap()));
+                out.push((
+                    p.strip_prefix(dir).unwrap().display().to_string(),
+                    std::fs::read(&p).unwrap(),
+                ));
             }
         }
     }
@@ -45,14 +48,26 @@ fn synth_is_byte_identical_and_reads_back() {
     std::fs::write(&scene_path, SCENE).unwrap();
     let scene = Scene::load(&scene_path).unwrap();
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
-    let opts = SynthOptions { spp: None, max_frames: None };
+    let opts = SynthOptions {
+        spp: None,
+        max_frames: None,
+    };
     synthesize(&scene, &a, &opts, &mut |_, _| {}).unwrap();
     // A different thread count must not change a byte.
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     pool.install(|| synthesize(&scene, &b, &opts, &mut |_, _| {})).unwrap();
     let (fa, fb) = (files(&a), files(&b));
     let names: Vec<&str> = fa.iter().map(|f| f.0.as_str()).collect();
-    for want in ["cam_params.json", "traj.txt", "mesh.ply", "truth/materials.json", "results/frame000002.exr", "results/depth000000.png", "holdout/traj.txt", "holdout/results/frame000001.exr"] {
+    for want in [
+        "cam_params.json",
+        "traj.txt",
+        "mesh.ply",
+        "truth/materials.json",
+        "results/frame000002.exr",
+        "results/depth000000.png",
+        "holdout/traj.txt",
+        "holdout/results/frame000001.exr",
+    ] {
         assert!(names.contains(&want), "{want} missing from {names:?}");
     }
     assert_eq!(fa.len(), fb.len());
@@ -77,7 +92,8 @@ fn synth_is_byte_identical_and_reads_back() {
     assert_eq!(holdout.len(), 2);
     let mesh = matfusion::io::ply::read_ply(&a.join("mesh.ply")).unwrap();
     assert_eq!(mesh.object_ids(), vec![3, 5, 7]);
-    let truth: serde_json::Value = serde_json::from_slice(&std::fs::read(a.join("truth/materials.json")).unwrap()).unwrap();
+    let truth: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(a.join("truth/materials.json")).unwrap()).unwrap();
     let objs = truth["objects"].as_array().unwrap();
     assert_eq!(objs.len(), 3);
     assert_eq!(objs[1]["emitter"], true);
@@ -91,7 +107,10 @@ fn bad_scenes_name_the_field() {
     let cases = [
         (SCENE.replace("\"roughness\": 0.3", "\"roughness\": 1.3"), "roughness"),
         (SCENE.replace("\"id\": 7", "\"id\": 3"), "duplicate object id"),
-        (SCENE.replace("\"fov_x_deg\": 70.0", "\"fov_x_deg\": 190.0"), "fov_x_deg"),
+        (
+            SCENE.replace("\"fov_x_deg\": 70.0", "\"fov_x_deg\": 190.0"),
+            "fov_x_deg",
+        ),
         (SCENE.replace("\"radius\": 0.4", "\"radius\": -0.4"), "objects[2]"),
         (SCENE.replace("\"type\": \"box\"", "\"type\": \"torus\""), "torus"),
     ];
