@@ -76,7 +76,7 @@ impl Pose {
             return Err("pose has non-finite entries".into());
         }
         let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
-        if !(n > 1e-6) {
+        if n.is_nan() || n <= 1e-6 {
             return Err("pose quaternion has zero length".into());
         }
         let quat = glam::Quat::from_xyzw(

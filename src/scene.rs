@@ -499,7 +499,7 @@ pub fn shape_mesh(shape: &ShapeDesc, id: u32) -> Result<Mesh, String> {
             radius,
             subdivisions,
         } => {
-            if !(*radius > 0.0) || *subdivisions > 6 {
+            if radius.is_nan() || *radius <= 0.0 || *subdivisions > 6 {
                 return Err("sphere needs radius > 0 and subdivisions <= 6".into());
             }
             icosphere(v3(*center), *radius, *subdivisions)

@@ -190,7 +190,7 @@ fn render_sequence(
         let (img, s) = t.render(cam);
         stats += s;
         write_exr(
-            &results.join(format!("frame{i:06}.exr")),
+            results.join(format!("frame{i:06}.exr")),
             &img,
             job.precision,
             ExrCompression::PIZ,

@@ -524,7 +524,7 @@ fn decoding_in_another_thread() {
 // Fixture generator (run once; the outputs are committed).
 
 #[test]
-#[ignore]
+#[ignore = "writes the committed fixtures; run once by hand"]
 fn generate_fixtures() {
     use image::{ImageBuffer, Luma, Rgb as IRgb};
     let depth16 = |path: PathBuf, w: u32, h: u32, f: &dyn Fn(u32, u32) -> u16| {
@@ -616,7 +616,7 @@ fn generate_fixtures() {
 /// Timing note (not a benchmark harness): decode a 1200x680 half-float PIZ frame 20 times.
 /// Run with `cargo test --release --test sequences -- --ignored time_read_exr --nocapture`.
 #[test]
-#[ignore]
+#[ignore = "timing note, run by hand in release"]
 fn time_read_exr() {
     let (w, h) = (1200u32, 680u32);
     let mut img = HdrImage::new(w, h);

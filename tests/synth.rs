@@ -88,7 +88,7 @@ fn synth_is_byte_identical_and_reads_back() {
         let d = f.depth.expect("depth written");
         assert!(d.depth_m.iter().all(|&z| z > 0.0 && z < 6.0));
     }
-    let holdout = open_sequence(&a.join("holdout")).unwrap();
+    let holdout = open_sequence(a.join("holdout")).unwrap();
     assert_eq!(holdout.len(), 2);
     let mesh = matfusion::io::ply::read_ply(&a.join("mesh.ply")).unwrap();
     assert_eq!(mesh.object_ids(), vec![3, 5, 7]);
