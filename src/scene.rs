@@ -19,7 +19,8 @@
 //!   ],
 //!   "trajectory": {"up": [0, 0, 1], "frames": 60, "keyframes": [{"eye": [..], "target": [..]}, ...]},
 //!   "holdout": {"frames": 4, "keyframes": [...]},
-//!   "render": {"spp": 64, "max_depth": 5, "fps": 30, "precision": "half", "seed": 1}
+//!   "render": {"spp": 64, "max_depth": 5, "fps": 30, "precision": "half", "seed": 1},
+//!   "max_edge_m": 0.25
 //! }
 //! ```
 //! - `camera`: `width`, `height` and either `fov_x_deg` (centred principal point) or
@@ -34,6 +35,8 @@
 //! - `trajectory` / `holdout`: `frames` poses interpolated along the keyframes (linearly
 //!   in eye and target, by arc length of the eye path; a single keyframe repeats). Each
 //!   camera looks from `eye` at `target` with image-up nearest to `up`.
+//! - `max_edge_m` (optional): planar faces are split into grid cells of at most this size,
+//!   like the fine meshes a capture produces (the estimator's elements are triangles).
 //! - `render`: samples per pixel, path depth (1 = emitters only, 2 = direct light, ...),
 //!   frames per second of the sequence, EXR precision (`half` or `float`), seed.
 
@@ -71,6 +74,9 @@ pub struct SceneDesc {
     /// Rendering settings for `synth`.
     #[serde(default)]
     pub render: RenderDesc,
+    /// Split planar faces (quads, box faces) into cells of at most this many metres.
+    #[serde(default)]
+    pub max_edge_m: Option<f32>,
 }
 
 fn one() -> u32 {
@@ -370,7 +376,8 @@ impl SceneDesc {
                     m.face_object.iter_mut().for_each(|f| *f = o.id);
                     m
                 }
-                shape => shape_mesh(shape, o.id).map_err(|e| format!("{field}.shape: {e}"))?,
+                shape => shape_mesh_tessellated(shape, o.id, self.max_edge_m)
+                    .map_err(|e| format!("{field}.shape: {e}"))?,
             };
             mesh.append(&part);
             let emission = o.emission.map(v3).unwrap_or(Vec3::ZERO);
@@ -479,20 +486,52 @@ pub fn cameras(t: &TrajectoryDesc, intrinsics: Intrinsics) -> Result<Vec<Camera>
 
 /// Triangulates a primitive shape; every face gets object id `id`.
 pub fn shape_mesh(shape: &ShapeDesc, id: u32) -> Result<Mesh, String> {
+    shape_mesh_tessellated(shape, id, None)
+}
+
+/// Appends a parallelogram (o, o+u, o+u+v, o+v), front normal u x v, as a grid of
+/// ceil(|u| / max_edge) x ceil(|v| / max_edge) cells, two triangles each.
+fn grid_quad(p: &mut Vec<Vec3>, t: &mut Vec<[u32; 3]>, o: Vec3, u: Vec3, v: Vec3, max_edge: Option<f32>) {
+    let cells = |len: f32| match max_edge {
+        Some(m) if m > 0.0 => ((len / m).ceil() as u32).clamp(1, 4096),
+        _ => 1,
+    };
+    let (nu, nv) = (cells(u.length()), cells(v.length()));
+    let b = p.len() as u32;
+    for j in 0..=nv {
+        for i in 0..=nu {
+            p.push(o + u * (i as f32 / nu as f32) + v * (j as f32 / nv as f32));
+        }
+    }
+    let idx = |i: u32, j: u32| b + j * (nu + 1) + i;
+    for j in 0..nv {
+        for i in 0..nu {
+            t.push([idx(i, j), idx(i + 1, j), idx(i + 1, j + 1)]);
+            t.push([idx(i, j), idx(i + 1, j + 1), idx(i, j + 1)]);
+        }
+    }
+}
+
+/// Triangulates a primitive shape, splitting planar faces (quads, box faces) into cells of
+/// at most `max_edge` metres on a side when given (a captured mesh is fine-grained, and the
+/// estimator's surface elements are triangles). Every face gets object id `id`.
+pub fn shape_mesh_tessellated(shape: &ShapeDesc, id: u32, max_edge: Option<f32>) -> Result<Mesh, String> {
     let (positions, triangles) = match shape {
         ShapeDesc::Quad { origin, edge_u, edge_v } => {
             let (o, u, v) = (v3(*origin), v3(*edge_u), v3(*edge_v));
             if u.cross(v).length() <= 0.0 {
                 return Err("quad edges are parallel or zero".into());
             }
-            (vec![o, o + u, o + u + v, o + v], vec![[0, 1, 2], [0, 2, 3]])
+            let (mut p, mut t) = (Vec::new(), Vec::new());
+            grid_quad(&mut p, &mut t, o, u, v, max_edge);
+            (p, t)
         }
         ShapeDesc::Box { min, max, inward } => {
             let (lo, hi) = (v3(*min), v3(*max));
             if !(hi.cmpgt(lo).all()) {
                 return Err("box max must exceed min on every axis".into());
             }
-            box_mesh(lo, hi, *inward)
+            box_mesh(lo, hi, *inward, max_edge)
         }
         ShapeDesc::Sphere {
             center,
@@ -510,7 +549,7 @@ pub fn shape_mesh(shape: &ShapeDesc, id: u32) -> Result<Mesh, String> {
     Mesh::new(positions, None, triangles, Some(vec![id; n]))
 }
 
-fn box_mesh(lo: Vec3, hi: Vec3, inward: bool) -> (Vec<Vec3>, Vec<[u32; 3]>) {
+fn box_mesh(lo: Vec3, hi: Vec3, inward: bool, max_edge: Option<f32>) -> (Vec<Vec3>, Vec<[u32; 3]>) {
     // Six faces, each its own four vertices (sharp edges), outward counter-clockwise.
     let c = |x: bool, y: bool, z: bool| {
         Vec3::new(
@@ -560,14 +599,12 @@ fn box_mesh(lo: Vec3, hi: Vec3, inward: bool) -> (Vec<Vec3>, Vec<[u32; 3]>) {
     let mut p = Vec::new();
     let mut t = Vec::new();
     for f in faces {
-        let b = p.len() as u32;
-        p.extend_from_slice(&f);
+        // Corners a, b, c, d counter-clockwise seen from outside; inward swaps the edges.
+        let (u, v) = (f[1] - f[0], f[3] - f[0]);
         if inward {
-            t.push([b, b + 2, b + 1]);
-            t.push([b, b + 3, b + 2]);
+            grid_quad(&mut p, &mut t, f[0], v, u, max_edge);
         } else {
-            t.push([b, b + 1, b + 2]);
-            t.push([b, b + 2, b + 3]);
+            grid_quad(&mut p, &mut t, f[0], u, v, max_edge);
         }
     }
     (p, t)
@@ -643,16 +680,21 @@ mod tests {
     #[test]
     fn box_normals_point_out_or_in() {
         let (lo, hi) = (Vec3::ZERO, Vec3::new(1.0, 2.0, 3.0));
-        for inward in [false, true] {
-            let m = shape_mesh(
-                &ShapeDesc::Box {
-                    min: lo.into(),
-                    max: hi.into(),
-                    inward,
-                },
-                0,
-            )
-            .unwrap();
+        for (inward, max_edge) in [(false, None), (true, None), (false, Some(0.3)), (true, Some(0.45))] {
+            let shape = ShapeDesc::Box {
+                min: lo.into(),
+                max: hi.into(),
+                inward,
+            };
+            let m = shape_mesh_tessellated(&shape, 0, max_edge).unwrap();
+            if max_edge.is_some() {
+                assert!(m.num_triangles() > 12);
+                for t in 0..m.num_triangles() {
+                    let [a, b, c] = m.corners(t);
+                    let longest = (a - b).length().max((b - c).length()).max((c - a).length());
+                    assert!(longest <= max_edge.unwrap() * 1.4143, "{longest}");
+                }
+            }
             let c = (lo + hi) * 0.5;
             let mut area = 0.0;
             for t in 0..m.num_triangles() {

@@ -1,0 +1,350 @@
+//! The per-object BRDF fit: roughness and specular amount of the simplified Disney model from
+//! the view-dependent part of the observed radiance, with the supplement's importance-sampled
+//! estimator of the non-diffuse integral (eqs. 2-10).
+//!
+//! **The model.** An observation of element `e` from direction `wo` reads
+//! `L = rho_e / pi * E_e + I_nd(wo; phi, psi)`. For a fixed roughness `phi`,
+//! `f_nd = F0 a(wi, wo) + b(wi, wo)` ([`crate::brdf::non_diffuse_parts`]), so
+//! `I_nd = F0 A + B` with `A = int a L cos`, `B = int b L cos`, each estimated by eq. 2 with
+//! the mixture density of eq. 4 (`N` directions per observation and grid roughness).
+//!
+//! **Eliminating the albedo.** `rho_e` is unknown per element, but it is the same for every
+//! view of that element. Subtracting each element's mean over its observations removes it:
+//! `(L - mean L) - (B - mean B) = F0 (A - mean A)`. The specular amount is then a closed-form
+//! least-squares solution over all centred observations of the object, per grid roughness,
+//! and the roughness is the grid value (refined by a parabola through its neighbours) of least
+//! residual. Errors of the irradiance `E` do not enter the fit at all; only the view-dependent
+//! variation does, which is what the lobe explains.
+//!
+//! **Online and bounded.** Each object keeps a reservoir (Algorithm R, keyed random numbers,
+//! so deterministic for a fixed observation order) of at most `reservoir` observations. A kept
+//! observation casts its `K x N` rays once and caches the elements they hit with the sample
+//! weights `a cos / p` and `b cos / p`; the fit re-gathers `A` and `B` from the current
+//! radiance field (a sparse mat-vec, no new rays), so early observations benefit from light
+//! observed later. Memory is bounded whatever the sequence length.
+
+use std::collections::HashMap;
+
+use glam::Vec3;
+
+use crate::brdf::{alpha_from_roughness, mixture_pdf, non_diffuse_parts, sample_mixture_dir};
+use crate::raycast::RayCaster;
+use crate::rng::Pcg32;
+use crate::Rgb;
+
+/// Marker of a cached sample whose ray left the scene (no incident radiance).
+pub const MISS: u32 = u32::MAX;
+
+/// Largest normal-incidence reflectance of the model (specular amount 1).
+pub const F0_MAX: f32 = 0.08;
+
+/// One observation of a surface point of the object.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SpecularObservation {
+    /// The surface element (mesh triangle) observed.
+    pub element: u32,
+    /// World position of the observed point.
+    pub position: Vec3,
+    /// Unit shading normal, on the side of `wo`.
+    pub normal: Vec3,
+    /// Unit direction from the point towards the camera.
+    pub wo: Vec3,
+    /// Observed linear radiance.
+    pub radiance: Rgb,
+}
+
+/// Settings of the fit.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BrdfFitOptions {
+    /// Perceptual roughness values at which the estimator is evaluated (ascending).
+    pub roughness_grid: Vec<f32>,
+    /// Directions per observation and grid roughness (`N` of eq. 2).
+    pub samples_per_lobe: u32,
+    /// Observations kept per object (reservoir size).
+    pub reservoir: usize,
+    /// Seed of the keyed random streams.
+    pub seed: u64,
+    /// Below this specular amount an object is reported as diffuse.
+    pub diffuse_specular: f32,
+}
+
+impl Default for BrdfFitOptions {
+    fn default() -> Self {
+        BrdfFitOptions {
+            roughness_grid: vec![0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.6, 0.7, 0.85, 1.0],
+            samples_per_lobe: 16,
+            reservoir: 3000,
+            seed: 1,
+            diffuse_specular: 0.05,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct CachedSample {
+    hit: u32,
+    a: f32,
+    b: f32,
+}
+
+#[derive(Clone, Debug)]
+struct Stored {
+    element: u32,
+    radiance: Rgb,
+    /// `K x N` samples, grid-major.
+    samples: Box<[CachedSample]>,
+}
+
+/// The result of a fit.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BrdfFit {
+    /// Perceptual roughness.
+    pub roughness: f32,
+    /// Specular amount (F0 = 0.08 x specular).
+    pub specular: f32,
+    /// One-sigma uncertainty of the roughness (from the curvature of the residual).
+    pub roughness_sigma: f32,
+    /// One-sigma uncertainty of the specular amount.
+    pub specular_sigma: f32,
+    /// True when the view-dependent signal does not call for a specular lobe.
+    pub diffuse_only: bool,
+    /// Fraction of the centred (view-dependent) variance that the fitted lobe explains.
+    pub explained: f32,
+    /// Per grid roughness: (roughness, best specular amount, residual sum of squares).
+    pub curve: Vec<(f32, f32, f64)>,
+    /// Observations in the reservoir.
+    pub observations: usize,
+    /// Elements seen in at least two reservoir observations (those that carry the fit).
+    pub elements: usize,
+}
+
+/// The online fit of one object.
+#[derive(Clone, Debug)]
+pub struct ObjectBrdfFit {
+    object: u32,
+    opts: BrdfFitOptions,
+    offered: u64,
+    stored: Vec<Stored>,
+}
+
+impl ObjectBrdfFit {
+    /// An empty fit for object `object`.
+    pub fn new(object: u32, opts: BrdfFitOptions) -> Self {
+        ObjectBrdfFit { object, opts, offered: 0, stored: Vec::new() }
+    }
+
+    /// Observations offered so far.
+    pub fn offered(&self) -> u64 {
+        self.offered
+    }
+
+    /// Observations kept in the reservoir.
+    pub fn kept(&self) -> usize {
+        self.stored.len()
+    }
+
+    /// Offers an observation; a kept one casts its rays now (`K x N`). Returns the number of
+    /// rays cast. Deterministic for a fixed order of offers.
+    pub fn offer(&mut self, obs: &SpecularObservation, caster: &RayCaster) -> u64 {
+        let i = self.offered;
+        self.offered += 1;
+        if !obs.radiance.is_finite() || !obs.normal.is_finite() || obs.normal.dot(obs.wo) <= 0.0 {
+            return 0;
+        }
+        let mut rng = Pcg32::keyed(self.opts.seed, &[0xB7DF, self.object as u64, i]);
+        let slot = if self.stored.len() < self.opts.reservoir {
+            None
+        } else {
+            let j = (rng.next_f64() * (i + 1) as f64) as u64;
+            if j >= self.opts.reservoir as u64 {
+                return 0;
+            }
+            Some(j as usize)
+        };
+        let samples = self.cast(obs, caster, &mut rng);
+        let rays = samples.len() as u64;
+        let s = Stored { element: obs.element, radiance: obs.radiance, samples };
+        match slot {
+            None => self.stored.push(s),
+            Some(j) => self.stored[j] = s,
+        }
+        rays
+    }
+
+    fn cast(&self, obs: &SpecularObservation, caster: &RayCaster, rng: &mut Pcg32) -> Box<[CachedSample]> {
+        let n = self.opts.samples_per_lobe.max(1) as usize;
+        let mut out = Vec::with_capacity(self.opts.roughness_grid.len() * n);
+        for &phi in &self.opts.roughness_grid {
+            let alpha = alpha_from_roughness(phi);
+            for _ in 0..n {
+                let u = [rng.next_f32(), rng.next_f32(), rng.next_f32()];
+                let wi = sample_mixture_dir(obs.normal, obs.wo, alpha, u);
+                let cos = obs.normal.dot(wi);
+                let pdf = mixture_pdf(obs.normal, obs.wo, wi, alpha);
+                // Below the surface (or failed): zero contribution, still counted in N.
+                if !(cos > 0.0 && pdf > 0.0 && pdf.is_finite()) {
+                    out.push(CachedSample { hit: MISS, a: 0.0, b: 0.0 });
+                    continue;
+                }
+                let (a, b) = non_diffuse_parts(obs.normal, obs.wo, wi, alpha);
+                let o = caster.offset_origin(obs.position, obs.normal, wi);
+                let hit = caster.closest_hit(o, wi, 0.0, f32::INFINITY).map_or(MISS, |h| h.triangle);
+                let w = cos / pdf;
+                out.push(CachedSample { hit, a: a * w, b: b * w });
+            }
+        }
+        out.into_boxed_slice()
+    }
+
+    /// `(A, B)` of every stored observation at grid index `k`, gathered from `radiance_of`.
+    fn gather(&self, k: usize, radiance_of: &dyn Fn(u32) -> Rgb) -> Vec<(Rgb, Rgb)> {
+        let n = self.opts.samples_per_lobe.max(1) as usize;
+        self.stored
+            .iter()
+            .map(|s| {
+                let (mut a, mut b) = (Rgb::ZERO, Rgb::ZERO);
+                for c in &s.samples[k * n..(k + 1) * n] {
+                    if c.hit != MISS {
+                        let l = radiance_of(c.hit);
+                        a += l * c.a;
+                        b += l * c.b;
+                    }
+                }
+                (a / n as f32, b / n as f32)
+            })
+            .collect()
+    }
+
+    /// The mean non-diffuse radiance `F0 A + B` of each element in the reservoir at the
+    /// fitted parameters (nearest grid roughness): what to subtract from the element's mean
+    /// observed radiance to get its diffuse part. Pairs (element, mean I_nd).
+    pub fn mean_non_diffuse(&self, fit: &BrdfFit, radiance_of: &dyn Fn(u32) -> Rgb) -> Vec<(u32, Rgb)> {
+        if self.stored.is_empty() || fit.diffuse_only {
+            return Vec::new();
+        }
+        let k = nearest(&self.opts.roughness_grid, fit.roughness);
+        let f0 = fit.specular * F0_MAX;
+        let ab = self.gather(k, radiance_of);
+        let mut acc: HashMap<u32, (Rgb, u32)> = HashMap::new();
+        for (s, (a, b)) in self.stored.iter().zip(ab) {
+            let e = acc.entry(s.element).or_insert((Rgb::ZERO, 0));
+            e.0 += a * f0 + b;
+            e.1 += 1;
+        }
+        let mut out: Vec<(u32, Rgb)> = acc.into_iter().map(|(e, (s, c))| (e, s / c as f32)).collect();
+        out.sort_by_key(|p| p.0);
+        out
+    }
+
+    /// Fits roughness and specular to the stored observations, with incident radiance
+    /// `radiance_of(element)` (the current radiance field; unobserved elements filled by the
+    /// caller). `None` when no element has two observations.
+    pub fn fit(&self, radiance_of: &dyn Fn(u32) -> Rgb) -> Option<BrdfFit> {
+        // Elements with at least two observations carry the view-dependent signal.
+        let mut index: HashMap<u32, usize> = HashMap::new();
+        let mut counts: Vec<u32> = Vec::new();
+        let slot: Vec<usize> = self
+            .stored
+            .iter()
+            .map(|s| {
+                let next = index.len();
+                let i = *index.entry(s.element).or_insert(next);
+                if i == counts.len() {
+                    counts.push(0);
+                }
+                counts[i] += 1;
+                i
+            })
+            .collect();
+        let multi = counts.iter().filter(|&&c| c >= 2).count();
+        let used: usize = counts.iter().filter(|&&c| c >= 2).map(|&c| c as usize).sum();
+        if multi == 0 {
+            return None;
+        }
+        let mut curve = Vec::with_capacity(self.opts.roughness_grid.len());
+        let mut base_cost = Vec::with_capacity(self.opts.roughness_grid.len());
+        let mut saa_at = Vec::new();
+        for (k, &phi) in self.opts.roughness_grid.iter().enumerate() {
+            let ab = self.gather(k, radiance_of);
+            let mut mean = vec![(glam::DVec3::ZERO, glam::DVec3::ZERO, glam::DVec3::ZERO); counts.len()];
+            for ((s, &(a, b)), &i) in self.stored.iter().zip(&ab).zip(&slot) {
+                mean[i].0 += s.radiance.as_dvec3();
+                mean[i].1 += a.as_dvec3();
+                mean[i].2 += b.as_dvec3();
+            }
+            for (m, &c) in mean.iter_mut().zip(&counts) {
+                let c = c as f64;
+                *m = (m.0 / c, m.1 / c, m.2 / c);
+            }
+            let (mut sal, mut saa, mut sll) = (0.0f64, 0.0f64, 0.0f64);
+            for ((s, &(a, b)), &i) in self.stored.iter().zip(&ab).zip(&slot) {
+                if counts[i] < 2 {
+                    continue;
+                }
+                let l = (s.radiance.as_dvec3() - mean[i].0) - (b.as_dvec3() - mean[i].2);
+                let al = a.as_dvec3() - mean[i].1;
+                sal += al.dot(l);
+                saa += al.dot(al);
+                sll += l.dot(l);
+            }
+            let f0 = if saa > 0.0 { (sal / saa).clamp(0.0, F0_MAX as f64) } else { 0.0 };
+            let cost = (sll - 2.0 * f0 * sal + f0 * f0 * saa).max(0.0);
+            curve.push((phi, (f0 / F0_MAX as f64) as f32, cost));
+            base_cost.push(sll);
+            saa_at.push(saa);
+        }
+        let kbest = (0..curve.len()).min_by(|&a, &b| curve[a].2.total_cmp(&curve[b].2))?;
+        let dof = (used as f64 - multi as f64) * 3.0 - 2.0;
+        let sigma2 = curve[kbest].2 / dof.max(1.0);
+        // Parabola through the best grid point and its neighbours.
+        let (mut phi, mut psi) = (curve[kbest].0, curve[kbest].1);
+        let mut phi_sigma = f32::INFINITY;
+        if kbest > 0 && kbest + 1 < curve.len() {
+            let (x0, y0) = (curve[kbest - 1].0 as f64, curve[kbest - 1].2);
+            let (x1, y1) = (curve[kbest].0 as f64, curve[kbest].2);
+            let (x2, y2) = (curve[kbest + 1].0 as f64, curve[kbest + 1].2);
+            let d01 = (y1 - y0) / (x1 - x0);
+            let d12 = (y2 - y1) / (x2 - x1);
+            let c2 = (d12 - d01) / (x2 - x0); // half the second derivative
+            if c2 > 0.0 {
+                let c1 = d01 - c2 * (x0 + x1);
+                let xm = (-c1 / (2.0 * c2)).clamp(x0, x2);
+                phi = xm as f32;
+                phi_sigma = (sigma2 / c2).sqrt() as f32;
+                // Specular amount interpolated linearly between the grid points around xm.
+                let (xa, pa, xb, pb) = if xm <= x1 {
+                    (x0, curve[kbest - 1].1, x1, curve[kbest].1)
+                } else {
+                    (x1, curve[kbest].1, x2, curve[kbest + 1].1)
+                };
+                let t = ((xm - xa) / (xb - xa)) as f32;
+                psi = pa + (pb - pa) * t;
+            }
+        } else {
+            phi_sigma = (self.opts.roughness_grid.last().copied().unwrap_or(1.0)
+                - self.opts.roughness_grid.first().copied().unwrap_or(0.0))
+                * 0.5;
+        }
+        let psi_sigma = if saa_at[kbest] > 0.0 {
+            ((sigma2 / saa_at[kbest]).sqrt() / F0_MAX as f64) as f32
+        } else {
+            f32::INFINITY
+        };
+        let explained = if base_cost[kbest] > 0.0 { (1.0 - curve[kbest].2 / base_cost[kbest]) as f32 } else { 0.0 };
+        Some(BrdfFit {
+            roughness: phi,
+            specular: psi.clamp(0.0, 1.0),
+            roughness_sigma: phi_sigma,
+            specular_sigma: psi_sigma,
+            diffuse_only: psi < self.opts.diffuse_specular,
+            explained,
+            curve,
+            observations: self.stored.len(),
+            elements: multi,
+        })
+    }
+}
+
+fn nearest(grid: &[f32], x: f32) -> usize {
+    (0..grid.len()).min_by(|&a, &b| (grid[a] - x).abs().total_cmp(&(grid[b] - x).abs())).unwrap_or(0)
+}

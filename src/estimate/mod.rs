@@ -1,0 +1,2 @@
+//! The estimator core (no IO, no threads).
+pub mod brdf_fit;

@@ -1,0 +1,107 @@
+//! The per-object BRDF fit against ground truth: the shipped sample was rendered by the
+//! reference path tracer (cross-checked against Mitsuba 3) with known materials; the fit
+//! sees only its frames, poses and mesh.
+
+use std::collections::HashMap;
+
+use glam::Vec3;
+use matfusion::estimate::brdf_fit::{BrdfFitOptions, ObjectBrdfFit, SpecularObservation};
+use matfusion::frame::Frame;
+use matfusion::io::sequence::open_sequence;
+use matfusion::mesh::Mesh;
+use matfusion::raycast::RayCaster;
+
+struct Pix {
+    tri: u32,
+    obj: u32,
+    pos: Vec3,
+    wo: Vec3,
+    n: Vec3,
+    l: Vec3,
+}
+
+fn pixels(f: &Frame, mesh: &Mesh, caster: &RayCaster) -> Vec<Pix> {
+    let cam = matfusion::camera::Camera { pose: f.pose, intrinsics: f.intrinsics };
+    let mut out = Vec::new();
+    for y in 0..f.intrinsics.height {
+        for x in 0..f.intrinsics.width {
+            if f.image.flag(x, y) != 0 {
+                continue;
+            }
+            let (o, d) = cam.ray(x as f32, y as f32);
+            let Some(h) = caster.closest_hit(o, d, 0.0, f32::INFINITY) else { continue };
+            let mut n = mesh.face_normal(h.triangle as usize);
+            if n.dot(-d) <= 0.0 {
+                n = -n;
+            }
+            out.push(Pix { tri: h.triangle, obj: h.object, pos: o + d * h.t, wo: -d, n, l: f.image.get(x, y) });
+        }
+    }
+    out
+}
+
+#[test]
+fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room");
+    let seq = open_sequence(&root).unwrap();
+    let mesh = matfusion::io::ply::read_ply(&root.join("mesh.ply")).unwrap();
+    let caster = RayCaster::new(&mesh);
+    let truth: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(root.join("truth/materials.json")).unwrap()).unwrap();
+    let frames: Vec<Vec<Pix>> = (0..seq.len()).map(|i| pixels(&seq.read_frame(i).unwrap(), &mesh, &caster)).collect();
+    // A plain radiance field: the mean observed radiance per triangle, unobserved triangles
+    // filled with their object's mean.
+    let mut sum: HashMap<u32, (Vec3, u32)> = HashMap::new();
+    let mut obj_sum: HashMap<u32, (Vec3, u32)> = HashMap::new();
+    for p in frames.iter().flatten() {
+        let e = sum.entry(p.tri).or_default();
+        e.0 += p.l;
+        e.1 += 1;
+        let o = obj_sum.entry(p.obj).or_default();
+        o.0 += p.l;
+        o.1 += 1;
+    }
+    let field: Vec<Vec3> = (0..mesh.num_triangles() as u32)
+        .map(|t| match sum.get(&t) {
+            Some((s, c)) => *s / *c as f32,
+            None => obj_sum.get(&mesh.face_object[t as usize]).map_or(Vec3::ZERO, |(s, c)| *s / *c as f32),
+        })
+        .collect();
+    let radiance_of = |t: u32| field[t as usize];
+
+    let mut report = Vec::new();
+    for obj in truth["objects"].as_array().unwrap() {
+        let id = obj["id"].as_u64().unwrap() as u32;
+        if obj["emitter"].as_bool().unwrap() {
+            continue;
+        }
+        let mut fit = ObjectBrdfFit::new(id, BrdfFitOptions::default());
+        for p in frames.iter().flatten().filter(|p| p.obj == id) {
+            fit.offer(
+                &SpecularObservation { element: p.tri, position: p.pos, normal: p.n, wo: p.wo, radiance: p.l },
+                &caster,
+            );
+        }
+        let r = fit.fit(&radiance_of).expect("a fit");
+        let (tr, ts) = (obj["roughness"].as_f64().unwrap() as f32, obj["specular"].as_f64().unwrap() as f32);
+        report.push(format!(
+            "{:>14}: roughness {:.3} (+-{:.3}, truth {tr}), specular {:.3} (+-{:.3}, truth {ts}), diffuse_only {}, explained {:.2}, {} obs",
+            obj["name"].as_str().unwrap(),
+            r.roughness,
+            r.roughness_sigma,
+            r.specular,
+            r.specular_sigma,
+            r.diffuse_only,
+            r.explained,
+            r.observations
+        ));
+        if ts > 0.0 {
+            assert!(!r.diffuse_only, "{}", report.join("\n"));
+            assert!((r.roughness - tr).abs() <= 0.05, "{}", report.join("\n"));
+            assert!((r.specular - ts).abs() <= 0.15, "{}", report.join("\n"));
+        } else {
+            assert!(r.diffuse_only, "{}", report.join("\n"));
+        }
+    }
+    println!("{}", report.join("\n"));
+}
