@@ -1,0 +1,27 @@
+//! The material estimator's numerical core: from frames to observed radiance, irradiance
+//! and albedo. No IO, no threads of its own (rayon data-parallel loops only).
+//!
+//! The chain, one module per step:
+//! 1. [`element`]: the surface elements (mesh triangles, split into cells of at most
+//!    [`ElementOptions::max_edge`]) that every quantity is kept per.
+//! 2. [`observe`]: a frame's pixels cast into the mesh, giving [`Observation`]s of the
+//!    radiance leaving front faces, with every dropped pixel counted by reason.
+//! 3. [`radiance`]: the [`RadianceField`], robust running statistics per element (one
+//!    frame = one sample), with a diffuse estimate that keeps highlights and grazing views
+//!    out.
+//! 4. [`irradiance`]: Monte Carlo irradiance per element against the radiance field, as a
+//!    sparse operator of cached ray hits: re-gathering after the field changes casts no ray.
+//! 5. [`albedo`]: `rho = pi L_diffuse / E` per element and per object, with confidences
+//!    and emitter flags (apparent albedo above 1).
+
+pub mod albedo;
+pub mod element;
+pub mod irradiance;
+pub mod observe;
+pub mod radiance;
+
+pub use albedo::{estimate_albedo, AlbedoOptions, AlbedoReport, ElementAlbedo, ObjectAlbedo};
+pub use element::{ElementOptions, SurfaceElements};
+pub use irradiance::{ElementIrradiance, IrradianceOperator, IrradianceOptions};
+pub use observe::{observe_frame, FrameObservations, ObserveCounts, ObserveOptions, Observation};
+pub use radiance::{DiffuseEstimate, ElementRadiance, FrameSample, ObjectRadiance, RadianceField, RadianceOptions};

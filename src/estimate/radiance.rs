@@ -1,0 +1,470 @@
+//! The observed radiance field: per surface element, robust running statistics of the
+//! radiance the cameras saw leaving its front side.
+//!
+//! **One frame, one sample.** The observations of one frame that land on one element are
+//! first averaged (radiance and `cos_o`) into a single *frame sample*: an element close to
+//! the camera is covered by many pixels of that frame, but they all see it from nearly the
+//! same direction, so they are one view, not many. Statistics are then over frame samples,
+//! each weighted equally.
+//!
+//! **Running statistics.** Count, mean and variance per colour channel (Welford's update,
+//! in `f64`), over all frame samples. The mean is what the element sends towards a
+//! typical viewer; [`RadianceField::mean`] is the value irradiance gathering uses.
+//!
+//! **Robust diffuse estimate** ([`RadianceField::diffuse`]). The outgoing radiance of a
+//! non-emitter is `rho / pi E + I_nd(wo)` with `I_nd >= 0`: view-dependent terms only ever
+//! *add* to the diffuse part. Two of them matter:
+//! - highlights of glossy objects, seen in a few frames only, far above the others;
+//! - the Schlick term of the model: even at `specular = 0`, `F = (1 - wo.h)^5` is not zero
+//!   and grows towards grazing views, so a wall seen at grazing angles looks a few per cent
+//!   brighter than `rho / pi E`.
+//!
+//! The estimate therefore (1) uses only frame samples whose mean `cos_o` is at least
+//! [`RadianceOptions::min_cos_diffuse`] (falling back to all samples when there are none,
+//! reported by [`DiffuseEstimate::grazing_only`]), and (2) rejects *upper* outliers: with
+//! `m` the median and `s = 1.4826 MAD` (floored at `rel_noise_floor * m`) of the samples'
+//! luminance, samples above `m + k s` are dropped and the rest averaged. Only the upper side
+//! is trimmed because the contamination is one-sided. For a Lambertian element with
+//! symmetric noise the estimate is unbiased up to the (tiny) trimmed tail; for a glossy one
+//! it is biased *upward* by whatever specular light is present in every view (a broad
+//! lobe), which no per-element statistic can separate from diffuse light: that is the job
+//! of the per-object BRDF fit.
+//!
+//! Why median/MAD trimming and not a running minimum or an online quantile: a minimum over
+//! noisy frame samples is biased low by about two noise standard deviations (several per
+//! cent on path-traced or sensor noise), and a single quantile (P²) is biased by the noise
+//! distribution's shape; trimming only genuine outliers keeps the mean's efficiency and its
+//! unbiasedness on Lambertian surfaces. The cost is memory: the frame samples are kept, at
+//! most [`RadianceOptions::max_kept_samples`] per element, chosen by reservoir sampling
+//! keyed by (seed, element, frame index) once there are more, so the kept set is a uniform
+//! random subset, independent of thread timing. The Welford statistics stay exact.
+//!
+//! **Unobserved elements** have no statistics at all: every accessor returns `None` for
+//! them, never a zero radiance.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use glam::{DVec3, Vec3};
+
+use super::element::SurfaceElements;
+use super::observe::FrameObservations;
+use crate::render::luminance;
+use crate::rng::Pcg32;
+use crate::Rgb;
+
+/// Settings of the radiance field's robust statistics.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RadianceOptions {
+    /// Frame samples seen at a `cos_o` below this are left out of the diffuse estimate
+    /// (grazing views carry the Schlick term). Default 0.35 (about 70 degrees).
+    pub min_cos_diffuse: f32,
+    /// Upper-outlier threshold `k` of the diffuse estimate, in robust standard deviations.
+    /// Default 2.5.
+    pub outlier_k: f32,
+    /// Floor of the robust standard deviation, relative to the median (so that nearly
+    /// noise-free data does not reject ordinary samples). Default 0.03.
+    pub rel_noise_floor: f32,
+    /// Frame samples kept per element for the diffuse estimate. Default 64.
+    pub max_kept_samples: usize,
+    /// Seed of the reservoir choice.
+    pub seed: u64,
+}
+
+impl Default for RadianceOptions {
+    fn default() -> Self {
+        RadianceOptions {
+            min_cos_diffuse: 0.35,
+            outlier_k: 2.5,
+            rel_noise_floor: 0.03,
+            max_kept_samples: 64,
+            seed: 0,
+        }
+    }
+}
+
+/// One frame's averaged view of one element.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrameSample {
+    /// Mean radiance over the frame's pixels on the element.
+    pub radiance: Rgb,
+    /// Mean `cos_o` of those pixels.
+    pub cos_o: f32,
+    /// How many pixels.
+    pub pixels: u32,
+    /// The frame's index.
+    pub frame: u64,
+}
+
+/// Running statistics of one observed element.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ElementRadiance {
+    /// Frame samples so far (frames that saw the element).
+    pub frames: u32,
+    /// Pixels so far, over all frames.
+    pub pixels: u64,
+    mean: DVec3,
+    m2: DVec3,
+    kept: Vec<FrameSample>,
+}
+
+impl ElementRadiance {
+    /// Mean of the frame samples, per channel.
+    pub fn mean(&self) -> Rgb {
+        self.mean.as_vec3()
+    }
+
+    /// Unbiased sample variance of the frame samples, per channel (zero with one sample).
+    pub fn variance(&self) -> Rgb {
+        if self.frames < 2 {
+            Rgb::ZERO
+        } else {
+            (self.m2 / (self.frames - 1) as f64).as_vec3()
+        }
+    }
+
+    /// Standard error of [`Self::mean`], per channel.
+    pub fn std_error(&self) -> Rgb {
+        (self.variance() / self.frames.max(1) as f32).max(Vec3::ZERO).powf(0.5)
+    }
+
+    /// The kept frame samples (all of them up to the cap, then a uniform subset).
+    pub fn kept_samples(&self) -> &[FrameSample] {
+        &self.kept
+    }
+
+    fn push(&mut self, s: FrameSample, cap: usize, seed: u64, element: u32) {
+        self.frames += 1;
+        self.pixels += s.pixels as u64;
+        let x = s.radiance.as_dvec3();
+        let d = x - self.mean;
+        self.mean += d / self.frames as f64;
+        self.m2 += d * (x - self.mean);
+        if self.kept.len() < cap {
+            self.kept.push(s);
+        } else if cap > 0 {
+            let r = Pcg32::keyed(seed, &[element as u64, s.frame]).below(self.frames) as usize;
+            if r < cap {
+                self.kept[r] = s;
+            }
+        }
+    }
+}
+
+/// The robust diffuse radiance of an element (see the module docs).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DiffuseEstimate {
+    /// The estimate, per channel.
+    pub radiance: Rgb,
+    /// Frame samples averaged into it.
+    pub used: u32,
+    /// Frame samples rejected as upper outliers.
+    pub rejected: u32,
+    /// True when no frame sample reached `min_cos_diffuse` and all were used instead.
+    pub grazing_only: bool,
+}
+
+/// Per-object aggregate of the radiance field.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObjectRadiance {
+    /// Elements of the object.
+    pub elements: usize,
+    /// Of those, observed.
+    pub observed_elements: usize,
+    /// Total area, square metres.
+    pub area: f64,
+    /// Observed area, square metres.
+    pub observed_area: f64,
+    /// Area-weighted mean of the observed elements' [`RadianceField::mean`]; `None` when
+    /// no element of the object is observed.
+    pub mean: Option<Rgb>,
+}
+
+/// Robust running radiance statistics per surface element.
+#[derive(Clone, Debug)]
+pub struct RadianceField {
+    elements: Arc<SurfaceElements>,
+    opts: RadianceOptions,
+    stats: Vec<Option<ElementRadiance>>,
+    frames: u64,
+}
+
+impl RadianceField {
+    /// An empty field (every element unobserved) over `elements`.
+    pub fn new(elements: Arc<SurfaceElements>, opts: RadianceOptions) -> Self {
+        let n = elements.len();
+        RadianceField {
+            elements,
+            opts,
+            stats: vec![None; n],
+            frames: 0,
+        }
+    }
+
+    /// The elements the field is defined on.
+    pub fn elements(&self) -> &Arc<SurfaceElements> {
+        &self.elements
+    }
+
+    /// The options.
+    pub fn options(&self) -> &RadianceOptions {
+        &self.opts
+    }
+
+    /// Frames added so far.
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// Adds one frame: its observations are grouped by element, averaged into one frame
+    /// sample per element, and each sample updates its element's statistics. Returns the
+    /// number of elements the frame saw. Frames may come in any order, but each frame
+    /// should be added once.
+    pub fn add_frame(&mut self, obs: &FrameObservations) -> usize {
+        self.frames += 1;
+        let el = &self.elements;
+        let mut keyed: Vec<(u32, u32)> = obs
+            .observations
+            .iter()
+            .enumerate()
+            .map(|(i, o)| (el.element_of(o.triangle, o.bary[0], o.bary[1]), i as u32))
+            .collect();
+        keyed.sort_unstable();
+        let mut seen = 0;
+        let mut i = 0;
+        while i < keyed.len() {
+            let e = keyed[i].0;
+            let mut sum = DVec3::ZERO;
+            let mut cos = 0.0f64;
+            let mut n = 0u32;
+            while i < keyed.len() && keyed[i].0 == e {
+                let o = &obs.observations[keyed[i].1 as usize];
+                sum += o.radiance.as_dvec3();
+                cos += o.cos_o as f64;
+                n += 1;
+                i += 1;
+            }
+            let s = FrameSample {
+                radiance: (sum / n as f64).as_vec3(),
+                cos_o: (cos / n as f64) as f32,
+                pixels: n,
+                frame: obs.frame_index,
+            };
+            let st = self.stats[e as usize].get_or_insert_with(|| ElementRadiance {
+                frames: 0,
+                pixels: 0,
+                mean: DVec3::ZERO,
+                m2: DVec3::ZERO,
+                kept: Vec::new(),
+            });
+            st.push(s, self.opts.max_kept_samples, self.opts.seed, e);
+            seen += 1;
+        }
+        seen
+    }
+
+    /// Statistics of element `e`; `None` while it is unobserved.
+    pub fn get(&self, e: u32) -> Option<&ElementRadiance> {
+        self.stats[e as usize].as_ref()
+    }
+
+    /// True when element `e` has been seen by at least one frame.
+    pub fn is_observed(&self, e: u32) -> bool {
+        self.stats[e as usize].is_some()
+    }
+
+    /// Number of observed elements.
+    pub fn observed_count(&self) -> usize {
+        self.stats.iter().filter(|s| s.is_some()).count()
+    }
+
+    /// Mean observed radiance of element `e` over its frame samples; `None` if unobserved.
+    pub fn mean(&self, e: u32) -> Option<Rgb> {
+        self.get(e).map(|s| s.mean())
+    }
+
+    /// The robust diffuse estimate of element `e` (module docs); `None` if unobserved.
+    pub fn diffuse(&self, e: u32) -> Option<DiffuseEstimate> {
+        let st = self.get(e)?;
+        let o = &self.opts;
+        let mut pool: Vec<(f32, Rgb)> = st
+            .kept
+            .iter()
+            .filter(|s| s.cos_o >= o.min_cos_diffuse)
+            .map(|s| (luminance(s.radiance), s.radiance))
+            .collect();
+        let grazing_only = pool.is_empty();
+        if grazing_only {
+            pool = st.kept.iter().map(|s| (luminance(s.radiance), s.radiance)).collect();
+        }
+        let mut ys: Vec<f32> = pool.iter().map(|p| p.0).collect();
+        let med = median(&mut ys);
+        let mut dev: Vec<f32> = ys.iter().map(|y| (y - med).abs()).collect();
+        let mad = median(&mut dev);
+        let sigma = (1.4826 * mad).max(o.rel_noise_floor * med.abs());
+        let cut = med + o.outlier_k * sigma;
+        let mut sum = DVec3::ZERO;
+        let mut used = 0u32;
+        for (y, c) in &pool {
+            if *y <= cut {
+                sum += c.as_dvec3();
+                used += 1;
+            }
+        }
+        Some(DiffuseEstimate {
+            radiance: (sum / used.max(1) as f64).as_vec3(),
+            used,
+            rejected: pool.len() as u32 - used,
+            grazing_only,
+        })
+    }
+
+    /// Per-object aggregates, by object id (every object of the mesh appears).
+    pub fn objects(&self) -> BTreeMap<u32, ObjectRadiance> {
+        let el = &self.elements;
+        let mut acc: BTreeMap<u32, (ObjectRadiance, DVec3)> = BTreeMap::new();
+        for e in 0..el.len() as u32 {
+            let a = el.area(e) as f64;
+            let (o, sum) = acc.entry(el.object(e)).or_insert((
+                ObjectRadiance {
+                    elements: 0,
+                    observed_elements: 0,
+                    area: 0.0,
+                    observed_area: 0.0,
+                    mean: None,
+                },
+                DVec3::ZERO,
+            ));
+            o.elements += 1;
+            o.area += a;
+            if let Some(m) = self.mean(e) {
+                o.observed_elements += 1;
+                o.observed_area += a;
+                *sum += m.as_dvec3() * a;
+            }
+        }
+        acc.into_iter()
+            .map(|(id, (mut o, sum))| {
+                if o.observed_area > 0.0 {
+                    o.mean = Some((sum / o.observed_area).as_vec3());
+                }
+                (id, o)
+            })
+            .collect()
+    }
+}
+
+/// Median of a non-empty slice (reorders it); 0 for an empty one.
+fn median(v: &mut [f32]) -> f32 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_unstable_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::element::ElementOptions;
+    use super::super::observe::Observation;
+    use super::*;
+    use crate::mesh::Mesh;
+
+    fn one_triangle_field() -> RadianceField {
+        let p = vec![Vec3::ZERO, Vec3::X, Vec3::Y];
+        let mesh = Mesh::new(p, None, vec![[0, 1, 2]], Some(vec![2])).unwrap();
+        let el = Arc::new(SurfaceElements::new(
+            &mesh,
+            &ElementOptions {
+                max_edge: f32::INFINITY,
+                max_splits: 1,
+            },
+        ));
+        RadianceField::new(el, RadianceOptions::default())
+    }
+
+    fn frame(index: u64, pixels: &[(Rgb, f32)]) -> FrameObservations {
+        FrameObservations {
+            frame_index: index,
+            camera_centre: Vec3::Z,
+            observations: pixels
+                .iter()
+                .map(|&(radiance, cos_o)| Observation {
+                    triangle: 0,
+                    bary: [0.2, 0.2],
+                    radiance,
+                    wo: Vec3::Z,
+                    cos_o,
+                })
+                .collect(),
+            counts: Default::default(),
+        }
+    }
+
+    #[test]
+    fn unobserved_is_none_and_frames_count_once() {
+        let mut f = one_triangle_field();
+        assert!(f.mean(0).is_none() && f.diffuse(0).is_none());
+        assert!(f.objects()[&2].mean.is_none());
+        // Frame 0: 99 pixels at 1.0; frame 1: one pixel at 3.0. Per-frame aggregation
+        // gives mean 2, not (99 + 3) / 100.
+        let many: Vec<(Rgb, f32)> = vec![(Rgb::ONE, 0.9); 99];
+        f.add_frame(&frame(0, &many));
+        f.add_frame(&frame(1, &[(Rgb::splat(3.0), 0.9)]));
+        let st = f.get(0).unwrap();
+        assert_eq!((st.frames, st.pixels), (2, 100));
+        assert!((st.mean() - Rgb::splat(2.0)).abs().max_element() < 1e-6);
+        assert!((st.variance() - Rgb::splat(2.0)).abs().max_element() < 1e-5);
+    }
+
+    #[test]
+    fn diffuse_rejects_highlights_and_grazing_views() {
+        let mut f = one_triangle_field();
+        // 30 frames at about 0.5 with +-2% noise, 4 highlight frames at 5.0, 3 grazing
+        // frames at 0.6.
+        let mut rng = Pcg32::keyed(9, &[]);
+        let mut idx = 0;
+        for _ in 0..30 {
+            let v = 0.5 * (1.0 + 0.04 * (rng.next_f32() - 0.5));
+            f.add_frame(&frame(idx, &[(Rgb::splat(v), 0.8)]));
+            idx += 1;
+        }
+        for _ in 0..4 {
+            f.add_frame(&frame(idx, &[(Rgb::splat(5.0), 0.8)]));
+            idx += 1;
+        }
+        for _ in 0..3 {
+            f.add_frame(&frame(idx, &[(Rgb::splat(0.6), 0.1)]));
+            idx += 1;
+        }
+        let d = f.diffuse(0).unwrap();
+        assert_eq!((d.used, d.rejected, d.grazing_only), (30, 4, false));
+        assert!((d.radiance.x - 0.5).abs() < 0.005, "{d:?}");
+        assert!(f.mean(0).unwrap().x > 1.0);
+    }
+
+    #[test]
+    fn reservoir_keeps_at_most_the_cap() {
+        let mut f = RadianceField::new(
+            one_triangle_field().elements().clone(),
+            RadianceOptions {
+                max_kept_samples: 8,
+                ..Default::default()
+            },
+        );
+        for i in 0..100 {
+            f.add_frame(&frame(i, &[(Rgb::splat(i as f32), 0.9)]));
+        }
+        let st = f.get(0).unwrap();
+        assert_eq!(st.kept_samples().len(), 8);
+        assert_eq!(st.frames, 100);
+        assert!((st.mean().x - 49.5).abs() < 1e-4);
+        // The reservoir is not just the first 8 frames.
+        assert!(st.kept_samples().iter().any(|s| s.frame >= 8));
+    }
+}
