@@ -14,6 +14,7 @@
 pub mod brdf;
 pub mod camera;
 pub mod error;
+pub mod estimate;
 pub mod frame;
 pub mod io;
 pub mod mesh;

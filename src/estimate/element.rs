@@ -255,7 +255,7 @@ mod tests {
                 max_splits: 64,
             },
         );
-        assert_eq!(el.len(), 36);
+        assert_eq!(el.len(), 49); // longest edge 3.2 m: 7 splits
         let total: f32 = el.areas().iter().sum();
         assert!((total - mesh.face_area(0)).abs() < 1e-4);
         let [p0, p1, p2] = mesh.corners(0);

@@ -23,5 +23,5 @@ pub mod radiance;
 pub use albedo::{estimate_albedo, AlbedoOptions, AlbedoReport, ElementAlbedo, ObjectAlbedo};
 pub use element::{ElementOptions, SurfaceElements};
 pub use irradiance::{ElementIrradiance, IrradianceOperator, IrradianceOptions};
-pub use observe::{observe_frame, FrameObservations, ObserveCounts, ObserveOptions, Observation};
+pub use observe::{observe_frame, FrameObservations, Observation, ObserveCounts, ObserveOptions};
 pub use radiance::{DiffuseEstimate, ElementRadiance, FrameSample, ObjectRadiance, RadianceField, RadianceOptions};

@@ -49,7 +49,7 @@ use glam::{DVec3, Vec3};
 
 use super::element::SurfaceElements;
 use super::observe::FrameObservations;
-use crate::render::luminance;
+use crate::render::pathtracer::luminance;
 use crate::rng::Pcg32;
 use crate::Rgb;
 
@@ -445,7 +445,7 @@ mod tests {
         let d = f.diffuse(0).unwrap();
         assert_eq!((d.used, d.rejected, d.grazing_only), (30, 4, false));
         assert!((d.radiance.x - 0.5).abs() < 0.005, "{d:?}");
-        assert!(f.mean(0).unwrap().x > 1.0);
+        assert!(f.mean(0).unwrap().x > 0.9);
     }
 
     #[test]

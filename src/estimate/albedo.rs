@@ -1,0 +1,165 @@
+//! Diffuse albedo from radiance and irradiance: `rho = pi L_diffuse / E`.
+//!
+//! For a Lambertian element the outgoing radiance is `rho / pi E`, so with the robust
+//! diffuse radiance of [`RadianceField::diffuse`] and the irradiance of
+//! [`super::irradiance`] the ratio recovers `rho`. Per element it is noisy where `E` is
+//! (small bright emitters, see the irradiance module) and, being a ratio, biased upward by
+//! about the squared relative error of `E` (Jensen's inequality).
+//!
+//! **Per object** the albedo is a ratio of sums, not a mean of ratios:
+//! `rho_obj = pi sum_e w_e L_e / sum_e w_e E_e` with `w_e = area_e * confidence_e` over the
+//! observed elements whose confidence is at least [`AlbedoOptions::min_confidence`]. For an
+//! object of one albedo this is exact whatever the weights (`sum w L = rho / pi sum w E`),
+//! and its noise bias falls with the number of elements instead of staying at each
+//! element's level.
+//!
+//! **Emitters.** Reflection cannot send out more than arrives: an apparent albedo above 1
+//! (any channel) marks an emitter candidate. The clamped albedo is reported in `[0, 1]`,
+//! the unclamped one beside it.
+
+use std::collections::BTreeMap;
+
+use glam::DVec3;
+
+use super::irradiance::ElementIrradiance;
+use super::radiance::RadianceField;
+use crate::Rgb;
+
+/// Settings of the albedo estimate.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AlbedoOptions {
+    /// Elements whose irradiance confidence (observed hemisphere fraction) is below this are
+    /// left out of the per-object albedo. Default 0.5.
+    pub min_confidence: f32,
+}
+
+impl Default for AlbedoOptions {
+    fn default() -> Self {
+        AlbedoOptions { min_confidence: 0.5 }
+    }
+}
+
+/// The albedo of one element.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ElementAlbedo {
+    /// `pi L_diffuse / E` clamped to `[0, 1]` per channel.
+    pub albedo: Rgb,
+    /// The unclamped ratio (infinite where `E` is zero and `L` is not).
+    pub apparent: Rgb,
+    /// True when some channel of `apparent` exceeds 1: more light leaves than arrives.
+    pub emitter_candidate: bool,
+    /// Confidence: the irradiance's observed hemisphere fraction.
+    pub confidence: f32,
+}
+
+/// The albedo of one object.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObjectAlbedo {
+    /// Ratio-of-sums albedo (module docs) clamped to `[0, 1]`; `None` when no element
+    /// qualified.
+    pub albedo: Option<Rgb>,
+    /// The unclamped ratio of sums.
+    pub apparent: Option<Rgb>,
+    /// True when some channel of `apparent` exceeds 1.
+    pub emitter_candidate: bool,
+    /// `sum (area * confidence)` over the elements used, divided by the object's area:
+    /// 1 when the whole object is observed and all its elements' light comes from observed
+    /// surfaces.
+    pub confidence: f32,
+    /// Elements used.
+    pub elements_used: usize,
+    /// Elements of the object.
+    pub elements: usize,
+}
+
+/// Albedo per element (indexed by element id) and per object (by object id).
+#[derive(Clone, Debug)]
+pub struct AlbedoReport {
+    /// Per element; `None` when unobserved or without irradiance samples.
+    pub elements: Vec<Option<ElementAlbedo>>,
+    /// Per object id (every object of the mesh appears).
+    pub objects: BTreeMap<u32, ObjectAlbedo>,
+}
+
+/// Estimates albedo from a radiance field and the irradiance gathered against it
+/// (`irradiance[e]`, as [`super::IrradianceOperator::gather`] returns it).
+pub fn estimate_albedo(
+    field: &RadianceField,
+    irradiance: &[Option<ElementIrradiance>],
+    opts: &AlbedoOptions,
+) -> AlbedoReport {
+    let el = field.elements();
+    assert_eq!(irradiance.len(), el.len(), "one irradiance slot per element");
+    let pi = std::f32::consts::PI;
+    let mut elements = Vec::with_capacity(el.len());
+    // Per object: (sum w L, sum w E, sum w, used, count, area).
+    let mut acc: BTreeMap<u32, (DVec3, DVec3, f64, usize, usize, f64)> = BTreeMap::new();
+    for e in 0..el.len() as u32 {
+        let a = el.area(e) as f64;
+        let slot = acc.entry(el.object(e)).or_default();
+        slot.4 += 1;
+        slot.5 += a;
+        let (Some(d), Some(g)) = (field.diffuse(e), irradiance[e as usize]) else {
+            elements.push(None);
+            continue;
+        };
+        let l = d.radiance;
+        let ratio = |l: f32, e: f32| {
+            if e > 0.0 {
+                pi * l / e
+            } else if l > 0.0 {
+                f32::INFINITY
+            } else {
+                0.0
+            }
+        };
+        let apparent = Rgb::new(
+            ratio(l.x, g.irradiance.x),
+            ratio(l.y, g.irradiance.y),
+            ratio(l.z, g.irradiance.z),
+        );
+        let conf = g.observed_fraction;
+        elements.push(Some(ElementAlbedo {
+            albedo: apparent.clamp(Rgb::ZERO, Rgb::ONE),
+            apparent,
+            emitter_candidate: apparent.max_element() > 1.0,
+            confidence: conf,
+        }));
+        if conf >= opts.min_confidence {
+            let w = a * conf as f64;
+            slot.0 += l.as_dvec3() * w;
+            slot.1 += g.irradiance.as_dvec3() * w;
+            slot.2 += w;
+            slot.3 += 1;
+        }
+    }
+    let objects = acc
+        .into_iter()
+        .map(|(id, (wl, we, w, used, count, area))| {
+            let apparent = (used > 0).then(|| {
+                let f = |l: f64, e: f64| {
+                    if e > 0.0 {
+                        (std::f64::consts::PI * l / e) as f32
+                    } else if l > 0.0 {
+                        f32::INFINITY
+                    } else {
+                        0.0
+                    }
+                };
+                Rgb::new(f(wl.x, we.x), f(wl.y, we.y), f(wl.z, we.z))
+            });
+            (
+                id,
+                ObjectAlbedo {
+                    albedo: apparent.map(|a| a.clamp(Rgb::ZERO, Rgb::ONE)),
+                    apparent,
+                    emitter_candidate: apparent.is_some_and(|a| a.max_element() > 1.0),
+                    confidence: if area > 0.0 { (w / area) as f32 } else { 0.0 },
+                    elements_used: used,
+                    elements: count,
+                },
+            )
+        })
+        .collect();
+    AlbedoReport { elements, objects }
+}

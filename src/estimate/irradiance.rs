@@ -1,0 +1,455 @@
+//! Irradiance per element by Monte Carlo against the observed radiance field, kept as a
+//! sparse operator of cached ray hits.
+//!
+//! **Estimator.** For element `x` with front normal `n`, sample `j` draws a point `p_j`
+//! uniformly on the element and a cosine-weighted direction `w_j` about `n` (density
+//! `cos / pi`), and casts one ray. With `L_j` the radiance of the element hit (its observed
+//! mean), `E = integral L (n.w) dw` is estimated by `E ~ pi / N sum_j L_j`: unbiased for the
+//! irradiance averaged over the element's area, *given* the radiance field. Its biases are
+//! those of the field: views of the hit surface stand in for the radiance it sends towards
+//! `x` (exact for Lambertian surfaces, an approximation for glossy ones), and unobserved
+//! surfaces are filled in (below).
+//!
+//! **Sparse operator.** Geometry is fixed, so the element each ray hits (or the miss) is
+//! cached. Re-gathering after the radiance field changed ([`IrradianceOperator::gather`])
+//! is the sparse product `E = pi / N H L` with `H` the hit-count matrix: no new rays.
+//!
+//! **Side.** Elements are observed on their front (counter-clockwise) side only: observing
+//! drops back-facing pixels, so "the side facing the cameras" is the front normal. A ray
+//! that reaches the *back* of an element finds no observed radiance there (the back of a
+//! one-sided emitter is dark, the back of a wall faces what the cameras never saw); it
+//! contributes zero and counts in [`ElementIrradiance::unknown_fraction`].
+//!
+//! **Unobserved hits.** The front of an element no frame has seen yet is filled with the
+//! area-weighted mean radiance of the observed elements of the same object, counted in
+//! [`ElementIrradiance::filled_fraction`]; when no element of the object is observed it
+//! contributes zero and counts as unknown. Misses (rays leaving the mesh) contribute zero
+//! and count as unknown too.
+//!
+//! **Confidence.** Since directions are cosine-weighted, the fraction of samples that hit
+//! observed fronts estimates the fraction of the cosine-weighted hemisphere that reaches
+//! observed surfaces: [`ElementIrradiance::observed_fraction`], the confidence of `E`.
+//!
+//! **Sampling and refinement.** Sample `j` of element `e` takes its four uniforms from the
+//! Halton sequence (bases 2, 3 for the direction, 5, 7 for the point) at index `j`, shifted
+//! by a Cranley-Patterson rotation keyed by `(seed, e)`: any prefix of an element's samples
+//! is well stratified, so samples can be added progressively
+//! ([`IrradianceOperator::refine`]) and the result never depends on thread timing. The
+//! relative standard error reported uses the i.i.d. variance formula, which is
+//! conservative for stratified samples. `refine` spends its budget on the elements whose
+//! relative standard error exceeds the target, in proportion to the samples each needs to
+//! reach it.
+//!
+//! **Variance from small bright emitters.** A lamp far brighter than the walls and seen
+//! under a small solid angle is hit by few cosine samples, so most of the variance of `E`
+//! comes from it (on the sample room's floor: a 3 % chance per sample of a lamp 50 times
+//! brighter than the walls, about 20 % relative error at 256 samples). Ratios of sums over
+//! many elements (the per-object albedo) average it out; per-element values need next-event
+//! estimation towards detected emitters (elements with apparent albedo above 1), combined
+//! with these samples by multiple importance sampling. That is not implemented yet.
+
+use std::sync::Arc;
+
+use glam::DVec3;
+use rayon::prelude::*;
+
+use super::element::SurfaceElements;
+use super::radiance::RadianceField;
+use crate::raycast::RayCaster;
+use crate::render::pathtracer::luminance;
+use crate::rng::Pcg32;
+use crate::sampling::{sample_cosine_hemisphere, ShadingFrame};
+use crate::Rgb;
+
+/// Cached hit: the ray left the mesh.
+pub const HIT_MISS: u32 = u32::MAX;
+/// Cached hit: the ray reached the back side of an element.
+pub const HIT_BACK: u32 = u32::MAX - 1;
+
+/// Settings of the irradiance operator.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IrradianceOptions {
+    /// Samples an element gets when it first enters the operator. Default 128.
+    pub initial_samples: u32,
+    /// Relative standard error of `E` (luminance) that [`IrradianceOperator::refine`] aims
+    /// for. Default 0.05.
+    pub target_rel_error: f32,
+    /// Most samples any element gets. Default 4096.
+    pub max_samples: u32,
+    /// Seed of the sample rotations.
+    pub seed: u64,
+}
+
+impl Default for IrradianceOptions {
+    fn default() -> Self {
+        IrradianceOptions {
+            initial_samples: 128,
+            target_rel_error: 0.05,
+            max_samples: 4096,
+            seed: 0,
+        }
+    }
+}
+
+/// The gathered irradiance of one element.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ElementIrradiance {
+    /// Irradiance estimate `E`, per channel.
+    pub irradiance: Rgb,
+    /// Samples (cached rays) behind it.
+    pub samples: u32,
+    /// Fraction of samples that reached observed element fronts: the confidence.
+    pub observed_fraction: f32,
+    /// Fraction that reached unobserved fronts filled with their object's mean.
+    pub filled_fraction: f32,
+    /// Fraction that contributed zero for lack of knowledge: misses, back sides, fronts of
+    /// objects never observed.
+    pub unknown_fraction: f32,
+    /// Relative standard error of the luminance of `E` (i.i.d. formula; infinite when the
+    /// estimate is zero).
+    pub rel_std_error: f32,
+}
+
+/// Cached hits of every element's irradiance rays: the sparse gather operator.
+#[derive(Clone, Debug)]
+pub struct IrradianceOperator {
+    elements: Arc<SurfaceElements>,
+    opts: IrradianceOptions,
+    hits: Vec<Vec<u32>>,
+    rays: u64,
+}
+
+#[derive(Clone, Copy)]
+enum Source {
+    Observed(Rgb),
+    Filled(Rgb),
+    Unknown,
+}
+
+impl IrradianceOperator {
+    /// An operator with no samples yet.
+    pub fn new(elements: Arc<SurfaceElements>, opts: IrradianceOptions) -> Self {
+        let n = elements.len();
+        IrradianceOperator {
+            elements,
+            opts,
+            hits: vec![Vec::new(); n],
+            rays: 0,
+        }
+    }
+
+    /// An operator with [`IrradianceOptions::initial_samples`] rays cast for every element
+    /// `field` has observed.
+    pub fn build(caster: &RayCaster, field: &RadianceField, opts: IrradianceOptions) -> Self {
+        let mut op = Self::new(field.elements().clone(), opts);
+        op.add_new_elements(caster, field);
+        op
+    }
+
+    /// Rays cast so far.
+    pub fn rays_cast(&self) -> u64 {
+        self.rays
+    }
+
+    /// Samples of element `e` so far.
+    pub fn samples(&self, e: u32) -> u32 {
+        self.hits[e as usize].len() as u32
+    }
+
+    /// The cached hits of element `e`: element ids, [`HIT_MISS`] or [`HIT_BACK`].
+    pub fn hits(&self, e: u32) -> &[u32] {
+        &self.hits[e as usize]
+    }
+
+    /// Casts the initial samples of every observed element that has none yet (elements seen
+    /// for the first time since the last call). Returns the rays cast.
+    pub fn add_new_elements(&mut self, caster: &RayCaster, field: &RadianceField) -> u64 {
+        let k = self.opts.initial_samples;
+        let plan: Vec<(u32, u32)> = (0..self.elements.len() as u32)
+            .filter(|&e| field.is_observed(e) && self.hits[e as usize].is_empty())
+            .map(|e| (e, k))
+            .collect();
+        self.cast(caster, &plan)
+    }
+
+    /// Adds up to `extra_samples` samples (rays) where the irradiance is most uncertain,
+    /// after giving newly observed elements their initial samples (not counted in
+    /// `extra_samples`). Element `e` with `n` samples and relative standard error `r` above
+    /// the target `t` needs about `n (r / t)^2 - n` more (capped by
+    /// [`IrradianceOptions::max_samples`]); when the needs exceed the budget, each gets
+    /// its share in proportion. Returns the rays cast.
+    pub fn refine(&mut self, caster: &RayCaster, field: &RadianceField, extra_samples: u64) -> u64 {
+        let mut rays = self.add_new_elements(caster, field);
+        let gathered = self.gather(field);
+        let t = self.opts.target_rel_error.max(1e-6) as f64;
+        let need: Vec<(u32, f64)> = gathered
+            .iter()
+            .enumerate()
+            .filter_map(|(e, g)| {
+                let g = g.as_ref()?;
+                let (n, r) = (g.samples as f64, g.rel_std_error as f64);
+                if !r.is_finite() || r <= t {
+                    return None;
+                }
+                let want = (n * (r / t).powi(2)).min(self.opts.max_samples as f64) - n;
+                (want >= 1.0).then_some((e as u32, want))
+            })
+            .collect();
+        let total: f64 = need.iter().map(|x| x.1).sum();
+        if total <= 0.0 || extra_samples == 0 {
+            return rays;
+        }
+        let scale = (extra_samples as f64 / total).min(1.0);
+        let plan: Vec<(u32, u32)> = need
+            .iter()
+            .map(|&(e, w)| (e, (w * scale).floor() as u32))
+            .filter(|p| p.1 > 0)
+            .collect();
+        rays += self.cast(caster, &plan);
+        rays
+    }
+
+    /// Casts `count` more samples for each `(element, count)` of `plan`, in parallel.
+    fn cast(&mut self, caster: &RayCaster, plan: &[(u32, u32)]) -> u64 {
+        let el = &*self.elements;
+        let seed = self.opts.seed;
+        let hits = &self.hits;
+        let new: Vec<Vec<u32>> = plan
+            .par_iter()
+            .map(|&(e, count)| {
+                let start = hits[e as usize].len() as u32;
+                (start..start + count)
+                    .map(|j| cast_sample(el, caster, seed, e, j))
+                    .collect()
+            })
+            .collect();
+        let mut rays = 0;
+        for (&(e, _), h) in plan.iter().zip(new) {
+            rays += h.len() as u64;
+            self.hits[e as usize].extend(h);
+        }
+        self.rays += rays;
+        rays
+    }
+
+    /// Gathers the irradiance of every element from the cached hits against `field` (the
+    /// sparse mat-vec; no rays). `None` for elements without samples.
+    pub fn gather(&self, field: &RadianceField) -> Vec<Option<ElementIrradiance>> {
+        let el = &*self.elements;
+        let objects = field.objects();
+        let source: Vec<Source> = (0..el.len() as u32)
+            .map(|e| match field.mean(e) {
+                Some(m) => Source::Observed(m),
+                None => match objects.get(&el.object(e)).and_then(|o| o.mean) {
+                    Some(m) => Source::Filled(m),
+                    None => Source::Unknown,
+                },
+            })
+            .collect();
+        self.hits
+            .par_iter()
+            .map(|h| {
+                if h.is_empty() {
+                    return None;
+                }
+                let mut sum = DVec3::ZERO;
+                let (mut y1, mut y2) = (0.0f64, 0.0f64);
+                let (mut obs, mut fill) = (0u32, 0u32);
+                for &t in h {
+                    let l = match source.get(t as usize) {
+                        Some(Source::Observed(m)) => {
+                            obs += 1;
+                            *m
+                        }
+                        Some(Source::Filled(m)) => {
+                            fill += 1;
+                            *m
+                        }
+                        Some(Source::Unknown) | None => continue,
+                    };
+                    sum += l.as_dvec3();
+                    let y = luminance(l) as f64;
+                    y1 += y;
+                    y2 += y * y;
+                }
+                let n = h.len() as f64;
+                let pi = std::f64::consts::PI;
+                let mean_y = y1 / n;
+                let var_y = if h.len() > 1 {
+                    ((y2 - n * mean_y * mean_y) / (n - 1.0)).max(0.0)
+                } else {
+                    0.0
+                };
+                let rse = if mean_y > 0.0 {
+                    ((var_y / n).sqrt() / mean_y) as f32
+                } else {
+                    f32::INFINITY
+                };
+                Some(ElementIrradiance {
+                    irradiance: (sum * (pi / n)).as_vec3(),
+                    samples: h.len() as u32,
+                    observed_fraction: (obs as f64 / n) as f32,
+                    filled_fraction: (fill as f64 / n) as f32,
+                    unknown_fraction: ((h.len() as u32 - obs - fill) as f64 / n) as f32,
+                    rel_std_error: rse,
+                })
+            })
+            .collect()
+    }
+}
+
+/// Radical inverse of `i` in base `b` (van der Corput).
+#[inline]
+fn radical_inverse(mut i: u32, b: u32) -> f32 {
+    let inv = 1.0 / b as f64;
+    let mut f = inv;
+    let mut r = 0.0f64;
+    while i > 0 {
+        r += (i % b) as f64 * f;
+        i /= b;
+        f *= inv;
+    }
+    r as f32
+}
+
+/// `x + shift` modulo 1, kept below 1.
+#[inline]
+fn rotate(x: f32, shift: f32) -> f32 {
+    let y = x + shift;
+    let y = if y >= 1.0 { y - 1.0 } else { y };
+    y.min(1.0 - f32::EPSILON)
+}
+
+/// Casts sample `j` of element `e` (module docs) and returns the cached hit.
+fn cast_sample(el: &SurfaceElements, caster: &RayCaster, seed: u64, e: u32, j: u32) -> u32 {
+    let n = el.normal(e);
+    if n == glam::Vec3::ZERO {
+        return HIT_MISS;
+    }
+    let mut rng = Pcg32::keyed(seed, &[0x1EE_u64, e as u64]);
+    let shift = [rng.next_f32(), rng.next_f32(), rng.next_f32(), rng.next_f32()];
+    let u = [
+        rotate(radical_inverse(j, 2), shift[0]),
+        rotate(radical_inverse(j, 3), shift[1]),
+        rotate(radical_inverse(j, 5), shift[2]),
+        rotate(radical_inverse(j, 7), shift[3]),
+    ];
+    let dir = ShadingFrame::from_normal(n).to_world(sample_cosine_hemisphere(u[0], u[1]));
+    let p = el.sample_point(e, u[2], u[3]);
+    let o = caster.offset_origin(p, n, dir);
+    match caster.closest_hit(o, dir, 0.0, f32::INFINITY) {
+        None => HIT_MISS,
+        Some(h) => {
+            let t = el.element_of(h.triangle, h.b1, h.b2);
+            if dir.dot(el.normal(t)) < 0.0 {
+                t
+            } else {
+                HIT_BACK
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::element::ElementOptions;
+    use super::super::observe::{FrameObservations, Observation};
+    use super::super::radiance::RadianceOptions;
+    use super::*;
+    use crate::mesh::Mesh;
+    use glam::Vec3;
+
+    /// An inward box (a closed room) whose every element is observed at radiance 1: the
+    /// irradiance everywhere is pi (a furnace), with full confidence.
+    #[test]
+    fn furnace_room_reads_pi() {
+        let room = crate::scene::shape_mesh(
+            &crate::scene::ShapeDesc::Box {
+                min: [0.0, 0.0, 0.0],
+                max: [2.0, 1.5, 1.0],
+                inward: true,
+            },
+            3,
+        )
+        .unwrap();
+        let mesh = Mesh::new(room.positions, None, room.triangles, Some(room.face_object)).unwrap();
+        let caster = RayCaster::new(&mesh);
+        let el = Arc::new(SurfaceElements::new(
+            &mesh,
+            &ElementOptions {
+                max_edge: 0.5,
+                max_splits: 64,
+            },
+        ));
+        let mut field = RadianceField::new(el.clone(), RadianceOptions::default());
+        // Observe all but the elements of triangle 0; they are filled from their object.
+        let skip = el.elements_of_triangle(0);
+        let observations = (0..el.len() as u32)
+            .filter(|e| !skip.contains(e))
+            .map(|e| {
+                let [a, b, c] = el.corners(e);
+                let p = (a + b + c) / 3.0;
+                let [p0, p1, p2] = mesh.corners(el.triangle(e) as usize);
+                let m = glam::Mat3::from_cols(p1 - p0, p2 - p0, mesh.face_normal(el.triangle(e) as usize));
+                let bc = m.inverse() * (p - p0);
+                Observation {
+                    triangle: el.triangle(e),
+                    bary: [bc.x, bc.y],
+                    radiance: Rgb::ONE,
+                    wo: el.normal(e),
+                    cos_o: 1.0,
+                }
+            })
+            .collect();
+        field.add_frame(&FrameObservations {
+            frame_index: 0,
+            camera_centre: Vec3::ONE,
+            observations,
+            counts: Default::default(),
+        });
+        assert_eq!(field.observed_count(), el.len() - skip.len());
+        let mut op = IrradianceOperator::build(
+            &caster,
+            &field,
+            IrradianceOptions {
+                initial_samples: 64,
+                ..Default::default()
+            },
+        );
+        let g = op.gather(&field);
+        let mut some_filled = false;
+        let (mut unknown, mut total) = (0.0f64, 0.0f64);
+        for (e, g) in g.iter().enumerate() {
+            let e = e as u32;
+            if skip.contains(&e) {
+                assert!(g.is_none());
+                continue;
+            }
+            let g = g.unwrap();
+            // A ray may very rarely slip past a room corner it starts next to (seen once
+            // in 17k rays: a point 2e-5 m from the corner); such a sample reads zero.
+            let expect = std::f32::consts::PI * (1.0 - g.unknown_fraction);
+            assert!((g.irradiance - Rgb::splat(expect)).abs().max_element() < 1e-4, "{g:?}");
+            assert!((g.observed_fraction + g.filled_fraction + g.unknown_fraction - 1.0).abs() < 1e-6);
+            assert!(g.unknown_fraction < 0.02, "{g:?}");
+            unknown += g.unknown_fraction as f64 * g.samples as f64;
+            total += g.samples as f64;
+            some_filled |= g.filled_fraction > 0.0;
+        }
+        assert!(some_filled);
+        assert!(unknown / total < 1e-3, "{unknown} of {total}");
+        // Zero variance everywhere: refine adds nothing beyond new elements.
+        assert_eq!(op.refine(&caster, &field, 10_000), 0);
+    }
+
+    #[test]
+    fn halton_prefix_is_stratified() {
+        let xs: Vec<f32> = (0..16).map(|j| radical_inverse(j, 2)).collect();
+        let mut bins = [0; 16];
+        for x in xs {
+            bins[(x * 16.0) as usize] += 1;
+        }
+        assert!(bins.iter().all(|&b| b == 1));
+        assert!((radical_inverse(1, 3) - 1.0 / 3.0).abs() < 1e-7);
+    }
+}
