@@ -5,14 +5,20 @@
 //! OpenCV axes) is cast against the mesh; the first hit is the observed surface point.
 //! A pixel is dropped, and counted by reason ([`ObserveCounts`]), when it is flagged by
 //! the reader (clipped or invalid), its value is not finite or negative, its ray misses
-//! the mesh, or it sees the back of the hit triangle (or a degenerate one). Back faces are
+//! the mesh, it sees the back of the hit triangle (or a degenerate one), or (with
+//! [`ObserveOptions::reject_edges`]) its footprint straddles an edge. Back faces are
 //! dropped because emitters emit from their front side only and the radiance field keeps
 //! one side per element: the front side, which is the side the cameras of a room capture
 //! look at.
 //!
-//! Pixel-centre sampling is exact for the model (a pixel's value is the radiance along
-//! its centre ray only up to the pixel footprint: on the sample's 128x96 frames a pixel
-//! covers a few centimetres, well below the element size).
+//! **Edges.** A pixel's value is the radiance averaged over its footprint (renderers and
+//! sensors box-filter), but the observation is assigned to the point its centre ray hits.
+//! Where the footprint straddles a silhouette or a crease, the pixel mixes two surfaces: a
+//! ceiling pixel at the border of a lamp 40 times brighter carries a few per cent of lamp
+//! light, enough to bias the ceiling's albedo by several per cent. The rays through the four
+//! pixel corners are therefore cast too, and the pixel is dropped (counted as `edge`) unless
+//! all four hit the same object on the plane of the centre hit (within 1 % of the ray
+//! length) with a front normal within about 8 degrees of the centre's.
 
 use glam::Vec3;
 use rayon::prelude::*;
@@ -35,14 +41,19 @@ pub struct ObserveOptions {
     pub pixel_budget: usize,
     /// Seed of the grid offsets.
     pub seed: u64,
+    /// Drop pixels whose footprint straddles an edge (module docs). Costs four extra rays
+    /// per pixel. Default true.
+    pub reject_edges: bool,
 }
 
 impl Default for ObserveOptions {
-    /// 200 000 pixels per frame (about 40 ms of rays at 5 M rays/s), seed 0.
+    /// 200 000 pixels per frame (one million rays with the edge test: about 0.2 s at
+    /// 5 M rays/s), seed 0, edges rejected.
     fn default() -> Self {
         ObserveOptions {
             pixel_budget: 200_000,
             seed: 0,
+            reject_edges: true,
         }
     }
 }
@@ -79,6 +90,9 @@ pub struct ObserveCounts {
     pub miss: usize,
     /// Dropped: the ray hits the back of a triangle, or a degenerate triangle.
     pub back_facing: usize,
+    /// Dropped: the pixel's footprint straddles an edge (a corner ray misses, hits another
+    /// object, or leaves the centre hit's plane).
+    pub edge: usize,
 }
 
 impl std::ops::AddAssign for ObserveCounts {
@@ -90,6 +104,7 @@ impl std::ops::AddAssign for ObserveCounts {
         self.non_finite += o.non_finite;
         self.miss += o.miss;
         self.back_facing += o.back_facing;
+        self.edge += o.edge;
     }
 }
 
@@ -113,6 +128,7 @@ enum PixelOutcome {
     NonFinite,
     Miss,
     BackFacing,
+    Edge,
 }
 
 /// Casts the selected pixels of `frame` against `mesh` (through `caster`, built over the
@@ -140,7 +156,7 @@ pub fn observe_frame(frame: &Frame, mesh: &Mesh, caster: &RayCaster, opts: &Obse
         .map(|&y| {
             (ox..w)
                 .step_by(stride as usize)
-                .map(|x| observe_pixel(img, &camera, mesh, caster, x, y))
+                .map(|x| observe_pixel(img, &camera, mesh, caster, opts.reject_edges, x, y))
                 .collect()
         })
         .collect();
@@ -163,6 +179,7 @@ pub fn observe_frame(frame: &Frame, mesh: &Mesh, caster: &RayCaster, opts: &Obse
             PixelOutcome::NonFinite => c.non_finite += 1,
             PixelOutcome::Miss => c.miss += 1,
             PixelOutcome::BackFacing => c.back_facing += 1,
+            PixelOutcome::Edge => c.edge += 1,
         }
     }
     out
@@ -174,6 +191,7 @@ fn observe_pixel(
     camera: &Camera,
     mesh: &Mesh,
     caster: &RayCaster,
+    reject_edges: bool,
     x: u32,
     y: u32,
 ) -> PixelOutcome {
@@ -196,6 +214,22 @@ fn observe_pixel(
     let cos_o = -dir.dot(n);
     if !(cos_o > 0.0) {
         return PixelOutcome::BackFacing;
+    }
+    if reject_edges {
+        let p = origin + dir * hit.t;
+        for (dx, dy) in [(-0.5, -0.5), (0.5, -0.5), (-0.5, 0.5), (0.5, 0.5)] {
+            let (o, d) = camera.ray(x as f32 + dx, y as f32 + dy);
+            let Some(h) = caster.closest_hit(o, d, 0.0, f32::INFINITY) else {
+                return PixelOutcome::Edge;
+            };
+            let q = o + d * h.t;
+            let same = h.object == hit.object
+                && mesh.face_normal(h.triangle as usize).dot(n) > 0.99
+                && (q - p).dot(n).abs() <= 0.01 * hit.t;
+            if !same {
+                return PixelOutcome::Edge;
+            }
+        }
     }
     PixelOutcome::Observed(Observation {
         triangle: hit.triangle,
@@ -244,7 +278,8 @@ mod tests {
         assert_eq!(c.selected, 32);
         assert_eq!((c.clipped, c.invalid, c.non_finite), (1, 1, 1));
         assert!(c.miss > 0 && c.observed > 0, "{c:?}");
-        assert_eq!(c.observed + c.miss + c.back_facing + 3, 32);
+        assert!(c.edge > 0, "the quad's border crosses the view: {c:?}");
+        assert_eq!(c.observed + c.miss + c.back_facing + c.edge + 3, 32);
         for o in &obs.observations {
             assert!((o.cos_o - o.wo.z).abs() < 1e-5 && (o.wo.length() - 1.0).abs() < 1e-5);
         }
@@ -262,6 +297,7 @@ mod tests {
             &ObserveOptions {
                 pixel_budget: 8,
                 seed: 3,
+                reject_edges: true,
             },
         );
         assert!(obs.counts.selected <= 8 && obs.counts.selected >= 2, "{:?}", obs.counts);
