@@ -86,8 +86,7 @@ impl SurfaceElements {
         let mut area = Vec::with_capacity(n);
         let mut normal = Vec::with_capacity(n);
         let mut corners = Vec::with_capacity(n);
-        for t in 0..nt {
-            let s = splits[t];
+        for (t, &s) in splits.iter().enumerate() {
             let [p0, p1, p2] = mesh.corners(t);
             let nrm = mesh.face_normal(t);
             let a = mesh.face_area(t) / (s * s) as f32;

@@ -212,6 +212,8 @@ fn observe_pixel(
     };
     let n = mesh.face_normal(hit.triangle as usize);
     let cos_o = -dir.dot(n);
+    // Also true for NaN (a degenerate triangle's zero normal gives 0, caught too).
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     if !(cos_o > 0.0) {
         return PixelOutcome::BackFacing;
     }
