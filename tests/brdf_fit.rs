@@ -80,6 +80,7 @@ fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
             fit.offer(
                 &SpecularObservation { element: p.tri, position: p.pos, normal: p.n, wo: p.wo, radiance: p.l },
                 &caster,
+                &|h| h.triangle,
             );
         }
         let r = fit.fit(&radiance_of).expect("a fit");

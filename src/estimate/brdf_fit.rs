@@ -143,9 +143,15 @@ impl ObjectBrdfFit {
         self.stored.len()
     }
 
-    /// Offers an observation; a kept one casts its rays now (`K x N`). Returns the number of
-    /// rays cast. Deterministic for a fixed order of offers.
-    pub fn offer(&mut self, obs: &SpecularObservation, caster: &RayCaster) -> u64 {
+    /// Offers an observation; a kept one casts its rays now (`K x N`) and caches the element
+    /// each ray hits (`element_of` maps a hit to its surface element: a triangle, or a cell of
+    /// one). Returns the number of rays cast. Deterministic for a fixed order of offers.
+    pub fn offer(
+        &mut self,
+        obs: &SpecularObservation,
+        caster: &RayCaster,
+        element_of: &dyn Fn(&crate::raycast::Hit) -> u32,
+    ) -> u64 {
         let i = self.offered;
         self.offered += 1;
         if !obs.radiance.is_finite() || !obs.normal.is_finite() || obs.normal.dot(obs.wo) <= 0.0 {
@@ -161,7 +167,7 @@ impl ObjectBrdfFit {
             }
             Some(j as usize)
         };
-        let samples = self.cast(obs, caster, &mut rng);
+        let samples = self.cast(obs, caster, element_of, &mut rng);
         let rays = samples.len() as u64;
         let s = Stored { element: obs.element, radiance: obs.radiance, samples };
         match slot {
@@ -171,7 +177,13 @@ impl ObjectBrdfFit {
         rays
     }
 
-    fn cast(&self, obs: &SpecularObservation, caster: &RayCaster, rng: &mut Pcg32) -> Box<[CachedSample]> {
+    fn cast(
+        &self,
+        obs: &SpecularObservation,
+        caster: &RayCaster,
+        element_of: &dyn Fn(&crate::raycast::Hit) -> u32,
+        rng: &mut Pcg32,
+    ) -> Box<[CachedSample]> {
         let n = self.opts.samples_per_lobe.max(1) as usize;
         let mut out = Vec::with_capacity(self.opts.roughness_grid.len() * n);
         for &phi in &self.opts.roughness_grid {
@@ -188,7 +200,7 @@ impl ObjectBrdfFit {
                 }
                 let (a, b) = non_diffuse_parts(obs.normal, obs.wo, wi, alpha);
                 let o = caster.offset_origin(obs.position, obs.normal, wi);
-                let hit = caster.closest_hit(o, wi, 0.0, f32::INFINITY).map_or(MISS, |h| h.triangle);
+                let hit = caster.closest_hit(o, wi, 0.0, f32::INFINITY).map_or(MISS, |h| element_of(&h));
                 let w = cos / pdf;
                 out.push(CachedSample { hit, a: a * w, b: b * w });
             }
