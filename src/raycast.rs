@@ -49,6 +49,16 @@ struct PreTri {
     e2: Vec3A,
 }
 
+/// obvhs' CWBVH node test clamps the entry distance to `1e-4` (in units of the ray
+/// direction's length), so a hit closer than that is culled with its node: a ray leaving a
+/// floor 1e-5 m from a wall would pass through the wall. Directions are therefore scaled by
+/// this exact power of two before traversal (parameters scale back exactly), which moves the
+/// blind zone to `1e-4 * DIR_SCALE` = 1.6e-6 metres, below every ray offset we use.
+const DIR_SCALE: f32 = 1.0 / 64.0;
+
+/// Tolerance of the barycentric edge tests.
+const BARY_EPS: f32 = 1e-6;
+
 /// Double-sided Möller-Trumbore. Returns (t, b1, b2) when the ray hits within [tmin, tmax].
 #[inline(always)]
 fn intersect(tri: &PreTri, o: Vec3A, d: Vec3A, tmin: f32, tmax: f32) -> Option<(f32, f32, f32)> {
@@ -60,16 +70,21 @@ fn intersect(tri: &PreTri, o: Vec3A, d: Vec3A, tmin: f32, tmax: f32) -> Option<(
     let inv = 1.0 / det;
     let s = o - tri.v0;
     let b1 = s.dot(p) * inv;
-    if !(0.0..=1.0).contains(&b1) {
+    // A slightly conservative edge test: rays through a shared edge or vertex must not slip
+    // between two triangles by rounding (Möller-Trumbore is not watertight); a double
+    // candidate at an edge is harmless, the closest one wins.
+    if !(-BARY_EPS..=1.0 + BARY_EPS).contains(&b1) {
         return None;
     }
     let q = s.cross(tri.e1);
     let b2 = d.dot(q) * inv;
-    if b2 < 0.0 || b1 + b2 > 1.0 {
+    if b2 < -BARY_EPS || b1 + b2 > 1.0 + BARY_EPS {
         return None;
     }
     let t = tri.e2.dot(q) * inv;
     if t >= tmin && t < tmax {
+        let b1 = b1.clamp(0.0, 1.0);
+        let b2 = b2.clamp(0.0, 1.0 - b1);
         Some((t, b1, b2))
     } else {
         None
@@ -170,11 +185,11 @@ impl RayCaster {
     #[inline]
     pub fn closest_hit(&self, origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> Option<Hit> {
         let o = Vec3A::from(origin);
-        let d = Vec3A::from(dir);
+        let d = Vec3A::from(dir) * DIR_SCALE;
         if !o.is_finite() || !d.is_finite() || d == Vec3A::ZERO {
             return None;
         }
-        let ray = Ray::new(o, d, tmin, tmax);
+        let ray = Ray::new(o, d, tmin / DIR_SCALE, tmax / DIR_SCALE);
         let mut hit = RayHit::none();
         let mut best = (0.0f32, 0.0f32);
         let tris = &self.tris;
@@ -196,7 +211,7 @@ impl RayCaster {
         Some(Hit {
             triangle: self.slot_face[slot],
             object: self.slot_object[slot],
-            t: hit.t,
+            t: hit.t * DIR_SCALE,
             b1: best.0,
             b2: best.1,
         })
@@ -207,11 +222,11 @@ impl RayCaster {
     #[inline]
     pub fn occluded(&self, origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> bool {
         let o = Vec3A::from(origin);
-        let d = Vec3A::from(dir);
+        let d = Vec3A::from(dir) * DIR_SCALE;
         if !o.is_finite() || !d.is_finite() || d == Vec3A::ZERO {
             return false;
         }
-        let ray = Ray::new(o, d, tmin, tmax);
+        let ray = Ray::new(o, d, tmin / DIR_SCALE, tmax / DIR_SCALE);
         let tris = &self.tris;
         !self.bvh.ray_traverse_miss(ray, |r, slot| {
             intersect(&tris[slot], r.origin, r.direction, r.tmin, r.tmax).map_or(f32::INFINITY, |h| h.0)
@@ -340,6 +355,57 @@ mod tests {
                 other => panic!("mismatch {other:?}"),
             }
         }
+    }
+
+    #[test]
+    fn closed_box_is_watertight_from_near_its_corners() {
+        let room = crate::scene::shape_mesh(
+            &crate::scene::ShapeDesc::Box {
+                min: [0.0; 3],
+                max: [4.0, 3.5, 2.6],
+                inward: true,
+            },
+            0,
+        )
+        .unwrap();
+        let rc = RayCaster::new(&room);
+        let mut rng = crate::rng::Pcg32::new(9, 1);
+        let mut escaped = 0;
+        for i in 0..20000 {
+            // Origins within 1e-4 m of a corner or an edge, rays in every direction.
+            let c = Vec3::new([0.0, 4.0][i % 2], [0.0, 3.5][(i / 2) % 2], [0.0, 2.6][(i / 4) % 2]);
+            let inward = (Vec3::new(2.0, 1.75, 1.3) - c).normalize();
+            let o = c + inward * (1e-5 + 1e-4 * rng.next_f32());
+            let d = crate::sampling::sample_uniform_sphere(rng.next_f32(), rng.next_f32());
+            if rc.closest_hit(o, d, 0.0, f32::INFINITY).is_none() {
+                escaped += 1;
+            }
+        }
+        assert_eq!(escaped, 0, "rays escaped a closed box");
+        // The same rays through obvhs' own traversal without the direction scaling lose the
+        // hits closer than its 1e-4 node epsilon: the defect the scaling works around.
+        let raw_tris: Vec<Triangle> = rc
+            .slot_face
+            .iter()
+            .map(|&f| {
+                let [a, b, c] = room.corners(f as usize);
+                Triangle {
+                    v0: a.into(),
+                    v1: b.into(),
+                    v2: c.into(),
+                }
+            })
+            .collect();
+        let o = Vec3A::new(2.0, 1.75, 1e-5);
+        let lost = (0..2000)
+            .filter(|_| {
+                let d = crate::sampling::sample_uniform_sphere(rng.next_f32(), rng.next_f32());
+                let mut hit = RayHit::none();
+                !rc.bvh
+                    .ray_traverse(Ray::new_inf(o, d.into()), &mut hit, |r, id| raw_tris[id].intersect(r))
+            })
+            .count();
+        assert!(lost > 100, "obvhs no longer loses near hits ({lost}): DIR_SCALE may go");
     }
 
     #[test]
