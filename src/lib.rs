@@ -3,7 +3,8 @@
 //! The crate is split into a **numerical core** that does no IO and spawns no
 //! threads ([`camera`], [`mesh`], [`frame`], [`rng`], [`sampling`], [`brdf`],
 //! [`raycast`], [`render`]) and the **edges** that read and write files
-//! ([`io`], [`scene`], [`synth`]). See `ARCHITECTURE.md` for the code map.
+//! ([`io`], [`scene`], [`synth`]), with the threaded [`pipeline`] that replays a sequence
+//! through the estimator and [`publish`], which writes its material snapshots. See `ARCHITECTURE.md` for the code map.
 //!
 //! Conventions (fixed for the whole crate):
 //! - radiance is linear RGB, scene-referred, W sr^-1 m^-2 per channel;
@@ -18,6 +19,8 @@ pub mod estimate;
 pub mod frame;
 pub mod io;
 pub mod mesh;
+pub mod pipeline;
+pub mod publish;
 pub mod raycast;
 pub mod render;
 pub mod rng;

@@ -1,0 +1,1001 @@
+//! The streaming pipeline: a sequence replayed through a chain of threads into published
+//! material snapshots.
+//!
+//! ```text
+//!  source ──[info, cap]──► decode ──[Frame, cap]──► associate ──[observations, cap]──► accumulate ──[snapshot]──► publish ──► files
+//!  (frame_info,            (read_frame;             (observe_frame,                    (owns RadianceField,       (Publisher:   + subscribers
+//!   realtime pacing,        skip + count bad)        rayon inside)                      IrradianceOperator,        materials.json,
+//!   holdout, drops)                                                                     ObjectBrdfFits;            albedo.ply)
+//!                                                                                       snapshot every N frames)
+//! ```
+//!
+//! **Ownership.** Each piece of mutable state has one owning thread: the source owns the
+//! frame cursor and the drop count, decode its skip counts, accumulate the whole estimator
+//! state (radiance field, irradiance operator, per-object BRDF fits) and the per-frame
+//! timings, publish the output folder and the subscriber list. What crosses threads is a
+//! message (a frame, its observations) or an immutable [`MaterialSnapshot`] in an `Arc`.
+//! Channels are bounded crossbeam channels of [`ReplayOptions::channel_capacity`] slots
+//! (publish's input is unbounded: snapshots are rare). **Shutdown** is the senders being
+//! dropped: the source finishes, its sender drops, every stage drains its input and ends,
+//! dropping its own sender in turn. No stage polls or spins.
+//!
+//! **Drop policy (real-time mode).** The source releases frame `i` at its capture time
+//! (`timestamp_i - timestamp_0` after the start) and never blocks: it `try_send`s to decode,
+//! and when decode's channel is full the frame that does not fit (the newest one) is
+//! dropped and counted in [`FrameCounts::dropped`]. Frames already queued are never
+//! discarded, so the pipeline works on a backlog at most `channel_capacity` frames deep per
+//! stage. Later stages apply back-pressure with blocking sends (only the source drops), so
+//! a slow accumulate fills the queues upstream until the source starts dropping. Offline
+//! (the default) the source sends with a blocking `send` and nothing is ever dropped.
+//!
+//! **Skips.** A frame whose pose is bad, whose file is missing or undecodable, or whose
+//! image has the wrong size is skipped by decode with a logged warning naming the file, and
+//! counted by [`SkipReason`]; so are held-out frames (at the source, never decoded). The
+//! run goes on. Frames in = used + skipped + dropped.
+//!
+//! **Determinism.** Every stage is one thread over FIFO channels, so accumulate integrates
+//! frames in index order. All randomness is keyed by the seed and stable ids (frame,
+//! element, object), and data-parallel loops (rayon, on the pipeline's own pool of
+//! [`ReplayOptions::threads`]) collect in a fixed order; BRDF offers run in parallel across
+//! objects but in frame order within each. An offline replay therefore gives bit-identical
+//! materials whatever the thread count. Timings never enter a snapshot.
+//!
+//! **Latency** of a frame is measured from the moment its decoded pixels are in memory
+//! (an `Instant` carried in the message) to the moment its observations are integrated by
+//! accumulate (before any snapshot work). Each stage also measures its own time per frame.
+//!
+//! **Per-vertex albedo** (for `albedo.ply`): for each triangle and each of its corners, the
+//! element of the triangle touching that corner contributes its albedo weighted by its area;
+//! a vertex's albedo is the weighted mean over its triangles. Vertices with no estimated
+//! element around them take their object's albedo; emitters' vertices are 0 (emitters have
+//! no albedo).
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{bounded, unbounded, Receiver, Sender, TrySendError};
+use glam::DVec3;
+use serde::Serialize;
+
+use crate::estimate::brdf_fit::{BrdfFitOptions, ObjectBrdfFit, SpecularObservation};
+use crate::estimate::{
+    estimate_albedo, observe_frame, AlbedoOptions, ElementOptions, FrameObservations, IrradianceOperator,
+    IrradianceOptions, ObserveCounts, ObserveOptions, RadianceField, RadianceOptions, SurfaceElements,
+};
+use crate::frame::Frame;
+use crate::io::sequence::{FrameInfo, SequenceReader};
+use crate::mesh::Mesh;
+use crate::publish::{write_atomic, MaterialSnapshot, MaterialUncertainty, ObjectMaterial, Publisher};
+use crate::raycast::RayCaster;
+use crate::rng::Pcg32;
+use crate::{Error, Result, Rgb};
+
+/// Settings of a replay.
+#[derive(Clone, Debug)]
+pub struct ReplayOptions {
+    /// Release frames at the sequence's timestamps and drop those that do not fit (module
+    /// docs). Default false: as fast as the stages take them, nothing dropped.
+    pub realtime: bool,
+    /// Seed of every random stream of the estimate.
+    pub seed: u64,
+    /// Leave every K-th frame out of estimation (frames `K-1, 2K-1, ...`), counted as
+    /// skipped (holdout). `None` or `Some(0)`: no holdout.
+    pub holdout_every: Option<usize>,
+    /// Publish a snapshot every this many integrated frames, and always at the end.
+    /// 0: only at the end.
+    pub publish_every: usize,
+    /// Replay only the first N frames of the sequence.
+    pub max_frames: Option<usize>,
+    /// Threads of the pipeline's rayon pool (data-parallel work inside stages); `None`:
+    /// rayon's default (all cores).
+    pub threads: Option<usize>,
+    /// Slots of each bounded channel between stages. Default 2.
+    pub channel_capacity: usize,
+    /// Pixel selection (its seed is replaced by one derived from [`Self::seed`]).
+    pub observe: ObserveOptions,
+    /// Surface element size.
+    pub elements: ElementOptions,
+    /// Radiance field statistics (seed derived from [`Self::seed`]).
+    pub radiance: RadianceOptions,
+    /// Irradiance sampling (seed derived from [`Self::seed`]).
+    pub irradiance: IrradianceOptions,
+    /// Extra irradiance rays spent by `refine` at each snapshot.
+    pub refine_rays_per_snapshot: u64,
+    /// Per-object BRDF fit (seed derived from [`Self::seed`]).
+    pub brdf: BrdfFitOptions,
+    /// Most observations offered to each object's BRDF fit per frame (a keyed regular
+    /// subsample when there are more).
+    pub brdf_offers_per_object_per_frame: usize,
+    /// Albedo estimate settings.
+    pub albedo: AlbedoOptions,
+    /// Object names by id, reported in `materials.json` when given.
+    pub names: Option<BTreeMap<u32, String>>,
+    /// Test hook: extra time accumulate spends on each frame (simulates a slow estimator).
+    pub extra_delay_per_frame: Duration,
+}
+
+impl Default for ReplayOptions {
+    fn default() -> Self {
+        ReplayOptions {
+            realtime: false,
+            seed: 1,
+            holdout_every: None,
+            publish_every: 10,
+            max_frames: None,
+            threads: None,
+            channel_capacity: 2,
+            observe: ObserveOptions::default(),
+            elements: ElementOptions::default(),
+            radiance: RadianceOptions::default(),
+            irradiance: IrradianceOptions::default(),
+            refine_rays_per_snapshot: 200_000,
+            brdf: BrdfFitOptions::default(),
+            brdf_offers_per_object_per_frame: 128,
+            albedo: AlbedoOptions::default(),
+            names: None,
+            extra_delay_per_frame: Duration::ZERO,
+        }
+    }
+}
+
+/// Why a frame was not integrated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SkipReason {
+    /// Left out on purpose (`holdout_every`).
+    Holdout,
+    /// The trajectory holds no usable pose for it (malformed or non-finite line).
+    BadPose,
+    /// The frame's image file does not exist.
+    MissingFile,
+    /// The image file could not be decoded.
+    CorruptFile,
+    /// The image's size differs from the sequence's intrinsics.
+    WrongSize,
+}
+
+/// What happened to the frames of a run. `frames_in = used + skipped + dropped`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct FrameCounts {
+    /// Frames the source read from the sequence.
+    pub frames_in: u64,
+    /// Frames integrated into the estimate.
+    pub used: u64,
+    /// Frames skipped, total.
+    pub skipped: u64,
+    /// Skipped frames by reason.
+    pub skipped_by_reason: BTreeMap<SkipReason, u64>,
+    /// Frames dropped by the real-time source because decode's channel was full.
+    pub dropped: u64,
+}
+
+/// Percentiles of a set of durations, milliseconds (nearest rank).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Percentiles {
+    /// How many values.
+    pub count: usize,
+    /// Median.
+    pub p50: f64,
+    /// 95th percentile.
+    pub p95: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Largest.
+    pub max: f64,
+    /// Mean.
+    pub mean: f64,
+}
+
+impl Percentiles {
+    /// Percentiles of `d` (all zero when empty).
+    pub fn of(d: &[Duration]) -> Self {
+        if d.is_empty() {
+            return Percentiles::default();
+        }
+        let mut ms: Vec<f64> = d.iter().map(|x| x.as_secs_f64() * 1e3).collect();
+        ms.sort_by(f64::total_cmp);
+        let at = |q: f64| ms[((q * ms.len() as f64).ceil() as usize).clamp(1, ms.len()) - 1];
+        Percentiles {
+            count: ms.len(),
+            p50: at(0.5),
+            p95: at(0.95),
+            p99: at(0.99),
+            max: ms[ms.len() - 1],
+            mean: ms.iter().sum::<f64>() / ms.len() as f64,
+        }
+    }
+}
+
+/// Per-frame latency and the time each stage spent per frame.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct LatencyMetrics {
+    /// Decoded pixels in memory -> observations integrated.
+    pub overall: Percentiles,
+    /// `read_frame` per frame (decoding, outside the latency window).
+    pub decode: Percentiles,
+    /// `observe_frame` per frame.
+    pub associate: Percentiles,
+    /// Integration per frame (radiance field, new irradiance elements, BRDF offers).
+    pub accumulate: Percentiles,
+    /// Computing one snapshot (refine, gather, albedo, BRDF fits).
+    pub snapshot: Percentiles,
+    /// Writing one snapshot to disk.
+    pub publish: Percentiles,
+}
+
+/// Rays cast and Monte Carlo samples drawn during a run.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct RayMetrics {
+    /// Pixel centre rays (exact).
+    pub observe_centre: u64,
+    /// Pixel corner rays of the edge test (an upper bound: four per front-facing hit).
+    pub observe_corner_max: u64,
+    /// Irradiance rays (one per Monte Carlo sample).
+    pub irradiance: u64,
+    /// BRDF-fit rays (one per Monte Carlo sample).
+    pub brdf: u64,
+    /// Sum of the above.
+    pub total: u64,
+    /// Monte Carlo samples: irradiance + BRDF.
+    pub monte_carlo_samples: u64,
+}
+
+/// Everything `metrics.json` holds.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Metrics {
+    /// Frame accounting.
+    pub frames: FrameCounts,
+    /// Latency and per-stage times.
+    pub latency_ms: LatencyMetrics,
+    /// Ray and sample counts.
+    pub rays: RayMetrics,
+    /// What the integrated frames' pixels became.
+    pub pixels: PixelMetrics,
+    /// Snapshots published.
+    pub snapshots: u64,
+    /// Wall time of the run, seconds.
+    pub wall_time_s: f64,
+    /// Integrated frames per second of wall time.
+    pub frames_per_second: f64,
+    /// Real-time mode.
+    pub realtime: bool,
+    /// Threads of the rayon pool.
+    pub threads: usize,
+}
+
+/// Pixel outcomes over all integrated frames (see [`ObserveCounts`]).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct PixelMetrics {
+    /// Selected pixels.
+    pub selected: u64,
+    /// Became observations.
+    pub observed: u64,
+    /// Dropped: clipped, invalid or non-finite.
+    pub flagged: u64,
+    /// Dropped: missed the mesh.
+    pub miss: u64,
+    /// Dropped: back faces.
+    pub back_facing: u64,
+    /// Dropped: footprint on an edge.
+    pub edge: u64,
+}
+
+/// Progress of a run, sent by accumulate after each integrated frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Progress {
+    /// Frames of the sequence gone past (last integrated index + 1).
+    pub frames_seen: u64,
+    /// Frames integrated so far.
+    pub frames_used: u64,
+}
+
+/// The outcome of [`Replay::run`].
+#[derive(Clone, Debug)]
+pub struct ReplayReport {
+    /// What was written to `metrics.json`.
+    pub metrics: Metrics,
+    /// The final snapshot.
+    pub snapshot: Arc<MaterialSnapshot>,
+}
+
+/// A replay of a sequence through the pipeline, set up and then run once.
+pub struct Replay {
+    seq: Box<dyn SequenceReader>,
+    mesh: Arc<Mesh>,
+    out: PathBuf,
+    opts: ReplayOptions,
+    subscribers: Vec<Sender<Arc<MaterialSnapshot>>>,
+    progress: Vec<Sender<Progress>>,
+}
+
+impl Replay {
+    /// A replay of `seq` over `mesh` into folder `out`.
+    pub fn new(seq: Box<dyn SequenceReader>, mesh: Mesh, out: &Path, opts: ReplayOptions) -> Self {
+        Replay {
+            seq,
+            mesh: Arc::new(mesh),
+            out: out.to_path_buf(),
+            opts,
+            subscribers: Vec::new(),
+            progress: Vec::new(),
+        }
+    }
+
+    /// A receiver of every snapshot published (after it is on disk).
+    pub fn subscribe(&mut self) -> Receiver<Arc<MaterialSnapshot>> {
+        let (s, r) = crate::publish::subscription();
+        self.subscribers.push(s);
+        r
+    }
+
+    /// A receiver of [`Progress`] messages; it disconnects when the run ends.
+    pub fn progress(&mut self) -> Receiver<Progress> {
+        let (s, r) = unbounded();
+        self.progress.push(s);
+        r
+    }
+
+    /// Runs the pipeline to the end of the sequence: writes the snapshots, then
+    /// `metrics.json`, and returns the metrics and the final snapshot. Bad frames are
+    /// skipped and counted; errors are only those that stop every output (the output
+    /// folder cannot be written, a stage panicked).
+    pub fn run(self) -> Result<ReplayReport> {
+        let start = Instant::now();
+        let Replay {
+            seq,
+            mesh,
+            out,
+            opts,
+            subscribers,
+            progress,
+        } = self;
+        let mut pool = rayon::ThreadPoolBuilder::new();
+        if let Some(n) = opts.threads {
+            pool = pool.num_threads(n);
+        }
+        let pool = pool
+            .thread_name(|i| format!("matfusion-rayon-{i}"))
+            .build()
+            .map_err(|e| Error::Invalid(format!("rayon pool: {e}")))?;
+        let threads = pool.current_num_threads();
+        let caster = pool.install(|| RayCaster::new(&mesh));
+        let elements = Arc::new(SurfaceElements::new(&mesh, &opts.elements));
+        let mut publisher = Publisher::new(&out, subscribers)?;
+        let cap = opts.channel_capacity.max(1);
+        let (info_tx, info_rx) = bounded::<FrameInfo>(cap);
+        let (frame_tx, frame_rx) = bounded::<Decoded>(cap);
+        let (obs_tx, obs_rx) = bounded::<Associated>(cap);
+        let (snap_tx, snap_rx) = unbounded::<Arc<MaterialSnapshot>>();
+
+        let seq: &dyn SequenceReader = seq.as_ref();
+        let (assoc, src, dec, acc, publ) = std::thread::scope(|s| {
+            let o = &opts;
+            let src = std::thread::Builder::new()
+                .name("source".into())
+                .spawn_scoped(s, move || source_stage(seq, o, info_tx))
+                .expect("spawn source");
+            let dec = std::thread::Builder::new()
+                .name("decode".into())
+                .spawn_scoped(s, move || decode_stage(seq, info_rx, frame_tx))
+                .expect("spawn decode");
+            let (mesh_a, caster_a, pool_a) = (&*mesh, &caster, &pool);
+            let associate = std::thread::Builder::new()
+                .name("associate".into())
+                .spawn_scoped(s, move || associate_stage(mesh_a, caster_a, pool_a, o, frame_rx, obs_tx))
+                .expect("spawn associate");
+            let state = Accumulator::new(mesh.clone(), &caster, elements.clone(), o);
+            let pool_b = &pool;
+            let acc = std::thread::Builder::new()
+                .name("accumulate".into())
+                .spawn_scoped(s, move || state.run(pool_b, obs_rx, snap_tx, progress))
+                .expect("spawn accumulate");
+            let publ = std::thread::Builder::new()
+                .name("publish".into())
+                .spawn_scoped(s, move || publish_stage(&mut publisher, snap_rx))
+                .expect("spawn publish");
+            let join = |name: &str| Error::Invalid(format!("pipeline stage {name} panicked"));
+            (
+                associate.join().map_err(|_| join("associate")),
+                src.join().map_err(|_| join("source")),
+                dec.join().map_err(|_| join("decode")),
+                acc.join().map_err(|_| join("accumulate")),
+                publ.join().map_err(|_| join("publish")),
+            )
+        });
+        assoc?;
+        let src = src?;
+        let dec = dec?;
+        let acc = acc?;
+        let (publish_times, last) = publ??;
+        let snapshot = last.ok_or_else(|| Error::Invalid("no snapshot was published".into()))?;
+
+        let mut skipped_by_reason = dec.skipped;
+        if src.holdout > 0 {
+            skipped_by_reason.insert(SkipReason::Holdout, src.holdout);
+        }
+        let skipped = skipped_by_reason.values().sum();
+        let wall = start.elapsed().as_secs_f64();
+        let c = acc.counts;
+        let rays = RayMetrics {
+            observe_centre: c.selected as u64 - (c.clipped + c.invalid + c.non_finite) as u64,
+            observe_corner_max: 4 * (c.observed + c.edge) as u64,
+            irradiance: acc.irradiance_rays,
+            brdf: acc.brdf_rays,
+            total: 0,
+            monte_carlo_samples: acc.irradiance_rays + acc.brdf_rays,
+        };
+        let rays = RayMetrics {
+            total: rays.observe_centre + rays.observe_corner_max + rays.irradiance + rays.brdf,
+            ..rays
+        };
+        let metrics = Metrics {
+            frames: FrameCounts {
+                frames_in: src.frames_in,
+                used: acc.used,
+                skipped,
+                skipped_by_reason,
+                dropped: src.dropped,
+            },
+            latency_ms: LatencyMetrics {
+                overall: Percentiles::of(&acc.latency),
+                decode: Percentiles::of(&acc.decode),
+                associate: Percentiles::of(&acc.associate),
+                accumulate: Percentiles::of(&acc.accumulate),
+                snapshot: Percentiles::of(&acc.snapshot),
+                publish: Percentiles::of(&publish_times),
+            },
+            rays,
+            pixels: PixelMetrics {
+                selected: c.selected as u64,
+                observed: c.observed as u64,
+                flagged: (c.clipped + c.invalid + c.non_finite) as u64,
+                miss: c.miss as u64,
+                back_facing: c.back_facing as u64,
+                edge: c.edge as u64,
+            },
+            snapshots: publish_times.len() as u64,
+            wall_time_s: wall,
+            frames_per_second: acc.used as f64 / wall.max(1e-9),
+            realtime: opts.realtime,
+            threads,
+        };
+        let text = serde_json::to_string_pretty(&metrics).expect("metrics serialise") + "\n";
+        write_atomic(&out.join("metrics.json"), text.as_bytes())?;
+        Ok(ReplayReport { metrics, snapshot })
+    }
+}
+
+/// Reads a mesh for a replay. A mesh whose faces carry no `object_id` gets one object per
+/// connected component (as [`crate::io::ply::read_ply`] does); the returned warning says so.
+pub fn load_mesh(path: &Path) -> Result<(Mesh, Option<String>)> {
+    let mesh = crate::io::ply::read_ply(path)?;
+    let head = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let end = head
+        .windows(10)
+        .position(|w| w == b"end_header")
+        .unwrap_or(head.len().min(65536));
+    let header = String::from_utf8_lossy(&head[..end]);
+    let mut in_face = false;
+    let mut has_ids = false;
+    for line in header.lines() {
+        let w: Vec<&str> = line.split_whitespace().collect();
+        match w.as_slice() {
+            ["element", name, ..] => in_face = *name == "face",
+            ["property", .., "object_id"] if in_face => has_ids = true,
+            _ => {}
+        }
+    }
+    let warning = (!has_ids).then(|| {
+        format!(
+            "mesh {} has no per-face object_id: using its {} connected components as objects",
+            path.display(),
+            mesh.object_ids().len()
+        )
+    });
+    Ok((mesh, warning))
+}
+
+// ---------------------------------------------------------------------------------------
+// Messages
+
+/// A decoded frame on its way to associate.
+struct Decoded {
+    frame: Frame,
+    /// When the decoded pixels were in memory: the start of the latency window.
+    decoded_at: Instant,
+    decode_time: Duration,
+}
+
+/// A frame's observations on their way to accumulate.
+struct Associated {
+    obs: FrameObservations,
+    decoded_at: Instant,
+    decode_time: Duration,
+    associate_time: Duration,
+}
+
+// ---------------------------------------------------------------------------------------
+// Stages
+
+struct SourceStats {
+    frames_in: u64,
+    holdout: u64,
+    dropped: u64,
+}
+
+fn source_stage(seq: &dyn SequenceReader, opts: &ReplayOptions, tx: Sender<FrameInfo>) -> SourceStats {
+    let n = opts.max_frames.map_or(seq.len(), |m| m.min(seq.len()));
+    let mut st = SourceStats {
+        frames_in: 0,
+        holdout: 0,
+        dropped: 0,
+    };
+    let start = Instant::now();
+    let t0 = seq.frame_info(0).map_or(0.0, |f| f.timestamp);
+    for i in 0..n {
+        let Some(info) = seq.frame_info(i) else { break };
+        if opts.realtime {
+            // Sleeping until a deadline, not polling: the frame's capture time.
+            let due = start + Duration::from_secs_f64((info.timestamp - t0).max(0.0));
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
+        st.frames_in += 1;
+        if let Some(k) = opts.holdout_every.filter(|&k| k > 0) {
+            if (i + 1) % k == 0 {
+                st.holdout += 1;
+                continue;
+            }
+        }
+        if opts.realtime {
+            match tx.try_send(info.clone()) {
+                Ok(()) => {}
+                Err(TrySendError::Full(_)) => {
+                    log::debug!("real-time: decode busy, frame {i} dropped");
+                    st.dropped += 1;
+                }
+                Err(TrySendError::Disconnected(_)) => break,
+            }
+        } else if tx.send(info.clone()).is_err() {
+            break;
+        }
+    }
+    st
+}
+
+struct DecodeStats {
+    skipped: BTreeMap<SkipReason, u64>,
+}
+
+fn decode_stage(seq: &dyn SequenceReader, rx: Receiver<FrameInfo>, tx: Sender<Decoded>) -> DecodeStats {
+    let mut st = DecodeStats {
+        skipped: BTreeMap::new(),
+    };
+    for info in rx {
+        let i = info.index as usize;
+        if let Err(bad) = &info.pose {
+            log::warn!(
+                "frame {i} skipped: no usable pose in {}{}: {}",
+                bad.path.display(),
+                bad.line.map(|l| format!(" line {l}")).unwrap_or_default(),
+                bad.reason
+            );
+            *st.skipped.entry(SkipReason::BadPose).or_default() += 1;
+            continue;
+        }
+        let t = Instant::now();
+        match seq.read_frame(i) {
+            Ok(frame) => {
+                let decode_time = t.elapsed();
+                let msg = Decoded {
+                    frame,
+                    decoded_at: Instant::now(),
+                    decode_time,
+                };
+                if tx.send(msg).is_err() {
+                    break;
+                }
+            }
+            Err(e) => {
+                let reason = if !info.image_path.exists() {
+                    SkipReason::MissingFile
+                } else if matches!(&e, Error::Image { reason, .. } if reason.contains("intrinsics say")) {
+                    SkipReason::WrongSize
+                } else {
+                    SkipReason::CorruptFile
+                };
+                log::warn!("frame {i} skipped ({reason:?}): {e}");
+                *st.skipped.entry(reason).or_default() += 1;
+            }
+        }
+    }
+    st
+}
+
+fn associate_stage(
+    mesh: &Mesh,
+    caster: &RayCaster,
+    pool: &rayon::ThreadPool,
+    opts: &ReplayOptions,
+    rx: Receiver<Decoded>,
+    tx: Sender<Associated>,
+) {
+    let observe = ObserveOptions {
+        seed: opts.seed,
+        ..opts.observe
+    };
+    for d in rx {
+        let t = Instant::now();
+        let obs = pool.install(|| observe_frame(&d.frame, mesh, caster, &observe));
+        let msg = Associated {
+            obs,
+            decoded_at: d.decoded_at,
+            decode_time: d.decode_time,
+            associate_time: t.elapsed(),
+        };
+        if tx.send(msg).is_err() {
+            break;
+        }
+    }
+}
+
+type PublishOutcome = Result<(Vec<Duration>, Option<Arc<MaterialSnapshot>>)>;
+
+fn publish_stage(publisher: &mut Publisher, rx: Receiver<Arc<MaterialSnapshot>>) -> PublishOutcome {
+    let mut times = Vec::new();
+    let mut last = None;
+    let mut first_err = None;
+    for snap in rx {
+        let t = Instant::now();
+        match publisher.publish(&snap) {
+            Ok(()) => times.push(t.elapsed()),
+            Err(e) => {
+                log::error!("snapshot {} not published: {e}", snap.version);
+                first_err.get_or_insert(e);
+            }
+        }
+        last = Some(snap);
+    }
+    match first_err {
+        Some(e) => Err(e),
+        None => Ok((times, last)),
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Accumulate: the owner of the estimator state
+
+struct AccumulateStats {
+    used: u64,
+    counts: ObserveCounts,
+    irradiance_rays: u64,
+    brdf_rays: u64,
+    latency: Vec<Duration>,
+    decode: Vec<Duration>,
+    associate: Vec<Duration>,
+    accumulate: Vec<Duration>,
+    snapshot: Vec<Duration>,
+}
+
+struct Accumulator<'a> {
+    mesh: Arc<Mesh>,
+    caster: &'a RayCaster,
+    elements: Arc<SurfaceElements>,
+    opts: &'a ReplayOptions,
+    field: RadianceField,
+    irradiance: IrradianceOperator,
+    /// Per object id, its BRDF fit (every object of the mesh; emitters stop being offered
+    /// observations once a snapshot has flagged them).
+    fits: Vec<(u32, ObjectBrdfFit)>,
+    emitters: BTreeSet<u32>,
+    observations: BTreeMap<u32, u64>,
+    frames_seen: u64,
+    version: u64,
+    stats: AccumulateStats,
+}
+
+impl<'a> Accumulator<'a> {
+    fn new(mesh: Arc<Mesh>, caster: &'a RayCaster, elements: Arc<SurfaceElements>, opts: &'a ReplayOptions) -> Self {
+        let radiance = RadianceOptions {
+            seed: opts.seed ^ 0x5241_4449,
+            ..opts.radiance
+        };
+        let irr = IrradianceOptions {
+            seed: opts.seed ^ 0x4952_5241,
+            ..opts.irradiance
+        };
+        let brdf = BrdfFitOptions {
+            seed: opts.seed ^ 0x4252_4446,
+            ..opts.brdf.clone()
+        };
+        let fits = mesh
+            .object_ids()
+            .into_iter()
+            .map(|id| (id, ObjectBrdfFit::new(id, brdf.clone())))
+            .collect();
+        Accumulator {
+            field: RadianceField::new(elements.clone(), radiance),
+            irradiance: IrradianceOperator::new(elements.clone(), irr),
+            mesh,
+            caster,
+            elements,
+            opts,
+            fits,
+            emitters: BTreeSet::new(),
+            observations: BTreeMap::new(),
+            frames_seen: 0,
+            version: 0,
+            stats: AccumulateStats {
+                used: 0,
+                counts: ObserveCounts::default(),
+                irradiance_rays: 0,
+                brdf_rays: 0,
+                latency: Vec::new(),
+                decode: Vec::new(),
+                associate: Vec::new(),
+                accumulate: Vec::new(),
+                snapshot: Vec::new(),
+            },
+        }
+    }
+
+    fn run(
+        mut self,
+        pool: &rayon::ThreadPool,
+        rx: Receiver<Associated>,
+        tx: Sender<Arc<MaterialSnapshot>>,
+        progress: Vec<Sender<Progress>>,
+    ) -> AccumulateStats {
+        let every = self.opts.publish_every as u64;
+        let mut dirty = false;
+        for a in rx {
+            let t = Instant::now();
+            pool.install(|| self.integrate(&a.obs));
+            if !self.opts.extra_delay_per_frame.is_zero() {
+                std::thread::sleep(self.opts.extra_delay_per_frame);
+            }
+            let done = Instant::now();
+            let s = &mut self.stats;
+            s.accumulate.push(done - t);
+            s.latency.push(done - a.decoded_at);
+            s.decode.push(a.decode_time);
+            s.associate.push(a.associate_time);
+            dirty = true;
+            for p in &progress {
+                let _ = p.send(Progress {
+                    frames_seen: self.frames_seen,
+                    frames_used: s.used,
+                });
+            }
+            if every > 0 && s.used % every == 0 {
+                let snap = pool.install(|| self.snapshot());
+                dirty = false;
+                let _ = tx.send(snap);
+            }
+        }
+        if dirty || self.version == 0 {
+            let snap = pool.install(|| self.snapshot());
+            let _ = tx.send(snap);
+        }
+        self.stats
+    }
+
+    /// Integrates one frame: radiance field, initial irradiance samples of newly observed
+    /// elements, BRDF offers (a keyed subsample per object, in parallel across objects).
+    fn integrate(&mut self, obs: &FrameObservations) {
+        use rayon::prelude::*;
+        self.frames_seen = obs.frame_index + 1;
+        self.stats.used += 1;
+        self.stats.counts += obs.counts;
+        self.field.add_frame(obs);
+        self.stats.irradiance_rays += self.irradiance.add_new_elements(self.caster, &self.field);
+
+        let el = &*self.elements;
+        let mesh = &*self.mesh;
+        let mut by_object: BTreeMap<u32, Vec<usize>> = BTreeMap::new();
+        for (i, o) in obs.observations.iter().enumerate() {
+            by_object.entry(mesh.face_object[o.triangle as usize]).or_default().push(i);
+        }
+        for (id, v) in &by_object {
+            *self.observations.entry(*id).or_default() += v.len() as u64;
+        }
+        let cap = self.opts.brdf_offers_per_object_per_frame;
+        let seed = self.opts.seed;
+        let caster = self.caster;
+        let emitters = &self.emitters;
+        let element_of = |h: &crate::raycast::Hit| el.element_of(h.triangle, h.b1, h.b2);
+        let rays: Vec<u64> = self
+            .fits
+            .par_iter_mut()
+            .map(|(id, fit)| {
+                let Some(idx) = by_object.get(id) else { return 0 };
+                if emitters.contains(id) || cap == 0 {
+                    return 0;
+                }
+                let pick = subsample(idx.len(), cap, seed, obs.frame_index, *id);
+                let mut rays = 0;
+                for k in pick {
+                    let o = &obs.observations[idx[k]];
+                    let [p0, p1, p2] = mesh.corners(o.triangle as usize);
+                    let [b1, b2] = o.bary;
+                    let so = SpecularObservation {
+                        element: el.element_of(o.triangle, b1, b2),
+                        position: p0 * (1.0 - b1 - b2) + p1 * b1 + p2 * b2,
+                        normal: mesh.face_normal(o.triangle as usize),
+                        wo: o.wo,
+                        radiance: o.radiance,
+                    };
+                    rays += fit.offer(&so, caster, &element_of);
+                }
+                rays
+            })
+            .collect();
+        self.stats.brdf_rays += rays.iter().sum::<u64>();
+    }
+
+    /// Computes a snapshot: irradiance refinement and gathering, albedo, BRDF fits.
+    fn snapshot(&mut self) -> Arc<MaterialSnapshot> {
+        use rayon::prelude::*;
+        let t = Instant::now();
+        self.version += 1;
+        let field = &self.field;
+        let el = &*self.elements;
+        self.stats.irradiance_rays += self
+            .irradiance
+            .refine(self.caster, field, self.opts.refine_rays_per_snapshot);
+        let g = self.irradiance.gather(field);
+        let report = estimate_albedo(field, &g, &self.opts.albedo);
+        let objects = field.objects();
+        // Incident radiance for the BRDF fits: the field's mean, unobserved elements filled
+        // with their object's mean, objects never observed zero.
+        let radiance: Vec<Rgb> = (0..el.len() as u32)
+            .map(|e| {
+                field
+                    .mean(e)
+                    .or_else(|| objects.get(&el.object(e)).and_then(|o| o.mean))
+                    .unwrap_or(Rgb::ZERO)
+            })
+            .collect();
+        for (id, o) in &report.objects {
+            if o.emitter_candidate {
+                self.emitters.insert(*id);
+            }
+        }
+        let emitters = &self.emitters;
+        let fits: Vec<_> = self
+            .fits
+            .par_iter()
+            .map(|(id, fit)| {
+                if emitters.contains(id) || fit.kept() == 0 {
+                    None
+                } else {
+                    fit.fit(&|e| radiance[e as usize])
+                }
+            })
+            .collect();
+
+        let mut out = Vec::new();
+        for ((id, _), fit) in self.fits.iter().zip(&fits) {
+            let alb = report.objects.get(id);
+            let rad = objects.get(id);
+            let emitter = self.emitters.contains(id);
+            let diffuse = emitter || fit.as_ref().is_none_or(|f| f.diffuse_only);
+            out.push(ObjectMaterial {
+                id: *id,
+                name: self.opts.names.as_ref().and_then(|n| n.get(id).cloned()),
+                albedo: if emitter {
+                    None
+                } else {
+                    alb.and_then(|a| a.albedo).map(|a| a.to_array())
+                },
+                roughness: if diffuse { 1.0 } else { fit.as_ref().map_or(1.0, |f| f.roughness) },
+                specular: if diffuse { 0.0 } else { fit.as_ref().map_or(0.0, |f| f.specular) },
+                diffuse_only: diffuse,
+                emitter,
+                emission: if emitter {
+                    rad.and_then(|r| r.mean).map(|m| m.to_array())
+                } else {
+                    None
+                },
+                observations: self.observations.get(id).copied().unwrap_or(0),
+                uncertainty: MaterialUncertainty {
+                    albedo_confidence: alb.map_or(0.0, |a| a.confidence),
+                    roughness_sigma: fit.as_ref().map(|f| f.roughness_sigma),
+                    specular_sigma: fit.as_ref().map(|f| f.specular_sigma),
+                    observed_fraction: rad
+                        .map_or(0.0, |r| if r.area > 0.0 { (r.observed_area / r.area) as f32 } else { 0.0 }),
+                },
+            });
+        }
+
+        // Per-vertex albedo (module docs).
+        let mesh = &*self.mesh;
+        let object_albedo: BTreeMap<u32, Rgb> = out
+            .iter()
+            .filter_map(|o| o.albedo.map(|a| (o.id, Rgb::from_array(a))))
+            .collect();
+        let nv = mesh.positions.len();
+        let mut sum = vec![DVec3::ZERO; nv];
+        let mut w = vec![0.0f64; nv];
+        let corner_bary = [(1e-4, 1e-4), (1.0 - 2e-4, 1e-4), (1e-4, 1.0 - 2e-4)];
+        for (t, tri) in mesh.triangles.iter().enumerate() {
+            if self.emitters.contains(&mesh.face_object[t]) {
+                continue;
+            }
+            for (c, &v) in tri.iter().enumerate() {
+                let (b1, b2) = corner_bary[c];
+                let e = el.element_of(t as u32, b1, b2);
+                if let Some(a) = &report.elements[e as usize] {
+                    let area = el.area(e) as f64;
+                    sum[v as usize] += a.albedo.as_dvec3() * area;
+                    w[v as usize] += area;
+                }
+            }
+        }
+        let mut fallback = vec![Rgb::ZERO; nv];
+        for (t, tri) in mesh.triangles.iter().enumerate() {
+            if let Some(a) = object_albedo.get(&mesh.face_object[t]) {
+                for &v in tri {
+                    fallback[v as usize] = *a;
+                }
+            }
+        }
+        let vertex_albedo = (0..nv)
+            .map(|v| {
+                if w[v] > 0.0 {
+                    (sum[v] / w[v]).as_vec3()
+                } else {
+                    fallback[v]
+                }
+            })
+            .collect();
+        self.stats.snapshot.push(t.elapsed());
+        Arc::new(MaterialSnapshot {
+            version: self.version,
+            frames_seen: self.frames_seen,
+            frames_used: self.stats.used,
+            objects: out,
+            vertex_albedo,
+            mesh: self.mesh.clone(),
+        })
+    }
+}
+
+/// Indices of a keyed regular subsample of at most `cap` of `n` items: all of them when
+/// `n <= cap`, else `cap` evenly spaced ones from an offset drawn from
+/// `Pcg32::keyed(seed, [frame, object])`.
+fn subsample(n: usize, cap: usize, seed: u64, frame: u64, object: u32) -> Vec<usize> {
+    if n <= cap {
+        return (0..n).collect();
+    }
+    let step = n as f64 / cap as f64;
+    let off = Pcg32::keyed(seed, &[0x5355_4253, frame, object as u64]).next_f64() * step;
+    (0..cap).map(|k| ((off + k as f64 * step) as usize).min(n - 1)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn subsample_is_keyed_and_bounded() {
+        assert_eq!(subsample(3, 5, 1, 0, 0), vec![0, 1, 2]);
+        let a = subsample(1000, 10, 1, 2, 3);
+        assert_eq!(a.len(), 10);
+        assert!(a.windows(2).all(|w| w[0] < w[1]));
+        assert_eq!(a, subsample(1000, 10, 1, 2, 3));
+        assert_ne!(a, subsample(1000, 10, 1, 3, 3));
+    }
+
+    #[test]
+    fn percentiles_nearest_rank() {
+        let d: Vec<Duration> = (1..=100).map(Duration::from_millis).collect();
+        let p = Percentiles::of(&d);
+        assert_eq!((p.p50, p.p95, p.p99, p.max), (50.0, 95.0, 99.0, 100.0));
+        assert_eq!(Percentiles::of(&[]).count, 0);
+    }
+}

@@ -1,0 +1,221 @@
+//! Material snapshots and their publication: the immutable, versioned result of the
+//! pipeline, written to the output folder atomically and handed to in-process subscribers.
+//!
+//! A [`MaterialSnapshot`] is built once by the pipeline's accumulate stage and never
+//! changed afterwards; it crosses threads as an `Arc`. [`Publisher`] owns the output folder
+//! and the subscriber list (one owner, the publish thread): it writes
+//!
+//! - `materials.json`: the per-object materials ([`MaterialSnapshot::to_json`]); it holds no
+//!   timing, so two runs over the same input with the same seed give the same bytes;
+//! - `albedo.ply`: the mesh with per-vertex linear albedo `albedo_r/g/b` (float), an sRGB
+//!   preview `red green blue` (uchar) and `object_id` per face;
+//!
+//! each to `X.tmp` first and renamed onto `X`, so a reader never sees a half-written file.
+//! `metrics.json` (timings, counts) is written by the pipeline at the end of a run with
+//! [`write_atomic`].
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use crossbeam_channel::{Receiver, Sender};
+use serde::Serialize;
+
+use crate::io::ply::{write_ply, VertexProperty};
+use crate::mesh::Mesh;
+use crate::{Error, Result, Rgb};
+
+/// How sure the estimate of one object is.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct MaterialUncertainty {
+    /// The albedo's confidence in `[0, 1]`: area-weighted fraction of the object's
+    /// irradiance that comes from observed surfaces, over the elements used (see
+    /// [`crate::estimate::ObjectAlbedo::confidence`]).
+    pub albedo_confidence: f32,
+    /// One-sigma uncertainty of the roughness; `None` without a BRDF fit.
+    pub roughness_sigma: Option<f32>,
+    /// One-sigma uncertainty of the specular amount; `None` without a BRDF fit.
+    pub specular_sigma: Option<f32>,
+    /// Fraction of the object's area observed by at least one frame.
+    pub observed_fraction: f32,
+}
+
+/// The estimated material of one object.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ObjectMaterial {
+    /// Object id (the mesh's per-face id).
+    pub id: u32,
+    /// Name, when the caller gave a names map.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// Linear diffuse albedo (the estimator's area- and confidence-weighted ratio of sums,
+    /// clamped to `[0, 1]`); `None` for emitters and for objects with no usable element.
+    pub albedo: Option<[f32; 3]>,
+    /// Perceptual roughness (1 for diffuse objects).
+    pub roughness: f32,
+    /// Specular amount, `F0 = 0.08 specular` (0 for diffuse objects).
+    pub specular: f32,
+    /// True when no specular lobe is reported (fit refused, or its signal too weak).
+    pub diffuse_only: bool,
+    /// True when the object sends out more light than it receives (apparent albedo > 1).
+    pub emitter: bool,
+    /// Emitters only: the area-weighted mean observed radiance, linear.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub emission: Option<[f32; 3]>,
+    /// Pixel observations of the object integrated so far.
+    pub observations: u64,
+    /// How sure the estimate is.
+    pub uncertainty: MaterialUncertainty,
+}
+
+/// An immutable, versioned estimate of the scene's materials.
+#[derive(Clone, Debug)]
+pub struct MaterialSnapshot {
+    /// 1 for the first snapshot of a run, then +1 for each.
+    pub version: u64,
+    /// Frames of the sequence the estimate has gone past: index of the last integrated frame
+    /// plus one (used, skipped and dropped frames alike).
+    pub frames_seen: u64,
+    /// Frames integrated into the estimate.
+    pub frames_used: u64,
+    /// Per object, by ascending id.
+    pub objects: Vec<ObjectMaterial>,
+    /// Linear albedo per mesh vertex (see [`crate::pipeline`] for how it is averaged).
+    pub vertex_albedo: Vec<Rgb>,
+    /// The mesh the estimate is defined on (shared, never copied).
+    pub mesh: Arc<Mesh>,
+}
+
+#[derive(Serialize)]
+struct MaterialsDoc<'a> {
+    version: u64,
+    frames_seen: u64,
+    frames_used: u64,
+    objects: &'a [ObjectMaterial],
+}
+
+impl MaterialSnapshot {
+    /// The `materials.json` text (pretty-printed, newline-terminated). Holds no timing.
+    pub fn to_json(&self) -> String {
+        let doc = MaterialsDoc {
+            version: self.version,
+            frames_seen: self.frames_seen,
+            frames_used: self.frames_used,
+            objects: &self.objects,
+        };
+        serde_json::to_string_pretty(&doc).expect("materials serialise") + "\n"
+    }
+
+    /// Writes `materials.json` and `albedo.ply` into `dir` (atomically, each file on its own).
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        write_atomic(&dir.join("materials.json"), self.to_json().as_bytes())?;
+        let r: Vec<f32> = self.vertex_albedo.iter().map(|a| a.x).collect();
+        let g: Vec<f32> = self.vertex_albedo.iter().map(|a| a.y).collect();
+        let b: Vec<f32> = self.vertex_albedo.iter().map(|a| a.z).collect();
+        let srgb = |v: &[f32]| -> Vec<u8> { v.iter().map(|&x| linear_to_srgb8(x)).collect() };
+        let (sr, sg, sb) = (srgb(&r), srgb(&g), srgb(&b));
+        let props = [
+            VertexProperty::Float {
+                name: "albedo_r",
+                values: &r,
+            },
+            VertexProperty::Float {
+                name: "albedo_g",
+                values: &g,
+            },
+            VertexProperty::Float {
+                name: "albedo_b",
+                values: &b,
+            },
+            VertexProperty::Uchar {
+                name: "red",
+                values: &sr,
+            },
+            VertexProperty::Uchar {
+                name: "green",
+                values: &sg,
+            },
+            VertexProperty::Uchar {
+                name: "blue",
+                values: &sb,
+            },
+        ];
+        write_ply(&dir.join("albedo.ply"), &self.mesh, &props, true)
+    }
+}
+
+/// The sRGB-encoded 8-bit value of a linear value (clamped to `[0, 1]`).
+pub fn linear_to_srgb8(x: f32) -> u8 {
+    let x = if x.is_finite() { x.clamp(0.0, 1.0) } else { 0.0 };
+    let s = if x <= 0.003_130_8 {
+        12.92 * x
+    } else {
+        1.055 * x.powf(1.0 / 2.4) - 0.055
+    };
+    (s * 255.0 + 0.5) as u8
+}
+
+/// Writes `bytes` to `path.tmp`, then renames it onto `path`: readers see the old file or
+/// the new one, never a part. Errors name the file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut tmp: PathBuf = path.as_os_str().to_owned().into();
+    tmp.as_mut_os_string().push(".tmp");
+    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        Error::io(path, e)
+    })
+}
+
+/// Owner of the output folder and of the subscriber list: writes each snapshot and hands
+/// it on. Meant to live on one thread (the pipeline's publish stage).
+pub struct Publisher {
+    dir: PathBuf,
+    subscribers: Vec<Sender<Arc<MaterialSnapshot>>>,
+    published: u64,
+}
+
+impl Publisher {
+    /// A publisher into folder `dir` (created if missing) for `subscribers`.
+    pub fn new(dir: &Path, subscribers: Vec<Sender<Arc<MaterialSnapshot>>>) -> Result<Self> {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        Ok(Publisher {
+            dir: dir.to_path_buf(),
+            subscribers,
+            published: 0,
+        })
+    }
+
+    /// Writes `snap` to disk, then sends it to every subscriber. Subscribers that hung up
+    /// are forgotten (their receiver was dropped); the channels are unbounded because
+    /// snapshots are few (one per `publish_every` frames), so a slow subscriber never
+    /// blocks the pipeline.
+    pub fn publish(&mut self, snap: &Arc<MaterialSnapshot>) -> Result<()> {
+        snap.write(&self.dir)?;
+        self.subscribers.retain(|s| s.send(snap.clone()).is_ok());
+        self.published += 1;
+        Ok(())
+    }
+
+    /// Snapshots published so far.
+    pub fn published(&self) -> u64 {
+        self.published
+    }
+}
+
+/// A new subscription: the sender goes to a [`Publisher`], the receiver to the subscriber.
+pub fn subscription() -> (Sender<Arc<MaterialSnapshot>>, Receiver<Arc<MaterialSnapshot>>) {
+    crossbeam_channel::unbounded()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn srgb_end_points() {
+        assert_eq!(linear_to_srgb8(0.0), 0);
+        assert_eq!(linear_to_srgb8(1.0), 255);
+        assert_eq!(linear_to_srgb8(0.18), 118);
+        assert_eq!(linear_to_srgb8(f32::NAN), 0);
+    }
+}
