@@ -1,5 +1,6 @@
 //! The `matfusion` command line: the edge of the program, where errors become messages.
 
+use std::collections::BTreeMap;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -9,6 +10,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use matfusion::io::image::{write_exr, ExrCompression, ExrPrecision};
+use matfusion::pipeline::{load_mesh, Replay, ReplayOptions};
 use matfusion::raycast::RayCaster;
 use matfusion::render::{PathTracer, RenderSettings, ShadedScene};
 use matfusion::scene::Scene;
@@ -76,6 +78,37 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Replay a sequence through the estimation pipeline and publish the materials:
+    /// `materials.json`, `albedo.ply` (per-vertex albedo) and `metrics.json` in OUT.
+    /// Bad frames (missing or corrupt files, bad poses, wrong sizes) are skipped and counted.
+    Replay {
+        /// The sequence folder (any supported layout).
+        seq: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Mesh with per-face object ids (default: SEQ/mesh.ply).
+        #[arg(long)]
+        mesh: Option<PathBuf>,
+        /// Release frames at their capture times and drop those the pipeline cannot take.
+        #[arg(long)]
+        realtime: bool,
+        /// Seed of the estimate's random streams.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Leave every K-th frame out of estimation (frames K-1, 2K-1, ...).
+        #[arg(long)]
+        holdout_every: Option<usize>,
+        /// Publish a snapshot every N integrated frames (0: only at the end).
+        #[arg(long, default_value_t = 10)]
+        publish_every: usize,
+        /// Replay only the first N frames.
+        #[arg(long)]
+        frames: Option<usize>,
+        /// JSON map of object names, {"<id>": "<name>", ...}, reported in materials.json.
+        #[arg(long)]
+        names: Option<PathBuf>,
+    },
     /// Describe a sequence folder (any supported layout): frames, intrinsics, poses.
     Inspect {
         /// The sequence folder.
@@ -122,6 +155,28 @@ fn main() -> Result<()> {
             out,
         } => cmd_render_scene(&scene, camera, spp, seed, max_depth, &out),
         Command::ExportScene { scene, out } => cmd_export_scene(&scene, &out),
+        Command::Replay {
+            seq,
+            out,
+            mesh,
+            realtime,
+            seed,
+            holdout_every,
+            publish_every,
+            frames,
+            names,
+        } => {
+            let opts = ReplayOptions {
+                realtime,
+                seed,
+                holdout_every,
+                publish_every,
+                max_frames: frames,
+                threads: cli.threads,
+                ..Default::default()
+            };
+            cmd_replay(&seq, &out, mesh.as_deref(), names.as_deref(), opts)
+        }
         Command::Inspect { seq } => cmd_inspect(&seq),
     }
 }
@@ -251,6 +306,111 @@ fn cmd_export_scene(scene_path: &Path, out: &Path) -> Result<()> {
         scene.materials.len(),
         doc["cameras"].as_array().map_or(0, |a| a.len()),
         out.display()
+    );
+    Ok(())
+}
+
+fn read_names(path: &Path) -> Result<BTreeMap<u32, String>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let raw: BTreeMap<String, String> =
+        serde_json::from_str(&text).with_context(|| format!("{}: expected {{\"<id>\": \"<name>\"}}", path.display()))?;
+    raw.into_iter()
+        .map(|(k, v)| {
+            let id = k
+                .parse::<u32>()
+                .with_context(|| format!("{}: key {k:?} is not an object id", path.display()))?;
+            Ok((id, v))
+        })
+        .collect()
+}
+
+fn cmd_replay(
+    seq_path: &Path,
+    out: &Path,
+    mesh: Option<&Path>,
+    names: Option<&Path>,
+    mut opts: ReplayOptions,
+) -> Result<()> {
+    let reader = matfusion::io::sequence::open_sequence(seq_path)?;
+    let mesh_path = mesh.map_or_else(|| seq_path.join("mesh.ply"), Path::to_path_buf);
+    let (mesh, warning) = load_mesh(&mesh_path)?;
+    if let Some(w) = warning {
+        log::warn!("{w}");
+    }
+    if let Some(n) = names {
+        opts.names = Some(read_names(n)?);
+    }
+    let total = opts.max_frames.map_or(reader.len(), |m| m.min(reader.len())) as u64;
+    let pb = progress_bar(total, "replay");
+    let mut replay = Replay::new(reader, mesh, out, opts);
+    let progress = replay.progress();
+    let report = std::thread::scope(|s| {
+        let run = s.spawn(move || replay.run());
+        for p in progress {
+            pb.set_position(p.frames_seen);
+            pb.set_message(format!("{} used", p.frames_used));
+        }
+        run.join()
+    });
+    pb.finish_and_clear();
+    let report = match report {
+        Ok(r) => r?,
+        Err(_) => bail!("the replay panicked"),
+    };
+    let m = &report.metrics;
+    let f = &m.frames;
+    let reasons: Vec<String> = f
+        .skipped_by_reason
+        .iter()
+        .map(|(r, n)| format!("{n} {}", serde_json::to_value(r).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default()))
+        .collect();
+    println!(
+        "replay {} -> {}: {} frames in, {} used, {} skipped{}, {} dropped",
+        seq_path.display(),
+        out.display(),
+        f.frames_in,
+        f.used,
+        f.skipped,
+        if reasons.is_empty() { String::new() } else { format!(" ({})", reasons.join(", ")) },
+        f.dropped
+    );
+    println!(
+        "{:>4} {:<14} {:>20} {:>6} {:>6} {:>5} {:>8} {:>9}",
+        "id", "name", "albedo", "rough", "spec", "emit", "conf", "obs"
+    );
+    for o in &report.snapshot.objects {
+        let albedo = match (o.albedo, o.emission) {
+            (_, Some(e)) => format!("L {:.2} {:.2} {:.2}", e[0], e[1], e[2]),
+            (Some(a), _) => format!("{:.3} {:.3} {:.3}", a[0], a[1], a[2]),
+            _ => "-".into(),
+        };
+        println!(
+            "{:>4} {:<14} {:>20} {:>6.3} {:>6.3} {:>5} {:>8.2} {:>9}",
+            o.id,
+            o.name.as_deref().unwrap_or("-"),
+            albedo,
+            o.roughness,
+            o.specular,
+            if o.emitter { "yes" } else { "" },
+            o.uncertainty.albedo_confidence,
+            o.observations
+        );
+    }
+    let l = &m.latency_ms;
+    println!(
+        "latency p50 {:.1} ms p99 {:.1} ms (decode p50 {:.1} ms, associate {:.1} ms, accumulate {:.1} ms, snapshot {:.1} ms); \
+         {} snapshots; {:.2} M rays; wall {:.2} s ({:.1} frames/s, {} threads)",
+        l.overall.p50,
+        l.overall.p99,
+        l.decode.p50,
+        l.associate.p50,
+        l.accumulate.p50,
+        l.snapshot.p50,
+        m.snapshots,
+        m.rays.total as f64 / 1e6,
+        m.wall_time_s,
+        m.frames_per_second,
+        m.threads
     );
     Ok(())
 }

@@ -688,8 +688,8 @@ struct Accumulator<'a> {
     opts: &'a ReplayOptions,
     field: RadianceField,
     irradiance: IrradianceOperator,
-    /// Per object id, its BRDF fit (every object of the mesh; emitters stop being offered
-    /// observations once a snapshot has flagged them).
+    /// Per object id, its BRDF fit (every object of the mesh is offered observations; the
+    /// objects flagged as emitters at a snapshot are not fitted).
     fits: Vec<(u32, ObjectBrdfFit)>,
     emitters: BTreeSet<u32>,
     observations: BTreeMap<u32, u64>,
@@ -806,14 +806,13 @@ impl<'a> Accumulator<'a> {
         let cap = self.opts.brdf_offers_per_object_per_frame;
         let seed = self.opts.seed;
         let caster = self.caster;
-        let emitters = &self.emitters;
         let element_of = |h: &crate::raycast::Hit| el.element_of(h.triangle, h.b1, h.b2);
         let rays: Vec<u64> = self
             .fits
             .par_iter_mut()
             .map(|(id, fit)| {
                 let Some(idx) = by_object.get(id) else { return 0 };
-                if emitters.contains(id) || cap == 0 {
+                if cap == 0 {
                     return 0;
                 }
                 let pick = subsample(idx.len(), cap, seed, obs.frame_index, *id);
@@ -860,11 +859,14 @@ impl<'a> Accumulator<'a> {
                     .unwrap_or(Rgb::ZERO)
             })
             .collect();
-        for (id, o) in &report.objects {
-            if o.emitter_candidate {
-                self.emitters.insert(*id);
-            }
-        }
+        // Emitters as of this snapshot (not sticky: an early snapshot with little of the
+        // room observed under-estimates irradiance and may flag surfaces a later one clears).
+        self.emitters = report
+            .objects
+            .iter()
+            .filter(|(_, o)| o.emitter_candidate)
+            .map(|(id, _)| *id)
+            .collect();
         let emitters = &self.emitters;
         let fits: Vec<_> = self
             .fits
