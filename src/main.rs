@@ -312,8 +312,8 @@ fn cmd_export_scene(scene_path: &Path, out: &Path) -> Result<()> {
 
 fn read_names(path: &Path) -> Result<BTreeMap<u32, String>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let raw: BTreeMap<String, String> =
-        serde_json::from_str(&text).with_context(|| format!("{}: expected {{\"<id>\": \"<name>\"}}", path.display()))?;
+    let raw: BTreeMap<String, String> = serde_json::from_str(&text)
+        .with_context(|| format!("{}: expected {{\"<id>\": \"<name>\"}}", path.display()))?;
     raw.into_iter()
         .map(|(k, v)| {
             let id = k
@@ -362,7 +362,15 @@ fn cmd_replay(
     let reasons: Vec<String> = f
         .skipped_by_reason
         .iter()
-        .map(|(r, n)| format!("{n} {}", serde_json::to_value(r).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default()))
+        .map(|(r, n)| {
+            format!(
+                "{n} {}",
+                serde_json::to_value(r)
+                    .ok()
+                    .and_then(|v| v.as_str().map(String::from))
+                    .unwrap_or_default()
+            )
+        })
         .collect();
     println!(
         "replay {} -> {}: {} frames in, {} used, {} skipped{}, {} dropped",
@@ -371,7 +379,11 @@ fn cmd_replay(
         f.frames_in,
         f.used,
         f.skipped,
-        if reasons.is_empty() { String::new() } else { format!(" ({})", reasons.join(", ")) },
+        if reasons.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", reasons.join(", "))
+        },
         f.dropped
     );
     println!(

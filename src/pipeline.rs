@@ -383,7 +383,9 @@ impl Replay {
             let (mesh_a, caster_a, pool_a) = (&*mesh, &caster, &pool);
             let associate = std::thread::Builder::new()
                 .name("associate".into())
-                .spawn_scoped(s, move || associate_stage(mesh_a, caster_a, pool_a, o, frame_rx, obs_tx))
+                .spawn_scoped(s, move || {
+                    associate_stage(mesh_a, caster_a, pool_a, o, frame_rx, obs_tx)
+                })
                 .expect("spawn associate");
             let state = Accumulator::new(mesh.clone(), &caster, elements.clone(), o);
             let pool_b = &pool;
@@ -798,7 +800,10 @@ impl<'a> Accumulator<'a> {
         let mesh = &*self.mesh;
         let mut by_object: BTreeMap<u32, Vec<usize>> = BTreeMap::new();
         for (i, o) in obs.observations.iter().enumerate() {
-            by_object.entry(mesh.face_object[o.triangle as usize]).or_default().push(i);
+            by_object
+                .entry(mesh.face_object[o.triangle as usize])
+                .or_default()
+                .push(i);
         }
         for (id, v) in &by_object {
             *self.observations.entry(*id).or_default() += v.len() as u64;
@@ -894,8 +899,16 @@ impl<'a> Accumulator<'a> {
                 } else {
                     alb.and_then(|a| a.albedo).map(|a| a.to_array())
                 },
-                roughness: if diffuse { 1.0 } else { fit.as_ref().map_or(1.0, |f| f.roughness) },
-                specular: if diffuse { 0.0 } else { fit.as_ref().map_or(0.0, |f| f.specular) },
+                roughness: if diffuse {
+                    1.0
+                } else {
+                    fit.as_ref().map_or(1.0, |f| f.roughness)
+                },
+                specular: if diffuse {
+                    0.0
+                } else {
+                    fit.as_ref().map_or(0.0, |f| f.specular)
+                },
                 diffuse_only: diffuse,
                 emitter,
                 emission: if emitter {
@@ -908,8 +921,13 @@ impl<'a> Accumulator<'a> {
                     albedo_confidence: alb.map_or(0.0, |a| a.confidence),
                     roughness_sigma: fit.as_ref().map(|f| f.roughness_sigma),
                     specular_sigma: fit.as_ref().map(|f| f.specular_sigma),
-                    observed_fraction: rad
-                        .map_or(0.0, |r| if r.area > 0.0 { (r.observed_area / r.area) as f32 } else { 0.0 }),
+                    observed_fraction: rad.map_or(0.0, |r| {
+                        if r.area > 0.0 {
+                            (r.observed_area / r.area) as f32
+                        } else {
+                            0.0
+                        }
+                    }),
                 },
             });
         }
@@ -976,7 +994,9 @@ fn subsample(n: usize, cap: usize, seed: u64, frame: u64, object: u32) -> Vec<us
     }
     let step = n as f64 / cap as f64;
     let off = Pcg32::keyed(seed, &[0x5355_4253, frame, object as u64]).next_f64() * step;
-    (0..cap).map(|k| ((off + k as f64 * step) as usize).min(n - 1)).collect()
+    (0..cap)
+        .map(|k| ((off + k as f64 * step) as usize).min(n - 1))
+        .collect()
 }
 
 #[cfg(test)]

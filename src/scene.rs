@@ -376,8 +376,9 @@ impl SceneDesc {
                     m.face_object.iter_mut().for_each(|f| *f = o.id);
                     m
                 }
-                shape => shape_mesh_tessellated(shape, o.id, self.max_edge_m)
-                    .map_err(|e| format!("{field}.shape: {e}"))?,
+                shape => {
+                    shape_mesh_tessellated(shape, o.id, self.max_edge_m).map_err(|e| format!("{field}.shape: {e}"))?
+                }
             };
             mesh.append(&part);
             let emission = o.emission.map(v3).unwrap_or(Vec3::ZERO);

@@ -21,7 +21,10 @@ struct Pix {
 }
 
 fn pixels(f: &Frame, mesh: &Mesh, caster: &RayCaster) -> Vec<Pix> {
-    let cam = matfusion::camera::Camera { pose: f.pose, intrinsics: f.intrinsics };
+    let cam = matfusion::camera::Camera {
+        pose: f.pose,
+        intrinsics: f.intrinsics,
+    };
     let mut out = Vec::new();
     for y in 0..f.intrinsics.height {
         for x in 0..f.intrinsics.width {
@@ -29,12 +32,21 @@ fn pixels(f: &Frame, mesh: &Mesh, caster: &RayCaster) -> Vec<Pix> {
                 continue;
             }
             let (o, d) = cam.ray(x as f32, y as f32);
-            let Some(h) = caster.closest_hit(o, d, 0.0, f32::INFINITY) else { continue };
+            let Some(h) = caster.closest_hit(o, d, 0.0, f32::INFINITY) else {
+                continue;
+            };
             let mut n = mesh.face_normal(h.triangle as usize);
             if n.dot(-d) <= 0.0 {
                 n = -n;
             }
-            out.push(Pix { tri: h.triangle, obj: h.object, pos: o + d * h.t, wo: -d, n, l: f.image.get(x, y) });
+            out.push(Pix {
+                tri: h.triangle,
+                obj: h.object,
+                pos: o + d * h.t,
+                wo: -d,
+                n,
+                l: f.image.get(x, y),
+            });
         }
     }
     out
@@ -48,7 +60,9 @@ fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
     let caster = RayCaster::new(&mesh);
     let truth: serde_json::Value =
         serde_json::from_slice(&std::fs::read(root.join("truth/materials.json")).unwrap()).unwrap();
-    let frames: Vec<Vec<Pix>> = (0..seq.len()).map(|i| pixels(&seq.read_frame(i).unwrap(), &mesh, &caster)).collect();
+    let frames: Vec<Vec<Pix>> = (0..seq.len())
+        .map(|i| pixels(&seq.read_frame(i).unwrap(), &mesh, &caster))
+        .collect();
     // A plain radiance field: the mean observed radiance per triangle, unobserved triangles
     // filled with their object's mean.
     let mut sum: HashMap<u32, (Vec3, u32)> = HashMap::new();
@@ -64,7 +78,9 @@ fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
     let field: Vec<Vec3> = (0..mesh.num_triangles() as u32)
         .map(|t| match sum.get(&t) {
             Some((s, c)) => *s / *c as f32,
-            None => obj_sum.get(&mesh.face_object[t as usize]).map_or(Vec3::ZERO, |(s, c)| *s / *c as f32),
+            None => obj_sum
+                .get(&mesh.face_object[t as usize])
+                .map_or(Vec3::ZERO, |(s, c)| *s / *c as f32),
         })
         .collect();
     let radiance_of = |t: u32| field[t as usize];
@@ -78,13 +94,22 @@ fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
         let mut fit = ObjectBrdfFit::new(id, BrdfFitOptions::default());
         for p in frames.iter().flatten().filter(|p| p.obj == id) {
             fit.offer(
-                &SpecularObservation { element: p.tri, position: p.pos, normal: p.n, wo: p.wo, radiance: p.l },
+                &SpecularObservation {
+                    element: p.tri,
+                    position: p.pos,
+                    normal: p.n,
+                    wo: p.wo,
+                    radiance: p.l,
+                },
                 &caster,
                 &|h| h.triangle,
             );
         }
         let r = fit.fit(&radiance_of).expect("a fit");
-        let (tr, ts) = (obj["roughness"].as_f64().unwrap() as f32, obj["specular"].as_f64().unwrap() as f32);
+        let (tr, ts) = (
+            obj["roughness"].as_f64().unwrap() as f32,
+            obj["specular"].as_f64().unwrap() as f32,
+        );
         report.push(format!(
             "{:>14}: roughness {:.3} (+-{:.3}, truth {tr}), specular {:.3} (+-{:.3}, truth {ts}), diffuse_only {}, explained {:.2}, {} obs",
             obj["name"].as_str().unwrap(),

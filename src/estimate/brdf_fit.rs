@@ -130,7 +130,12 @@ pub struct ObjectBrdfFit {
 impl ObjectBrdfFit {
     /// An empty fit for object `object`.
     pub fn new(object: u32, opts: BrdfFitOptions) -> Self {
-        ObjectBrdfFit { object, opts, offered: 0, stored: Vec::new() }
+        ObjectBrdfFit {
+            object,
+            opts,
+            offered: 0,
+            stored: Vec::new(),
+        }
     }
 
     /// Observations offered so far.
@@ -169,7 +174,11 @@ impl ObjectBrdfFit {
         };
         let samples = self.cast(obs, caster, element_of, &mut rng);
         let rays = samples.len() as u64;
-        let s = Stored { element: obs.element, radiance: obs.radiance, samples };
+        let s = Stored {
+            element: obs.element,
+            radiance: obs.radiance,
+            samples,
+        };
         match slot {
             None => self.stored.push(s),
             Some(j) => self.stored[j] = s,
@@ -195,14 +204,24 @@ impl ObjectBrdfFit {
                 let pdf = mixture_pdf(obs.normal, obs.wo, wi, alpha);
                 // Below the surface (or failed): zero contribution, still counted in N.
                 if !(cos > 0.0 && pdf > 0.0 && pdf.is_finite()) {
-                    out.push(CachedSample { hit: MISS, a: 0.0, b: 0.0 });
+                    out.push(CachedSample {
+                        hit: MISS,
+                        a: 0.0,
+                        b: 0.0,
+                    });
                     continue;
                 }
                 let (a, b) = non_diffuse_parts(obs.normal, obs.wo, wi, alpha);
                 let o = caster.offset_origin(obs.position, obs.normal, wi);
-                let hit = caster.closest_hit(o, wi, 0.0, f32::INFINITY).map_or(MISS, |h| element_of(&h));
+                let hit = caster
+                    .closest_hit(o, wi, 0.0, f32::INFINITY)
+                    .map_or(MISS, |h| element_of(&h));
                 let w = cos / pdf;
-                out.push(CachedSample { hit, a: a * w, b: b * w });
+                out.push(CachedSample {
+                    hit,
+                    a: a * w,
+                    b: b * w,
+                });
             }
         }
         out.into_boxed_slice()
@@ -299,7 +318,11 @@ impl ObjectBrdfFit {
                 saa += al.dot(al);
                 sll += l.dot(l);
             }
-            let f0 = if saa > 0.0 { (sal / saa).clamp(0.0, F0_MAX as f64) } else { 0.0 };
+            let f0 = if saa > 0.0 {
+                (sal / saa).clamp(0.0, F0_MAX as f64)
+            } else {
+                0.0
+            };
             let cost = (sll - 2.0 * f0 * sal + f0 * f0 * saa).max(0.0);
             curve.push((phi, (f0 / F0_MAX as f64) as f32, cost));
             base_cost.push(sll);
@@ -342,7 +365,11 @@ impl ObjectBrdfFit {
         } else {
             f32::INFINITY
         };
-        let explained = if base_cost[kbest] > 0.0 { (1.0 - curve[kbest].2 / base_cost[kbest]) as f32 } else { 0.0 };
+        let explained = if base_cost[kbest] > 0.0 {
+            (1.0 - curve[kbest].2 / base_cost[kbest]) as f32
+        } else {
+            0.0
+        };
         Some(BrdfFit {
             roughness: phi,
             specular: psi.clamp(0.0, 1.0),
@@ -358,5 +385,7 @@ impl ObjectBrdfFit {
 }
 
 fn nearest(grid: &[f32], x: f32) -> usize {
-    (0..grid.len()).min_by(|&a, &b| (grid[a] - x).abs().total_cmp(&(grid[b] - x).abs())).unwrap_or(0)
+    (0..grid.len())
+        .min_by(|&a, &b| (grid[a] - x).abs().total_cmp(&(grid[b] - x).abs()))
+        .unwrap_or(0)
 }

@@ -1,0 +1,224 @@
+//! The replay pipeline end to end on the shipped sample (`replay/sample_room`, 128x96):
+//! outputs and their fields, determinism across thread counts, bad input, real-time drops.
+//! Small settings (a subset of frames, a pixel grid, few BRDF offers) keep it fast; no
+//! timing is asserted.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use matfusion::estimate::ObserveOptions;
+use matfusion::io::sequence::open_sequence;
+use matfusion::pipeline::{load_mesh, Replay, ReplayOptions, ReplayReport, SkipReason};
+
+fn sample() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room")
+}
+
+fn small(frames: usize) -> ReplayOptions {
+    ReplayOptions {
+        max_frames: Some(frames),
+        publish_every: 3,
+        observe: ObserveOptions {
+            pixel_budget: 3_500,
+            ..Default::default()
+        },
+        refine_rays_per_snapshot: 20_000,
+        brdf_offers_per_object_per_frame: 24,
+        ..Default::default()
+    }
+}
+
+fn replay(seq: &Path, out: &Path, opts: ReplayOptions) -> ReplayReport {
+    let (mesh, warning) = load_mesh(&seq.join("mesh.ply")).unwrap();
+    assert!(warning.is_none(), "{warning:?}");
+    Replay::new(open_sequence(seq).unwrap(), mesh, out, opts).run().unwrap()
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+#[test]
+fn replay_writes_the_three_files_with_their_fields() {
+    let out = tempfile::tempdir().unwrap();
+    let mut opts = small(6);
+    opts.names = Some([(1, "floor".to_string())].into());
+    let (mesh, _) = load_mesh(&sample().join("mesh.ply")).unwrap();
+    let mut r = Replay::new(open_sequence(sample()).unwrap(), mesh, out.path(), opts);
+    let subscriber = r.subscribe();
+    let report = r.run().unwrap();
+    let versions: Vec<u64> = subscriber.iter().map(|s| s.version).collect();
+    assert_eq!(versions, vec![1, 2], "snapshots after frames 3 and 6");
+    assert_eq!(report.snapshot.version, 2);
+
+    let m = json(&out.path().join("materials.json"));
+    assert_eq!(m["version"], 2);
+    assert_eq!(m["frames_seen"], 6);
+    assert_eq!(m["frames_used"], 6);
+    let objects = m["objects"].as_array().unwrap();
+    assert_eq!(objects.len(), 11);
+    assert_eq!(objects[0]["name"], "floor");
+    assert!(objects[1].get("name").is_none());
+    for o in objects {
+        for k in [
+            "id",
+            "albedo",
+            "roughness",
+            "specular",
+            "diffuse_only",
+            "emitter",
+            "observations",
+        ] {
+            assert!(o.get(k).is_some(), "{k} missing in {o}");
+        }
+        for k in [
+            "albedo_confidence",
+            "roughness_sigma",
+            "specular_sigma",
+            "observed_fraction",
+        ] {
+            assert!(o["uncertainty"].get(k).is_some(), "uncertainty.{k} missing in {o}");
+        }
+        if o["emitter"].as_bool().unwrap() {
+            assert_eq!(o["emission"].as_array().unwrap().len(), 3);
+            assert!(o["albedo"].is_null());
+        } else {
+            assert!(o.get("emission").is_none());
+        }
+        if o["diffuse_only"].as_bool().unwrap() {
+            assert_eq!(
+                (o["roughness"].as_f64(), o["specular"].as_f64()),
+                (Some(1.0), Some(0.0))
+            );
+        }
+    }
+    // Six frames see too little of the room for the irradiance, so emitter flags are not
+    // asserted here (tests/estimate_albedo.rs checks the estimate on all 40 frames).
+
+    let mt = json(&out.path().join("metrics.json"));
+    assert_eq!(mt["frames"]["frames_in"], 6);
+    assert_eq!(mt["frames"]["used"], 6);
+    assert_eq!(mt["frames"]["dropped"], 0);
+    for stage in ["overall", "decode", "associate", "accumulate", "snapshot", "publish"] {
+        for q in ["p50", "p95", "p99", "max"] {
+            assert!(mt["latency_ms"][stage][q].is_number(), "{stage}.{q}");
+        }
+    }
+    assert!(mt["rays"]["total"].as_u64().unwrap() > 0);
+    assert!(mt["rays"]["monte_carlo_samples"].as_u64().unwrap() > 0);
+    assert!(mt["wall_time_s"].as_f64().unwrap() > 0.0);
+
+    let ply = matfusion::io::ply::read_ply(&out.path().join("albedo.ply")).unwrap();
+    assert_eq!(ply.num_triangles(), report.snapshot.mesh.num_triangles());
+    assert_eq!(ply.face_object, report.snapshot.mesh.face_object);
+    let bytes = std::fs::read(out.path().join("albedo.ply")).unwrap();
+    let head = String::from_utf8_lossy(&bytes[..bytes.windows(10).position(|w| w == b"end_header").unwrap()]);
+    for p in [
+        "float albedo_r",
+        "float albedo_g",
+        "float albedo_b",
+        "uchar red",
+        "uchar green",
+        "uchar blue",
+        "int object_id",
+    ] {
+        assert!(head.contains(p), "{p} not in header:\n{head}");
+    }
+    assert!(!out.path().join("materials.json.tmp").exists());
+}
+
+#[test]
+fn materials_are_identical_with_one_or_two_threads() {
+    let a = tempfile::tempdir().unwrap();
+    let b = tempfile::tempdir().unwrap();
+    let mut o1 = small(5);
+    o1.threads = Some(1);
+    o1.holdout_every = Some(4);
+    let mut o2 = o1.clone();
+    o2.threads = Some(2);
+    let r1 = replay(&sample(), a.path(), o1);
+    let r2 = replay(&sample(), b.path(), o2);
+    assert_eq!((r1.metrics.threads, r2.metrics.threads), (1, 2));
+    assert_eq!(r1.metrics.frames.skipped_by_reason.get(&SkipReason::Holdout), Some(&1));
+    for f in ["materials.json", "albedo.ply"] {
+        let x = std::fs::read(a.path().join(f)).unwrap();
+        let y = std::fs::read(b.path().join(f)).unwrap();
+        assert!(x == y, "{f} differs between 1 and 2 threads");
+    }
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let name = e.file_name();
+        if name == "holdout" || name == "truth" {
+            continue;
+        }
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &to.join(&name));
+        } else {
+            std::fs::copy(e.path(), to.join(&name)).unwrap();
+        }
+    }
+}
+
+#[test]
+fn bad_frames_are_skipped_counted_and_the_outputs_still_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("seq");
+    copy_dir(&sample(), &seq);
+    std::fs::write(seq.join("results/frame000001.exr"), b"not an exr at all").unwrap();
+    std::fs::remove_file(seq.join("results/frame000003.exr")).unwrap();
+    let traj = std::fs::read_to_string(seq.join("traj.txt")).unwrap();
+    let lines: Vec<String> = traj
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            if i == 4 {
+                l.replacen("0.000000000e0", "nan", 1)
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    std::fs::write(seq.join("traj.txt"), lines.join("\n") + "\n").unwrap();
+
+    let out = dir.path().join("out");
+    let r = replay(&seq, &out, small(7));
+    let f = &r.metrics.frames;
+    assert_eq!(f.frames_in, 7);
+    assert_eq!(f.skipped, 3, "{f:?}");
+    assert_eq!(f.used, 4);
+    let by = &f.skipped_by_reason;
+    assert_eq!(by.get(&SkipReason::CorruptFile), Some(&1), "{by:?}");
+    assert_eq!(by.get(&SkipReason::MissingFile), Some(&1), "{by:?}");
+    assert_eq!(by.get(&SkipReason::BadPose), Some(&1), "{by:?}");
+    let mt = json(&out.join("metrics.json"));
+    assert_eq!(mt["frames"]["skipped_by_reason"]["corrupt_file"], 1);
+    assert_eq!(mt["frames"]["skipped_by_reason"]["missing_file"], 1);
+    assert_eq!(mt["frames"]["skipped_by_reason"]["bad_pose"], 1);
+    assert_eq!(json(&out.join("materials.json"))["frames_used"], 4);
+    assert!(out.join("albedo.ply").exists());
+}
+
+#[test]
+fn realtime_with_a_slow_accumulate_drops_frames_and_counts_them() {
+    let out = tempfile::tempdir().unwrap();
+    let mut opts = small(24);
+    opts.realtime = true;
+    opts.channel_capacity = 1;
+    opts.publish_every = 0;
+    opts.extra_delay_per_frame = Duration::from_millis(150);
+    let r = replay(&sample(), out.path(), opts);
+    let f = &r.metrics.frames;
+    assert_eq!(f.frames_in, 24);
+    assert!(f.dropped > 0, "{f:?}");
+    assert_eq!(f.frames_in, f.used + f.skipped + f.dropped, "{f:?}");
+    let mt = json(&out.path().join("metrics.json"));
+    assert_eq!(mt["frames"]["dropped"].as_u64(), Some(f.dropped));
+    assert_eq!(
+        json(&out.path().join("materials.json"))["frames_used"].as_u64(),
+        Some(f.used)
+    );
+}
