@@ -548,7 +548,7 @@ fn source_stage(seq: &dyn SequenceReader, opts: &ReplayOptions, tx: Sender<Frame
         }
         st.frames_in += 1;
         if let Some(k) = opts.holdout_every.filter(|&k| k > 0) {
-            if (i + 1) % k == 0 {
+            if (i + 1).is_multiple_of(k) {
                 st.holdout += 1;
                 continue;
             }
@@ -773,7 +773,7 @@ impl<'a> Accumulator<'a> {
                     frames_used: s.used,
                 });
             }
-            if every > 0 && s.used % every == 0 {
+            if every > 0 && s.used.is_multiple_of(every) {
                 let snap = pool.install(|| self.snapshot());
                 dirty = false;
                 let _ = tx.send(snap);

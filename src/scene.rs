@@ -688,12 +688,12 @@ mod tests {
                 inward,
             };
             let m = shape_mesh_tessellated(&shape, 0, max_edge).unwrap();
-            if max_edge.is_some() {
+            if let Some(max_edge) = max_edge {
                 assert!(m.num_triangles() > 12);
                 for t in 0..m.num_triangles() {
                     let [a, b, c] = m.corners(t);
                     let longest = (a - b).length().max((b - c).length()).max((c - a).length());
-                    assert!(longest <= max_edge.unwrap() * 1.4143, "{longest}");
+                    assert!(longest <= max_edge * 1.4143, "{longest}");
                 }
             }
             let c = (lo + hi) * 0.5;
