@@ -86,6 +86,7 @@ fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
     let radiance_of = |t: u32| field[t as usize];
 
     let mut report = Vec::new();
+    let mut failures = Vec::new();
     for obj in truth["objects"].as_array().unwrap() {
         let id = obj["id"].as_u64().unwrap() as u32;
         if obj["emitter"].as_bool().unwrap() {
@@ -121,13 +122,15 @@ fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
             r.explained,
             r.observations
         ));
-        if ts > 0.0 {
-            assert!(!r.diffuse_only, "{}", report.join("\n"));
-            assert!((r.roughness - tr).abs() <= 0.05, "{}", report.join("\n"));
-            assert!((r.specular - ts).abs() <= 0.15, "{}", report.join("\n"));
+        let ok = if ts > 0.0 {
+            !r.diffuse_only && (r.roughness - tr).abs() <= 0.05 && (r.specular - ts).abs() <= 0.15
         } else {
-            assert!(r.diffuse_only, "{}", report.join("\n"));
+            r.diffuse_only
+        };
+        if !ok {
+            failures.push(obj["name"].as_str().unwrap().to_string());
         }
     }
     println!("{}", report.join("\n"));
+    assert!(failures.is_empty(), "failed: {failures:?}\n{}", report.join("\n"));
 }

@@ -226,7 +226,7 @@ fn albedo_of_the_sample_room_matches_the_truth() {
                 t.albedo
             );
             assert!(
-                e.max_element() < 0.065,
+                e.max_element() < 0.05,
                 "{} ({}): est {a} true {} rel.err {e}",
                 id,
                 t.name,

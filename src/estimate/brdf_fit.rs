@@ -66,6 +66,9 @@ pub struct BrdfFitOptions {
     pub seed: u64,
     /// Below this specular amount an object is reported as diffuse.
     pub diffuse_specular: f32,
+    /// Below this fraction of view-dependent variance explained by the lobe, an object is
+    /// reported as diffuse (its view dependence is noise, not a lobe).
+    pub diffuse_explained: f32,
 }
 
 impl Default for BrdfFitOptions {
@@ -76,6 +79,7 @@ impl Default for BrdfFitOptions {
             reservoir: 3000,
             seed: 1,
             diffuse_specular: 0.05,
+            diffuse_explained: 0.3,
         }
     }
 }
@@ -227,21 +231,24 @@ impl ObjectBrdfFit {
         out.into_boxed_slice()
     }
 
-    /// `(A, B)` of every stored observation at grid index `k`, gathered from `radiance_of`.
-    fn gather(&self, k: usize, radiance_of: &dyn Fn(u32) -> Rgb) -> Vec<(Rgb, Rgb)> {
-        let n = self.opts.samples_per_lobe.max(1) as usize;
+    /// `(A, B)` of every stored observation at grid index `k`, gathered from `radiance_of`, as
+    /// two independent halves (even and odd samples): `[(A1, B1), (A2, B2)]`. Their mean is
+    /// the eq. 2 estimate with all `N` samples.
+    fn gather(&self, k: usize, radiance_of: &dyn Fn(u32) -> Rgb) -> Vec<[(Rgb, Rgb); 2]> {
+        let n = self.opts.samples_per_lobe.max(2) as usize;
         self.stored
             .iter()
             .map(|s| {
-                let (mut a, mut b) = (Rgb::ZERO, Rgb::ZERO);
-                for c in &s.samples[k * n..(k + 1) * n] {
+                let mut h = [(Rgb::ZERO, Rgb::ZERO); 2];
+                for (j, c) in s.samples[k * n..(k + 1) * n].iter().enumerate() {
                     if c.hit != MISS {
                         let l = radiance_of(c.hit);
-                        a += l * c.a;
-                        b += l * c.b;
+                        h[j % 2].0 += l * c.a;
+                        h[j % 2].1 += l * c.b;
                     }
                 }
-                (a / n as f32, b / n as f32)
+                let half = (n / 2) as f32;
+                [(h[0].0 / half, h[0].1 / half), (h[1].0 / half, h[1].1 / half)]
             })
             .collect()
     }
@@ -257,9 +264,9 @@ impl ObjectBrdfFit {
         let f0 = fit.specular * F0_MAX;
         let ab = self.gather(k, radiance_of);
         let mut acc: HashMap<u32, (Rgb, u32)> = HashMap::new();
-        for (s, (a, b)) in self.stored.iter().zip(ab) {
+        for (s, [(a1, b1), (a2, b2)]) in self.stored.iter().zip(ab) {
             let e = acc.entry(s.element).or_insert((Rgb::ZERO, 0));
-            e.0 += a * f0 + b;
+            e.0 += (a1 + a2) * (0.5 * f0) + (b1 + b2) * 0.5;
             e.1 += 1;
         }
         let mut out: Vec<(u32, Rgb)> = acc.into_iter().map(|(e, (s, c))| (e, s / c as f32)).collect();
@@ -297,26 +304,38 @@ impl ObjectBrdfFit {
         let mut saa_at = Vec::new();
         for (k, &phi) in self.opts.roughness_grid.iter().enumerate() {
             let ab = self.gather(k, radiance_of);
-            let mut mean = vec![(glam::DVec3::ZERO, glam::DVec3::ZERO, glam::DVec3::ZERO); counts.len()];
-            for ((s, &(a, b)), &i) in self.stored.iter().zip(&ab).zip(&slot) {
-                mean[i].0 += s.radiance.as_dvec3();
-                mean[i].1 += a.as_dvec3();
-                mean[i].2 += b.as_dvec3();
+            // Element means of L and of each half's A and B.
+            type D3 = glam::DVec3;
+            let mut mean = vec![[D3::ZERO; 5]; counts.len()];
+            for ((s, h), &i) in self.stored.iter().zip(&ab).zip(&slot) {
+                mean[i][0] += s.radiance.as_dvec3();
+                mean[i][1] += h[0].0.as_dvec3();
+                mean[i][2] += h[0].1.as_dvec3();
+                mean[i][3] += h[1].0.as_dvec3();
+                mean[i][4] += h[1].1.as_dvec3();
             }
             for (m, &c) in mean.iter_mut().zip(&counts) {
-                let c = c as f64;
-                *m = (m.0 / c, m.1 / c, m.2 / c);
+                for v in m.iter_mut() {
+                    *v /= c as f64;
+                }
             }
+            // Cross products of the two independent halves: the Monte Carlo noise of A and B
+            // averages out of every sum instead of inflating it (a plain least squares on noisy
+            // regressors would dilute F0 towards 0 and favour the roughness with least noise).
             let (mut sal, mut saa, mut sll) = (0.0f64, 0.0f64, 0.0f64);
-            for ((s, &(a, b)), &i) in self.stored.iter().zip(&ab).zip(&slot) {
+            for ((s, h), &i) in self.stored.iter().zip(&ab).zip(&slot) {
                 if counts[i] < 2 {
                     continue;
                 }
-                let l = (s.radiance.as_dvec3() - mean[i].0) - (b.as_dvec3() - mean[i].2);
-                let al = a.as_dvec3() - mean[i].1;
-                sal += al.dot(l);
-                saa += al.dot(al);
-                sll += l.dot(l);
+                let m = &mean[i];
+                let dl = s.radiance.as_dvec3() - m[0];
+                let l1 = dl - (h[0].1.as_dvec3() - m[2]);
+                let l2 = dl - (h[1].1.as_dvec3() - m[4]);
+                let a1 = h[0].0.as_dvec3() - m[1];
+                let a2 = h[1].0.as_dvec3() - m[3];
+                sal += 0.5 * (a1.dot(l2) + a2.dot(l1));
+                saa += a1.dot(a2);
+                sll += l1.dot(l2);
             }
             let f0 = if saa > 0.0 {
                 (sal / saa).clamp(0.0, F0_MAX as f64)
@@ -375,7 +394,7 @@ impl ObjectBrdfFit {
             specular: psi.clamp(0.0, 1.0),
             roughness_sigma: phi_sigma,
             specular_sigma: psi_sigma,
-            diffuse_only: psi < self.opts.diffuse_specular,
+            diffuse_only: psi < self.opts.diffuse_specular || explained < self.opts.diffuse_explained,
             explained,
             curve,
             observations: self.stored.len(),
