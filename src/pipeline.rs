@@ -885,6 +885,20 @@ impl<'a> Accumulator<'a> {
             })
             .collect();
 
+        // Glossy objects: the albedo with the fitted lobe taken out of each observation
+        // (the robust diffuse radiance still holds the part of the lobe every view sees).
+        let corrected: BTreeMap<u32, Rgb> = self
+            .fits
+            .iter()
+            .zip(&fits)
+            .filter_map(|((id, fitter), fit)| {
+                let f = fit.as_ref().filter(|f| !f.diffuse_only)?;
+                let a = fitter.diffuse_albedo(f, &|e| radiance[e as usize], &|e| {
+                    g.get(e as usize).and_then(|x| x.as_ref()).map(|x| x.irradiance)
+                })?;
+                Some((*id, a))
+            })
+            .collect();
         let mut out = Vec::new();
         for ((id, _), fit) in self.fits.iter().zip(&fits) {
             let alb = report.objects.get(id);
@@ -896,6 +910,8 @@ impl<'a> Accumulator<'a> {
                 name: self.opts.names.as_ref().and_then(|n| n.get(id).cloned()),
                 albedo: if emitter {
                     None
+                } else if let Some(c) = corrected.get(id) {
+                    Some(c.to_array())
                 } else {
                     alb.and_then(|a| a.albedo).map(|a| a.to_array())
                 },
@@ -938,6 +954,14 @@ impl<'a> Accumulator<'a> {
             .iter()
             .filter_map(|o| o.albedo.map(|a| (o.id, Rgb::from_array(a))))
             .collect();
+        // Elements of glossy objects are scaled by the object's lobe-corrected / raw albedo.
+        let scale: BTreeMap<u32, Rgb> = corrected
+            .iter()
+            .filter_map(|(id, c)| {
+                let raw = report.objects.get(id)?.albedo?;
+                (raw.min_element() > 0.0).then(|| (*id, *c / raw))
+            })
+            .collect();
         let nv = mesh.positions.len();
         let mut sum = vec![DVec3::ZERO; nv];
         let mut w = vec![0.0f64; nv];
@@ -951,7 +975,8 @@ impl<'a> Accumulator<'a> {
                 let e = el.element_of(t as u32, b1, b2);
                 if let Some(a) = &report.elements[e as usize] {
                     let area = el.area(e) as f64;
-                    sum[v as usize] += a.albedo.as_dvec3() * area;
+                    let s = scale.get(&mesh.face_object[t]).copied().unwrap_or(Rgb::ONE);
+                    sum[v as usize] += (a.albedo * s).min(Rgb::ONE).as_dvec3() * area;
                     w[v as usize] += area;
                 }
             }

@@ -274,6 +274,37 @@ impl ObjectBrdfFit {
         out
     }
 
+    /// The object's diffuse albedo with the fitted lobe taken out of every observation:
+    /// `pi * sum (L - F0 A - B) / sum E` over the reservoir's observations (all `N` samples),
+    /// with `E` the irradiance of each observation's element (`irradiance_of`, `None` skips
+    /// the observation). Clamped to [0, 1]; `None` without usable observations. This is the
+    /// albedo to report for a glossy object: the robust diffuse radiance of the albedo module
+    /// still holds the part of the lobe that every view sees.
+    pub fn diffuse_albedo(
+        &self,
+        fit: &BrdfFit,
+        radiance_of: &dyn Fn(u32) -> Rgb,
+        irradiance_of: &dyn Fn(u32) -> Option<Rgb>,
+    ) -> Option<Rgb> {
+        if self.stored.is_empty() {
+            return None;
+        }
+        let k = nearest(&self.opts.roughness_grid, fit.roughness);
+        let f0 = if fit.diffuse_only { 0.0 } else { fit.specular * F0_MAX };
+        let ab = self.gather(k, radiance_of);
+        let (mut num, mut den) = (glam::DVec3::ZERO, glam::DVec3::ZERO);
+        for (s, [(a1, b1), (a2, b2)]) in self.stored.iter().zip(ab) {
+            let Some(e) = irradiance_of(s.element) else { continue };
+            let ind = (a1 + a2) * (0.5 * f0) + (b1 + b2) * 0.5;
+            num += (s.radiance - ind).as_dvec3();
+            den += e.as_dvec3();
+        }
+        if den.min_element() <= 0.0 {
+            return None;
+        }
+        Some((num * std::f64::consts::PI / den).as_vec3().clamp(Rgb::ZERO, Rgb::ONE))
+    }
+
     /// Fits roughness and specular to the stored observations, with incident radiance
     /// `radiance_of(element)` (the current radiance field; unobserved elements filled by the
     /// caller). `None` when no element has two observations.
