@@ -112,6 +112,13 @@ pub struct ReplayOptions {
     pub albedo: AlbedoOptions,
     /// Object names by id, reported in `materials.json` when given.
     pub names: Option<BTreeMap<u32, String>>,
+    /// Objects whose pixels are never used as observations (glass, mirrors, moving people;
+    /// also how tests simulate surfaces a capture never saw). They still occlude and, being
+    /// unobserved, are lit by the radiosity step.
+    pub ignore_objects: Vec<u32>,
+    /// Rays per element cast for objects never observed, for the radiosity step that
+    /// estimates their light instead of treating them as black (0 disables it).
+    pub unobserved_samples: u32,
     /// Test hook: extra time accumulate spends on each frame (simulates a slow estimator).
     pub extra_delay_per_frame: Duration,
 }
@@ -135,6 +142,8 @@ impl Default for ReplayOptions {
             brdf_offers_per_object_per_frame: 128,
             albedo: AlbedoOptions::default(),
             names: None,
+            ignore_objects: Vec::new(),
+            unobserved_samples: 32,
             extra_delay_per_frame: Duration::ZERO,
         }
     }
@@ -632,7 +641,11 @@ fn associate_stage(
     };
     for d in rx {
         let t = Instant::now();
-        let obs = pool.install(|| observe_frame(&d.frame, mesh, caster, &observe));
+        let mut obs = pool.install(|| observe_frame(&d.frame, mesh, caster, &observe));
+        if !opts.ignore_objects.is_empty() {
+            obs.observations
+                .retain(|o| !opts.ignore_objects.contains(&mesh.face_object[o.triangle as usize]));
+        }
         let msg = Associated {
             obs,
             decoded_at: d.decoded_at,
@@ -694,6 +707,9 @@ struct Accumulator<'a> {
     /// objects flagged as emitters at a snapshot are not fitted).
     fits: Vec<(u32, ObjectBrdfFit)>,
     emitters: BTreeSet<u32>,
+    /// Albedo assumed for never-observed surfaces in the radiosity step: the area-weighted
+    /// mean albedo of the observed objects at the last snapshot (0.5 before the first).
+    albedo_prior: Rgb,
     observations: BTreeMap<u32, u64>,
     frames_seen: u64,
     version: u64,
@@ -728,6 +744,7 @@ impl<'a> Accumulator<'a> {
             opts,
             fits,
             emitters: BTreeSet::new(),
+            albedo_prior: Rgb::splat(0.5),
             observations: BTreeMap::new(),
             frames_seen: 0,
             version: 0,
@@ -851,7 +868,14 @@ impl<'a> Accumulator<'a> {
         self.stats.irradiance_rays += self
             .irradiance
             .refine(self.caster, field, self.opts.refine_rays_per_snapshot);
-        let g = self.irradiance.gather(field);
+        // Objects never observed light the others too: a radiosity step solves for their
+        // radiance with the mean albedo of the observed objects of the last snapshot.
+        if self.opts.unobserved_samples > 0 {
+            self.stats.irradiance_rays +=
+                self.irradiance
+                    .add_unobserved_objects(self.caster, field, self.opts.unobserved_samples);
+        }
+        let g = self.irradiance.gather_radiosity(field, self.albedo_prior, 3);
         let report = estimate_albedo(field, &g, &self.opts.albedo);
         let objects = field.objects();
         // Incident radiance for the BRDF fits: the field's mean, unobserved elements filled
@@ -946,6 +970,17 @@ impl<'a> Accumulator<'a> {
                     }),
                 },
             });
+        }
+
+        let (mut acc, mut area) = (DVec3::ZERO, 0.0f64);
+        for o in &out {
+            if let (Some(a), Some(r)) = (o.albedo, objects.get(&o.id)) {
+                acc += Rgb::from_array(a).as_dvec3() * r.observed_area;
+                area += r.observed_area;
+            }
+        }
+        if area > 0.0 {
+            self.albedo_prior = (acc / area).as_vec3();
         }
 
         // Per-vertex albedo (module docs).

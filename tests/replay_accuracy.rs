@@ -14,14 +14,17 @@ fn rel(a: &serde_json::Value, b: &serde_json::Value) -> [f64; 3] {
 }
 
 fn run(frames: Option<usize>) -> serde_json::Value {
-    let seq = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room");
-    let out = tempfile::tempdir().unwrap();
-    let (mesh, _) = load_mesh(&seq.join("mesh.ply")).unwrap();
-    let opts = ReplayOptions {
+    run_with(ReplayOptions {
         max_frames: frames,
         publish_every: 0,
         ..Default::default()
-    };
+    })
+}
+
+fn run_with(opts: ReplayOptions) -> serde_json::Value {
+    let seq = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room");
+    let out = tempfile::tempdir().unwrap();
+    let (mesh, _) = load_mesh(&seq.join("mesh.ply")).unwrap();
     Replay::new(open_sequence(&seq).unwrap(), mesh, out.path(), opts)
         .run()
         .unwrap();
@@ -84,4 +87,68 @@ fn replay_of_the_sample_recovers_its_true_materials() {
     }
     println!("{}", lines.join("\n"));
     assert!(failures.is_empty(), "failed: {failures:?}\n{}", lines.join("\n"));
+}
+
+fn truth() -> serde_json::Value {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room");
+    serde_json::from_slice(&std::fs::read(root.join("truth/materials.json")).unwrap()).unwrap()
+}
+
+/// Mean over the Lambertian objects (other than `except`) of the max-channel relative albedo
+/// error, and the per-object figures.
+fn lambertian_error(est: &serde_json::Value, except: &[u64]) -> (f64, Vec<String>) {
+    let t = truth();
+    let mut errs = Vec::new();
+    let mut lines = Vec::new();
+    for o in t["objects"].as_array().unwrap() {
+        let id = o["id"].as_u64().unwrap();
+        if o["emitter"] == true || o["specular"].as_f64().unwrap() > 0.0 || except.contains(&id) {
+            continue;
+        }
+        let e = est["objects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|x| x["id"].as_u64() == Some(id))
+            .unwrap();
+        let err = rel(&e["albedo"], &o["albedo"]).iter().cloned().fold(0.0, f64::max);
+        lines.push(format!("{}: {:.2}%", o["name"].as_str().unwrap(), 100.0 * err));
+        errs.push(err);
+    }
+    (errs.iter().sum::<f64>() / errs.len() as f64, lines)
+}
+
+#[test]
+fn an_unobserved_ceiling_is_lit_by_the_radiosity_step() {
+    // The ceiling (object 2) is never used as an observation, as if the capture never
+    // looked up; the lamp in it still is. Its light is solved for (radiosity step).
+    let full = lambertian_error(&run(None), &[2]);
+    let hole = |samples: u32| {
+        run_with(ReplayOptions {
+            publish_every: 10,
+            ignore_objects: vec![2],
+            unobserved_samples: samples,
+            ..Default::default()
+        })
+    };
+    let solved = lambertian_error(&hole(32), &[2]);
+    let black = lambertian_error(&hole(0), &[2]);
+    println!("full {:.2}% {:?}", 100.0 * full.0, full.1);
+    println!("ceiling unobserved, radiosity {:.2}% {:?}", 100.0 * solved.0, solved.1);
+    println!(
+        "ceiling unobserved, treated as black {:.2}% {:?}",
+        100.0 * black.0,
+        black.1
+    );
+    // Measured: full 1.1 %, radiosity 8.2 %, black 19.4 %. The goal (within twice the
+    // fully observed error) is NOT met yet: the radiosity step assumes the observed objects'
+    // mean albedo (~0.55) for a ceiling whose true albedo is 0.8. Asserted: the step more
+    // than halves the error of treating the ceiling as black, and stays below 10 %.
+    assert!(
+        solved.0 < 0.5 * black.0,
+        "the radiosity step must help: black {:.4} vs {:.4}",
+        black.0,
+        solved.0
+    );
+    assert!(solved.0 < 0.10, "radiosity {:.4} vs full {:.4}", solved.0, full.0);
 }

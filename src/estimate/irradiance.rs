@@ -235,9 +235,13 @@ impl IrradianceOperator {
     /// Gathers the irradiance of every element from the cached hits against `field` (the
     /// sparse mat-vec; no rays). `None` for elements without samples.
     pub fn gather(&self, field: &RadianceField) -> Vec<Option<ElementIrradiance>> {
+        self.gather_sources(&self.sources(field))
+    }
+
+    fn sources(&self, field: &RadianceField) -> Vec<Source> {
         let el = &*self.elements;
         let objects = field.objects();
-        let source: Vec<Source> = (0..el.len() as u32)
+        (0..el.len() as u32)
             .map(|e| match field.mean(e) {
                 Some(m) => Source::Observed(m),
                 None => match objects.get(&el.object(e)).and_then(|o| o.mean) {
@@ -245,7 +249,56 @@ impl IrradianceOperator {
                     None => Source::Unknown,
                 },
             })
+            .collect()
+    }
+
+    /// Casts `samples` rays for every element of the objects `field` has never observed (and
+    /// that have none yet): what [`Self::gather_radiosity`] needs to estimate their light.
+    /// Returns the rays cast.
+    pub fn add_unobserved_objects(&mut self, caster: &RayCaster, field: &RadianceField, samples: u32) -> u64 {
+        let objects = field.objects();
+        let el = &*self.elements;
+        let plan: Vec<(u32, u32)> = (0..el.len() as u32)
+            .filter(|&e| self.hits[e as usize].is_empty())
+            .filter(|&e| objects.get(&el.object(e)).is_none_or(|o| o.mean.is_none()))
+            .map(|e| (e, samples))
             .collect();
+        self.cast(caster, &plan)
+    }
+
+    /// Like [`Self::gather`], but the surfaces of objects never observed are not dark: their
+    /// radiance is solved for as a diffuse reflector of albedo `albedo_prior` (a radiosity
+    /// step: `L = albedo / pi * E`, with `E` gathered from their cached rays against the
+    /// field, `iterations` times so that light bounces between unobserved surfaces too).
+    /// Their contribution counts in [`ElementIrradiance::filled_fraction`], so the confidence
+    /// of the elements they light drops accordingly. Elements of never-observed objects need
+    /// rays ([`Self::add_unobserved_objects`]); without them this equals `gather`.
+    pub fn gather_radiosity(
+        &self,
+        field: &RadianceField,
+        albedo_prior: Rgb,
+        iterations: u32,
+    ) -> Vec<Option<ElementIrradiance>> {
+        let mut sources = self.sources(field);
+        let unobserved: Vec<usize> = (0..sources.len())
+            .filter(|&e| matches!(sources[e], Source::Unknown) && !self.hits[e].is_empty())
+            .collect();
+        if unobserved.is_empty() {
+            return self.gather_sources(&sources);
+        }
+        let albedo = albedo_prior.clamp(Rgb::ZERO, Rgb::ONE) / std::f32::consts::PI;
+        for _ in 0..iterations.max(1) {
+            let g = self.gather_sources(&sources);
+            for &e in &unobserved {
+                if let Some(x) = &g[e] {
+                    sources[e] = Source::Filled(albedo * x.irradiance);
+                }
+            }
+        }
+        self.gather_sources(&sources)
+    }
+
+    fn gather_sources(&self, source: &[Source]) -> Vec<Option<ElementIrradiance>> {
         self.hits
             .par_iter()
             .map(|h| {
