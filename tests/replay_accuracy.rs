@@ -58,7 +58,12 @@ fn lambertian_error(est: &serde_json::Value, except: &[u64]) -> (f64, Vec<String
             .iter()
             .find(|x| x["id"].as_u64() == Some(id))
             .unwrap();
-        let err = rel(&e["albedo"], &o["albedo"]).iter().cloned().fold(0.0, f64::max);
+        // No albedo yet (unobserved, or flagged as an emitter this early): counted as 100 %.
+        let err = if e["albedo"].is_array() {
+            rel(&e["albedo"], &o["albedo"]).iter().cloned().fold(0.0, f64::max)
+        } else {
+            1.0
+        };
         lines.push(format!("{}: {:.2}%", o["name"].as_str().unwrap(), 100.0 * err));
         errs.push(err);
     }
@@ -98,4 +103,21 @@ fn an_unobserved_ceiling_is_lit_by_the_radiosity_step() {
         solved.0
     );
     assert!(solved.0 < 0.10, "radiosity {:.4} vs full {:.4}", solved.0, full.0);
+}
+
+#[test]
+fn albedo_errors_shrink_as_frames_accumulate() {
+    // 25 %, 50 % and 100 % of the sample's frames, in capture order.
+    let errs: Vec<f64> = [10usize, 20, 40]
+        .iter()
+        .map(|&n| lambertian_error(&run(Some(n)), &[]).0)
+        .collect();
+    println!(
+        "mean Lambertian max-channel albedo error after 25/50/100 % of the frames: {:.1} % / {:.1} % / {:.1} %",
+        100.0 * errs[0],
+        100.0 * errs[1],
+        100.0 * errs[2]
+    );
+    assert!(errs[2] <= errs[1] && errs[1] <= errs[0], "{errs:?}");
+    assert!(errs[2] < 0.03, "{errs:?}");
 }
