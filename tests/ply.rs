@@ -1,6 +1,9 @@
 //! Tests of `matfusion::io::ply`. Reader inputs are written byte by byte here, independently
 //! of the crate's writer.
 
+#[path = "common/ply_grid.rs"]
+mod ply_grid;
+use ply_grid::grid_bytes;
 use std::path::{Path, PathBuf};
 
 use glam::Vec3;
@@ -428,45 +431,11 @@ fn write_read_round_trip() {
     assert!(e.contains("out.ply") && e.contains("3 values for 8 vertices"), "{e}");
 }
 
-/// A grid of `n x n` quads over `(n+1)^2` vertices, binary little endian, `int object_id`
-/// = row of the quad, vertex colours after the position.
-fn grid_bytes(n: usize) -> Vec<u8> {
-    let nv = (n + 1) * (n + 1);
-    let head = format!(
-        "ply\nformat binary_little_endian 1.0\nelement vertex {nv}\nproperty float x\nproperty float y\n\
-property float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nelement face {}\n\
-property list uchar int vertex_indices\nproperty int object_id\nend_header\n",
-        n * n
-    );
-    let mut b = Vec::with_capacity(head.len() + nv * 15 + n * n * 21);
-    b.extend_from_slice(head.as_bytes());
-    for j in 0..=n {
-        for i in 0..=n {
-            for c in [i as f32 * 0.01, j as f32 * 0.01, 0.5] {
-                b.extend_from_slice(&c.to_le_bytes());
-            }
-            b.extend_from_slice(&[10, 20, 30]);
-        }
-    }
-    for j in 0..n {
-        for i in 0..n {
-            let v = (j * (n + 1) + i) as i32;
-            let w = v + (n + 1) as i32;
-            b.push(4);
-            for k in [v, v + 1, w + 1, w] {
-                b.extend_from_slice(&k.to_le_bytes());
-            }
-            b.extend_from_slice(&(j as i32).to_le_bytes());
-        }
-    }
-    b
-}
-
 #[test]
 fn million_quads() {
     let dir = tempfile::tempdir().unwrap();
     let n = 1000;
-    let p = write(dir.path(), "grid.ply", &grid_bytes(n));
+    let p = write(dir.path(), "grid.ply", &grid_bytes(n, true));
     let m = read_ply(&p).unwrap();
     assert_eq!(m.positions.len(), 1001 * 1001);
     assert_eq!(m.triangles.len(), 2_000_000);

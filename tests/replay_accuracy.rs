@@ -11,6 +11,12 @@ use matfusion::pipeline::{load_mesh, Replay, ReplayOptions};
 mod common;
 use common::rel;
 
+/// The replay of all the sample's frames, shared by the tests of this file (run once).
+fn full_run() -> &'static serde_json::Value {
+    static FULL: std::sync::OnceLock<serde_json::Value> = std::sync::OnceLock::new();
+    FULL.get_or_init(|| run(None))
+}
+
 fn run(frames: Option<usize>) -> serde_json::Value {
     run_with(ReplayOptions {
         max_frames: frames,
@@ -31,7 +37,7 @@ fn run_with(opts: ReplayOptions) -> serde_json::Value {
 
 #[test]
 fn replay_of_the_sample_recovers_its_true_materials() {
-    let (lines, failures) = common::compare_to_truth(&run(None), &truth());
+    let (lines, failures) = common::compare_to_truth(full_run(), &truth());
     println!("{}", lines.join("\n"));
     assert!(failures.is_empty(), "failed: {failures:?}\n{}", lines.join("\n"));
 }
@@ -74,7 +80,7 @@ fn lambertian_error(est: &serde_json::Value, except: &[u64]) -> (f64, Vec<String
 fn an_unobserved_ceiling_is_lit_by_the_radiosity_step() {
     // The ceiling (object 2) is never used as an observation, as if the capture never
     // looked up; the lamp in it still is. Its light is solved for (radiosity step).
-    let full = lambertian_error(&run(None), &[2]);
+    let full = lambertian_error(full_run(), &[2]);
     let hole = |samples: u32| {
         run_with(ReplayOptions {
             publish_every: 10,
@@ -108,9 +114,12 @@ fn an_unobserved_ceiling_is_lit_by_the_radiosity_step() {
 #[test]
 fn albedo_errors_shrink_as_frames_accumulate() {
     // 25 %, 50 % and 100 % of the sample's frames, in capture order.
-    let errs: Vec<f64> = [10usize, 20, 40]
+    let errs: Vec<f64> = [Some(10usize), Some(20), None]
         .iter()
-        .map(|&n| lambertian_error(&run(Some(n)), &[]).0)
+        .map(|&n| match n {
+            Some(n) => lambertian_error(&run(Some(n)), &[]).0,
+            None => lambertian_error(full_run(), &[]).0,
+        })
         .collect();
     println!(
         "mean Lambertian max-channel albedo error after 25/50/100 % of the frames: {:.1} % / {:.1} % / {:.1} %",

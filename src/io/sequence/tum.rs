@@ -75,17 +75,21 @@ fn read_list(path: &Path) -> Result<Vec<(f64, String)>> {
                 reason: format!("line {n}: expected 'timestamp filename', found '{line}'"),
             });
         };
-        let t = t
-            .parse::<f64>()
-            .ok()
-            .filter(|t| t.is_finite())
-            .ok_or_else(|| Error::Sequence {
-                path: path.to_path_buf(),
-                reason: format!("line {n}: timestamp '{t}' is not a number"),
-            })?;
+        let t = parse_timestamp(path, n, t)?;
         out.push((t, f.to_string()));
     }
     Ok(out)
+}
+
+/// A finite timestamp from line `n` of `path`, or an error naming both.
+fn parse_timestamp(path: &Path, n: usize, t: &str) -> Result<f64> {
+    t.parse::<f64>()
+        .ok()
+        .filter(|t| t.is_finite())
+        .ok_or_else(|| Error::Sequence {
+            path: path.to_path_buf(),
+            reason: format!("line {n}: timestamp '{t}' is not a number"),
+        })
 }
 
 /// Parses groundtruth.txt: (timestamp, pose or why not). A line whose timestamp cannot be
@@ -95,15 +99,7 @@ fn read_groundtruth(path: &Path) -> Result<Vec<(f64, std::result::Result<Pose, B
     let mut out = Vec::new();
     for (n, line) in content_lines(&text) {
         let mut tok = line.split_whitespace();
-        let t = tok.next().unwrap_or_default();
-        let t = t
-            .parse::<f64>()
-            .ok()
-            .filter(|t| t.is_finite())
-            .ok_or_else(|| Error::Sequence {
-                path: path.to_path_buf(),
-                reason: format!("line {n}: timestamp '{t}' is not a number"),
-            })?;
+        let t = parse_timestamp(path, n, tok.next().unwrap_or_default())?;
         let rest: Vec<&str> = tok.collect();
         let pose = super::parse_numbers(&rest.join(" "))
             .and_then(|v| {
