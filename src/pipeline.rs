@@ -2,47 +2,76 @@
 //! material snapshots.
 //!
 //! ```text
-//!  source ──[info, cap]──► decode ──[Frame, cap]──► associate ──[observations, cap]──► accumulate ──[snapshot]──► publish ──► files
-//!  (frame_info,            (read_frame;             (observe_frame,                    (owns RadianceField,       (Publisher:   + subscribers
-//!   realtime pacing,        skip + count bad)        rayon inside)                      IrradianceOperator,        materials.json,
-//!   holdout, drops)                                                                     ObjectBrdfFits;            albedo.ply)
-//!                                                                                       snapshot every N frames)
+//!  source ─[info]─► decode ─[Frame]─► associate ─[observations]─► accumulate ─[state]─► solve ─[snapshot]─► publish ─► files
+//!  (frame_info,     (read_frame;      (observe_frame,              (owns RadianceField,   (owns the         (Publisher:    + subscribers
+//!   realtime         skip + count     redundant-frame               IrradianceOperator,    snapshot          materials.json,
+//!   pacing,          bad frames)      policy, rayon)                ObjectBrdfFits; per-   history; albedo,  albedo.ply)
+//!   holdout, drops)                                                 frame ray budgets)     BRDF fits)          ▲
+//!                                                                        ▲──[verdicts]───────┘
 //! ```
 //!
 //! **Ownership.** Each piece of mutable state has one owning thread: the source owns the
-//! frame cursor and the drop count, decode its skip counts, accumulate the whole estimator
-//! state (radiance field, irradiance operator, per-object BRDF fits) and the per-frame
-//! timings, publish the output folder and the subscriber list. What crosses threads is a
-//! message (a frame, its observations) or an immutable [`MaterialSnapshot`] in an `Arc`.
-//! Channels are bounded crossbeam channels of [`ReplayOptions::channel_capacity`] slots
-//! (publish's input is unbounded: snapshots are rare). **Shutdown** is the senders being
-//! dropped: the source finishes, its sender drops, every stage drains its input and ends,
-//! dropping its own sender in turn. No stage polls or spins.
+//! frame cursor and the drop count, decode its skip counts, associate the last fully
+//! observed pose, accumulate the estimator state (radiance field, irradiance operator,
+//! per-object BRDF fits) and the per-frame timings, solve what carries from one snapshot to
+//! the next (version, emitters, the radiosity step's albedo prior), publish the output
+//! folder and the subscriber list. What crosses threads is a message (a frame, its
+//! observations, a solve verdict) or an immutable value in an `Arc` (an estimator state, a
+//! [`MaterialSnapshot`]). Channels between the per-frame stages are bounded crossbeam
+//! channels of [`ReplayOptions::channel_capacity`] slots; states, verdicts and snapshots
+//! (a few per second) go over unbounded ones. **Shutdown** is the senders being dropped:
+//! the source finishes, its sender drops, every stage drains its input and ends, dropping
+//! its own sender in turn. No stage polls or spins.
+//!
+//! **Per-frame work is bounded**, so that a frame's cost does not depend on how much of
+//! the scene is new: at most [`ObserveOptions::pixel_budget`] pixels are cast (a keyed
+//! regular grid), at most [`ReplayOptions::irradiance_rays_per_frame`] irradiance rays
+//! (new elements first, what does not fit waits for later frames, then refinement where
+//! the irradiance is most uncertain) and [`ReplayOptions::brdf_rays_per_frame`] BRDF rays.
+//! The snapshot's own work (gathering, albedo, BRDF fits, per-vertex albedo) runs on the
+//! solve stage, off the per-frame path: accumulate hands it a clone of its state every
+//! [`ReplayOptions::publish_every`] frames (cheap: the BRDF reservoirs share their cached
+//! samples) and goes on with the next frame.
+//!
+//! **Skipped work.** Pixels flagged clipped or invalid, or not finite, cast no ray (counted
+//! in [`PixelMetrics`]). A frame whose pose is within [`ReplayOptions::redundant`]'s bounds
+//! of the last fully observed one is observed with a fraction of the pixels and offers
+//! nothing to the BRDF fits (counted in [`FrameCounts::redundant`]). An object a snapshot
+//! found diffuse on enough observations is no longer offered to its BRDF fit
+//! ([`ReplayOptions::skip_diffuse_after`], listed in [`Metrics::diffuse_objects_frozen`]).
+//! Elements whose irradiance reached its target error get no more rays.
 //!
 //! **Drop policy (real-time mode).** The source releases frame `i` at its capture time
 //! (`timestamp_i - timestamp_0` after the start) and never blocks: it `try_send`s to decode,
 //! and when decode's channel is full the frame that does not fit (the newest one) is
 //! dropped and counted in [`FrameCounts::dropped`]. Frames already queued are never
 //! discarded, so the pipeline works on a backlog at most `channel_capacity` frames deep per
-//! stage. Later stages apply back-pressure with blocking sends (only the source drops), so
-//! a slow accumulate fills the queues upstream until the source starts dropping. Offline
-//! (the default) the source sends with a blocking `send` and nothing is ever dropped.
+//! stage. Later per-frame stages apply back-pressure with blocking sends (only the source
+//! drops), so a slow accumulate fills the queues upstream until the source starts
+//! dropping. Solve takes the newest state waiting and skips older ones (counted in
+//! [`Metrics::states_superseded`]); the last state is always solved and published. Offline
+//! (the default) the source sends with a blocking `send`, nothing is dropped and every
+//! state is solved.
 //!
 //! **Skips.** A frame whose pose is bad, whose file is missing or undecodable, or whose
 //! image has the wrong size is skipped by decode with a logged warning naming the file, and
 //! counted by [`SkipReason`]; so are held-out frames (at the source, never decoded). The
 //! run goes on. Frames in = used + skipped + dropped.
 //!
-//! **Determinism.** Every stage is one thread over FIFO channels, so accumulate integrates
-//! frames in index order. All randomness is keyed by the seed and stable ids (frame,
-//! element, object), and data-parallel loops (rayon, on the pipeline's own pool of
-//! [`ReplayOptions::threads`]) collect in a fixed order; BRDF offers run in parallel across
-//! objects but in frame order within each. An offline replay therefore gives bit-identical
+//! **Determinism.** Every per-frame stage is one thread over FIFO channels, so accumulate
+//! integrates frames in index order. All randomness is keyed by the seed and stable ids
+//! (frame, element, object), budgets are counted in rays and pixels (never in time), and
+//! data-parallel loops (rayon, on the pipeline's own pool of [`ReplayOptions::threads`])
+//! collect in a fixed order; BRDF offers run in parallel across objects but in frame order
+//! within each. The one feedback from solve to accumulate (which objects are diffuse) is
+//! applied offline at a fixed point: when handing over state `n`, accumulate first waits
+//! for the verdict on state `n - 1`. An offline replay therefore gives bit-identical
 //! materials whatever the thread count. Timings never enter a snapshot.
 //!
 //! **Latency** of a frame is measured from the moment its decoded pixels are in memory
 //! (an `Instant` carried in the message) to the moment its observations are integrated by
-//! accumulate (before any snapshot work). Each stage also measures its own time per frame.
+//! accumulate (before its irradiance work and any hand-over). Each stage also measures its
+//! own time per frame.
 //!
 //! **Per-vertex albedo** (for `albedo.ply`): for each triangle and each of its corners, the
 //! element of the triangle touching that corner contributes its albedo weighted by its area;
@@ -101,8 +130,15 @@ pub struct ReplayOptions {
     pub radiance: RadianceOptions,
     /// Irradiance sampling (seed derived from [`Self::seed`]).
     pub irradiance: IrradianceOptions,
-    /// Extra irradiance rays spent by `refine` at each snapshot.
-    pub refine_rays_per_snapshot: u64,
+    /// Irradiance rays accumulate casts per frame, after integrating it: initial samples of
+    /// newly observed elements first, then refinement where the irradiance is most
+    /// uncertain. Bounds the per-frame cost; elements beyond it wait for later frames.
+    pub irradiance_rays_per_frame: u64,
+    /// BRDF rays per frame: each object seen in the frame may keep offers (each casting
+    /// [`ObjectBrdfFit::rays_per_observation`] rays) within an equal share of it. Early in a
+    /// capture most offers are kept; once the reservoirs are full most are not (and cost
+    /// nothing), so later frames offer more.
+    pub brdf_rays_per_frame: u64,
     /// Per-object BRDF fit (seed derived from [`Self::seed`]).
     pub brdf: BrdfFitOptions,
     /// Most observations offered to each object's BRDF fit per frame (a keyed regular
@@ -119,6 +155,18 @@ pub struct ReplayOptions {
     /// Rays per element cast for objects never observed, for the radiosity step that
     /// estimates their light instead of treating them as black (0 disables it).
     pub unobserved_samples: u32,
+    /// Frames that add little: a pose within these bounds of the last frame observed in full
+    /// sees the surfaces that frame just observed, from nearly the same directions. Such a
+    /// frame is observed with a fraction of the pixel budget (its radiance still counts) and
+    /// offers nothing to the BRDF fits. `None`: every frame gets full work.
+    pub redundant: Option<RedundancyOptions>,
+    /// Stop offering observations to the BRDF fit of an object a snapshot found diffuse
+    /// with at least `skip_diffuse_after` observations in its reservoir: it keeps being
+    /// reported diffuse, and its rays are saved. Offline, accumulate applies the verdict of
+    /// the snapshot before the one it hands over (waiting for it if needed), so the result
+    /// does not depend on thread timing; in real time whatever verdicts have arrived. 0
+    /// disables the skip.
+    pub skip_diffuse_after: usize,
     /// Test hook: extra time accumulate spends on each frame (simulates a slow estimator).
     pub extra_delay_per_frame: Duration,
 }
@@ -137,14 +185,40 @@ impl Default for ReplayOptions {
             elements: ElementOptions::default(),
             radiance: RadianceOptions::default(),
             irradiance: IrradianceOptions::default(),
-            refine_rays_per_snapshot: 200_000,
+            irradiance_rays_per_frame: 40_000,
+            brdf_rays_per_frame: 60_000,
             brdf: BrdfFitOptions::default(),
             brdf_offers_per_object_per_frame: 128,
             albedo: AlbedoOptions::default(),
             names: None,
             ignore_objects: Vec::new(),
             unobserved_samples: 32,
+            redundant: Some(RedundancyOptions::default()),
+            skip_diffuse_after: 1500,
             extra_delay_per_frame: Duration::ZERO,
+        }
+    }
+}
+
+/// When a frame counts as redundant ([`ReplayOptions::redundant`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RedundancyOptions {
+    /// Largest camera displacement from the last fully observed frame, metres.
+    pub max_translation_m: f32,
+    /// Largest rotation from the last fully observed frame, degrees.
+    pub max_rotation_deg: f32,
+    /// Pixel budget of a redundant frame, as a fraction of [`ObserveOptions::pixel_budget`].
+    pub pixel_fraction: f32,
+}
+
+impl Default for RedundancyOptions {
+    /// 2 cm, 1 degree (at 30 fps: a camera moving slower than 0.6 m/s and turning slower
+    /// than 30 degrees per second), 1/16 of the pixels.
+    fn default() -> Self {
+        RedundancyOptions {
+            max_translation_m: 0.02,
+            max_rotation_deg: 1.0,
+            pixel_fraction: 1.0 / 16.0,
         }
     }
 }
@@ -178,6 +252,9 @@ pub struct FrameCounts {
     pub skipped_by_reason: BTreeMap<SkipReason, u64>,
     /// Frames dropped by the real-time source because decode's channel was full.
     pub dropped: u64,
+    /// Of the used frames, those observed with the reduced work of a redundant frame
+    /// ([`ReplayOptions::redundant`]).
+    pub redundant: u64,
 }
 
 /// Percentiles of a set of durations, milliseconds (nearest rank).
@@ -228,8 +305,11 @@ pub struct LatencyMetrics {
     pub associate: Percentiles,
     /// Integration per frame (radiance field, new irradiance elements, BRDF offers).
     pub accumulate: Percentiles,
-    /// Computing one snapshot (refine, gather, albedo, BRDF fits).
+    /// Solving one snapshot (gather with the radiosity step, albedo, BRDF fits), on the
+    /// solve stage.
     pub snapshot: Percentiles,
+    /// Handing the estimator state from accumulate to solve (a clone).
+    pub handoff: Percentiles,
     /// Writing one snapshot to disk.
     pub publish: Percentiles,
 }
@@ -264,6 +344,11 @@ pub struct Metrics {
     pub pixels: PixelMetrics,
     /// Snapshots published.
     pub snapshots: u64,
+    /// Real time: estimator states not solved because a newer one was already waiting.
+    pub states_superseded: u64,
+    /// Objects whose BRDF fit stopped because a snapshot found them diffuse
+    /// ([`ReplayOptions::skip_diffuse_after`]), with the frame count at which it stopped.
+    pub diffuse_objects_frozen: BTreeMap<u32, u64>,
     /// Wall time of the run, seconds.
     pub wall_time_s: f64,
     /// Integrated frames per second of wall time.
@@ -376,10 +461,26 @@ impl Replay {
         let (info_tx, info_rx) = bounded::<FrameInfo>(cap);
         let (frame_tx, frame_rx) = bounded::<Decoded>(cap);
         let (obs_tx, obs_rx) = bounded::<Associated>(cap);
+        let (state_tx, state_rx) = unbounded::<Arc<EstimatorState>>();
+        let (verdict_tx, verdict_rx) = unbounded::<Verdict>();
         let (snap_tx, snap_rx) = unbounded::<Arc<MaterialSnapshot>>();
+        // Real time: snapshots are solved on a pool of their own (one thread), so that a
+        // snapshot never holds up the per-frame stages' parallel loops. Offline they share
+        // the pipeline's pool.
+        let solve_pool = if opts.realtime {
+            Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(1)
+                    .thread_name(|i| format!("matfusion-solve-{i}"))
+                    .build()
+                    .map_err(|e| Error::Invalid(format!("rayon pool: {e}")))?,
+            )
+        } else {
+            None
+        };
 
         let seq: &dyn SequenceReader = seq.as_ref();
-        let (assoc, src, dec, acc, publ) = std::thread::scope(|s| {
+        let (assoc, src, dec, acc, solve, publ) = std::thread::scope(|s| {
             let o = &opts;
             let src = std::thread::Builder::new()
                 .name("source".into())
@@ -396,12 +497,18 @@ impl Replay {
                     associate_stage(mesh_a, caster_a, pool_a, o, frame_rx, obs_tx)
                 })
                 .expect("spawn associate");
-            let state = Accumulator::new(mesh.clone(), &caster, elements.clone(), o);
+            let state = Accumulator::new(mesh.clone(), &caster, elements.clone(), o, verdict_rx);
             let pool_b = &pool;
             let acc = std::thread::Builder::new()
                 .name("accumulate".into())
-                .spawn_scoped(s, move || state.run(pool_b, obs_rx, snap_tx, progress))
+                .spawn_scoped(s, move || state.run(pool_b, obs_rx, state_tx, progress))
                 .expect("spawn accumulate");
+            let solver = Solver::new(mesh.clone(), elements.clone(), o);
+            let pool_c = solve_pool.as_ref().unwrap_or(&pool);
+            let solve = std::thread::Builder::new()
+                .name("solve".into())
+                .spawn_scoped(s, move || solver.run(pool_c, state_rx, snap_tx, verdict_tx))
+                .expect("spawn solve");
             let publ = std::thread::Builder::new()
                 .name("publish".into())
                 .spawn_scoped(s, move || publish_stage(&mut publisher, snap_rx))
@@ -412,6 +519,7 @@ impl Replay {
                 src.join().map_err(|_| join("source")),
                 dec.join().map_err(|_| join("decode")),
                 acc.join().map_err(|_| join("accumulate")),
+                solve.join().map_err(|_| join("solve")),
                 publ.join().map_err(|_| join("publish")),
             )
         });
@@ -419,6 +527,7 @@ impl Replay {
         let src = src?;
         let dec = dec?;
         let acc = acc?;
+        let solve = solve?;
         let (publish_times, last) = publ??;
         let snapshot = last.ok_or_else(|| Error::Invalid("no snapshot was published".into()))?;
 
@@ -448,13 +557,16 @@ impl Replay {
                 skipped,
                 skipped_by_reason,
                 dropped: src.dropped,
+                redundant: acc.redundant,
             },
+            diffuse_objects_frozen: acc.frozen.clone(),
             latency_ms: LatencyMetrics {
                 overall: Percentiles::of(&acc.latency),
                 decode: Percentiles::of(&acc.decode),
                 associate: Percentiles::of(&acc.associate),
                 accumulate: Percentiles::of(&acc.accumulate),
-                snapshot: Percentiles::of(&acc.snapshot),
+                snapshot: Percentiles::of(&solve.snapshot),
+                handoff: Percentiles::of(&acc.handoff),
                 publish: Percentiles::of(&publish_times),
             },
             rays,
@@ -467,6 +579,7 @@ impl Replay {
                 edge: c.edge as u64,
             },
             snapshots: publish_times.len() as u64,
+            states_superseded: solve.superseded,
             wall_time_s: wall,
             frames_per_second: acc.used as f64 / wall.max(1e-9),
             realtime: opts.realtime,
@@ -522,6 +635,8 @@ struct Decoded {
 /// A frame's observations on their way to accumulate.
 struct Associated {
     obs: FrameObservations,
+    /// Observed with the reduced budget of [`ReplayOptions::redundant`].
+    redundant: bool,
     decoded_at: Instant,
     decode_time: Duration,
     associate_time: Duration,
@@ -639,15 +754,31 @@ fn associate_stage(
         seed: opts.seed,
         ..opts.observe
     };
+    let mut last_full: Option<crate::camera::Pose> = None;
     for d in rx {
         let t = Instant::now();
-        let mut obs = pool.install(|| observe_frame(&d.frame, mesh, caster, &observe));
+        let redundant = match (&opts.redundant, &last_full) {
+            (Some(r), Some(p)) => is_redundant(p, &d.frame.pose, r),
+            _ => false,
+        };
+        let frame_observe = match (&opts.redundant, redundant) {
+            (Some(r), true) => ObserveOptions {
+                pixel_budget: ((observe.pixel_budget as f32 * r.pixel_fraction) as usize).max(1),
+                ..observe
+            },
+            _ => {
+                last_full = Some(d.frame.pose);
+                observe
+            }
+        };
+        let mut obs = pool.install(|| observe_frame(&d.frame, mesh, caster, &frame_observe));
         if !opts.ignore_objects.is_empty() {
             obs.observations
                 .retain(|o| !opts.ignore_objects.contains(&mesh.face_object[o.triangle as usize]));
         }
         let msg = Associated {
             obs,
+            redundant,
             decoded_at: d.decoded_at,
             decode_time: d.decode_time,
             associate_time: t.elapsed(),
@@ -656,6 +787,14 @@ fn associate_stage(
             break;
         }
     }
+}
+
+/// Whether pose `b` is within `r`'s bounds of pose `a`.
+fn is_redundant(a: &crate::camera::Pose, b: &crate::camera::Pose, r: &RedundancyOptions) -> bool {
+    let moved = a.centre().distance(b.centre());
+    let rel = a.rotation().transpose() * b.rotation();
+    let cos = ((rel.x_axis.x + rel.y_axis.y + rel.z_axis.z - 1.0) * 0.5).clamp(-1.0, 1.0);
+    moved <= r.max_translation_m && cos.acos().to_degrees() <= r.max_rotation_deg
 }
 
 type PublishOutcome = Result<(Vec<Duration>, Option<Arc<MaterialSnapshot>>)>;
@@ -693,31 +832,58 @@ struct AccumulateStats {
     decode: Vec<Duration>,
     associate: Vec<Duration>,
     accumulate: Vec<Duration>,
-    snapshot: Vec<Duration>,
+    handoff: Vec<Duration>,
+    redundant: u64,
+    /// Objects whose BRDF fit was frozen as diffuse, with the frame it happened at.
+    frozen: BTreeMap<u32, u64>,
+}
+
+/// A snapshot's verdicts for accumulate: the objects whose fit may stop
+/// ([`ReplayOptions::skip_diffuse_after`]).
+struct Verdict {
+    diffuse: BTreeSet<u32>,
+}
+
+/// The estimator state after some frame, handed from accumulate to solve. Cloning it is
+/// cheap next to a snapshot's work: the BRDF reservoirs share their cached samples.
+struct EstimatorState {
+    field: RadianceField,
+    irradiance: IrradianceOperator,
+    /// Per object id, its BRDF fit.
+    fits: Vec<(u32, ObjectBrdfFit)>,
+    observations: BTreeMap<u32, u64>,
+    frames_seen: u64,
+    frames_used: u64,
 }
 
 struct Accumulator<'a> {
-    mesh: Arc<Mesh>,
     caster: &'a RayCaster,
     elements: Arc<SurfaceElements>,
+    mesh: Arc<Mesh>,
     opts: &'a ReplayOptions,
     field: RadianceField,
     irradiance: IrradianceOperator,
     /// Per object id, its BRDF fit (every object of the mesh is offered observations; the
     /// objects flagged as emitters at a snapshot are not fitted).
     fits: Vec<(u32, ObjectBrdfFit)>,
-    emitters: BTreeSet<u32>,
-    /// Albedo assumed for never-observed surfaces in the radiosity step: the area-weighted
-    /// mean albedo of the observed objects at the last snapshot (0.5 before the first).
-    albedo_prior: Rgb,
     observations: BTreeMap<u32, u64>,
     frames_seen: u64,
-    version: u64,
     stats: AccumulateStats,
+    /// Objects no longer offered to their BRDF fit (found diffuse).
+    frozen: BTreeSet<u32>,
+    verdicts: Receiver<Verdict>,
+    states_sent: u64,
+    verdicts_applied: u64,
 }
 
 impl<'a> Accumulator<'a> {
-    fn new(mesh: Arc<Mesh>, caster: &'a RayCaster, elements: Arc<SurfaceElements>, opts: &'a ReplayOptions) -> Self {
+    fn new(
+        mesh: Arc<Mesh>,
+        caster: &'a RayCaster,
+        elements: Arc<SurfaceElements>,
+        opts: &'a ReplayOptions,
+        verdicts: Receiver<Verdict>,
+    ) -> Self {
         let radiance = RadianceOptions {
             seed: opts.seed ^ 0x5241_4449,
             ..opts.radiance
@@ -738,16 +904,13 @@ impl<'a> Accumulator<'a> {
         Accumulator {
             field: RadianceField::new(elements.clone(), radiance),
             irradiance: IrradianceOperator::new(elements.clone(), irr),
-            mesh,
             caster,
             elements,
+            mesh,
             opts,
             fits,
-            emitters: BTreeSet::new(),
-            albedo_prior: Rgb::splat(0.5),
             observations: BTreeMap::new(),
             frames_seen: 0,
-            version: 0,
             stats: AccumulateStats {
                 used: 0,
                 counts: ObserveCounts::default(),
@@ -757,8 +920,23 @@ impl<'a> Accumulator<'a> {
                 decode: Vec::new(),
                 associate: Vec::new(),
                 accumulate: Vec::new(),
-                snapshot: Vec::new(),
+                handoff: Vec::new(),
+                redundant: 0,
+                frozen: BTreeMap::new(),
             },
+            frozen: BTreeSet::new(),
+            verdicts,
+            states_sent: 0,
+            verdicts_applied: 0,
+        }
+    }
+
+    fn apply(&mut self, v: Verdict) {
+        self.verdicts_applied += 1;
+        for id in v.diffuse {
+            if self.frozen.insert(id) {
+                self.stats.frozen.insert(id, self.frames_seen);
+            }
         }
     }
 
@@ -766,21 +944,32 @@ impl<'a> Accumulator<'a> {
         mut self,
         pool: &rayon::ThreadPool,
         rx: Receiver<Associated>,
-        tx: Sender<Arc<MaterialSnapshot>>,
+        tx: Sender<Arc<EstimatorState>>,
         progress: Vec<Sender<Progress>>,
     ) -> AccumulateStats {
         let every = self.opts.publish_every as u64;
         let mut dirty = false;
+        let mut sent = false;
         for a in rx {
             let t = Instant::now();
-            pool.install(|| self.integrate(&a.obs));
+            if self.opts.realtime {
+                while let Ok(v) = self.verdicts.try_recv() {
+                    self.apply(v);
+                }
+            }
+            if a.redundant {
+                self.stats.redundant += 1;
+            }
+            pool.install(|| self.integrate(&a.obs, !a.redundant));
             if !self.opts.extra_delay_per_frame.is_zero() {
                 std::thread::sleep(self.opts.extra_delay_per_frame);
             }
             let done = Instant::now();
+            self.stats.latency.push(done - a.decoded_at);
+            // After the frame counts as integrated: this frame's share of irradiance work.
+            pool.install(|| self.refine_irradiance());
             let s = &mut self.stats;
-            s.accumulate.push(done - t);
-            s.latency.push(done - a.decoded_at);
+            s.accumulate.push(t.elapsed());
             s.decode.push(a.decode_time);
             s.associate.push(a.associate_time);
             dirty = true;
@@ -791,27 +980,28 @@ impl<'a> Accumulator<'a> {
                 });
             }
             if every > 0 && s.used.is_multiple_of(every) {
-                let snap = pool.install(|| self.snapshot());
+                let state = pool.install(|| self.handoff());
                 dirty = false;
-                let _ = tx.send(snap);
+                sent = true;
+                let _ = tx.send(state);
             }
         }
-        if dirty || self.version == 0 {
-            let snap = pool.install(|| self.snapshot());
-            let _ = tx.send(snap);
+        if dirty || !sent {
+            let state = pool.install(|| self.handoff());
+            let _ = tx.send(state);
         }
         self.stats
     }
 
-    /// Integrates one frame: radiance field, initial irradiance samples of newly observed
-    /// elements, BRDF offers (a keyed subsample per object, in parallel across objects).
-    fn integrate(&mut self, obs: &FrameObservations) {
+    /// Integrates one frame: radiance field and BRDF offers (a keyed subsample per object,
+    /// in parallel across objects, each object's kept offers within its share of
+    /// [`ReplayOptions::brdf_rays_per_frame`]).
+    fn integrate(&mut self, obs: &FrameObservations, offer_brdf: bool) {
         use rayon::prelude::*;
         self.frames_seen = obs.frame_index + 1;
         self.stats.used += 1;
         self.stats.counts += obs.counts;
         self.field.add_frame(obs);
-        self.stats.irradiance_rays += self.irradiance.add_new_elements(self.caster, &self.field);
 
         let el = &*self.elements;
         let mesh = &*self.mesh;
@@ -825,7 +1015,12 @@ impl<'a> Accumulator<'a> {
         for (id, v) in &by_object {
             *self.observations.entry(*id).or_default() += v.len() as u64;
         }
+        if !offer_brdf {
+            return;
+        }
+        let frozen = &self.frozen;
         let cap = self.opts.brdf_offers_per_object_per_frame;
+        let share = self.opts.brdf_rays_per_frame / by_object.len().max(1) as u64;
         let seed = self.opts.seed;
         let caster = self.caster;
         let element_of = |h: &crate::raycast::Hit| el.element_of(h.triangle, h.b1, h.b2);
@@ -834,12 +1029,16 @@ impl<'a> Accumulator<'a> {
             .par_iter_mut()
             .map(|(id, fit)| {
                 let Some(idx) = by_object.get(id) else { return 0 };
-                if cap == 0 {
+                if cap == 0 || frozen.contains(id) {
                     return 0;
                 }
                 let pick = subsample(idx.len(), cap, seed, obs.frame_index, *id);
+                let per_offer = fit.rays_per_observation();
                 let mut rays = 0;
                 for k in pick {
+                    if rays + per_offer > share {
+                        break;
+                    }
                     let o = &obs.observations[idx[k]];
                     let [p0, p1, p2] = mesh.corners(o.triangle as usize);
                     let [b1, b2] = o.bary;
@@ -858,24 +1057,138 @@ impl<'a> Accumulator<'a> {
         self.stats.brdf_rays += rays.iter().sum::<u64>();
     }
 
-    /// Computes a snapshot: irradiance refinement and gathering, albedo, BRDF fits.
-    fn snapshot(&mut self) -> Arc<MaterialSnapshot> {
-        use rayon::prelude::*;
-        let t = Instant::now();
-        self.version += 1;
-        let field = &self.field;
-        let el = &*self.elements;
-        self.stats.irradiance_rays += self
+    /// This frame's irradiance work, within [`ReplayOptions::irradiance_rays_per_frame`]:
+    /// initial samples of newly observed elements first (in element order; what does not
+    /// fit waits for the next frames), then refinement where `E` is most uncertain.
+    fn refine_irradiance(&mut self) {
+        let budget = self.opts.irradiance_rays_per_frame;
+        let (rays, pending) = self
             .irradiance
-            .refine(self.caster, field, self.opts.refine_rays_per_snapshot);
-        // Objects never observed light the others too: a radiosity step solves for their
-        // radiance with the mean albedo of the observed objects of the last snapshot.
+            .add_new_elements_within(self.caster, &self.field, budget);
+        self.stats.irradiance_rays += rays;
+        if !pending && rays < budget {
+            self.stats.irradiance_rays += self.irradiance.refine(self.caster, &self.field, budget - rays);
+        }
+    }
+
+    /// The state to solve a snapshot from. Objects never observed get their radiosity rays
+    /// first (once per element), so that the solve can light them.
+    fn handoff(&mut self) -> Arc<EstimatorState> {
+        let t = Instant::now();
+        // Offline: the verdict of the state before last, waited for (module docs).
+        if !self.opts.realtime {
+            while self.verdicts_applied + 1 < self.states_sent {
+                match self.verdicts.recv() {
+                    Ok(v) => self.apply(v),
+                    Err(_) => break,
+                }
+            }
+        }
+        self.states_sent += 1;
         if self.opts.unobserved_samples > 0 {
             self.stats.irradiance_rays +=
                 self.irradiance
-                    .add_unobserved_objects(self.caster, field, self.opts.unobserved_samples);
+                    .add_unobserved_objects(self.caster, &self.field, self.opts.unobserved_samples);
         }
-        let g = self.irradiance.gather_radiosity(field, self.albedo_prior, 3);
+        let state = Arc::new(EstimatorState {
+            field: self.field.clone(),
+            irradiance: self.irradiance.clone(),
+            fits: self.fits.clone(),
+            observations: self.observations.clone(),
+            frames_seen: self.frames_seen,
+            frames_used: self.stats.used,
+        });
+        self.stats.handoff.push(t.elapsed());
+        state
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Solve: snapshots from estimator states
+
+struct SolveStats {
+    snapshot: Vec<Duration>,
+    superseded: u64,
+}
+
+/// The owner of what carries from one snapshot to the next: the version counter, the
+/// emitters of the last snapshot and the albedo prior of the radiosity step.
+struct Solver<'a> {
+    mesh: Arc<Mesh>,
+    elements: Arc<SurfaceElements>,
+    opts: &'a ReplayOptions,
+    emitters: BTreeSet<u32>,
+    /// Albedo assumed for never-observed surfaces in the radiosity step: the area-weighted
+    /// mean albedo of the observed objects at the last snapshot (0.5 before the first).
+    albedo_prior: Rgb,
+    version: u64,
+}
+
+impl<'a> Solver<'a> {
+    fn new(mesh: Arc<Mesh>, elements: Arc<SurfaceElements>, opts: &'a ReplayOptions) -> Self {
+        Solver {
+            mesh,
+            elements,
+            opts,
+            emitters: BTreeSet::new(),
+            albedo_prior: Rgb::splat(0.5),
+            version: 0,
+        }
+    }
+
+    /// Solves every state in order (offline), or in real time the newest one waiting
+    /// (states that a newer one overtook in the queue are superseded and counted; the
+    /// last state is always solved).
+    fn run(
+        mut self,
+        pool: &rayon::ThreadPool,
+        rx: Receiver<Arc<EstimatorState>>,
+        tx: Sender<Arc<MaterialSnapshot>>,
+        verdicts: Sender<Verdict>,
+    ) -> SolveStats {
+        let mut st = SolveStats {
+            snapshot: Vec::new(),
+            superseded: 0,
+        };
+        while let Ok(mut state) = rx.recv() {
+            if self.opts.realtime {
+                while let Ok(newer) = rx.try_recv() {
+                    state = newer;
+                    st.superseded += 1;
+                }
+            }
+            let t = Instant::now();
+            let snap = pool.install(|| self.snapshot(&state));
+            st.snapshot.push(t.elapsed());
+            drop(state);
+            let min = self.opts.skip_diffuse_after;
+            let diffuse = if min == 0 {
+                BTreeSet::new()
+            } else {
+                snap.objects
+                    .iter()
+                    .filter(|o| o.diffuse_only && !o.emitter && o.uncertainty.brdf_observations >= min)
+                    .map(|o| o.id)
+                    .collect()
+            };
+            let _ = verdicts.send(Verdict { diffuse });
+            if tx.send(snap).is_err() {
+                break;
+            }
+        }
+        st
+    }
+
+    /// Computes a snapshot of `st`: irradiance gathering (with the radiosity step), albedo,
+    /// BRDF fits, per-vertex albedo.
+    fn snapshot(&mut self, st: &EstimatorState) -> Arc<MaterialSnapshot> {
+        use rayon::prelude::*;
+        self.version += 1;
+        let field = &st.field;
+        let el = &*self.elements;
+        // Objects never observed light the others too: a radiosity step solves for their
+        // radiance with the mean albedo of the observed objects of the last snapshot.
+        let g = st.irradiance.gather_radiosity(field, self.albedo_prior, 3);
         let report = estimate_albedo(field, &g, &self.opts.albedo);
         let objects = field.objects();
         // Incident radiance for the BRDF fits: the field's mean, unobserved elements filled
@@ -897,7 +1210,7 @@ impl<'a> Accumulator<'a> {
             .map(|(id, _)| *id)
             .collect();
         let emitters = &self.emitters;
-        let fits: Vec<_> = self
+        let fits: Vec<_> = st
             .fits
             .par_iter()
             .map(|(id, fit)| {
@@ -911,7 +1224,7 @@ impl<'a> Accumulator<'a> {
 
         // Glossy objects: the albedo with the fitted lobe taken out of each observation
         // (the robust diffuse radiance still holds the part of the lobe every view sees).
-        let corrected: BTreeMap<u32, Rgb> = self
+        let corrected: BTreeMap<u32, Rgb> = st
             .fits
             .iter()
             .zip(&fits)
@@ -924,7 +1237,7 @@ impl<'a> Accumulator<'a> {
             })
             .collect();
         let mut out = Vec::new();
-        for ((id, _), fit) in self.fits.iter().zip(&fits) {
+        for ((id, fitter), fit) in st.fits.iter().zip(&fits) {
             let alb = report.objects.get(id);
             let rad = objects.get(id);
             let emitter = self.emitters.contains(id);
@@ -956,11 +1269,12 @@ impl<'a> Accumulator<'a> {
                 } else {
                     None
                 },
-                observations: self.observations.get(id).copied().unwrap_or(0),
+                observations: st.observations.get(id).copied().unwrap_or(0),
                 uncertainty: MaterialUncertainty {
                     albedo_confidence: alb.map_or(0.0, |a| a.confidence),
                     roughness_sigma: fit.as_ref().map(|f| f.roughness_sigma),
                     specular_sigma: fit.as_ref().map(|f| f.specular_sigma),
+                    brdf_observations: fitter.kept(),
                     observed_fraction: rad.map_or(0.0, |r| {
                         if r.area > 0.0 {
                             (r.observed_area / r.area) as f32
@@ -1033,11 +1347,10 @@ impl<'a> Accumulator<'a> {
                 }
             })
             .collect();
-        self.stats.snapshot.push(t.elapsed());
         Arc::new(MaterialSnapshot {
             version: self.version,
-            frames_seen: self.frames_seen,
-            frames_used: self.stats.used,
+            frames_seen: st.frames_seen,
+            frames_used: st.frames_used,
             objects: out,
             vertex_albedo,
             mesh: self.mesh.clone(),

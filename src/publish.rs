@@ -37,6 +37,9 @@ pub struct MaterialUncertainty {
     pub specular_sigma: Option<f32>,
     /// Fraction of the object's area observed by at least one frame.
     pub observed_fraction: f32,
+    /// Observations in the object's BRDF reservoir (what the roughness and specular rest
+    /// on).
+    pub brdf_observations: usize,
 }
 
 /// The estimated material of one object.

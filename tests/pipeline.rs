@@ -22,7 +22,7 @@ fn small(frames: usize) -> ReplayOptions {
             pixel_budget: 3_500,
             ..Default::default()
         },
-        refine_rays_per_snapshot: 20_000,
+        irradiance_rays_per_frame: 7_000,
         brdf_offers_per_object_per_frame: 24,
         ..Default::default()
     }

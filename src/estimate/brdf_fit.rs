@@ -95,8 +95,9 @@ struct CachedSample {
 struct Stored {
     element: u32,
     radiance: Rgb,
-    /// `K x N` samples, grid-major.
-    samples: Box<[CachedSample]>,
+    /// `K x N` samples, grid-major. Shared, so that cloning a fit (a snapshot of the
+    /// estimator state) copies no samples.
+    samples: std::sync::Arc<[CachedSample]>,
 }
 
 /// The result of a fit.
@@ -145,6 +146,11 @@ impl ObjectBrdfFit {
     /// Observations offered so far.
     pub fn offered(&self) -> u64 {
         self.offered
+    }
+
+    /// Rays a kept observation casts (grid roughness values x samples per lobe).
+    pub fn rays_per_observation(&self) -> u64 {
+        self.opts.roughness_grid.len() as u64 * self.opts.samples_per_lobe.max(1) as u64
     }
 
     /// Observations kept in the reservoir.
@@ -196,7 +202,7 @@ impl ObjectBrdfFit {
         caster: &RayCaster,
         element_of: &dyn Fn(&crate::raycast::Hit) -> u32,
         rng: &mut Pcg32,
-    ) -> Box<[CachedSample]> {
+    ) -> std::sync::Arc<[CachedSample]> {
         let n = self.opts.samples_per_lobe.max(1) as usize;
         let mut out = Vec::with_capacity(self.opts.roughness_grid.len() * n);
         for &phi in &self.opts.roughness_grid {
@@ -228,7 +234,7 @@ impl ObjectBrdfFit {
                 });
             }
         }
-        out.into_boxed_slice()
+        out.into()
     }
 
     /// `(A, B)` of every stored observation at grid index `k`, gathered from `radiance_of`, as

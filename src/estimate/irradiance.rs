@@ -172,6 +172,28 @@ impl IrradianceOperator {
         self.cast(caster, &plan)
     }
 
+    /// Like [`Self::add_new_elements`], within a budget: the new elements in index order
+    /// while their initial samples fit in `max_rays`. Returns the rays cast and whether new
+    /// elements are left for a later call. Deterministic: the same field and budget give the
+    /// same rays.
+    pub fn add_new_elements_within(&mut self, caster: &RayCaster, field: &RadianceField, max_rays: u64) -> (u64, bool) {
+        let k = self.opts.initial_samples;
+        let mut budget = max_rays;
+        let mut pending = false;
+        let mut plan: Vec<(u32, u32)> = Vec::new();
+        for e in 0..self.elements.len() as u32 {
+            if field.is_observed(e) && self.hits[e as usize].is_empty() {
+                if budget < k as u64 {
+                    pending = true;
+                    break;
+                }
+                budget -= k as u64;
+                plan.push((e, k));
+            }
+        }
+        (self.cast(caster, &plan), pending)
+    }
+
     /// Adds up to `extra_samples` samples (rays) where the irradiance is most uncertain,
     /// after giving newly observed elements their initial samples (not counted in
     /// `extra_samples`). Element `e` with `n` samples and relative standard error `r` above

@@ -47,11 +47,142 @@ struct ExrPixels {
     any_half: bool,
 }
 
+/// How [`read_exr_with`] decompresses a file's blocks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum ExrThreads {
+    /// On a thread pool the exr crate builds for the file (all cores): lowest latency for
+    /// one frame.
+    #[default]
+    Parallel,
+    /// On the calling thread: best throughput when several frames are decoded at once.
+    Sequential,
+}
+
 /// Reads the R, G and B channels of the first layer of an OpenEXR file that has them, as
-/// linear radiance. Half, float and uint channels are accepted, with any compression; blocks
-/// are decompressed in parallel. Flags: see the module documentation.
+/// linear radiance, decompressing in parallel ([`read_exr_with`]).
 pub fn read_exr(path: impl AsRef<Path>) -> Result<HdrImage> {
+    read_exr_with(path, ExrThreads::Parallel)
+}
+
+/// Reads the R, G and B channels of an OpenEXR file as linear radiance. Half, float and uint
+/// channels are accepted, with any compression. Flags: see the module documentation.
+///
+/// Single-part files whose R, G and B channels are half or float and not subsampled (what
+/// renderers and capture tools write) take a fast path: raw blocks from the exr crate's
+/// block reader, converted row by row (half to float in slices, with the CPU's conversion
+/// instructions where it has them). Anything else goes through the exr crate's generic
+/// pixel reader. Both give the same pixels (tested).
+pub fn read_exr_with(path: impl AsRef<Path>, threads: ExrThreads) -> Result<HdrImage> {
     let path = path.as_ref();
+    match read_exr_blocks(path, threads)? {
+        Some(img) => Ok(img),
+        None => read_exr_generic(path),
+    }
+}
+
+fn exr_err(path: &Path, e: exr::error::Error) -> Error {
+    match e {
+        exr::error::Error::Io(io) => Error::io(path, io),
+        other => image_err(path, format!("cannot decode EXR (need R, G, B channels): {other}")),
+    }
+}
+
+/// The fast path of [`read_exr_with`]; `Ok(None)` when the file is not of the kind it reads.
+fn read_exr_blocks(path: &Path, threads: ExrThreads) -> Result<Option<HdrImage>> {
+    use exr::block::reader::ChunksReader;
+    use exr::meta::attribute::SampleType;
+
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let reader = std::io::BufReader::with_capacity(1 << 20, file);
+    let reader = exr::block::read(reader, false).map_err(|e| exr_err(path, e))?;
+    let meta = reader.meta_data();
+    let [header] = meta.headers.as_slice() else {
+        return Ok(None);
+    };
+    if header.deep {
+        return Ok(None);
+    }
+    let chans = &header.channels.list;
+    // Byte offset of each channel within one line of a block, per pixel of the block's width.
+    let mut per_pixel_offset = Vec::with_capacity(chans.len());
+    let mut line_bytes_per_pixel = 0usize;
+    for c in chans {
+        per_pixel_offset.push(line_bytes_per_pixel);
+        line_bytes_per_pixel += c.sample_type.bytes_per_sample();
+    }
+    let mut rgb = [(0usize, false); 3];
+    for (k, name) in ["R", "G", "B"].iter().enumerate() {
+        let Some(i) = chans.iter().position(|c| c.name.eq(name)) else {
+            return Ok(None);
+        };
+        let c = &chans[i];
+        if c.sampling != exr::math::Vec2(1, 1) || c.sample_type == SampleType::U32 {
+            return Ok(None);
+        }
+        rgb[k] = (per_pixel_offset[i], c.sample_type == SampleType::F16);
+    }
+    let any_half = rgb.iter().any(|c| c.1);
+    let (width, height) = (header.layer_size.width(), header.layer_size.height());
+    let (Ok(w32), Ok(h32)) = (u32::try_from(width), u32::try_from(height)) else {
+        return Err(image_err(path, "image too large"));
+    };
+    let mut pixels = vec![Rgb::ZERO; width * height];
+    let chunks = reader
+        .filter_chunks(false, |_, _, block| block.level == exr::math::Vec2(0, 0))
+        .map_err(|e| exr_err(path, e))?;
+    let mut line = vec![0f32; 0];
+    let mut halves = vec![half::f16::ZERO; 0];
+    let mut insert = |_: &exr::meta::MetaData, block: exr::block::UncompressedBlock| -> exr::error::UnitResult {
+        let idx = block.index;
+        let (bw, bh) = (idx.pixel_size.width(), idx.pixel_size.height());
+        let (x0, y0) = (idx.pixel_position.x(), idx.pixel_position.y());
+        if x0 + bw > width || y0 + bh > height || block.data.len() < bw * bh * line_bytes_per_pixel {
+            return Err(exr::error::Error::Invalid("block outside the data window".into()));
+        }
+        line.resize(bw, 0.0);
+        halves.resize(bw, half::f16::ZERO);
+        for row in 0..bh {
+            let row_bytes = &block.data[row * bw * line_bytes_per_pixel..(row + 1) * bw * line_bytes_per_pixel];
+            let out = &mut pixels[(y0 + row) * width + x0..(y0 + row) * width + x0 + bw];
+            for (k, &(offset, is_half)) in rgb.iter().enumerate() {
+                let start = offset * bw;
+                if is_half {
+                    let bytes = &row_bytes[start..start + 2 * bw];
+                    for (h, b) in halves.iter_mut().zip(bytes.chunks_exact(2)) {
+                        *h = half::f16::from_bits(u16::from_ne_bytes([b[0], b[1]]));
+                    }
+                    half::slice::HalfFloatSliceExt::convert_to_f32_slice(halves.as_slice(), &mut line);
+                } else {
+                    let bytes = &row_bytes[start..start + 4 * bw];
+                    for (v, b) in line.iter_mut().zip(bytes.chunks_exact(4)) {
+                        *v = f32::from_ne_bytes([b[0], b[1], b[2], b[3]]);
+                    }
+                }
+                for (p, v) in out.iter_mut().zip(&line) {
+                    p[k] = *v;
+                }
+            }
+        }
+        Ok(())
+    };
+    match threads {
+        ExrThreads::Parallel => chunks.decompress_parallel(false, &mut insert),
+        ExrThreads::Sequential => chunks.decompress_sequential(false, &mut insert),
+    }
+    .map_err(|e| exr_err(path, e))?;
+    let mut out = HdrImage {
+        width: w32,
+        height: h32,
+        pixels,
+        flags: Vec::new(),
+    };
+    flag_exr(&mut out, any_half);
+    Ok(Some(out))
+}
+
+/// The exr crate's generic pixel reader (any sample type, layers, subsampling): the path
+/// [`read_exr_with`] falls back to, public as the reference for tests and benchmarks.
+pub fn read_exr_generic(path: &Path) -> Result<HdrImage> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let reader = std::io::BufReader::with_capacity(1 << 20, file);
     let image = exr::prelude::read()
@@ -381,6 +512,111 @@ mod tests {
                 assert!((*a - *b).abs().max_element() <= b.abs().max_element() * 1e-3, "{a} {b}");
             }
         }
+    }
+
+    /// The fast block path against the exr crate's generic pixel reader, bit for bit (NaN,
+    /// infinities, the half maximum included), on the layouts renderers write: scan lines and
+    /// tiles, every lossless compression, half and float, an alpha channel, mixed types.
+    #[test]
+    fn exr_fast_path_equals_the_generic_reader() {
+        use exr::prelude::*;
+        let dir = tmpdir();
+        let (w, h) = (67usize, 45usize);
+        let value = |x: usize, y: usize, c: usize| -> f32 {
+            match (x * 7 + y * 13 + c * 5) % 97 {
+                0 => f32::NAN,
+                1 => f32::INFINITY,
+                2 => -1.5,
+                3 => 65504.0,
+                k => (k as f32 * 0.37 + c as f32).powf(1.7) * 0.01,
+            }
+        };
+        let blocks = [Blocks::ScanLines, Blocks::Tiles(Vec2(16, 16))];
+        let comps = [
+            Compression::Uncompressed,
+            Compression::RLE,
+            Compression::ZIP1,
+            Compression::ZIP16,
+            Compression::PIZ,
+        ];
+        let mut checked = 0;
+        for block in blocks {
+            for comp in comps {
+                for kind in 0..3 {
+                    let p = dir.path().join(format!("t{checked}.exr"));
+                    let enc = Encoding {
+                        compression: comp,
+                        blocks: block,
+                        line_order: LineOrder::Increasing,
+                    };
+                    let size = Vec2(w, h);
+                    let res = match kind {
+                        0 => Image::from_encoded_channels(
+                            size,
+                            enc,
+                            SpecificChannels::rgb(|Vec2(x, y)| {
+                                let v = |c| f16::from_f32(value(x, y, c));
+                                (v(0), v(1), v(2))
+                            }),
+                        )
+                        .write()
+                        .to_file(&p),
+                        1 => Image::from_encoded_channels(
+                            size,
+                            enc,
+                            SpecificChannels::rgba(|Vec2(x, y)| {
+                                (value(x, y, 0), value(x, y, 1), value(x, y, 2), 0.5f32)
+                            }),
+                        )
+                        .write()
+                        .to_file(&p),
+                        _ => Image::from_encoded_channels(
+                            size,
+                            enc,
+                            SpecificChannels::rgb(|Vec2(x, y)| {
+                                (
+                                    f16::from_f32(value(x, y, 0)),
+                                    value(x, y, 1),
+                                    f16::from_f32(value(x, y, 2)),
+                                )
+                            }),
+                        )
+                        .write()
+                        .to_file(&p),
+                    };
+                    res.unwrap();
+                    let generic = read_exr_generic(&p).unwrap();
+                    for threads in [ExrThreads::Parallel, ExrThreads::Sequential] {
+                        let fast = read_exr_blocks(&p, threads).unwrap().expect("fast path taken");
+                        assert_eq!((fast.width, fast.height), (generic.width, generic.height));
+                        let bits = |i: &HdrImage| -> Vec<u32> {
+                            i.pixels.iter().flat_map(|p| p.to_array().map(f32::to_bits)).collect()
+                        };
+                        assert_eq!(bits(&fast), bits(&generic), "{block:?} {comp:?} kind {kind}");
+                        assert_eq!(fast.flags, generic.flags, "{block:?} {comp:?} kind {kind}");
+                    }
+                    checked += 1;
+                }
+            }
+        }
+        assert_eq!(checked, 30);
+    }
+
+    #[test]
+    fn exr_uint_channels_take_the_generic_path() {
+        use exr::prelude::*;
+        let dir = tmpdir();
+        let p = dir.path().join("u.exr");
+        Image::from_channels(
+            Vec2(4, 3),
+            SpecificChannels::rgb(|Vec2(x, y)| ((x + y) as u32, 1u32, 2u32)),
+        )
+        .write()
+        .to_file(&p)
+        .unwrap();
+        assert!(read_exr_blocks(&p, ExrThreads::Sequential).unwrap().is_none());
+        let img = read_exr(&p).unwrap();
+        assert_eq!(img.pixels[5], Rgb::new(2.0, 1.0, 2.0));
     }
 
     #[test]
