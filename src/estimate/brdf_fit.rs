@@ -16,12 +16,23 @@
 //! residual. Errors of the irradiance `E` do not enter the fit at all; only the view-dependent
 //! variation does, which is what the lobe explains.
 //!
+//! **One sample set for every roughness.** An observation draws `N` directions from the
+//! mixture density `p_k` of eq. 4 for each of the `K` grid roughness values. All `K x N`
+//! directions together are a sample of the average density `p = (1/K) sum_k p_k`, so `A` and
+//! `B` at *any* roughness are estimated from all of them with the weights `cos / p` (the
+//! balance heuristic of multiple importance sampling: unbiased, and never much noisier than
+//! the `N` directions drawn for that roughness alone). Evaluating every roughness on the same
+//! directions makes the residual a smooth function of the roughness: with independent
+//! directions per grid value the Monte Carlo noise of each value differed, and the best
+//! roughness and its specular amount jumped between neighbouring grid values.
+//!
 //! **Online and bounded.** Each object keeps a reservoir (Algorithm R, keyed random numbers,
 //! so deterministic for a fixed observation order) of at most `reservoir` observations. A kept
-//! observation casts its `K x N` rays once and caches the elements they hit with the sample
-//! weights `a cos / p` and `b cos / p`; the fit re-gathers `A` and `B` from the current
-//! radiance field (a sparse mat-vec, no new rays), so early observations benefit from light
-//! observed later. Memory is bounded whatever the sequence length.
+//! observation casts its `K x N` rays once and caches the elements they hit, the directions and
+//! their weights `cos / p`; the fit re-evaluates `a` and `b` at the roughness it tries and
+//! re-gathers the incident radiance from the current radiance field (no new rays), so early
+//! observations benefit from light observed later. Memory is bounded whatever the sequence
+//! length.
 
 use std::collections::HashMap;
 
@@ -56,9 +67,12 @@ pub struct SpecularObservation {
 /// Settings of the fit.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BrdfFitOptions {
-    /// Perceptual roughness values at which the estimator is evaluated (ascending).
+    /// Perceptual roughness values whose mixture densities the directions are drawn from, and
+    /// at which the residual is evaluated before refinement (ascending).
     pub roughness_grid: Vec<f32>,
-    /// Directions per observation and grid roughness (`N` of eq. 2).
+    /// Directions per observation drawn from each grid roughness's density (rounded up to an
+    /// even number: the two halves of the split-half products). Every roughness is evaluated
+    /// with all `K x N` of them.
     pub samples_per_lobe: u32,
     /// Observations kept per object (reservoir size).
     pub reservoir: usize,
@@ -75,7 +89,7 @@ impl Default for BrdfFitOptions {
     fn default() -> Self {
         BrdfFitOptions {
             roughness_grid: vec![0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.6, 0.7, 0.85, 1.0],
-            samples_per_lobe: 16,
+            samples_per_lobe: 4,
             reservoir: 3000,
             seed: 1,
             diffuse_specular: 0.05,
@@ -86,17 +100,35 @@ impl Default for BrdfFitOptions {
 
 #[derive(Clone, Copy, Debug)]
 struct CachedSample {
+    /// The element the ray hit, or [`MISS`] (also for directions below the surface).
     hit: u32,
-    a: f32,
-    b: f32,
+    /// The direction.
+    wi: Vec3,
+    /// `cos / p` with `p` the average of the grid's mixture densities.
+    w: f32,
 }
 
 #[derive(Clone, Debug)]
 struct Stored {
     element: u32,
     radiance: Rgb,
-    /// `K x N` samples, grid-major.
+    normal: Vec3,
+    wo: Vec3,
+    /// `K x N` samples, grid-major (even and odd positions are the two halves).
     samples: Box<[CachedSample]>,
+}
+
+/// Per-roughness sums of the split-half least squares ([`ObjectBrdfFit::solve`]).
+#[derive(Clone, Copy, Debug)]
+struct Solve {
+    /// Best normal-incidence reflectance, in `[0, F0_MAX]`.
+    f0: f64,
+    /// Residual sum of squares at `f0`.
+    cost: f64,
+    /// Residual sum of squares without a lobe (`F0 = 0`).
+    sll: f64,
+    /// Sum of the split-half products of the centred `A`.
+    saa: f64,
 }
 
 /// The result of a fit.
@@ -181,6 +213,8 @@ impl ObjectBrdfFit {
         let s = Stored {
             element: obs.element,
             radiance: obs.radiance,
+            normal: obs.normal,
+            wo: obs.wo,
             samples,
         };
         match slot {
@@ -190,6 +224,10 @@ impl ObjectBrdfFit {
         rays
     }
 
+    fn samples_per_lobe(&self) -> usize {
+        (self.opts.samples_per_lobe.max(1) as usize).div_ceil(2) * 2
+    }
+
     fn cast(
         &self,
         obs: &SpecularObservation,
@@ -197,72 +235,73 @@ impl ObjectBrdfFit {
         element_of: &dyn Fn(&crate::raycast::Hit) -> u32,
         rng: &mut Pcg32,
     ) -> Box<[CachedSample]> {
-        let n = self.opts.samples_per_lobe.max(1) as usize;
-        let mut out = Vec::with_capacity(self.opts.roughness_grid.len() * n);
-        for &phi in &self.opts.roughness_grid {
-            let alpha = alpha_from_roughness(phi);
+        let n = self.samples_per_lobe();
+        let grid: Vec<f32> = self
+            .opts
+            .roughness_grid
+            .iter()
+            .map(|&r| alpha_from_roughness(r))
+            .collect();
+        let k = grid.len().max(1) as f32;
+        let mut out = Vec::with_capacity(grid.len() * n);
+        for &alpha in &grid {
             for _ in 0..n {
                 let u = [rng.next_f32(), rng.next_f32(), rng.next_f32()];
                 let wi = sample_mixture_dir(obs.normal, obs.wo, alpha, u);
                 let cos = obs.normal.dot(wi);
-                let pdf = mixture_pdf(obs.normal, obs.wo, wi, alpha);
+                // The density of the whole sample set: the average over the grid.
+                let pdf = grid
+                    .iter()
+                    .map(|&a| mixture_pdf(obs.normal, obs.wo, wi, a))
+                    .sum::<f32>()
+                    / k;
                 // Below the surface (or failed): zero contribution, still counted in N.
                 if !(cos > 0.0 && pdf > 0.0 && pdf.is_finite()) {
-                    out.push(CachedSample {
-                        hit: MISS,
-                        a: 0.0,
-                        b: 0.0,
-                    });
+                    out.push(CachedSample { hit: MISS, wi, w: 0.0 });
                     continue;
                 }
-                let (a, b) = non_diffuse_parts(obs.normal, obs.wo, wi, alpha);
                 let o = caster.offset_origin(obs.position, obs.normal, wi);
                 let hit = caster
                     .closest_hit(o, wi, 0.0, f32::INFINITY)
                     .map_or(MISS, |h| element_of(&h));
-                let w = cos / pdf;
-                out.push(CachedSample {
-                    hit,
-                    a: a * w,
-                    b: b * w,
-                });
+                out.push(CachedSample { hit, wi, w: cos / pdf });
             }
         }
         out.into_boxed_slice()
     }
 
-    /// `(A, B)` of every stored observation at grid index `k`, gathered from `radiance_of`, as
-    /// two independent halves (even and odd samples): `[(A1, B1), (A2, B2)]`. Their mean is
-    /// the eq. 2 estimate with all `N` samples.
-    fn gather(&self, k: usize, radiance_of: &dyn Fn(u32) -> Rgb) -> Vec<[(Rgb, Rgb); 2]> {
-        let n = self.opts.samples_per_lobe.max(2) as usize;
+    /// `(A, B)` of every stored observation at perceptual roughness `phi`, gathered from
+    /// `radiance_of`, as two independent halves (even and odd samples): `[(A1, B1), (A2, B2)]`.
+    /// Their mean is the eq. 2 estimate with all `K x N` samples.
+    fn gather(&self, phi: f32, radiance_of: &dyn Fn(u32) -> Rgb) -> Vec<[(Rgb, Rgb); 2]> {
+        let alpha = alpha_from_roughness(phi);
         self.stored
             .iter()
             .map(|s| {
                 let mut h = [(Rgb::ZERO, Rgb::ZERO); 2];
-                for (j, c) in s.samples[k * n..(k + 1) * n].iter().enumerate() {
+                for (j, c) in s.samples.iter().enumerate() {
                     if c.hit != MISS {
-                        let l = radiance_of(c.hit);
-                        h[j % 2].0 += l * c.a;
-                        h[j % 2].1 += l * c.b;
+                        let (a, b) = non_diffuse_parts(s.normal, s.wo, c.wi, alpha);
+                        let l = radiance_of(c.hit) * c.w;
+                        h[j % 2].0 += l * a;
+                        h[j % 2].1 += l * b;
                     }
                 }
-                let half = (n / 2) as f32;
+                let half = (s.samples.len() / 2).max(1) as f32;
                 [(h[0].0 / half, h[0].1 / half), (h[1].0 / half, h[1].1 / half)]
             })
             .collect()
     }
 
     /// The mean non-diffuse radiance `F0 A + B` of each element in the reservoir at the
-    /// fitted parameters (nearest grid roughness): what to subtract from the element's mean
+    /// fitted parameters: what to subtract from the element's mean
     /// observed radiance to get its diffuse part. Pairs (element, mean I_nd).
     pub fn mean_non_diffuse(&self, fit: &BrdfFit, radiance_of: &dyn Fn(u32) -> Rgb) -> Vec<(u32, Rgb)> {
         if self.stored.is_empty() || fit.diffuse_only {
             return Vec::new();
         }
-        let k = nearest(&self.opts.roughness_grid, fit.roughness);
         let f0 = fit.specular * F0_MAX;
-        let ab = self.gather(k, radiance_of);
+        let ab = self.gather(fit.roughness, radiance_of);
         let mut acc: HashMap<u32, (Rgb, u32)> = HashMap::new();
         for (s, [(a1, b1), (a2, b2)]) in self.stored.iter().zip(ab) {
             let e = acc.entry(s.element).or_insert((Rgb::ZERO, 0));
@@ -289,9 +328,8 @@ impl ObjectBrdfFit {
         if self.stored.is_empty() {
             return None;
         }
-        let k = nearest(&self.opts.roughness_grid, fit.roughness);
         let f0 = if fit.diffuse_only { 0.0 } else { fit.specular * F0_MAX };
-        let ab = self.gather(k, radiance_of);
+        let ab = self.gather(fit.roughness, radiance_of);
         let (mut num, mut den) = (glam::DVec3::ZERO, glam::DVec3::ZERO);
         for (s, [(a1, b1), (a2, b2)]) in self.stored.iter().zip(ab) {
             let Some(e) = irradiance_of(s.element) else { continue };
@@ -330,60 +368,26 @@ impl ObjectBrdfFit {
         if multi == 0 {
             return None;
         }
-        let mut curve = Vec::with_capacity(self.opts.roughness_grid.len());
-        let mut base_cost = Vec::with_capacity(self.opts.roughness_grid.len());
-        let mut saa_at = Vec::new();
-        for (k, &phi) in self.opts.roughness_grid.iter().enumerate() {
-            let ab = self.gather(k, radiance_of);
-            // Element means of L and of each half's A and B.
-            type D3 = glam::DVec3;
-            let mut mean = vec![[D3::ZERO; 5]; counts.len()];
-            for ((s, h), &i) in self.stored.iter().zip(&ab).zip(&slot) {
-                mean[i][0] += s.radiance.as_dvec3();
-                mean[i][1] += h[0].0.as_dvec3();
-                mean[i][2] += h[0].1.as_dvec3();
-                mean[i][3] += h[1].0.as_dvec3();
-                mean[i][4] += h[1].1.as_dvec3();
-            }
-            for (m, &c) in mean.iter_mut().zip(&counts) {
-                for v in m.iter_mut() {
-                    *v /= c as f64;
-                }
-            }
-            // Cross products of the two independent halves: the Monte Carlo noise of A and B
-            // averages out of every sum instead of inflating it (a plain least squares on noisy
-            // regressors would dilute F0 towards 0 and favour the roughness with least noise).
-            let (mut sal, mut saa, mut sll) = (0.0f64, 0.0f64, 0.0f64);
-            for ((s, h), &i) in self.stored.iter().zip(&ab).zip(&slot) {
-                if counts[i] < 2 {
-                    continue;
-                }
-                let m = &mean[i];
-                let dl = s.radiance.as_dvec3() - m[0];
-                let l1 = dl - (h[0].1.as_dvec3() - m[2]);
-                let l2 = dl - (h[1].1.as_dvec3() - m[4]);
-                let a1 = h[0].0.as_dvec3() - m[1];
-                let a2 = h[1].0.as_dvec3() - m[3];
-                sal += 0.5 * (a1.dot(l2) + a2.dot(l1));
-                saa += a1.dot(a2);
-                sll += l1.dot(l2);
-            }
-            let f0 = if saa > 0.0 {
-                (sal / saa).clamp(0.0, F0_MAX as f64)
-            } else {
-                0.0
-            };
-            let cost = (sll - 2.0 * f0 * sal + f0 * f0 * saa).max(0.0);
-            curve.push((phi, (f0 / F0_MAX as f64) as f32, cost));
-            base_cost.push(sll);
-            saa_at.push(saa);
-        }
+        let solved: Vec<Solve> = self
+            .opts
+            .roughness_grid
+            .iter()
+            .map(|&phi| self.solve(phi, &counts, &slot, radiance_of))
+            .collect();
+        let curve: Vec<(f32, f32, f64)> = self
+            .opts
+            .roughness_grid
+            .iter()
+            .zip(&solved)
+            .map(|(&phi, r)| (phi, (r.f0 / F0_MAX as f64) as f32, r.cost))
+            .collect();
         let kbest = (0..curve.len()).min_by(|&a, &b| curve[a].2.total_cmp(&curve[b].2))?;
         let dof = (used as f64 - multi as f64) * 3.0 - 2.0;
         let sigma2 = curve[kbest].2 / dof.max(1.0);
         // Parabola through the best grid point and its neighbours.
         let (mut phi, mut psi) = (curve[kbest].0, curve[kbest].1);
         let mut phi_sigma = f32::INFINITY;
+        let mut refined: Option<Solve> = None;
         if kbest > 0 && kbest + 1 < curve.len() {
             let (x0, y0) = (curve[kbest - 1].0 as f64, curve[kbest - 1].2);
             let (x1, y1) = (curve[kbest].0 as f64, curve[kbest].2);
@@ -396,27 +400,24 @@ impl ObjectBrdfFit {
                 let xm = (-c1 / (2.0 * c2)).clamp(x0, x2);
                 phi = xm as f32;
                 phi_sigma = (sigma2 / c2).sqrt() as f32;
-                // Specular amount interpolated linearly between the grid points around xm.
-                let (xa, pa, xb, pb) = if xm <= x1 {
-                    (x0, curve[kbest - 1].1, x1, curve[kbest].1)
-                } else {
-                    (x1, curve[kbest].1, x2, curve[kbest + 1].1)
-                };
-                let t = ((xm - xa) / (xb - xa)) as f32;
-                psi = pa + (pb - pa) * t;
+                // The same directions serve every roughness: solve again at the refined one.
+                let r = self.solve(phi, &counts, &slot, radiance_of);
+                psi = (r.f0 / F0_MAX as f64) as f32;
+                refined = Some(r);
             }
         } else {
             phi_sigma = (self.opts.roughness_grid.last().copied().unwrap_or(1.0)
                 - self.opts.roughness_grid.first().copied().unwrap_or(0.0))
                 * 0.5;
         }
-        let psi_sigma = if saa_at[kbest] > 0.0 {
-            ((sigma2 / saa_at[kbest]).sqrt() / F0_MAX as f64) as f32
+        let best = refined.unwrap_or(solved[kbest]);
+        let psi_sigma = if best.saa > 0.0 {
+            ((sigma2 / best.saa).sqrt() / F0_MAX as f64) as f32
         } else {
             f32::INFINITY
         };
-        let explained = if base_cost[kbest] > 0.0 {
-            (1.0 - curve[kbest].2 / base_cost[kbest]) as f32
+        let explained = if best.sll > 0.0 {
+            (1.0 - best.cost / best.sll) as f32
         } else {
             0.0
         };
@@ -434,8 +435,56 @@ impl ObjectBrdfFit {
     }
 }
 
-fn nearest(grid: &[f32], x: f32) -> usize {
-    (0..grid.len())
-        .min_by(|&a, &b| (grid[a] - x).abs().total_cmp(&(grid[b] - x).abs()))
-        .unwrap_or(0)
+impl ObjectBrdfFit {
+    /// The split-half least squares at roughness `phi` over the elements with at least two
+    /// observations (`slot[i]` the element index of stored observation `i`, `counts` the
+    /// observations per element): centred by element means, `F0 = S_al / S_aa` clamped to
+    /// `[0, F0_MAX]`, and the residual `S_ll - 2 F0 S_al + F0^2 S_aa`.
+    fn solve(&self, phi: f32, counts: &[u32], slot: &[usize], radiance_of: &dyn Fn(u32) -> Rgb) -> Solve {
+        let ab = self.gather(phi, radiance_of);
+        // Element means of L and of each half's A and B.
+        type D3 = glam::DVec3;
+        let mut mean = vec![[D3::ZERO; 5]; counts.len()];
+        for ((s, h), &i) in self.stored.iter().zip(&ab).zip(slot) {
+            mean[i][0] += s.radiance.as_dvec3();
+            mean[i][1] += h[0].0.as_dvec3();
+            mean[i][2] += h[0].1.as_dvec3();
+            mean[i][3] += h[1].0.as_dvec3();
+            mean[i][4] += h[1].1.as_dvec3();
+        }
+        for (m, &c) in mean.iter_mut().zip(counts) {
+            for v in m.iter_mut() {
+                *v /= c as f64;
+            }
+        }
+        // Cross products of the two independent halves: the Monte Carlo noise of A and B
+        // averages out of every sum instead of inflating it (a plain least squares on noisy
+        // regressors would dilute F0 towards 0 and favour the roughness with least noise).
+        let (mut sal, mut saa, mut sll) = (0.0f64, 0.0f64, 0.0f64);
+        for ((s, h), &i) in self.stored.iter().zip(&ab).zip(slot) {
+            if counts[i] < 2 {
+                continue;
+            }
+            let m = &mean[i];
+            let dl = s.radiance.as_dvec3() - m[0];
+            let l1 = dl - (h[0].1.as_dvec3() - m[2]);
+            let l2 = dl - (h[1].1.as_dvec3() - m[4]);
+            let a1 = h[0].0.as_dvec3() - m[1];
+            let a2 = h[1].0.as_dvec3() - m[3];
+            sal += 0.5 * (a1.dot(l2) + a2.dot(l1));
+            saa += a1.dot(a2);
+            sll += l1.dot(l2);
+        }
+        let f0 = if saa > 0.0 {
+            (sal / saa).clamp(0.0, F0_MAX as f64)
+        } else {
+            0.0
+        };
+        Solve {
+            f0,
+            cost: (sll - 2.0 * f0 * sal + f0 * f0 * saa).max(0.0),
+            sll,
+            saa,
+        }
+    }
 }
