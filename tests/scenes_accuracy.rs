@@ -57,13 +57,12 @@ fn check_scene(file: &str) {
 }
 
 #[test]
-#[ignore = "known failure (issue 3 note): the rough satin ball (roughness 0.6, specular 1) is reported diffuse at 28 spp"]
 fn studio_recovers_its_true_materials() {
     check_scene("studio.json");
 }
 
 #[test]
-#[ignore = "known failure (issue 3 note): poorly covered end of the loft, albedo 8-10 % low; glossy roughness 0.205 vs 0.15"]
+#[ignore = "known failure (issue 3 note): east end and crate albedo 8-10 % low (low irradiance confidence, 0.22-0.47); sharp lobe (truth 0.15) fitted at the grid edge 0.05"]
 fn loft_recovers_its_true_materials() {
     check_scene("loft.json");
 }

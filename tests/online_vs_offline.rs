@@ -1,0 +1,155 @@
+//! Issue 3: "the online result within 10 % of the error of a converged offline run of the same
+//! estimator". The default (online) replay of the shipped sample is compared with a replay of
+//! the same frames whose budgets are raised until the estimate stops changing: all of every
+//! frame's observations offered to the BRDF fits, a reservoir ten times larger, twice the
+//! directions per observation, eight times the initial irradiance samples with a tighter
+//! refinement target and far more refinement rays, one snapshot at the end. Both are scored
+//! against the sample's `truth/materials.json` (never read by the estimator).
+//!
+//! **Errors** (each compared separately):
+//! - albedo: mean over the Lambertian objects of the max-channel relative albedo error;
+//! - roughness: mean over the glossy objects of `|roughness - truth|`;
+//! - specular: mean over the glossy objects of `|specular - truth|`.
+//!
+//! **Criterion:** `err_online <= 1.1 * err_converged + floor`, with floors 0.5 % (albedo),
+//! 0.005 (roughness) and 0.015 (specular): a tenth of the issue's absolute tolerances (5 %,
+//! 0.05, 0.15), below which a difference does not matter to the accuracy criterion and is at
+//! the level of the converged estimate's own Monte Carlo scatter. [`converged_is_converged`]
+//! checks that doubling the converged budgets again moves each error by less than its floor.
+//!
+//! **Status:** a known failure, measured on the sample (2 shared cores): albedo online
+//! 0.0127 vs converged 0.0074 (bound 0.0132, passes), roughness 0.0169 vs 0.0094 (bound
+//! 0.0153 with these floors), specular 0.0319 vs 0.0102 (bound 0.0262). The converged run
+//! took 101 s, the online one 11 s. The default budgets (128 BRDF offers per object and
+//! frame, a 3000-observation reservoir, 4 directions per grid roughness) are what separate
+//! them; which one dominates is not yet established.
+
+use std::path::Path;
+use std::time::Instant;
+
+use matfusion::estimate::brdf_fit::BrdfFitOptions;
+use matfusion::estimate::irradiance::IrradianceOptions;
+use matfusion::io::sequence::open_sequence;
+use matfusion::pipeline::{load_mesh, Replay, ReplayOptions};
+
+mod common;
+use common::rel;
+
+fn sample() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room")
+}
+
+fn run_with(opts: ReplayOptions) -> (serde_json::Value, f64) {
+    let seq = sample();
+    let out = tempfile::tempdir().unwrap();
+    let (mesh, _) = load_mesh(&seq.join("mesh.ply")).unwrap();
+    let t = Instant::now();
+    Replay::new(open_sequence(&seq).unwrap(), mesh, out.path(), opts)
+        .run()
+        .unwrap();
+    let secs = t.elapsed().as_secs_f64();
+    (common::json(&out.path().join("materials.json")), secs)
+}
+
+/// The converged offline run's options, with every budget multiplied by `scale`.
+fn converged(scale: usize) -> ReplayOptions {
+    let d = ReplayOptions::default();
+    let s = scale as u32;
+    ReplayOptions {
+        publish_every: 0,
+        brdf_offers_per_object_per_frame: usize::MAX,
+        brdf: BrdfFitOptions {
+            reservoir: d.brdf.reservoir * 10 * scale,
+            samples_per_lobe: d.brdf.samples_per_lobe * 2 * s,
+            ..d.brdf.clone()
+        },
+        irradiance: IrradianceOptions {
+            initial_samples: d.irradiance.initial_samples * 8 * s,
+            target_rel_error: d.irradiance.target_rel_error / (2.0 * scale as f32),
+            max_samples: d.irradiance.max_samples * 4 * s,
+            ..d.irradiance
+        },
+        refine_rays_per_snapshot: d.refine_rays_per_snapshot * 50 * scale as u64,
+        unobserved_samples: d.unobserved_samples * 8 * s,
+        ..d
+    }
+}
+
+/// (albedo, roughness, specular) errors against the truth, as in the module docs.
+fn errors(est: &serde_json::Value) -> [f64; 3] {
+    let truth = common::json(&sample().join("truth/materials.json"));
+    let (mut alb, mut rough, mut spec) = (Vec::new(), Vec::new(), Vec::new());
+    for t in truth["objects"].as_array().unwrap() {
+        if t["emitter"] == true {
+            continue;
+        }
+        let e = est["objects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|o| o["id"] == t["id"])
+            .expect("every object is reported");
+        if t["specular"].as_f64().unwrap() == 0.0 {
+            let a = if e["albedo"].is_array() {
+                rel(&e["albedo"], &t["albedo"]).iter().cloned().fold(0.0, f64::max)
+            } else {
+                1.0
+            };
+            alb.push(a);
+        } else {
+            let d = |k: &str| (e[k].as_f64().unwrap() - t[k].as_f64().unwrap()).abs();
+            rough.push(d("roughness"));
+            spec.push(d("specular"));
+        }
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    assert!(
+        !alb.is_empty() && !rough.is_empty(),
+        "the sample has Lambertian and glossy objects"
+    );
+    [mean(&alb), mean(&rough), mean(&spec)]
+}
+
+const NAMES: [&str; 3] = ["albedo", "roughness", "specular"];
+const FLOORS: [f64; 3] = [0.005, 0.005, 0.015];
+
+#[test]
+#[ignore = "known failure (module docs): online roughness and specular errors 1.8x and 3x the converged ones; the converged run takes ~100 s"]
+fn online_replay_is_within_ten_percent_of_the_converged_error() {
+    let (online, t_on) = run_with(ReplayOptions::default());
+    let (offline, t_off) = run_with(converged(1));
+    let (eo, ec) = (errors(&online), errors(&offline));
+    println!("online replay {t_on:.1} s, converged replay {t_off:.1} s");
+    let mut bad = Vec::new();
+    for i in 0..3 {
+        let bound = 1.1 * ec[i] + FLOORS[i];
+        println!(
+            "{:>9}: online {:.4}, converged {:.4}, bound {:.4}",
+            NAMES[i], eo[i], ec[i], bound
+        );
+        if eo[i] > bound {
+            bad.push(NAMES[i]);
+        }
+    }
+    assert!(bad.is_empty(), "online error above 1.1 x converged + floor: {bad:?}");
+}
+
+/// Doubling the converged run's budgets again changes its errors by less than the floors:
+/// the offline run above is converged. Slow (two large replays), so not in the default run.
+#[test]
+#[ignore = "slow: two replays with large budgets; documents that the converged run is converged"]
+fn converged_is_converged() {
+    let (a, ta) = run_with(converged(1));
+    let (b, tb) = run_with(converged(2));
+    let (ea, eb) = (errors(&a), errors(&b));
+    println!("converged x1 {ta:.1} s, x2 {tb:.1} s");
+    for i in 0..3 {
+        println!("{:>9}: x1 {:.4}, x2 {:.4}", NAMES[i], ea[i], eb[i]);
+        assert!(
+            (ea[i] - eb[i]).abs() < FLOORS[i],
+            "{}: doubling the budgets changed the error by {:.4}",
+            NAMES[i],
+            (ea[i] - eb[i]).abs()
+        );
+    }
+}
