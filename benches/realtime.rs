@@ -22,6 +22,7 @@ const HEIGHT: u32 = 680;
 fn main() {
     let frames: u32 = env("MATFUSION_RT_FRAMES", 300);
     let reps: usize = env("MATFUSION_RT_REPS", 2);
+    let only_decode = std::env::var("MATFUSION_RT_DECODE_ONLY").is_ok();
     let seq = ensure_sequence(frames);
     let (mesh, _) = load_mesh(&seq.join("mesh.ply")).expect("mesh");
     println!(
@@ -36,6 +37,10 @@ fn main() {
         Some(r) => r.1.push(v),
         None => rows.push((name.to_string(), vec![v])),
     };
+    decoders(&seq, frames.min(60) as usize);
+    if only_decode {
+        return;
+    }
     for rep in 0..reps {
         // (1) Decode only: the frames read and decoded in order on one thread, as the
         // pipeline's decode stage does (the EXR decoder parallelises inside a frame).
@@ -83,6 +88,41 @@ fn main() {
     }
 }
 
+/// EXR decoders side by side on the same frames, interleaved: the exr crate's generic pixel
+/// reader, and matfusion's block path in parallel and on one thread.
+fn decoders(seq: &Path, n: usize) {
+    use matfusion::io::image::{read_exr_generic, read_exr_with, ExrThreads};
+    let files: Vec<PathBuf> = (0..n)
+        .map(|i| seq.join(format!("results/frame{i:06}.exr")))
+        .collect();
+    let mut t = [Vec::new(), Vec::new(), Vec::new()];
+    for f in &files {
+        for (k, times) in t.iter_mut().enumerate() {
+            let t0 = Instant::now();
+            let img = match k {
+                0 => read_exr_generic(f),
+                1 => read_exr_with(f, ExrThreads::Parallel),
+                _ => read_exr_with(f, ExrThreads::Sequential),
+            }
+            .expect("decode");
+            std::hint::black_box(&img);
+            times.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let med = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let [mut g, mut p, mut q] = t;
+    let (g, p, q) = (med(&mut g), med(&mut p), med(&mut q));
+    println!(
+        "decode {n} frames, median ms: exr generic {g:.1}, block path parallel {p:.1} ({:.2}x), \
+         block path one thread {q:.1} ({:.2}x)",
+        g / p,
+        g / q
+    );
+}
+
 fn replay(seq: &Path, mesh: &matfusion::mesh::Mesh, realtime: bool) -> ReplayReport {
     let out = tempfile::tempdir().expect("tempdir");
     let opts = ReplayOptions {
@@ -98,10 +138,18 @@ fn env<T: std::str::FromStr>(name: &str, default: T) -> T {
     std::env::var(name).ok().and_then(|s| s.parse().ok()).unwrap_or(default)
 }
 
-/// The sample room's scene at 1200x680, `frames` frames along the same walk, 1 spp.
+/// Upsampling factor of the converged low-resolution renders (see [`ensure_sequence`]).
+const UP: u32 = 8;
+
+/// The sample room's walk with `frames` poses at 1200x680. A converged render is what the
+/// decoder and the estimator must be timed on (1-spp noise doubles the PIZ files and their
+/// decoding time), and rendering 300 converged 1200x680 frames takes hours here, so the
+/// frames are rendered converged (64 spp, 5 bounces) at 150x85 and upsampled 8x
+/// (bilinear, pixel centres kept consistent with intrinsics scaled by 8), then written as
+/// half PIZ. Poses, mesh and truth are those of the render. No depth maps.
 fn ensure_sequence(frames: u32) -> PathBuf {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let dir = root.join(format!("target/bench-data/room_{WIDTH}x{HEIGHT}_{frames}"));
+    let dir = root.join(format!("target/bench-data/room_{WIDTH}x{HEIGHT}_{frames}_up{UP}"));
     let ready = dir.join("READY");
     if ready.exists() {
         return dir;
@@ -109,11 +157,11 @@ fn ensure_sequence(frames: u32) -> PathBuf {
     std::fs::create_dir_all(&dir).expect("bench data folder");
     let text = std::fs::read_to_string(root.join("replay/sample_room/scene.json")).expect("sample scene");
     let mut desc: serde_json::Value = serde_json::from_str(&text).expect("scene json");
-    desc["camera"]["width"] = WIDTH.into();
-    desc["camera"]["height"] = HEIGHT.into();
+    desc["camera"]["width"] = (WIDTH / UP).into();
+    desc["camera"]["height"] = (HEIGHT / UP).into();
     desc["trajectory"]["frames"] = frames.into();
-    desc["render"]["spp"] = 1.into();
-    desc["render"]["max_depth"] = 3.into();
+    desc["render"]["spp"] = 64.into();
+    desc["render"]["max_depth"] = 5.into();
     desc["holdout"] = serde_json::Value::Null;
     let scene_path = dir.join("scene.json");
     std::fs::write(&scene_path, serde_json::to_string_pretty(&desc).unwrap()).expect("write scene");
@@ -128,14 +176,56 @@ fn ensure_sequence(frames: u32) -> PathBuf {
         },
         &mut |i, n| {
             if i % 25 == 0 || i == n {
-                eprintln!(
-                    "rendering bench sequence: {i}/{n} frames, {:.0} s",
-                    t.elapsed().as_secs_f64()
-                );
+                eprintln!("rendering bench sequence: {i}/{n} frames, {:.0} s", t.elapsed().as_secs_f64());
             }
         },
     )
     .expect("synthesize");
+    upsample(&dir, &scene);
     std::fs::write(&ready, "").expect("marker");
     dir
+}
+
+fn upsample(dir: &Path, scene: &Scene) {
+    use matfusion::frame::HdrImage;
+    use matfusion::io::image::{read_exr, write_exr, ExrCompression, ExrPrecision};
+    use rayon::prelude::*;
+    let k = scene.trajectory[0].intrinsics;
+    let up = UP as f32;
+    let big = matfusion::camera::Intrinsics {
+        width: WIDTH,
+        height: HEIGHT,
+        fx: k.fx * up,
+        fy: k.fy * up,
+        cx: (k.cx + 0.5) * up - 0.5,
+        cy: (k.cy + 0.5) * up - 0.5,
+    };
+    matfusion::synth::write_cam_params(dir, &big, scene.render.fps).expect("cam params");
+    let files: Vec<PathBuf> = std::fs::read_dir(dir.join("results"))
+        .expect("results")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    files.par_iter().for_each(|f| {
+        if f.extension().is_some_and(|x| x == "png") {
+            std::fs::remove_file(f).expect("remove depth");
+            return;
+        }
+        let small = read_exr(f).expect("frame");
+        let (w, h) = (small.width as usize, small.height as usize);
+        let mut img = HdrImage::new(WIDTH, HEIGHT);
+        for y in 0..HEIGHT as usize {
+            let sy = ((y as f32 + 0.5) / up - 0.5).clamp(0.0, (h - 1) as f32);
+            let (y0, fy) = (sy.floor() as usize, sy.fract());
+            let y1 = (y0 + 1).min(h - 1);
+            for x in 0..WIDTH as usize {
+                let sx = ((x as f32 + 0.5) / up - 0.5).clamp(0.0, (w - 1) as f32);
+                let (x0, fx) = (sx.floor() as usize, sx.fract());
+                let x1 = (x0 + 1).min(w - 1);
+                let p = |xx: usize, yy: usize| small.pixels[yy * w + xx];
+                img.pixels[y * WIDTH as usize + x] =
+                    (p(x0, y0) * (1.0 - fx) + p(x1, y0) * fx) * (1.0 - fy) + (p(x0, y1) * (1.0 - fx) + p(x1, y1) * fx) * fy;
+            }
+        }
+        write_exr(f, &img, ExrPrecision::Half, ExrCompression::PIZ).expect("write");
+    });
 }
