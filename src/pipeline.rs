@@ -61,8 +61,9 @@ use serde::Serialize;
 
 use crate::estimate::brdf_fit::{BrdfFitOptions, ObjectBrdfFit, SpecularObservation};
 use crate::estimate::{
-    estimate_albedo, observe_frame, AlbedoOptions, ElementOptions, FrameObservations, IrradianceOperator,
-    IrradianceOptions, ObserveCounts, ObserveOptions, RadianceField, RadianceOptions, SurfaceElements,
+    observe_frame, solve_unobserved, AlbedoOptions, ElementOptions, FrameObservations, IrradianceOperator,
+    IrradianceOptions, MaskBox, ObserveCounts, ObserveOptions, RadianceField, RadianceOptions, SurfaceElements,
+    UnobservedOptions,
 };
 use crate::frame::Frame;
 use crate::io::sequence::{FrameInfo, SequenceReader};
@@ -116,8 +117,14 @@ pub struct ReplayOptions {
     /// also how tests simulate surfaces a capture never saw). They still occlude and, being
     /// unobserved, are lit by the radiosity step.
     pub ignore_objects: Vec<u32>,
-    /// Rays per element cast for objects never observed, for the radiosity step that
-    /// estimates their light instead of treating them as black (0 disables it).
+    /// World-space boxes whose surface points are never used as observations (a moving
+    /// person, a mirror; also how tests simulate parts of a room a capture never saw). The
+    /// masked surfaces still occlude and, being unobserved, are lit by the radiosity step.
+    pub mask_boxes: Vec<MaskBox>,
+    /// Rays per unobserved element (of objects partly or never observed), for the
+    /// radiosity step that solves for their light (`estimate::unobserved`). 0 disables it:
+    /// unobserved elements of observed objects then take their object's mean radiance, and
+    /// objects never observed are black.
     pub unobserved_samples: u32,
     /// Test hook: extra time accumulate spends on each frame (simulates a slow estimator).
     pub extra_delay_per_frame: Duration,
@@ -143,6 +150,7 @@ impl Default for ReplayOptions {
             albedo: AlbedoOptions::default(),
             names: None,
             ignore_objects: Vec::new(),
+            mask_boxes: Vec::new(),
             unobserved_samples: 32,
             extra_delay_per_frame: Duration::ZERO,
         }
@@ -646,6 +654,7 @@ fn associate_stage(
             obs.observations
                 .retain(|o| !opts.ignore_objects.contains(&mesh.face_object[o.triangle as usize]));
         }
+        obs.drop_masked(mesh, &opts.mask_boxes);
         let msg = Associated {
             obs,
             decoded_at: d.decoded_at,
@@ -707,9 +716,6 @@ struct Accumulator<'a> {
     /// objects flagged as emitters at a snapshot are not fitted).
     fits: Vec<(u32, ObjectBrdfFit)>,
     emitters: BTreeSet<u32>,
-    /// Albedo assumed for never-observed surfaces in the radiosity step: the area-weighted
-    /// mean albedo of the observed objects at the last snapshot (0.5 before the first).
-    albedo_prior: Rgb,
     observations: BTreeMap<u32, u64>,
     frames_seen: u64,
     version: u64,
@@ -744,7 +750,6 @@ impl<'a> Accumulator<'a> {
             opts,
             fits,
             emitters: BTreeSet::new(),
-            albedo_prior: Rgb::splat(0.5),
             observations: BTreeMap::new(),
             frames_seen: 0,
             version: 0,
@@ -858,7 +863,9 @@ impl<'a> Accumulator<'a> {
         self.stats.brdf_rays += rays.iter().sum::<u64>();
     }
 
-    /// Computes a snapshot: irradiance refinement and gathering, albedo, BRDF fits.
+    /// Computes a snapshot: irradiance refinement, rays for unobserved elements, the
+    /// radiosity fixed point of `estimate::unobserved` (irradiance with the unobserved
+    /// surfaces' light solved for, and albedo; deterministic within the snapshot), BRDF fits.
     fn snapshot(&mut self) -> Arc<MaterialSnapshot> {
         use rayon::prelude::*;
         let t = Instant::now();
@@ -868,26 +875,23 @@ impl<'a> Accumulator<'a> {
         self.stats.irradiance_rays += self
             .irradiance
             .refine(self.caster, field, self.opts.refine_rays_per_snapshot);
-        // Objects never observed light the others too: a radiosity step solves for their
-        // radiance with the mean albedo of the observed objects of the last snapshot.
+        // Unobserved surfaces light the others too: their radiance is solved for (radiosity
+        // step, `estimate::unobserved`) together with the albedo, within this snapshot.
         if self.opts.unobserved_samples > 0 {
             self.stats.irradiance_rays +=
                 self.irradiance
-                    .add_unobserved_objects(self.caster, field, self.opts.unobserved_samples);
+                    .add_unobserved_elements(self.caster, field, self.opts.unobserved_samples);
         }
-        let g = self.irradiance.gather_radiosity(field, self.albedo_prior, 3);
-        let report = estimate_albedo(field, &g, &self.opts.albedo);
+        let solved = solve_unobserved(
+            &self.irradiance,
+            field,
+            &self.opts.albedo,
+            &UnobservedOptions::default(),
+        );
+        let (g, report) = (solved.irradiance, solved.albedo);
         let objects = field.objects();
-        // Incident radiance for the BRDF fits: the field's mean, unobserved elements filled
-        // with their object's mean, objects never observed zero.
-        let radiance: Vec<Rgb> = (0..el.len() as u32)
-            .map(|e| {
-                field
-                    .mean(e)
-                    .or_else(|| objects.get(&el.object(e)).and_then(|o| o.mean))
-                    .unwrap_or(Rgb::ZERO)
-            })
-            .collect();
+        // Incident radiance for the BRDF fits: the field's mean, unobserved elements as solved.
+        let radiance: Vec<Rgb> = solved.radiance.iter().map(|r| r.unwrap_or(Rgb::ZERO)).collect();
         // Emitters as of this snapshot (not sticky: an early snapshot with little of the
         // room observed under-estimates irradiance and may flag surfaces a later one clears).
         self.emitters = report
@@ -970,17 +974,6 @@ impl<'a> Accumulator<'a> {
                     }),
                 },
             });
-        }
-
-        let (mut acc, mut area) = (DVec3::ZERO, 0.0f64);
-        for o in &out {
-            if let (Some(a), Some(r)) = (o.albedo, objects.get(&o.id)) {
-                acc += Rgb::from_array(a).as_dvec3() * r.observed_area;
-                area += r.observed_area;
-            }
-        }
-        if area > 0.0 {
-            self.albedo_prior = (acc / area).as_vec3();
         }
 
         // Per-vertex albedo (module docs).

@@ -20,11 +20,19 @@
 //! one-sided emitter is dark, the back of a wall faces what the cameras never saw); it
 //! contributes zero and counts in [`ElementIrradiance::unknown_fraction`].
 //!
-//! **Unobserved hits.** The front of an element no frame has seen yet is filled with the
-//! area-weighted mean radiance of the observed elements of the same object, counted in
-//! [`ElementIrradiance::filled_fraction`]; when no element of the object is observed it
-//! contributes zero and counts as unknown. Misses (rays leaving the mesh) contribute zero
-//! and count as unknown too.
+//! **Unobserved hits.** The front of an element no frame has seen yet is *filled*, and
+//! counted in [`ElementIrradiance::filled_fraction`] (never in the observed fraction, so
+//! filled light lowers the confidence). [`IrradianceOperator::gather`] fills it with the
+//! area-weighted mean radiance of the observed elements of the same object (zero and
+//! unknown when the object was never observed). [`IrradianceOperator::gather_filled`] is
+//! the radiosity step: unobserved elements get rays of their own
+//! ([`IrradianceOperator::add_unobserved_elements`]), and those of a reflecting object
+//! ([`Fill::Reflect`]) are solved for as `L = rho / pi E(element)`, a few Jacobi sweeps so
+//! that unobserved surfaces light each other, while an emitter's are given a constant
+//! ([`Fill::Constant`]). So a partly seen ceiling is bright above the lit floor and dark
+//! in its corners, instead of uniformly at its mean. Which albedo each object reflects
+//! with is decided in [`super::unobserved`]. Misses (rays leaving the mesh) contribute
+//! zero and count as unknown.
 //!
 //! **Confidence.** Since directions are cosine-weighted, the fraction of samples that hit
 //! observed fronts estimates the fraction of the cosine-weighted hemisphere that reaches
@@ -126,6 +134,27 @@ enum Source {
     Unknown,
 }
 
+/// How [`IrradianceOperator::gather_filled`] fills the unobserved elements of an object.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Fill {
+    /// A diffuse reflector of this albedo: `L = rho / pi E(element)`, solved for (radiosity).
+    Reflect(Rgb),
+    /// A constant radiance (an emitter's mean observed emission, say).
+    Constant(Rgb),
+    /// No estimate: rays reaching them contribute zero and count as unknown.
+    Unknown,
+}
+
+/// The result of [`IrradianceOperator::gather_filled`].
+#[derive(Clone, Debug)]
+pub struct FilledGather {
+    /// Per element, as [`IrradianceOperator::gather`] returns it.
+    pub irradiance: Vec<Option<ElementIrradiance>>,
+    /// Per element, the radiance rays reaching its front find: its observed mean, or the
+    /// filled (solved) radiance of an unobserved element; `None` when unknown.
+    pub radiance: Vec<Option<Rgb>>,
+}
+
 impl IrradianceOperator {
     /// An operator with no samples yet.
     pub fn new(elements: Arc<SurfaceElements>, opts: IrradianceOptions) -> Self {
@@ -161,20 +190,26 @@ impl IrradianceOperator {
         &self.hits[e as usize]
     }
 
-    /// Casts the initial samples of every observed element that has none yet (elements seen
-    /// for the first time since the last call). Returns the rays cast.
+    /// Casts the initial samples of every observed element that has fewer (elements seen for
+    /// the first time since the last call; those that had rays as unobserved elements are
+    /// topped up: sample `j` of an element is the same ray whenever it is cast). Returns the
+    /// rays cast.
     pub fn add_new_elements(&mut self, caster: &RayCaster, field: &RadianceField) -> u64 {
         let k = self.opts.initial_samples;
         let plan: Vec<(u32, u32)> = (0..self.elements.len() as u32)
-            .filter(|&e| field.is_observed(e) && self.hits[e as usize].is_empty())
-            .map(|e| (e, k))
+            .filter(|&e| field.is_observed(e))
+            .filter_map(|e| {
+                let have = self.hits[e as usize].len() as u32;
+                (have < k).then_some((e, k - have))
+            })
             .collect();
         self.cast(caster, &plan)
     }
 
-    /// Adds up to `extra_samples` samples (rays) where the irradiance is most uncertain,
-    /// after giving newly observed elements their initial samples (not counted in
-    /// `extra_samples`). Element `e` with `n` samples and relative standard error `r` above
+    /// Adds up to `extra_samples` samples (rays) where the irradiance of observed elements
+    /// is most uncertain (their `E` makes the albedo; unobserved elements keep the rays they
+    /// were given), after giving newly observed elements their initial samples (not counted
+    /// in `extra_samples`). Element `e` with `n` samples and relative standard error `r` above
     /// the target `t` needs about `n (r / t)^2 - n` more (capped by
     /// [`IrradianceOptions::max_samples`]); when the needs exceed the budget, each gets
     /// its share in proportion. Returns the rays cast.
@@ -185,6 +220,7 @@ impl IrradianceOperator {
         let need: Vec<(u32, f64)> = gathered
             .iter()
             .enumerate()
+            .filter(|&(e, _)| field.is_observed(e as u32))
             .filter_map(|(e, g)| {
                 let g = g.as_ref()?;
                 let (n, r) = (g.samples as f64, g.rel_std_error as f64);
@@ -252,102 +288,127 @@ impl IrradianceOperator {
             .collect()
     }
 
-    /// Casts `samples` rays for every element of the objects `field` has never observed (and
-    /// that have none yet): what [`Self::gather_radiosity`] needs to estimate their light.
-    /// Returns the rays cast.
-    pub fn add_unobserved_objects(&mut self, caster: &RayCaster, field: &RadianceField, samples: u32) -> u64 {
-        let objects = field.objects();
-        let el = &*self.elements;
-        let plan: Vec<(u32, u32)> = (0..el.len() as u32)
-            .filter(|&e| self.hits[e as usize].is_empty())
-            .filter(|&e| objects.get(&el.object(e)).is_none_or(|o| o.mean.is_none()))
-            .map(|e| (e, samples))
+    /// Casts rays for every element `field` has not observed that has fewer than `samples`
+    /// (topping it up to `samples`), whether its object is partly observed or never observed:
+    /// what [`Self::gather_filled`] needs to solve for their light. Returns the rays cast.
+    pub fn add_unobserved_elements(&mut self, caster: &RayCaster, field: &RadianceField, samples: u32) -> u64 {
+        let plan: Vec<(u32, u32)> = (0..self.elements.len() as u32)
+            .filter(|&e| !field.is_observed(e))
+            .filter_map(|e| {
+                let have = self.hits[e as usize].len() as u32;
+                (have < samples).then_some((e, samples - have))
+            })
             .collect();
         self.cast(caster, &plan)
     }
 
-    /// Like [`Self::gather`], but the surfaces of objects never observed are not dark: their
-    /// radiance is solved for as a diffuse reflector of albedo `albedo_prior` (a radiosity
-    /// step: `L = albedo / pi * E`, with `E` gathered from their cached rays against the
-    /// field, `iterations` times so that light bounces between unobserved surfaces too).
-    /// Their contribution counts in [`ElementIrradiance::filled_fraction`], so the confidence
-    /// of the elements they light drops accordingly. Elements of never-observed objects need
-    /// rays ([`Self::add_unobserved_objects`]); without them this equals `gather`.
-    pub fn gather_radiosity(
-        &self,
-        field: &RadianceField,
-        albedo_prior: Rgb,
-        iterations: u32,
-    ) -> Vec<Option<ElementIrradiance>> {
-        let mut sources = self.sources(field);
-        let unobserved: Vec<usize> = (0..sources.len())
-            .filter(|&e| matches!(sources[e], Source::Unknown) && !self.hits[e].is_empty())
-            .collect();
-        if unobserved.is_empty() {
-            return self.gather_sources(&sources);
-        }
-        let albedo = albedo_prior.clamp(Rgb::ZERO, Rgb::ONE) / std::f32::consts::PI;
-        for _ in 0..iterations.max(1) {
-            let g = self.gather_sources(&sources);
-            for &e in &unobserved {
-                if let Some(x) = &g[e] {
-                    sources[e] = Source::Filled(albedo * x.irradiance);
+    /// Like [`Self::gather`], but the unobserved elements are filled by `fill(object id)`
+    /// (module docs, "Unobserved hits"): [`Fill::Reflect`] elements are solved for as diffuse
+    /// reflectors, `L = rho / pi E` with `E` gathered from their own cached rays, by
+    /// `bounces` Jacobi sweeps (each sweep lets light bounce once more between unobserved
+    /// surfaces). A sweep starts from the object's mean observed radiance, or from zero when
+    /// the object was never observed. Elements of a `Reflect` object without rays keep the
+    /// object's mean observed radiance (or are unknown). Everything filled counts in
+    /// [`ElementIrradiance::filled_fraction`], so the confidence of the elements it lights
+    /// drops accordingly.
+    pub fn gather_filled(&self, field: &RadianceField, fill: &dyn Fn(u32) -> Fill, bounces: u32) -> FilledGather {
+        let el = &*self.elements;
+        let objects = field.objects();
+        let object_mean = |e: u32| objects.get(&el.object(e)).and_then(|o| o.mean);
+        let mut reflect: Vec<(usize, Rgb)> = Vec::new();
+        let mut sources: Vec<Source> = (0..el.len() as u32)
+            .map(|e| {
+                if let Some(m) = field.mean(e) {
+                    return Source::Observed(m);
                 }
+                let start = match object_mean(e) {
+                    Some(m) => Source::Filled(m),
+                    None => Source::Unknown,
+                };
+                match fill(el.object(e)) {
+                    Fill::Reflect(rho) if !self.hits[e as usize].is_empty() => {
+                        let rho = rho.clamp(Rgb::ZERO, Rgb::ONE);
+                        reflect.push((e as usize, rho / std::f32::consts::PI));
+                        start
+                    }
+                    Fill::Reflect(_) => start,
+                    Fill::Constant(l) => Source::Filled(l.max(Rgb::ZERO)),
+                    Fill::Unknown => Source::Unknown,
+                }
+            })
+            .collect();
+        for _ in 0..bounces {
+            let next: Vec<Rgb> = reflect
+                .par_iter()
+                .map(|&(e, k)| k * self.gather_one(&self.hits[e], &sources).irradiance)
+                .collect();
+            for (&(e, _), l) in reflect.iter().zip(next) {
+                sources[e] = Source::Filled(l);
             }
         }
-        self.gather_sources(&sources)
+        let radiance = sources
+            .iter()
+            .map(|s| match s {
+                Source::Observed(m) | Source::Filled(m) => Some(*m),
+                Source::Unknown => None,
+            })
+            .collect();
+        FilledGather {
+            irradiance: self.gather_sources(&sources),
+            radiance,
+        }
     }
 
     fn gather_sources(&self, source: &[Source]) -> Vec<Option<ElementIrradiance>> {
         self.hits
             .par_iter()
-            .map(|h| {
-                if h.is_empty() {
-                    return None;
-                }
-                let mut sum = DVec3::ZERO;
-                let (mut y1, mut y2) = (0.0f64, 0.0f64);
-                let (mut obs, mut fill) = (0u32, 0u32);
-                for &t in h {
-                    let l = match source.get(t as usize) {
-                        Some(Source::Observed(m)) => {
-                            obs += 1;
-                            *m
-                        }
-                        Some(Source::Filled(m)) => {
-                            fill += 1;
-                            *m
-                        }
-                        Some(Source::Unknown) | None => continue,
-                    };
-                    sum += l.as_dvec3();
-                    let y = luminance(l) as f64;
-                    y1 += y;
-                    y2 += y * y;
-                }
-                let n = h.len() as f64;
-                let pi = std::f64::consts::PI;
-                let mean_y = y1 / n;
-                let var_y = if h.len() > 1 {
-                    ((y2 - n * mean_y * mean_y) / (n - 1.0)).max(0.0)
-                } else {
-                    0.0
-                };
-                let rse = if mean_y > 0.0 {
-                    ((var_y / n).sqrt() / mean_y) as f32
-                } else {
-                    f32::INFINITY
-                };
-                Some(ElementIrradiance {
-                    irradiance: (sum * (pi / n)).as_vec3(),
-                    samples: h.len() as u32,
-                    observed_fraction: (obs as f64 / n) as f32,
-                    filled_fraction: (fill as f64 / n) as f32,
-                    unknown_fraction: ((h.len() as u32 - obs - fill) as f64 / n) as f32,
-                    rel_std_error: rse,
-                })
-            })
+            .map(|h| (!h.is_empty()).then(|| self.gather_one(h, source)))
             .collect()
+    }
+
+    /// Gathers one element from its cached hits `h` (not empty) against `source`.
+    fn gather_one(&self, h: &[u32], source: &[Source]) -> ElementIrradiance {
+        let mut sum = DVec3::ZERO;
+        let (mut y1, mut y2) = (0.0f64, 0.0f64);
+        let (mut obs, mut fill) = (0u32, 0u32);
+        for &t in h {
+            let l = match source.get(t as usize) {
+                Some(Source::Observed(m)) => {
+                    obs += 1;
+                    *m
+                }
+                Some(Source::Filled(m)) => {
+                    fill += 1;
+                    *m
+                }
+                Some(Source::Unknown) | None => continue,
+            };
+            sum += l.as_dvec3();
+            let y = luminance(l) as f64;
+            y1 += y;
+            y2 += y * y;
+        }
+        let n = h.len().max(1) as f64;
+        let pi = std::f64::consts::PI;
+        let mean_y = y1 / n;
+        let var_y = if h.len() > 1 {
+            ((y2 - n * mean_y * mean_y) / (n - 1.0)).max(0.0)
+        } else {
+            0.0
+        };
+        let rse = if mean_y > 0.0 {
+            ((var_y / n).sqrt() / mean_y) as f32
+        } else {
+            f32::INFINITY
+        };
+        ElementIrradiance {
+            irradiance: (sum * (pi / n)).as_vec3(),
+            samples: h.len() as u32,
+            observed_fraction: (obs as f64 / n) as f32,
+            filled_fraction: (fill as f64 / n) as f32,
+            unknown_fraction: ((h.len() as u32 - obs - fill) as f64 / n) as f32,
+            rel_std_error: rse,
+        }
     }
 }
 
@@ -404,7 +465,7 @@ fn cast_sample(el: &SurfaceElements, caster: &RayCaster, seed: u64, e: u32, j: u
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::super::element::ElementOptions;
     use super::super::observe::{FrameObservations, Observation};
     use super::super::radiance::RadianceOptions;
@@ -493,6 +554,190 @@ mod tests {
         assert!(unknown / total < 1e-3, "{unknown} of {total}");
         // Zero variance everywhere: refine adds nothing beyond new elements.
         assert_eq!(op.refine(&caster, &field, 10_000), 0);
+    }
+
+    /// An inward icosphere of radius 1 (a closed enclosure; 1280 triangles, one element
+    /// each). Objects by the height of a triangle's centroid: 1 above z = 0.5 (a cap), 3
+    /// below z = -0.3, 2 between. Inside a sphere the form factor from any point to a patch
+    /// is the patch's share of the sphere's area (`cos_i = cos_j = r / 2R`), so the
+    /// irradiance is `pi` times the area-weighted mean radiance of the whole sphere,
+    /// wherever it is gathered (up to the tessellation): radiosity with an analytic answer.
+    pub(in crate::estimate) fn inward_sphere() -> (Mesh, RayCaster, Arc<SurfaceElements>) {
+        let s = crate::scene::shape_mesh(
+            &crate::scene::ShapeDesc::Sphere {
+                center: [0.0; 3],
+                radius: 1.0,
+                subdivisions: 3,
+            },
+            0,
+        )
+        .unwrap();
+        let tris: Vec<[u32; 3]> = s.triangles.iter().map(|t| [t[0], t[2], t[1]]).collect();
+        let ids = tris
+            .iter()
+            .map(|t| {
+                let z = t.iter().map(|&v| s.positions[v as usize].z).sum::<f32>() / 3.0;
+                if z > 0.5 {
+                    1
+                } else if z < -0.3 {
+                    3
+                } else {
+                    2
+                }
+            })
+            .collect();
+        let mesh = Mesh::new(s.positions, None, tris, Some(ids)).unwrap();
+        let caster = RayCaster::new(&mesh);
+        let el = Arc::new(SurfaceElements::new(
+            &mesh,
+            &ElementOptions {
+                max_edge: f32::INFINITY,
+                max_splits: 1,
+            },
+        ));
+        assert_eq!(el.len(), 1280);
+        (mesh, caster, el)
+    }
+
+    /// A field over `el` with one frame seeing each `(element, radiance)` at its centroid,
+    /// head on.
+    pub(in crate::estimate) fn observed(el: &Arc<SurfaceElements>, seen: &[(u32, Rgb)]) -> RadianceField {
+        let mut field = RadianceField::new(el.clone(), RadianceOptions::default());
+        let observations = seen
+            .iter()
+            .map(|&(e, radiance)| Observation {
+                triangle: el.triangle(e),
+                bary: [1.0 / 3.0, 1.0 / 3.0],
+                radiance,
+                wo: el.normal(e),
+                cos_o: 1.0,
+            })
+            .collect();
+        field.add_frame(&FrameObservations {
+            frame_index: 0,
+            camera_centre: Vec3::ZERO,
+            observations,
+            counts: Default::default(),
+        });
+        field
+    }
+
+    /// Area-weighted mean of `f(e)` over the elements `pick` selects.
+    fn area_mean(el: &SurfaceElements, pick: impl Fn(u32) -> bool, f: impl Fn(u32) -> f64) -> f64 {
+        let (mut s, mut a) = (0.0, 0.0);
+        for e in (0..el.len() as u32).filter(|&e| pick(e)) {
+            s += f(e) * el.area(e) as f64;
+            a += el.area(e) as f64;
+        }
+        s / a
+    }
+
+    /// The radiosity fill against the sphere's analytic answer. Object 1 is a lamp observed
+    /// at radiance 1; object 2 (albedo 0.6) is observed where `x < 0` at its true radiance
+    /// and hidden where `x >= 0`; object 3 (albedo 0.4) is never observed. With area
+    /// fractions `a, b, c`, the mean radiance is `M = a + b L_2 + c L_3` and `L_i = rho_i M`,
+    /// so `M = a / (1 - 0.6 b - 0.4 c)`: the hidden half of object 2 must come out like its
+    /// observed (symmetric) half, and object 3 at `0.4 M`.
+    #[test]
+    fn radiosity_fill_matches_the_sphere_enclosure() {
+        let (_mesh, caster, el) = inward_sphere();
+        let total: f64 = (0..el.len() as u32).map(|e| el.area(e) as f64).sum();
+        let frac = |id: u32| area_mean(&el, |_| true, |e| (el.object(e) == id) as u64 as f64);
+        let (a, b, c) = (frac(1), frac(2), frac(3));
+        assert!(
+            a > 0.15 && b > 0.3 && c > 0.2 && (a + b + c - 1.0).abs() < 1e-9,
+            "{a} {b} {c} of {total}"
+        );
+        let (rho2, rho3) = (0.6f32, 0.4f32);
+        let m = a / (1.0 - rho2 as f64 * b - rho3 as f64 * c);
+        let (l2, l3) = (rho2 as f64 * m, rho3 as f64 * m);
+        let centre_x = |e: u32| el.corners(e).iter().map(|p| p.x).sum::<f32>() / 3.0;
+        let hidden = |e: u32| el.object(e) == 3 || (el.object(e) == 2 && centre_x(e) >= 0.0);
+        let seen: Vec<(u32, Rgb)> = (0..el.len() as u32)
+            .filter(|&e| !hidden(e))
+            .map(|e| {
+                (
+                    e,
+                    if el.object(e) == 1 {
+                        Rgb::ONE
+                    } else {
+                        Rgb::splat(l2 as f32)
+                    },
+                )
+            })
+            .collect();
+        let field = observed(&el, &seen);
+        let mut op = IrradianceOperator::build(
+            &caster,
+            &field,
+            IrradianceOptions {
+                initial_samples: 256,
+                ..Default::default()
+            },
+        );
+        let cast = op.add_unobserved_elements(&caster, &field, 256);
+        assert_eq!(cast, 256 * (el.len() - seen.len()) as u64);
+        assert_eq!(op.add_unobserved_elements(&caster, &field, 256), 0);
+        let fill = |id: u32| match id {
+            2 => Fill::Reflect(Rgb::splat(rho2)),
+            3 => Fill::Reflect(Rgb::splat(rho3)),
+            _ => Fill::Unknown,
+        };
+        let solved = op.gather_filled(&field, &fill, 20);
+        let lum = |e: u32| solved.radiance[e as usize].unwrap().x as f64;
+        let hidden2 = |e: u32| el.object(e) == 2 && hidden(e);
+        let mean2 = area_mean(&el, hidden2, lum);
+        let mean3 = area_mean(&el, |e| el.object(e) == 3, lum);
+        println!("hidden half {mean2:.4} (truth {l2:.4}), never observed {mean3:.4} (truth {l3:.4})");
+        assert!((mean2 / l2 - 1.0).abs() < 0.03, "{mean2} vs {l2}");
+        assert!((mean3 / l3 - 1.0).abs() < 0.03, "{mean3} vs {l3}");
+        // Per element: 256 samples, about 6 % relative error each.
+        for e in (0..el.len() as u32).filter(|&e| hidden(e)) {
+            let t = if el.object(e) == 2 { l2 } else { l3 };
+            assert!((lum(e) / t - 1.0).abs() < 0.3, "element {e}: {} vs {t}", lum(e));
+        }
+        // Observed elements keep their observations; grey stays grey.
+        assert!(seen.iter().all(|&(e, l)| solved.radiance[e as usize] == Some(l)));
+        let r = solved.radiance[seen[0].0 as usize].unwrap();
+        assert!(r.x == r.y && r.y == r.z);
+        // Filled light is not observed light: the lamp's confidence is the observed share of
+        // the sphere, and the rest is filled.
+        let lamp = |e: u32| el.object(e) == 1;
+        let g = |e: u32| solved.irradiance[e as usize].unwrap();
+        let obs = area_mean(&el, lamp, |e| g(e).observed_fraction as f64);
+        let filled = area_mean(&el, lamp, |e| g(e).filled_fraction as f64);
+        let hidden_share = area_mean(&el, |_| true, |e| hidden(e) as u64 as f64);
+        assert!((filled - hidden_share).abs() < 0.03, "{filled} vs {hidden_share}");
+        assert!((obs - (1.0 - hidden_share)).abs() < 0.03, "{obs}");
+        // Plain gathering fills the hidden half with its object's mean and leaves object 3
+        // dark and unknown.
+        let plain = op.gather(&field);
+        let unknown = area_mean(&el, lamp, |e| plain[e as usize].unwrap().unknown_fraction as f64);
+        assert!((unknown - c).abs() < 0.03, "{unknown} vs {c}");
+        // One sweep is one bounce: object 3 then misses the light it sends itself (a
+        // relative `rho_3 c`, about 10 %).
+        let once = op.gather_filled(&field, &fill, 1);
+        let once3 = area_mean(
+            &el,
+            |e| el.object(e) == 3,
+            |e| once.radiance[e as usize].unwrap().x as f64,
+        );
+        assert!(once3 < 0.95 * l3, "{once3} vs {l3}");
+        // A constant fill is taken as given, without sweeps.
+        let constant = op.gather_filled(
+            &field,
+            &|id| {
+                if id == 3 {
+                    Fill::Constant(Rgb::splat(2.0))
+                } else {
+                    fill(id)
+                }
+            },
+            5,
+        );
+        assert!((0..el.len() as u32)
+            .filter(|&e| el.object(e) == 3)
+            .all(|e| constant.radiance[e as usize] == Some(Rgb::splat(2.0))));
     }
 
     #[test]

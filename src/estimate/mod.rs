@@ -11,8 +11,10 @@
 //!    out.
 //! 4. [`irradiance`]: Monte Carlo irradiance per element against the radiance field, as a
 //!    sparse operator of cached ray hits: re-gathering after the field changes casts no ray.
+//!    A radiosity step fills unobserved elements (`L = rho / pi E`).
 //! 5. [`albedo`]: `rho = pi L_diffuse / E` per element and per object, with confidences
 //!    and emitter flags (apparent albedo above 1).
+//!    [`unobserved`]: the fixed point of albedo and the unobserved surfaces' solved light.
 //! 6. [`brdf_fit`]: per-object roughness and specular amount from the view-dependent
 //!    (element-centred) residual, with the supplement's importance-sampled estimator of
 //!    `I_nd` over a bounded reservoir of observations with cached rays.
@@ -23,9 +25,11 @@ pub mod element;
 pub mod irradiance;
 pub mod observe;
 pub mod radiance;
+pub mod unobserved;
 
 pub use albedo::{estimate_albedo, AlbedoOptions, AlbedoReport, ElementAlbedo, ObjectAlbedo};
 pub use element::{ElementOptions, SurfaceElements};
-pub use irradiance::{ElementIrradiance, IrradianceOperator, IrradianceOptions};
-pub use observe::{observe_frame, FrameObservations, Observation, ObserveCounts, ObserveOptions};
+pub use irradiance::{ElementIrradiance, Fill, FilledGather, IrradianceOperator, IrradianceOptions};
+pub use observe::{observe_frame, FrameObservations, MaskBox, Observation, ObserveCounts, ObserveOptions};
 pub use radiance::{DiffuseEstimate, ElementRadiance, FrameSample, ObjectRadiance, RadianceField, RadianceOptions};
+pub use unobserved::{solve_unobserved, UnobservedOptions, UnobservedSolution};

@@ -121,6 +121,47 @@ pub struct FrameObservations {
     pub counts: ObserveCounts,
 }
 
+/// An axis-aligned box in world space (metres) whose surface points are masked out of the
+/// observations: a moving person, a mirror, or (in tests) a part of a room a capture never
+/// saw. Bounds are inclusive.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MaskBox {
+    /// Minimum corner.
+    pub min: Vec3,
+    /// Maximum corner.
+    pub max: Vec3,
+}
+
+impl MaskBox {
+    /// True when `p` lies inside the box (bounds included).
+    pub fn contains(&self, p: Vec3) -> bool {
+        p.cmpge(self.min).all() && p.cmple(self.max).all()
+    }
+}
+
+impl FrameObservations {
+    /// Drops the observations whose surface point (on `mesh`, the mesh they were made on)
+    /// lies inside any of `boxes`; returns how many were dropped. Masked observations are
+    /// not counted in [`Self::counts`]: the pixels were seen, then deliberately discarded.
+    pub fn drop_masked(&mut self, mesh: &Mesh, boxes: &[MaskBox]) -> usize {
+        if boxes.is_empty() {
+            return 0;
+        }
+        let before = self.observations.len();
+        self.observations.retain(|o| {
+            let Some(&[a, b, c]) = mesh.triangles.get(o.triangle as usize) else {
+                return true;
+            };
+            let [b1, b2] = o.bary;
+            let p = mesh.positions[a as usize] * (1.0 - b1 - b2)
+                + mesh.positions[b as usize] * b1
+                + mesh.positions[c as usize] * b2;
+            !boxes.iter().any(|m| m.contains(p))
+        });
+        before - self.observations.len()
+    }
+}
+
 enum PixelOutcome {
     Observed(Observation),
     Clipped,

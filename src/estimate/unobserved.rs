@@ -1,0 +1,317 @@
+//! Unobserved surfaces: their light estimated instead of treated as black, and the albedo
+//! estimated with it, by a short fixed point.
+//!
+//! Real captures leave holes (ceilings are rarely scanned, backs of furniture never), yet
+//! those surfaces light everything else. Their radiance is solved for with the radiosity
+//! step of [`IrradianceOperator::gather_filled`], object by object ([`fill_for`]):
+//! - an object with an albedo estimate (from its observed elements) reflects:
+//!   `L = rho_object / pi E(element)`, with `E` gathered from the element's own cached rays,
+//!   so a partly seen ceiling is bright above the lit floor and dark in its corners. The
+//!   `rho_object` of the fill is the object's *reflectance* `pi sum w L_mean / sum w E`
+//!   over its observed elements (the weights of [`estimate_albedo`]): with the mean
+//!   observed radiance rather than the robust diffuse one, because what an unseen patch
+//!   sends to others is all its light, highlights included, on average. For a Lambertian
+//!   object it equals the albedo; for a glossy one it is the albedo plus the average lobe
+//!   the views saw;
+//! - an object never observed reflects with the *prior*: the observed-area-weighted mean
+//!   albedo of the observed non-emitting objects ([`UnobservedOptions::default_albedo`]
+//!   when there is none);
+//! - an **emitter** candidate (apparent albedo above 1) is not a reflector: its unobserved
+//!   elements are given its mean observed radiance, i.e. the unseen part of a lamp is
+//!   assumed to shine like the seen part. A reflection model would make it as dark as a
+//!   wall, and an emitter's emission is not a function of its irradiance;
+//! - an object observed but without an albedo estimate (no element confident enough) keeps
+//!   its mean observed radiance: data rather than a prior.
+//!
+//! **Fixed point.** The albedo of the observed objects depends on the filled light (it is
+//! in their irradiance), and the fill depends on the albedo. [`solve_unobserved`] starts
+//! with every partly observed object filled with its mean observed radiance and never
+//! observed ones reflecting `default_albedo`, then repeats
+//! up to [`UnobservedOptions::albedo_iterations`] times: estimate the albedo from the
+//! gathered irradiance, re-derive the fills, re-solve; it stops once no fill albedo moves by
+//! more than [`UnobservedOptions::tolerance`]. Everything happens inside one call, from the
+//! current field and cached rays only, so the result does not depend on earlier calls
+//! (how many snapshots were published). The coupling is weak where an object's observed
+//! elements are lit mostly by observed surfaces (few iterations) and stronger where much of
+//! every hemisphere is filled light (more iterations; [`UnobservedSolution::iterations`]).
+//!
+//! **Confidence.** Filled light counts in [`ElementIrradiance::filled_fraction`], never in
+//! the observed fraction that is the confidence of an element's albedo: an element lit
+//! mostly by unobserved surfaces keeps a low confidence, and is left out of its object's
+//! albedo below [`AlbedoOptions::min_confidence`].
+
+use std::collections::BTreeMap;
+
+use glam::DVec3;
+
+use super::albedo::{estimate_albedo, AlbedoOptions, AlbedoReport};
+use super::irradiance::{ElementIrradiance, Fill, IrradianceOperator};
+use super::radiance::{ObjectRadiance, RadianceField};
+use crate::Rgb;
+
+/// Settings of [`solve_unobserved`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UnobservedOptions {
+    /// Most albedo re-estimations of the fixed point (0: the fills are the initial ones).
+    /// Default 8.
+    pub albedo_iterations: u32,
+    /// The fixed point stops early once no object's fill albedo moved by more than this
+    /// (any channel) in an iteration (the solve is then repeated once with the final fills).
+    /// Default 2e-3.
+    pub tolerance: f32,
+    /// Jacobi sweeps of the radiosity step per solve (light bounces between unobserved
+    /// surfaces). Default 3.
+    pub bounces: u32,
+    /// Albedo of never-observed surfaces when no observed object has an albedo yet.
+    /// Default 0.5.
+    pub default_albedo: Rgb,
+}
+
+impl Default for UnobservedOptions {
+    fn default() -> Self {
+        UnobservedOptions {
+            albedo_iterations: 8,
+            tolerance: 2e-3,
+            bounces: 3,
+            default_albedo: Rgb::splat(0.5),
+        }
+    }
+}
+
+/// The result of [`solve_unobserved`].
+#[derive(Clone, Debug)]
+pub struct UnobservedSolution {
+    /// Irradiance per element with the unobserved surfaces filled.
+    pub irradiance: Vec<Option<ElementIrradiance>>,
+    /// Albedo estimated from that irradiance (the last iterate of the fixed point).
+    pub albedo: AlbedoReport,
+    /// Per element, the radiance leaving its front: observed mean or filled; `None` when
+    /// unknown.
+    pub radiance: Vec<Option<Rgb>>,
+    /// The fill used per object id (every object of the mesh appears).
+    pub fills: BTreeMap<u32, Fill>,
+    /// The albedo assumed for never-observed objects.
+    pub prior: Rgb,
+    /// Albedo re-estimations done (at most [`UnobservedOptions::albedo_iterations`]).
+    pub iterations: u32,
+}
+
+/// The fill of one object (module docs) given its radiance aggregate and, when it has an
+/// albedo estimate, its fill reflectance and whether it is an emitter candidate.
+pub fn fill_for(radiance: &ObjectRadiance, albedo: Option<(Rgb, bool)>, prior: Rgb) -> Fill {
+    match (radiance.mean, albedo) {
+        (None, _) => Fill::Reflect(prior),
+        (Some(m), Some((_, true))) => Fill::Constant(m),
+        (_, Some((rho, false))) => Fill::Reflect(rho),
+        (Some(m), None) => Fill::Constant(m),
+    }
+}
+
+/// The prior for never-observed objects: the observed-area-weighted mean albedo of the
+/// non-emitting objects of `report`, or `default` when none has an albedo.
+fn prior_albedo(report: &AlbedoReport, objects: &BTreeMap<u32, ObjectRadiance>, default: Rgb) -> Rgb {
+    let (mut acc, mut area) = (DVec3::ZERO, 0.0f64);
+    for (id, o) in &report.objects {
+        if let (Some(a), false, Some(r)) = (o.albedo, o.emitter_candidate, objects.get(id)) {
+            acc += a.as_dvec3() * r.observed_area;
+            area += r.observed_area;
+        }
+    }
+    if area > 0.0 {
+        (acc / area).as_vec3()
+    } else {
+        default
+    }
+}
+
+/// Irradiance and albedo with the unobserved surfaces' light solved for (module docs).
+/// Unobserved elements need cached rays ([`IrradianceOperator::add_unobserved_elements`])
+/// to be solved as reflectors; without them they keep their object's mean observed
+/// radiance, or stay dark when the object was never observed.
+pub fn solve_unobserved(
+    op: &IrradianceOperator,
+    field: &RadianceField,
+    albedo_opts: &AlbedoOptions,
+    opts: &UnobservedOptions,
+) -> UnobservedSolution {
+    let objects = field.objects();
+    let el = field.elements();
+    let mut prior = opts.default_albedo;
+    let mut fills: BTreeMap<u32, Fill> = objects
+        .iter()
+        .map(|(id, o)| {
+            let f = match o.mean {
+                Some(m) => Fill::Constant(m),
+                None => Fill::Reflect(prior),
+            };
+            (*id, f)
+        })
+        .collect();
+    let any_unobserved = (0..el.len() as u32).any(|e| !field.is_observed(e));
+    let mut k = 0;
+    let mut converged = false;
+    loop {
+        let g = op.gather_filled(
+            field,
+            &|id| fills.get(&id).copied().unwrap_or(Fill::Unknown),
+            opts.bounces,
+        );
+        let report = estimate_albedo(field, &g.irradiance, albedo_opts);
+        if k >= opts.albedo_iterations || !any_unobserved || converged {
+            return UnobservedSolution {
+                irradiance: g.irradiance,
+                albedo: report,
+                radiance: g.radiance,
+                fills,
+                prior,
+                iterations: k,
+            };
+        }
+        prior = prior_albedo(&report, &objects, opts.default_albedo);
+        let refl = reflectance(field, &g.irradiance, albedo_opts);
+        let next: BTreeMap<u32, Fill> = objects
+            .iter()
+            .map(|(id, o)| {
+                let a = report.objects.get(id).and_then(|a| {
+                    let rho = a.albedo.and(refl.get(id).copied());
+                    rho.map(|rho| (rho, a.emitter_candidate))
+                });
+                (*id, fill_for(o, a, prior))
+            })
+            .collect();
+        converged = next.iter().all(|(id, f)| match (f, fills.get(id)) {
+            (Fill::Reflect(x), Some(Fill::Reflect(y))) => (*x - *y).abs().max_element() <= opts.tolerance,
+            (f, g) => Some(f) == g,
+        });
+        fills = next;
+        k += 1;
+    }
+}
+
+/// Per object, the reflectance of its observed elements for filling: `pi sum w L / sum w E`
+/// with `L` the elements' *mean* observed radiance (all the light they send out, diffuse and
+/// view-dependent alike, averaged over the views) and the weights of [`estimate_albedo`].
+fn reflectance(
+    field: &RadianceField,
+    irradiance: &[Option<ElementIrradiance>],
+    opts: &AlbedoOptions,
+) -> BTreeMap<u32, Rgb> {
+    let el = field.elements();
+    let mut acc: BTreeMap<u32, (DVec3, DVec3)> = BTreeMap::new();
+    for e in 0..el.len() as u32 {
+        let (Some(l), Some(Some(g))) = (field.mean(e), irradiance.get(e as usize)) else {
+            continue;
+        };
+        if g.observed_fraction < opts.min_confidence {
+            continue;
+        }
+        let w = el.area(e) as f64 * g.observed_fraction as f64;
+        let s = acc.entry(el.object(e)).or_default();
+        s.0 += l.as_dvec3() * w;
+        s.1 += g.irradiance.as_dvec3() * w;
+    }
+    acc.into_iter()
+        .filter(|(_, (_, we))| we.min_element() > 0.0)
+        .map(|(id, (wl, we))| {
+            (
+                id,
+                (wl * std::f64::consts::PI / we).as_vec3().clamp(Rgb::ZERO, Rgb::ONE),
+            )
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::irradiance::tests::{inward_sphere, observed};
+    use super::super::irradiance::IrradianceOptions;
+    use super::*;
+
+    /// The fixed point on the sphere enclosure of the irradiance tests: object 1 (a lamp,
+    /// radiance 1) and object 2 (albedo 0.6) are each observed on their `x < 0` half only;
+    /// object 3 is never observed and truly has object 2's albedo, which is what the prior
+    /// assumes. Then `M = a / (1 - 0.6 (b + c))` and every reflector shows `0.6 M`: the
+    /// albedo of object 2 must come out at 0.6 (its observed elements are lit partly by
+    /// filled light), the lamp's hidden half at 1 and object 3 at `0.6 M`.
+    #[test]
+    fn fixed_point_recovers_albedo_and_hidden_light() {
+        let (_mesh, caster, el) = inward_sphere();
+        let area = |id: u32| -> f64 {
+            (0..el.len() as u32)
+                .filter(|&e| el.object(e) == id)
+                .map(|e| el.area(e) as f64)
+                .sum()
+        };
+        let total = area(1) + area(2) + area(3);
+        let (a, b, c) = (area(1) / total, area(2) / total, area(3) / total);
+        let rho = 0.6;
+        let m = a / (1.0 - rho * (b + c));
+        let l = (rho * m) as f32;
+        let centre_x = |e: u32| el.corners(e).iter().map(|p| p.x).sum::<f32>() / 3.0;
+        let seen: Vec<(u32, Rgb)> = (0..el.len() as u32)
+            .filter(|&e| el.object(e) != 3 && centre_x(e) < 0.0)
+            .map(|e| (e, if el.object(e) == 1 { Rgb::ONE } else { Rgb::splat(l) }))
+            .collect();
+        let field = observed(&el, &seen);
+        let mut op = IrradianceOperator::build(
+            &caster,
+            &field,
+            IrradianceOptions {
+                initial_samples: 256,
+                ..Default::default()
+            },
+        );
+        op.add_unobserved_elements(&caster, &field, 256);
+        // Half of every hemisphere is observed: keep those elements in the albedo.
+        let albedo_opts = AlbedoOptions { min_confidence: 0.3 };
+        let opts = UnobservedOptions {
+            bounces: 10,
+            ..Default::default()
+        };
+        let sol = solve_unobserved(&op, &field, &albedo_opts, &opts);
+        let o2 = sol.albedo.objects[&2];
+        let rho2 = o2.albedo.unwrap();
+        println!("object 2 albedo {rho2:?} (truth {rho}), prior {:?}", sol.prior);
+        assert!((rho2.x as f64 / rho - 1.0).abs() < 0.03, "{rho2:?}");
+        assert!(o2.confidence < 0.7, "{o2:?}");
+        assert!(sol.albedo.objects[&1].emitter_candidate);
+        assert_eq!(sol.fills[&1], Fill::Constant(Rgb::ONE));
+        assert_eq!(sol.fills[&3], Fill::Reflect(sol.prior));
+        // The prior is object 2's albedo of the previous iterate.
+        assert!((sol.prior - rho2).abs().max_element() < 0.03, "{:?}", sol.prior);
+        for e in 0..el.len() as u32 {
+            if el.object(e) == 1 {
+                assert_eq!(sol.radiance[e as usize], Some(Rgb::ONE));
+            }
+        }
+        let mean = |id: u32| -> f64 {
+            let (mut s, mut w) = (0.0, 0.0);
+            for e in (0..el.len() as u32).filter(|&e| el.object(e) == id && !field.is_observed(e)) {
+                s += sol.radiance[e as usize].unwrap().x as f64 * el.area(e) as f64;
+                w += el.area(e) as f64;
+            }
+            s / w
+        };
+        let (m2, m3) = (mean(2), mean(3));
+        println!(
+            "hidden object 2 {m2:.4}, object 3 {m3:.4} (truth {l:.4}), {} iterations",
+            sol.iterations
+        );
+        assert!(sol.iterations < opts.albedo_iterations, "converged early");
+        assert!((m2 / l as f64 - 1.0).abs() < 0.03 && (m3 / l as f64 - 1.0).abs() < 0.03);
+        // Without albedo iterations the hidden half keeps its object's mean: here the truth
+        // too (the sphere is uniform), but object 3 reflects the default albedo instead.
+        let first = solve_unobserved(
+            &op,
+            &field,
+            &albedo_opts,
+            &UnobservedOptions {
+                albedo_iterations: 0,
+                default_albedo: Rgb::splat(0.3),
+                ..opts
+            },
+        );
+        assert_eq!(first.fills[&3], Fill::Reflect(Rgb::splat(0.3)));
+        assert_eq!(first.fills[&2], Fill::Constant(Rgb::splat(l)));
+    }
+}
