@@ -5,6 +5,7 @@
 
 use std::path::Path;
 
+use matfusion::estimate::MaskBox;
 use matfusion::io::sequence::open_sequence;
 use matfusion::pipeline::{load_mesh, Replay, ReplayOptions};
 
@@ -98,10 +99,12 @@ fn an_unobserved_ceiling_is_lit_by_the_radiosity_step() {
         100.0 * black.0,
         black.1
     );
-    // Measured: full 1.1 %, radiosity 8.2 %, black 19.4 %. The issue's goal (within twice the
-    // fully observed error) is NOT met yet: the radiosity step assumes the observed objects'
-    // mean albedo (~0.55) for a ceiling whose true albedo is 0.8. Asserted: the step more
-    // than halves the error of treating the ceiling as black, and stays below 10 %.
+    // Measured: full 1.9 %, radiosity 8.3 %, black 19.4 %. The issue's goal (within twice the
+    // fully observed error) is NOT met here and cannot be: with none of the ceiling seen, its
+    // albedo is unknowable, and the radiosity step assumes the observed objects' mean albedo
+    // (~0.55) for a ceiling whose true albedo is 0.8. (With a fifth of it seen, the goal is met:
+    // `a_mostly_unseen_ceiling_is_solved_from_its_seen_part`.) Asserted: the step more than
+    // halves the error of treating the ceiling as black, and stays below 10 %.
     assert!(
         solved.0 < 0.5 * black.0,
         "the radiosity step must help: black {:.4} vs {:.4}",
@@ -109,6 +112,63 @@ fn an_unobserved_ceiling_is_lit_by_the_radiosity_step() {
         solved.0
     );
     assert!(solved.0 < 0.10, "radiosity {:.4} vs full {:.4}", solved.0, full.0);
+}
+
+/// The object `id` of a published `materials.json`.
+fn object(est: &serde_json::Value, id: u64) -> &serde_json::Value {
+    est["objects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["id"].as_u64() == Some(id))
+        .unwrap()
+}
+
+#[test]
+fn a_mostly_unseen_ceiling_is_solved_from_its_seen_part() {
+    // Every observation of the ceiling (object 2, the plane z = 2.6) east of x = 0.8 m is
+    // dropped: only a strip along the west wall, a fifth of the ceiling and far from the lamp,
+    // is ever seen. The lamp (z = 2.58) stays observed. The ceiling's albedo comes from its
+    // seen strip, and the light of the rest is solved for from it (radiosity step).
+    let hidden = MaskBox {
+        min: glam::Vec3::new(0.8, -1.0, 2.595),
+        max: glam::Vec3::new(5.0, 5.0, 3.0),
+    };
+    let partial = run_with(ReplayOptions {
+        publish_every: 0,
+        mask_boxes: vec![hidden],
+        ..Default::default()
+    });
+    let (ceiling, full_ceiling) = (object(&partial, 2), object(full_run(), 2));
+    let seen = ceiling["uncertainty"]["observed_fraction"].as_f64().unwrap();
+    let obs = ceiling["observations"].as_u64().unwrap();
+    let full_obs = full_ceiling["observations"].as_u64().unwrap();
+    println!(
+        "ceiling: {:.1} % of its area observed, {obs} observations (fully observed run: {full_obs})",
+        100.0 * seen
+    );
+    // The strip really is seen in the walk, and the rest really is not.
+    assert!((0.15..=0.25).contains(&seen), "observed fraction {seen}");
+    assert!(obs >= 1000 && obs * 4 < full_obs, "{obs} of {full_obs}");
+    // The seen strip sees less of the room's light from observed surfaces: the confidence
+    // of the floor, lit mostly by the ceiling, falls.
+    let conf = |est: &serde_json::Value| object(est, 1)["uncertainty"]["albedo_confidence"].as_f64().unwrap();
+    println!(
+        "floor albedo confidence {:.2} (fully observed run {:.2})",
+        conf(&partial),
+        conf(full_run())
+    );
+    assert!(conf(&partial) < conf(full_run()) - 0.1);
+
+    let full = lambertian_error(full_run(), &[]);
+    let part = lambertian_error(&partial, &[]);
+    println!("full {:.2}% {:?}", 100.0 * full.0, full.1);
+    println!("ceiling 80 % unobserved {:.2}% {:?}", 100.0 * part.0, part.1);
+    // Issue 3: the albedo error of the observed objects (the partly seen ceiling included)
+    // stays within twice that of the fully observed run. Measured: full 1.7 %, partial 1.5 %.
+    assert!(part.0 <= 2.0 * full.0, "partial {:.4} vs full {:.4}", part.0, full.0);
+    let ceiling_err = rel(&ceiling["albedo"], &object(&truth(), 2)["albedo"]);
+    assert!(ceiling_err.iter().all(|&e| e < 0.05), "ceiling {ceiling_err:?}");
 }
 
 #[test]
