@@ -44,9 +44,9 @@
 //! is well stratified, so samples can be added progressively
 //! ([`IrradianceOperator::refine`]) and the result never depends on thread timing. The
 //! relative standard error reported uses the i.i.d. variance formula, which is
-//! conservative for stratified samples. `refine` spends its budget on the elements whose
-//! relative standard error exceeds the target, in proportion to the samples each needs to
-//! reach it.
+//! conservative for stratified samples. `refine` spends its budget on the observed
+//! elements whose relative standard error exceeds the target, in proportion to the samples
+//! each needs to reach it.
 //!
 //! **Variance from small bright emitters.** A lamp far brighter than the walls and seen
 //! under a small solid angle is hit by few cosine samples, so most of the variance of `E`
