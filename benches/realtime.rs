@@ -92,9 +92,7 @@ fn main() {
 /// reader, and matfusion's block path in parallel and on one thread.
 fn decoders(seq: &Path, n: usize) {
     use matfusion::io::image::{read_exr_generic, read_exr_with, ExrThreads};
-    let files: Vec<PathBuf> = (0..n)
-        .map(|i| seq.join(format!("results/frame{i:06}.exr")))
-        .collect();
+    let files: Vec<PathBuf> = (0..n).map(|i| seq.join(format!("results/frame{i:06}.exr"))).collect();
     let mut t = [Vec::new(), Vec::new(), Vec::new()];
     for f in &files {
         for (k, times) in t.iter_mut().enumerate() {
@@ -176,7 +174,10 @@ fn ensure_sequence(frames: u32) -> PathBuf {
         },
         &mut |i, n| {
             if i % 25 == 0 || i == n {
-                eprintln!("rendering bench sequence: {i}/{n} frames, {:.0} s", t.elapsed().as_secs_f64());
+                eprintln!(
+                    "rendering bench sequence: {i}/{n} frames, {:.0} s",
+                    t.elapsed().as_secs_f64()
+                );
             }
         },
     )
@@ -222,8 +223,8 @@ fn upsample(dir: &Path, scene: &Scene) {
                 let (x0, fx) = (sx.floor() as usize, sx.fract());
                 let x1 = (x0 + 1).min(w - 1);
                 let p = |xx: usize, yy: usize| small.pixels[yy * w + xx];
-                img.pixels[y * WIDTH as usize + x] =
-                    (p(x0, y0) * (1.0 - fx) + p(x1, y0) * fx) * (1.0 - fy) + (p(x0, y1) * (1.0 - fx) + p(x1, y1) * fx) * fy;
+                img.pixels[y * WIDTH as usize + x] = (p(x0, y0) * (1.0 - fx) + p(x1, y0) * fx) * (1.0 - fy)
+                    + (p(x0, y1) * (1.0 - fx) + p(x1, y1) * fx) * fy;
             }
         }
         write_exr(f, &img, ExrPrecision::Half, ExrCompression::PIZ).expect("write");

@@ -14,7 +14,7 @@
 //! frame cursor and the drop count, decode its skip counts, associate the last fully
 //! observed pose, accumulate the estimator state (radiance field, irradiance operator,
 //! per-object BRDF fits) and the per-frame timings, solve what carries from one snapshot to
-//! the next (version, emitters, the radiosity step's albedo prior), publish the output
+//! the next (version, emitters), publish the output
 //! folder and the subscriber list. What crosses threads is a message (a frame, its
 //! observations, a solve verdict) or an immutable value in an `Arc` (an estimator state, a
 //! [`MaterialSnapshot`]). Channels between the per-frame stages are bounded crossbeam
@@ -90,8 +90,9 @@ use serde::Serialize;
 
 use crate::estimate::brdf_fit::{BrdfFitOptions, ObjectBrdfFit, SpecularObservation};
 use crate::estimate::{
-    estimate_albedo, observe_frame, AlbedoOptions, ElementOptions, FrameObservations, IrradianceOperator,
-    IrradianceOptions, ObserveCounts, ObserveOptions, RadianceField, RadianceOptions, SurfaceElements,
+    observe_frame, solve_unobserved, AlbedoOptions, ElementOptions, FrameObservations, IrradianceOperator,
+    IrradianceOptions, MaskBox, ObserveCounts, ObserveOptions, RadianceField, RadianceOptions, SurfaceElements,
+    UnobservedOptions,
 };
 use crate::frame::Frame;
 use crate::io::sequence::{FrameInfo, SequenceReader};
@@ -152,8 +153,14 @@ pub struct ReplayOptions {
     /// also how tests simulate surfaces a capture never saw). They still occlude and, being
     /// unobserved, are lit by the radiosity step.
     pub ignore_objects: Vec<u32>,
-    /// Rays per element cast for objects never observed, for the radiosity step that
-    /// estimates their light instead of treating them as black (0 disables it).
+    /// World-space boxes whose surface points are never used as observations (a moving
+    /// person, a mirror; also how tests simulate parts of a room a capture never saw). The
+    /// masked surfaces still occlude and, being unobserved, are lit by the radiosity step.
+    pub mask_boxes: Vec<MaskBox>,
+    /// Rays per unobserved element (of objects partly or never observed), for the
+    /// radiosity step that solves for their light (`estimate::unobserved`). 0 disables it:
+    /// unobserved elements of observed objects then take their object's mean radiance, and
+    /// objects never observed are black.
     pub unobserved_samples: u32,
     /// Frames that add little: a pose within these bounds of the last frame observed in full
     /// sees the surfaces that frame just observed, from nearly the same directions. Such a
@@ -192,6 +199,7 @@ impl Default for ReplayOptions {
             albedo: AlbedoOptions::default(),
             names: None,
             ignore_objects: Vec::new(),
+            mask_boxes: Vec::new(),
             unobserved_samples: 32,
             redundant: Some(RedundancyOptions::default()),
             skip_diffuse_after: 1500,
@@ -776,6 +784,7 @@ fn associate_stage(
             obs.observations
                 .retain(|o| !opts.ignore_objects.contains(&mesh.face_object[o.triangle as usize]));
         }
+        obs.drop_masked(mesh, &opts.mask_boxes);
         let msg = Associated {
             obs,
             redundant,
@@ -1071,7 +1080,7 @@ impl<'a> Accumulator<'a> {
         }
     }
 
-    /// The state to solve a snapshot from. Objects never observed get their radiosity rays
+    /// The state to solve a snapshot from. Unobserved elements get their radiosity rays
     /// first (once per element), so that the solve can light them.
     fn handoff(&mut self) -> Arc<EstimatorState> {
         let t = Instant::now();
@@ -1088,7 +1097,7 @@ impl<'a> Accumulator<'a> {
         if self.opts.unobserved_samples > 0 {
             self.stats.irradiance_rays +=
                 self.irradiance
-                    .add_unobserved_objects(self.caster, &self.field, self.opts.unobserved_samples);
+                    .add_unobserved_elements(self.caster, &self.field, self.opts.unobserved_samples);
         }
         let state = Arc::new(EstimatorState {
             field: self.field.clone(),
@@ -1111,16 +1120,13 @@ struct SolveStats {
     superseded: u64,
 }
 
-/// The owner of what carries from one snapshot to the next: the version counter, the
-/// emitters of the last snapshot and the albedo prior of the radiosity step.
+/// The owner of what carries from one snapshot to the next: the version counter and the
+/// emitters of the last snapshot.
 struct Solver<'a> {
     mesh: Arc<Mesh>,
     elements: Arc<SurfaceElements>,
     opts: &'a ReplayOptions,
     emitters: BTreeSet<u32>,
-    /// Albedo assumed for never-observed surfaces in the radiosity step: the area-weighted
-    /// mean albedo of the observed objects at the last snapshot (0.5 before the first).
-    albedo_prior: Rgb,
     version: u64,
 }
 
@@ -1131,7 +1137,6 @@ impl<'a> Solver<'a> {
             elements,
             opts,
             emitters: BTreeSet::new(),
-            albedo_prior: Rgb::splat(0.5),
             version: 0,
         }
     }
@@ -1179,28 +1184,21 @@ impl<'a> Solver<'a> {
         st
     }
 
-    /// Computes a snapshot of `st`: irradiance gathering (with the radiosity step), albedo,
-    /// BRDF fits, per-vertex albedo.
+    /// Computes a snapshot of `st`: the radiosity fixed point of `estimate::unobserved`
+    /// (irradiance with the unobserved surfaces' light solved for, and albedo; deterministic
+    /// within the snapshot), BRDF fits, per-vertex albedo.
     fn snapshot(&mut self, st: &EstimatorState) -> Arc<MaterialSnapshot> {
         use rayon::prelude::*;
         self.version += 1;
         let field = &st.field;
         let el = &*self.elements;
-        // Objects never observed light the others too: a radiosity step solves for their
-        // radiance with the mean albedo of the observed objects of the last snapshot.
-        let g = st.irradiance.gather_radiosity(field, self.albedo_prior, 3);
-        let report = estimate_albedo(field, &g, &self.opts.albedo);
+        // Unobserved surfaces light the others too: their radiance is solved for (radiosity
+        // step, `estimate::unobserved`) together with the albedo, within this snapshot.
+        let solved = solve_unobserved(&st.irradiance, field, &self.opts.albedo, &UnobservedOptions::default());
+        let (g, report) = (solved.irradiance, solved.albedo);
         let objects = field.objects();
-        // Incident radiance for the BRDF fits: the field's mean, unobserved elements filled
-        // with their object's mean, objects never observed zero.
-        let radiance: Vec<Rgb> = (0..el.len() as u32)
-            .map(|e| {
-                field
-                    .mean(e)
-                    .or_else(|| objects.get(&el.object(e)).and_then(|o| o.mean))
-                    .unwrap_or(Rgb::ZERO)
-            })
-            .collect();
+        // Incident radiance for the BRDF fits: the field's mean, unobserved elements as solved.
+        let radiance: Vec<Rgb> = solved.radiance.iter().map(|r| r.unwrap_or(Rgb::ZERO)).collect();
         // Emitters as of this snapshot (not sticky: an early snapshot with little of the
         // room observed under-estimates irradiance and may flag surfaces a later one clears).
         self.emitters = report
@@ -1284,17 +1282,6 @@ impl<'a> Solver<'a> {
                     }),
                 },
             });
-        }
-
-        let (mut acc, mut area) = (DVec3::ZERO, 0.0f64);
-        for o in &out {
-            if let (Some(a), Some(r)) = (o.albedo, objects.get(&o.id)) {
-                acc += Rgb::from_array(a).as_dvec3() * r.observed_area;
-                area += r.observed_area;
-            }
-        }
-        if area > 0.0 {
-            self.albedo_prior = (acc / area).as_vec3();
         }
 
         // Per-vertex albedo (module docs).
