@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use matfusion::io::sequence::open_sequence;
-use matfusion::pipeline::{load_mesh, Replay, ReplayOptions, ReplayReport};
+use matfusion::pipeline::{load_mesh, Budget, Replay, ReplayOptions, ReplayReport};
 use matfusion::scene::Scene;
 use matfusion::synth::{synthesize, SynthOptions};
 
@@ -126,7 +126,8 @@ fn replay(seq: &Path, mesh: &matfusion::mesh::Mesh, realtime: bool) -> ReplayRep
     let opts = ReplayOptions {
         realtime,
         ..ReplayOptions::default()
-    };
+    }
+    .with_budget(Budget::Realtime);
     Replay::new(open_sequence(seq).expect("sequence"), mesh.clone(), out.path(), opts)
         .run()
         .expect("replay")

@@ -10,7 +10,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use matfusion::io::image::{write_exr, ExrCompression, ExrPrecision};
-use matfusion::pipeline::{load_mesh, Replay, ReplayOptions};
+use matfusion::pipeline::{load_mesh, Budget, Replay, ReplayOptions};
 use matfusion::raycast::RayCaster;
 use matfusion::render::{PathTracer, RenderSettings, ShadedScene};
 use matfusion::scene::Scene;
@@ -93,6 +93,14 @@ enum Command {
         /// Release frames at their capture times and drop those the pipeline cannot take.
         #[arg(long)]
         realtime: bool,
+        /// Per-frame work budgets: `full` (every pixel of small frames, rays for a converged
+        /// estimate) or `realtime` (what keeps 1200x680 at 30 fps on 2 cores). Default:
+        /// `realtime` with --realtime, else `full`.
+        #[arg(long, value_enum)]
+        budget: Option<BudgetArg>,
+        /// Pixels observed per frame at most (overrides the budget's).
+        #[arg(long)]
+        pixel_budget: Option<usize>,
         /// Seed of the estimate's random streams.
         #[arg(long, default_value_t = 1)]
         seed: u64,
@@ -114,6 +122,15 @@ enum Command {
         /// The sequence folder.
         seq: PathBuf,
     },
+}
+
+/// `--budget` values.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum BudgetArg {
+    /// Converged estimates of recorded sequences.
+    Full,
+    /// Real time at 1200x680, 30 fps, 2 cores.
+    Realtime,
 }
 
 fn progress_bar(len: u64, what: &str) -> ProgressBar {
@@ -160,13 +177,19 @@ fn main() -> Result<()> {
             out,
             mesh,
             realtime,
+            budget,
+            pixel_budget,
             seed,
             holdout_every,
             publish_every,
             frames,
             names,
         } => {
-            let opts = ReplayOptions {
+            let budget = match budget.unwrap_or(if realtime { BudgetArg::Realtime } else { BudgetArg::Full }) {
+                BudgetArg::Full => Budget::Full,
+                BudgetArg::Realtime => Budget::Realtime,
+            };
+            let mut opts = ReplayOptions {
                 realtime,
                 seed,
                 holdout_every,
@@ -174,7 +197,11 @@ fn main() -> Result<()> {
                 max_frames: frames,
                 threads: cli.threads,
                 ..Default::default()
-            };
+            }
+            .with_budget(budget);
+            if let Some(p) = pixel_budget {
+                opts.observe.pixel_budget = p;
+            }
             cmd_replay(&seq, &out, mesh.as_deref(), names.as_deref(), opts)
         }
         Command::Inspect { seq } => cmd_inspect(&seq),

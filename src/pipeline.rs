@@ -208,6 +208,42 @@ impl Default for ReplayOptions {
     }
 }
 
+/// Presets of the per-frame work budgets ([`ReplayOptions::with_budget`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Budget {
+    /// The defaults: every pixel of frames up to 200 000 pixels, rays enough for the
+    /// converged estimate of a recorded sequence replayed as fast as possible.
+    #[default]
+    Full,
+    /// What keeps a 1200x680 30 fps stream in real time on a 2-core machine with decoding
+    /// (measured by `cargo bench --bench realtime`): 4096 pixels, 12 000 irradiance rays and
+    /// 12 000 BRDF rays per frame. A 30 fps stream has ten times the frames of a sparse
+    /// recording, so the estimate gathers similar totals.
+    Realtime,
+}
+
+impl ReplayOptions {
+    /// These options with the per-frame budgets of `budget`.
+    pub fn with_budget(mut self, budget: Budget) -> Self {
+        match budget {
+            Budget::Full => {
+                let d = ReplayOptions::default();
+                self.observe.pixel_budget = d.observe.pixel_budget;
+                self.irradiance_rays_per_frame = d.irradiance_rays_per_frame;
+                self.brdf_rays_per_frame = d.brdf_rays_per_frame;
+                self.brdf_offers_per_object_per_frame = d.brdf_offers_per_object_per_frame;
+            }
+            Budget::Realtime => {
+                self.observe.pixel_budget = 4096;
+                self.irradiance_rays_per_frame = 12_000;
+                self.brdf_rays_per_frame = 12_000;
+                self.brdf_offers_per_object_per_frame = 32;
+            }
+        }
+        self
+    }
+}
+
 /// When a frame counts as redundant ([`ReplayOptions::redundant`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RedundancyOptions {
@@ -220,12 +256,12 @@ pub struct RedundancyOptions {
 }
 
 impl Default for RedundancyOptions {
-    /// 2 cm, 1 degree (at 30 fps: a camera moving slower than 0.6 m/s and turning slower
-    /// than 30 degrees per second), 1/16 of the pixels.
+    /// 5 cm, 3 degrees (at 30 fps: every other frame of a camera moving at 0.75 m/s and
+    /// turning at 45 degrees per second), 1/16 of the pixels.
     fn default() -> Self {
         RedundancyOptions {
-            max_translation_m: 0.02,
-            max_rotation_deg: 1.0,
+            max_translation_m: 0.05,
+            max_rotation_deg: 3.0,
             pixel_fraction: 1.0 / 16.0,
         }
     }
@@ -989,14 +1025,14 @@ impl<'a> Accumulator<'a> {
                 });
             }
             if every > 0 && s.used.is_multiple_of(every) {
-                let state = pool.install(|| self.handoff());
+                let state = pool.install(|| self.handoff(false));
                 dirty = false;
                 sent = true;
                 let _ = tx.send(state);
             }
         }
         if dirty || !sent {
-            let state = pool.install(|| self.handoff());
+            let state = pool.install(|| self.handoff(true));
             let _ = tx.send(state);
         }
         self.stats
@@ -1068,21 +1104,31 @@ impl<'a> Accumulator<'a> {
 
     /// This frame's irradiance work, within [`ReplayOptions::irradiance_rays_per_frame`]:
     /// initial samples of newly observed elements first (in element order; what does not
-    /// fit waits for the next frames), then refinement where `E` is most uncertain.
+    /// fit waits for the next frames), then the radiosity rays of unobserved elements, then
+    /// refinement where `E` is most uncertain.
     fn refine_irradiance(&mut self) {
         let budget = self.opts.irradiance_rays_per_frame;
-        let (rays, pending) = self
+        let (mut rays, pending) = self
             .irradiance
             .add_new_elements_within(self.caster, &self.field, budget);
-        self.stats.irradiance_rays += rays;
-        if !pending && rays < budget {
-            self.stats.irradiance_rays += self.irradiance.refine(self.caster, &self.field, budget - rays);
+        if !pending && rays < budget && self.opts.unobserved_samples > 0 {
+            rays += self.irradiance.add_unobserved_elements_within(
+                self.caster,
+                &self.field,
+                self.opts.unobserved_samples,
+                budget - rays,
+            );
         }
+        if !pending && rays < budget {
+            rays += self.irradiance.refine(self.caster, &self.field, budget - rays);
+        }
+        self.stats.irradiance_rays += rays;
     }
 
-    /// The state to solve a snapshot from. Unobserved elements get their radiosity rays
-    /// first (once per element), so that the solve can light them.
-    fn handoff(&mut self) -> Arc<EstimatorState> {
+    /// The state to solve a snapshot from. For the last one (`complete`), the unobserved
+    /// elements still without radiosity rays get them first, so that the final snapshot can
+    /// light every surface.
+    fn handoff(&mut self, complete: bool) -> Arc<EstimatorState> {
         let t = Instant::now();
         // Offline: the verdict of the state before last, waited for (module docs).
         if !self.opts.realtime {
@@ -1094,7 +1140,7 @@ impl<'a> Accumulator<'a> {
             }
         }
         self.states_sent += 1;
-        if self.opts.unobserved_samples > 0 {
+        if complete && self.opts.unobserved_samples > 0 {
             self.stats.irradiance_rays +=
                 self.irradiance
                     .add_unobserved_elements(self.caster, &self.field, self.opts.unobserved_samples);

@@ -123,7 +123,9 @@ pub struct ElementIrradiance {
 pub struct IrradianceOperator {
     elements: Arc<SurfaceElements>,
     opts: IrradianceOptions,
-    hits: Vec<Vec<u32>>,
+    /// Per element, its cached hits; shared copy-on-write, so that a clone of the operator
+    /// (the state a snapshot is solved from) copies no hits.
+    hits: Vec<Arc<Vec<u32>>>,
     rays: u64,
 }
 
@@ -162,7 +164,7 @@ impl IrradianceOperator {
         IrradianceOperator {
             elements,
             opts,
-            hits: vec![Vec::new(); n],
+            hits: vec![Arc::new(Vec::new()); n],
             rays: 0,
         }
     }
@@ -286,7 +288,7 @@ impl IrradianceOperator {
         let mut rays = 0;
         for (&(e, _), h) in plan.iter().zip(new) {
             rays += h.len() as u64;
-            self.hits[e as usize].extend(h);
+            Arc::make_mut(&mut self.hits[e as usize]).extend(h);
         }
         self.rays += rays;
         rays
@@ -323,6 +325,31 @@ impl IrradianceOperator {
                 (have < samples).then_some((e, samples - have))
             })
             .collect();
+        self.cast(caster, &plan)
+    }
+
+    /// Like [`Self::add_unobserved_elements`], within a budget: elements in index order
+    /// while their rays fit in `max_rays`. Returns the rays cast.
+    pub fn add_unobserved_elements_within(
+        &mut self,
+        caster: &RayCaster,
+        field: &RadianceField,
+        samples: u32,
+        max_rays: u64,
+    ) -> u64 {
+        let mut budget = max_rays;
+        let mut plan: Vec<(u32, u32)> = Vec::new();
+        for e in 0..self.elements.len() as u32 {
+            let have = self.hits[e as usize].len() as u32;
+            if !field.is_observed(e) && have < samples {
+                let need = (samples - have) as u64;
+                if budget < need {
+                    break;
+                }
+                budget -= need;
+                plan.push((e, samples - have));
+            }
+        }
         self.cast(caster, &plan)
     }
 

@@ -185,7 +185,9 @@ pub struct ObjectRadiance {
 pub struct RadianceField {
     elements: Arc<SurfaceElements>,
     opts: RadianceOptions,
-    stats: Vec<Option<ElementRadiance>>,
+    /// Per element, its statistics; shared copy-on-write, so that a clone of the field (the
+    /// state a snapshot is solved from) copies only the elements updated after it.
+    stats: Vec<Option<Arc<ElementRadiance>>>,
     frames: u64,
 }
 
@@ -250,14 +252,16 @@ impl RadianceField {
                 pixels: n,
                 frame: obs.frame_index,
             };
-            let st = self.stats[e as usize].get_or_insert_with(|| ElementRadiance {
-                frames: 0,
-                pixels: 0,
-                mean: DVec3::ZERO,
-                m2: DVec3::ZERO,
-                kept: Vec::new(),
+            let st = self.stats[e as usize].get_or_insert_with(|| {
+                Arc::new(ElementRadiance {
+                    frames: 0,
+                    pixels: 0,
+                    mean: DVec3::ZERO,
+                    m2: DVec3::ZERO,
+                    kept: Vec::new(),
+                })
             });
-            st.push(s, self.opts.max_kept_samples, self.opts.seed, e);
+            Arc::make_mut(st).push(s, self.opts.max_kept_samples, self.opts.seed, e);
             seen += 1;
         }
         seen
@@ -265,7 +269,7 @@ impl RadianceField {
 
     /// Statistics of element `e`; `None` while it is unobserved.
     pub fn get(&self, e: u32) -> Option<&ElementRadiance> {
-        self.stats[e as usize].as_ref()
+        self.stats[e as usize].as_deref()
     }
 
     /// True when element `e` has been seen by at least one frame.
