@@ -107,9 +107,10 @@ enum Command {
         /// Leave every K-th frame out of estimation (frames K-1, 2K-1, ...).
         #[arg(long)]
         holdout_every: Option<usize>,
-        /// Publish a snapshot every N integrated frames (0: only at the end).
-        #[arg(long, default_value_t = 10)]
-        publish_every: usize,
+        /// Publish a snapshot every N integrated frames (0: only at the end). Default: the
+        /// budget's (10 for `full`, 30 for `realtime`).
+        #[arg(long)]
+        publish_every: Option<usize>,
         /// Replay only the first N frames.
         #[arg(long)]
         frames: Option<usize>,
@@ -193,7 +194,6 @@ fn main() -> Result<()> {
                 realtime,
                 seed,
                 holdout_every,
-                publish_every,
                 max_frames: frames,
                 threads: cli.threads,
                 ..Default::default()
@@ -201,6 +201,9 @@ fn main() -> Result<()> {
             .with_budget(budget);
             if let Some(p) = pixel_budget {
                 opts.observe.pixel_budget = p;
+            }
+            if let Some(n) = publish_every {
+                opts.publish_every = n;
             }
             cmd_replay(&seq, &out, mesh.as_deref(), names.as_deref(), opts)
         }

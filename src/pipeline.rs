@@ -216,9 +216,10 @@ pub enum Budget {
     #[default]
     Full,
     /// What keeps a 1200x680 30 fps stream in real time on a 2-core machine with decoding
-    /// (measured by `cargo bench --bench realtime`): 4096 pixels, 12 000 irradiance rays and
-    /// 12 000 BRDF rays per frame. A 30 fps stream has ten times the frames of a sparse
-    /// recording, so the estimate gathers similar totals.
+    /// (measured by `cargo bench --bench realtime`): 3000 pixels, 8000 irradiance rays and
+    /// 8000 BRDF rays per frame, a snapshot every 30 frames (one a second). A 30 fps stream
+    /// has ten times the frames of a sparse recording, so the estimate gathers similar
+    /// totals.
     Realtime,
 }
 
@@ -232,12 +233,14 @@ impl ReplayOptions {
                 self.irradiance_rays_per_frame = d.irradiance_rays_per_frame;
                 self.brdf_rays_per_frame = d.brdf_rays_per_frame;
                 self.brdf_offers_per_object_per_frame = d.brdf_offers_per_object_per_frame;
+                self.publish_every = d.publish_every;
             }
             Budget::Realtime => {
-                self.observe.pixel_budget = 4096;
-                self.irradiance_rays_per_frame = 12_000;
-                self.brdf_rays_per_frame = 12_000;
+                self.observe.pixel_budget = 3000;
+                self.irradiance_rays_per_frame = 8_000;
+                self.brdf_rays_per_frame = 8_000;
                 self.brdf_offers_per_object_per_frame = 32;
+                self.publish_every = 30;
             }
         }
         self
