@@ -25,9 +25,11 @@
 //!
 //! **Per-frame work is bounded**, so that a frame's cost does not depend on how much of
 //! the scene is new: at most [`ObserveOptions::pixel_budget`] pixels are cast (a keyed
-//! regular grid), at most [`ReplayOptions::irradiance_rays_per_frame`] irradiance rays
-//! (new elements first, what does not fit waits for later frames, then refinement where
-//! the irradiance is most uncertain) and [`ReplayOptions::brdf_rays_per_frame`] BRDF rays.
+//! regular grid), at most [`ReplayOptions::new_element_rays_per_frame`] rays for the
+//! irradiance of newly seen elements (what does not fit waits for later frames) and
+//! [`ReplayOptions::irradiance_rays_per_frame`] more (radiosity rays of unobserved elements,
+//! refinement where the irradiance is most uncertain), and
+//! [`ReplayOptions::brdf_rays_per_frame`] BRDF rays.
 //! The snapshot's own work (gathering, albedo, BRDF fits, per-vertex albedo) runs on the
 //! solve stage, off the per-frame path: accumulate hands it a clone of its state every
 //! [`ReplayOptions::publish_every`] frames (cheap: the BRDF reservoirs share their cached
@@ -131,9 +133,12 @@ pub struct ReplayOptions {
     pub radiance: RadianceOptions,
     /// Irradiance sampling (seed derived from [`Self::seed`]).
     pub irradiance: IrradianceOptions,
-    /// Irradiance rays accumulate casts per frame, after integrating it: initial samples of
-    /// newly observed elements first, then refinement where the irradiance is most
-    /// uncertain. Bounds the per-frame cost; elements beyond it wait for later frames.
+    /// Rays accumulate casts per frame, after integrating it, for the initial irradiance
+    /// samples of newly observed elements; elements beyond it wait for later frames (and
+    /// the end of the stream). `u64::MAX`: no bound.
+    pub new_element_rays_per_frame: u64,
+    /// Further irradiance rays per frame: radiosity rays of unobserved elements, then
+    /// refinement where the irradiance is most uncertain.
     pub irradiance_rays_per_frame: u64,
     /// BRDF rays per frame: each object seen in the frame may keep offers (each casting
     /// [`ObjectBrdfFit::rays_per_observation`] rays) within an equal share of it. Early in a
@@ -192,7 +197,8 @@ impl Default for ReplayOptions {
             elements: ElementOptions::default(),
             radiance: RadianceOptions::default(),
             irradiance: IrradianceOptions::default(),
-            irradiance_rays_per_frame: 40_000,
+            new_element_rays_per_frame: u64::MAX,
+            irradiance_rays_per_frame: 20_000,
             brdf_rays_per_frame: 60_000,
             brdf: BrdfFitOptions::default(),
             brdf_offers_per_object_per_frame: 128,
@@ -216,8 +222,8 @@ pub enum Budget {
     #[default]
     Full,
     /// What keeps a 1200x680 30 fps stream in real time on a 2-core machine with decoding
-    /// (measured by `cargo bench --bench realtime`): 3000 pixels, 8000 irradiance rays and
-    /// 8000 BRDF rays per frame, a snapshot every 30 frames (one a second). A 30 fps stream
+    /// (measured by `cargo bench --bench realtime`): 3000 pixels, 6000 + 3000 irradiance
+    /// rays and 8000 BRDF rays per frame, a snapshot every 30 frames (one a second). A 30 fps stream
     /// has ten times the frames of a sparse recording, so the estimate gathers similar
     /// totals.
     Realtime,
@@ -231,13 +237,15 @@ impl ReplayOptions {
                 let d = ReplayOptions::default();
                 self.observe.pixel_budget = d.observe.pixel_budget;
                 self.irradiance_rays_per_frame = d.irradiance_rays_per_frame;
+                self.new_element_rays_per_frame = d.new_element_rays_per_frame;
                 self.brdf_rays_per_frame = d.brdf_rays_per_frame;
                 self.brdf_offers_per_object_per_frame = d.brdf_offers_per_object_per_frame;
                 self.publish_every = d.publish_every;
             }
             Budget::Realtime => {
                 self.observe.pixel_budget = 3000;
-                self.irradiance_rays_per_frame = 8_000;
+                self.new_element_rays_per_frame = 6_000;
+                self.irradiance_rays_per_frame = 3_000;
                 self.brdf_rays_per_frame = 8_000;
                 self.brdf_offers_per_object_per_frame = 32;
                 self.publish_every = 30;
@@ -1105,32 +1113,36 @@ impl<'a> Accumulator<'a> {
         self.stats.brdf_rays += rays.iter().sum::<u64>();
     }
 
-    /// This frame's irradiance work, within [`ReplayOptions::irradiance_rays_per_frame`]:
-    /// initial samples of newly observed elements first (in element order; what does not
-    /// fit waits for the next frames), then the radiosity rays of unobserved elements, then
-    /// refinement where `E` is most uncertain.
+    /// This frame's irradiance work: initial samples of newly observed elements within
+    /// [`ReplayOptions::new_element_rays_per_frame`] (in element order; what does not fit
+    /// waits for the next frames), then within [`ReplayOptions::irradiance_rays_per_frame`]
+    /// the radiosity rays of unobserved elements and refinement where `E` is most uncertain.
     fn refine_irradiance(&mut self) {
+        let (new_rays, pending) =
+            self.irradiance
+                .add_new_elements_within(self.caster, &self.field, self.opts.new_element_rays_per_frame);
         let budget = self.opts.irradiance_rays_per_frame;
-        let (mut rays, pending) = self
-            .irradiance
-            .add_new_elements_within(self.caster, &self.field, budget);
-        if !pending && rays < budget && self.opts.unobserved_samples > 0 {
+        let mut rays = 0;
+        if self.opts.unobserved_samples > 0 {
             rays += self.irradiance.add_unobserved_elements_within(
                 self.caster,
                 &self.field,
                 self.opts.unobserved_samples,
-                budget - rays,
+                budget,
             );
         }
+        // Refinement only once every observed element has its initial samples (`refine`
+        // would otherwise cast them all at once).
         if !pending && rays < budget {
             rays += self.irradiance.refine(self.caster, &self.field, budget - rays);
         }
-        self.stats.irradiance_rays += rays;
+        self.stats.irradiance_rays += new_rays + rays;
     }
 
-    /// The state to solve a snapshot from. For the last one (`complete`), the unobserved
-    /// elements still without radiosity rays get them first, so that the final snapshot can
-    /// light every surface.
+    /// The state to solve a snapshot from. For the last one (`complete`), the observed
+    /// elements still waiting for their initial samples and the unobserved elements still
+    /// without radiosity rays get them first, so that the final snapshot covers every
+    /// surface.
     fn handoff(&mut self, complete: bool) -> Arc<EstimatorState> {
         let t = Instant::now();
         // Offline: the verdict of the state before last, waited for (module docs).
@@ -1143,6 +1155,9 @@ impl<'a> Accumulator<'a> {
             }
         }
         self.states_sent += 1;
+        if complete {
+            self.stats.irradiance_rays += self.irradiance.add_new_elements(self.caster, &self.field);
+        }
         if complete && self.opts.unobserved_samples > 0 {
             self.stats.irradiance_rays +=
                 self.irradiance

@@ -1,0 +1,197 @@
+//! What each "skip" of the estimator saves, measured on and off side by side in one run
+//! (interleaved repetitions, medians): time of the replay, rays cast, and the error of the
+//! estimate against the truth of the sequence (mean Lambertian max-channel albedo error,
+//! glossy roughness and specular errors).
+//!
+//! - diffuse objects: `skip_diffuse_after` 1500 vs 0 (BRDF fits of objects found diffuse
+//!   stop);
+//! - redundant frames: `redundant` default vs `None` (frames within 5 cm / 3 degrees of the
+//!   last full one get 1/16 of the pixels and no BRDF offers);
+//! - converged elements: the irradiance refinement's target relative error 5 % vs 0 (rays
+//!   keep going to every element);
+//! - invalid pixels: flagged pixels cast no ray (the rays saved are counted by the run).
+//!
+//! `cargo bench --bench skips` runs the shipped sample (`full` budget) and, when
+//! `cargo bench --bench realtime` has rendered it, the 300-frame 1200x680 sequence
+//! (`realtime` budget). `MATFUSION_SKIP_REPS` sets the repetitions (default 3).
+
+use std::path::Path;
+
+use matfusion::io::sequence::open_sequence;
+use matfusion::pipeline::{load_mesh, Budget, Replay, ReplayOptions, ReplayReport};
+
+struct Outcome {
+    wall_s: f64,
+    rays: u64,
+    albedo_err: f64,
+    rough_err: f64,
+    spec_err: f64,
+}
+
+fn main() {
+    let reps: usize = std::env::var("MATFUSION_SKIP_REPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3);
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut seqs = vec![(root.join("replay/sample_room"), Budget::Full)];
+    let big = root.join("target/bench-data/room_1200x680_300_up8");
+    if big.join("READY").exists() {
+        seqs.push((big, Budget::Realtime));
+    } else {
+        println!("(1200x680 sequence not rendered yet: run `cargo bench --bench realtime` first)");
+    }
+    for (seq, budget) in seqs {
+        println!(
+            "\n== {} ({budget:?} budget), {reps} repetitions, medians",
+            seq.display()
+        );
+        let base = ReplayOptions::default().with_budget(budget);
+        let cases: Vec<(&str, ReplayOptions, ReplayOptions)> = vec![
+            (
+                "diffuse objects",
+                base.clone(),
+                ReplayOptions {
+                    skip_diffuse_after: 0,
+                    ..base.clone()
+                },
+            ),
+            (
+                "redundant frames",
+                base.clone(),
+                ReplayOptions {
+                    redundant: None,
+                    ..base.clone()
+                },
+            ),
+            ("converged elements", base.clone(), {
+                let mut o = base.clone();
+                o.irradiance.target_rel_error = 0.0;
+                o
+            }),
+        ];
+        println!(
+            "{:<20} {:>9} {:>9} {:>7} {:>9} {:>9} | {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+            "skip",
+            "on s",
+            "off s",
+            "ratio",
+            "on Mrays",
+            "off Mrays",
+            "alb on",
+            "alb off",
+            "rgh on",
+            "rgh off",
+            "spc on",
+            "spc off"
+        );
+        for (name, on, off) in cases {
+            let mut a = Vec::new();
+            let mut b = Vec::new();
+            for _ in 0..reps {
+                a.push(run(&seq, on.clone()));
+                b.push(run(&seq, off.clone()));
+            }
+            let (a, b) = (median(a), median(b));
+            println!(
+                "{name:<20} {:>9.2} {:>9.2} {:>7.2} {:>9.2} {:>9.2} | {:>7.2}% {:>7.2}% {:>8.3} {:>8.3} {:>8.3} {:>8.3}",
+                a.wall_s,
+                b.wall_s,
+                b.wall_s / a.wall_s,
+                a.rays as f64 * 1e-6,
+                b.rays as f64 * 1e-6,
+                100.0 * a.albedo_err,
+                100.0 * b.albedo_err,
+                a.rough_err,
+                b.rough_err,
+                a.spec_err,
+                b.spec_err
+            );
+        }
+        let r = replay(&seq, base);
+        let m = &r.metrics;
+        println!(
+            "invalid pixels: {} of {} selected pixels flagged (clipped, invalid, not finite): {} centre and up to {} \
+             corner rays not cast",
+            m.pixels.flagged,
+            m.pixels.selected,
+            m.pixels.flagged,
+            4 * m.pixels.flagged
+        );
+        println!(
+            "redundant frames: {} of {} used; diffuse objects frozen: {:?}",
+            m.frames.redundant, m.frames.used, m.diffuse_objects_frozen
+        );
+    }
+}
+
+fn median(mut v: Vec<Outcome>) -> Outcome {
+    v.sort_by(|a, b| a.wall_s.total_cmp(&b.wall_s));
+    v.swap_remove(v.len() / 2)
+}
+
+fn replay(seq: &Path, opts: ReplayOptions) -> ReplayReport {
+    let out = tempfile::tempdir().expect("tempdir");
+    let (mesh, _) = load_mesh(&seq.join("mesh.ply")).expect("mesh");
+    Replay::new(open_sequence(seq).expect("sequence"), mesh, out.path(), opts)
+        .run()
+        .expect("replay")
+}
+
+fn run(seq: &Path, opts: ReplayOptions) -> Outcome {
+    let out = tempfile::tempdir().expect("tempdir");
+    let (mesh, _) = load_mesh(&seq.join("mesh.ply")).expect("mesh");
+    let r = Replay::new(open_sequence(seq).expect("sequence"), mesh, out.path(), opts)
+        .run()
+        .expect("replay");
+    let truth: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(seq.join("truth/materials.json")).expect("truth")).expect("json");
+    let est: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.path().join("materials.json")).expect("materials")).expect("json");
+    let (albedo_err, rough_err, spec_err) = errors(&est, &truth);
+    Outcome {
+        wall_s: r.metrics.wall_time_s,
+        rays: r.metrics.rays.total,
+        albedo_err,
+        rough_err,
+        spec_err,
+    }
+}
+
+/// Mean Lambertian max-channel relative albedo error; mean |d roughness| and |d specular|
+/// over the glossy objects (a glossy object reported diffuse counts with roughness 1,
+/// specular 0).
+fn errors(est: &serde_json::Value, truth: &serde_json::Value) -> (f64, f64, f64) {
+    let (mut alb, mut rgh, mut spc) = (Vec::new(), Vec::new(), Vec::new());
+    for t in truth["objects"].as_array().expect("objects") {
+        if t["emitter"] == true {
+            continue;
+        }
+        let id = t["id"].as_u64();
+        let Some(e) = est["objects"]
+            .as_array()
+            .and_then(|v| v.iter().find(|o| o["id"].as_u64() == id))
+        else {
+            continue;
+        };
+        let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+        if f(&t["specular"]) == 0.0 {
+            let err = (0..3)
+                .map(|c| {
+                    let (a, b) = (f(&e["albedo"][c]), f(&t["albedo"][c]));
+                    if a.is_finite() {
+                        (a - b).abs() / b.max(1e-3)
+                    } else {
+                        1.0
+                    }
+                })
+                .fold(0.0, f64::max);
+            alb.push(err);
+        } else {
+            rgh.push((f(&e["roughness"]) - f(&t["roughness"])).abs());
+            spc.push((f(&e["specular"]) - f(&t["specular"])).abs());
+        }
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    (mean(&alb), mean(&rgh), mean(&spc))
+}
