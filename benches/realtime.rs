@@ -81,7 +81,7 @@ fn main() {
         push("realtime: wall s", r.metrics.wall_time_s);
         println!("rep {rep} done");
     }
-    println!("\n{:<40} {}", "measurement", "per repetition");
+    println!("\n{:<40} per repetition", "measurement");
     for (name, v) in &rows {
         let vs: Vec<String> = v.iter().map(|x| format!("{x:.2}")).collect();
         println!("{name:<40} {}", vs.join("  "));

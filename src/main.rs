@@ -454,6 +454,14 @@ fn cmd_replay(
         m.frames_per_second,
         m.threads
     );
+    println!(
+        "work skipped: {} redundant frames observed lightly; BRDF fits stopped (found diffuse) for objects {:?}; \
+         {} flagged pixels cast no ray; {} snapshot states superseded",
+        f.redundant,
+        m.diffuse_objects_frozen.keys().collect::<Vec<_>>(),
+        m.pixels.flagged,
+        m.states_superseded
+    );
     Ok(())
 }
 

@@ -1438,6 +1438,26 @@ mod tests {
     }
 
     #[test]
+    fn redundancy_bounds_translation_and_rotation() {
+        use crate::camera::Pose;
+        use glam::Vec3;
+        let r = RedundancyOptions::default();
+        let a = Pose::look_at(Vec3::ZERO, Vec3::new(0.0, 1.0, 0.0), Vec3::Z).unwrap();
+        let moved = |d: f32| Pose::look_at(Vec3::new(d, 0.0, 0.0), Vec3::new(d, 1.0, 0.0), Vec3::Z).unwrap();
+        // Turned by `deg` about the up axis, from the same place.
+        let turned = |deg: f32| {
+            let t = deg.to_radians();
+            Pose::look_at(Vec3::ZERO, Vec3::new(t.sin(), t.cos(), 0.0), Vec3::Z).unwrap()
+        };
+        assert!(is_redundant(&a, &a, &r));
+        assert!(is_redundant(&a, &moved(0.04), &r));
+        assert!(!is_redundant(&a, &moved(0.06), &r));
+        assert!(is_redundant(&a, &turned(2.9), &r));
+        assert!(!is_redundant(&a, &turned(3.1), &r));
+        assert!(!is_redundant(&a, &turned(180.0), &r));
+    }
+
+    #[test]
     fn percentiles_nearest_rank() {
         let d: Vec<Duration> = (1..=100).map(Duration::from_millis).collect();
         let p = Percentiles::of(&d);

@@ -164,7 +164,7 @@ impl IrradianceOperator {
         IrradianceOperator {
             elements,
             opts,
-            hits: vec![Arc::new(Vec::new()); n],
+            hits: (0..n).map(|_| Arc::new(Vec::new())).collect(),
             rays: 0,
         }
     }

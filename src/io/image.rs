@@ -233,7 +233,14 @@ pub fn read_exr_generic(path: &Path) -> Result<HdrImage> {
 /// Sets INVALID / CLIPPED flags of a decoded EXR image.
 fn flag_exr(img: &mut HdrImage, half: bool) {
     let mut flags: Vec<u8> = Vec::new();
+    // Below the limit and not negative: the common case, one comparison pair per pixel
+    // (false for NaN too, which falls through to the full test).
+    let limit = if half { HALF_MAX } else { f32::INFINITY };
     for (i, p) in img.pixels.iter().enumerate() {
+        let inside = |c: f32| c >= 0.0 && c < limit;
+        if inside(p.x) & inside(p.y) & inside(p.z) {
+            continue;
+        }
         let mut f = 0u8;
         for c in p.to_array() {
             if c == f32::INFINITY {
