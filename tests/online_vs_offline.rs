@@ -69,7 +69,8 @@ fn converged(scale: usize) -> ReplayOptions {
             max_samples: d.irradiance.max_samples * 4 * s,
             ..d.irradiance
         },
-        refine_rays_per_snapshot: d.refine_rays_per_snapshot * 50 * scale as u64,
+        irradiance_rays_per_frame: d.irradiance_rays_per_frame * 50 * scale as u64,
+        brdf_rays_per_frame: u64::MAX,
         unobserved_samples: d.unobserved_samples * 8 * s,
         ..d
     }
