@@ -17,12 +17,23 @@
 //! the level of the converged estimate's own Monte Carlo scatter. [`converged_is_converged`]
 //! checks that doubling the converged budgets again moves each error by less than its floor.
 //!
-//! **Status:** a known failure, measured on the sample (2 shared cores): albedo online
-//! 0.0127 vs converged 0.0074 (bound 0.0132, passes), roughness 0.0169 vs 0.0094 (bound
-//! 0.0153 with these floors), specular 0.0319 vs 0.0102 (bound 0.0262). The converged run
-//! took 101 s, the online one 11 s. The default budgets (128 BRDF offers per object and
-//! frame, a 3000-observation reservoir, 4 directions per grid roughness) are what separate
-//! them; which one dominates is not yet established.
+//! **Status:** a known failure. Re-measured on the sample after the per-frame ray budgets
+//! and the radiosity fill (2 shared cores, seeds 1 / 2 / 3 of [`ReplayOptions::seed`]):
+//! - online (defaults): albedo 0.0162 / 0.0145 / 0.0134, roughness 0.0169 / 0.0101 /
+//!   0.0493, specular 0.0322 / 0.0157 / 0.1349; 7-8 s;
+//! - converged (`converged(1)`, seeds 1 / 2): albedo 0.0071 / 0.0070, roughness 0.0094 /
+//!   0.0089, specular 0.0104 / 0.0279; 130-300 s.
+//!
+//! Two things keep it failing. (1) The converged run is not converged in the specular
+//! amount: its two seeds differ by 0.0175 (the satin ball's specular 0.779 vs 0.744),
+//! more than the 0.015 floor, so no online budget can be shown to be within it. (2) The
+//! online albedo error depends on the snapshot schedule: the same budgets with
+//! `publish_every: 0` give 0.0107 (seed 1), with `unobserved_samples: 0` 0.0058; more
+//! irradiance rays per frame or initial samples make it larger (0.025-0.046), a bias of
+//! the radiosity fill / refinement, not a budget shortfall. The BRDF budgets do close
+//! most of the gap in expectation (a 4x reservoir with all offers: roughness 0.0048 /
+//! 0.0073 / 0.0101, specular 0.0325 / 0.0349 / 0.0121, 70-85 s), but the seed scatter of
+//! the specular amount is as large as the gap.
 
 use std::path::Path;
 use std::time::Instant;
@@ -115,7 +126,7 @@ const NAMES: [&str; 3] = ["albedo", "roughness", "specular"];
 const FLOORS: [f64; 3] = [0.005, 0.005, 0.015];
 
 #[test]
-#[ignore = "known failure (module docs): online roughness and specular errors 1.8x and 3x the converged ones; the converged run takes ~100 s"]
+#[ignore = "known failure (module docs): converged specular not converged across seeds; online albedo biased by the snapshot schedule; the converged run takes 130-300 s"]
 fn online_replay_is_within_ten_percent_of_the_converged_error() {
     let (online, t_on) = run_with(ReplayOptions::default());
     let (offline, t_off) = run_with(converged(1));
