@@ -1036,14 +1036,17 @@ impl<'a> Accumulator<'a> {
                 });
             }
             if every > 0 && s.used.is_multiple_of(every) {
-                let state = pool.install(|| self.handoff(false));
+                let state = pool.install(|| self.handoff());
                 dirty = false;
                 sent = true;
                 let _ = tx.send(state);
             }
         }
-        if dirty || !sent {
-            let state = pool.install(|| self.handoff(true));
+        // The last state must cover every surface: flush what the budgets deferred, and
+        // hand over again if that cast rays (or frames came since the last hand-over).
+        let flushed = pool.install(|| self.complete_irradiance());
+        if dirty || !sent || flushed > 0 {
+            let state = pool.install(|| self.handoff());
             let _ = tx.send(state);
         }
         self.stats
@@ -1139,11 +1142,22 @@ impl<'a> Accumulator<'a> {
         self.stats.irradiance_rays += new_rays + rays;
     }
 
-    /// The state to solve a snapshot from. For the last one (`complete`), the observed
-    /// elements still waiting for their initial samples and the unobserved elements still
-    /// without radiosity rays get them first, so that the final snapshot covers every
-    /// surface.
-    fn handoff(&mut self, complete: bool) -> Arc<EstimatorState> {
+    /// At the end of the stream: the observed elements still waiting for their initial
+    /// samples and the unobserved elements still without radiosity rays get them, so that
+    /// the final snapshot covers every surface. Returns the rays cast.
+    fn complete_irradiance(&mut self) -> u64 {
+        let mut rays = self.irradiance.add_new_elements(self.caster, &self.field);
+        if self.opts.unobserved_samples > 0 {
+            rays += self
+                .irradiance
+                .add_unobserved_elements(self.caster, &self.field, self.opts.unobserved_samples);
+        }
+        self.stats.irradiance_rays += rays;
+        rays
+    }
+
+    /// The state to solve a snapshot from.
+    fn handoff(&mut self) -> Arc<EstimatorState> {
         let t = Instant::now();
         // Offline: the verdict of the state before last, waited for (module docs).
         if !self.opts.realtime {
@@ -1155,14 +1169,6 @@ impl<'a> Accumulator<'a> {
             }
         }
         self.states_sent += 1;
-        if complete {
-            self.stats.irradiance_rays += self.irradiance.add_new_elements(self.caster, &self.field);
-        }
-        if complete && self.opts.unobserved_samples > 0 {
-            self.stats.irradiance_rays +=
-                self.irradiance
-                    .add_unobserved_elements(self.caster, &self.field, self.opts.unobserved_samples);
-        }
         let state = Arc::new(EstimatorState {
             field: self.field.clone(),
             irradiance: self.irradiance.clone(),

@@ -48,11 +48,14 @@ fn replay_writes_the_three_files_with_their_fields() {
     let subscriber = r.subscribe();
     let report = r.run().unwrap();
     let versions: Vec<u64> = subscriber.iter().map(|s| s.version).collect();
-    assert_eq!(versions, vec![1, 2], "snapshots after frames 3 and 6");
-    assert_eq!(report.snapshot.version, 2);
+    // After frames 3 and 6, and once more at the end when the end-of-stream flush of the
+    // deferred irradiance rays cast any (it does with this small budget).
+    assert_eq!(versions, vec![1, 2, 3], "snapshots after frames 3 and 6, and the flushed end");
+    assert_eq!(report.snapshot.version, 3);
+    assert_eq!(report.snapshot.frames_seen, 6);
 
     let m = json(&out.path().join("materials.json"));
-    assert_eq!(m["version"], 2);
+    assert_eq!(m["version"], 3);
     assert_eq!(m["frames_seen"], 6);
     assert_eq!(m["frames_used"], 6);
     let objects = m["objects"].as_array().unwrap();

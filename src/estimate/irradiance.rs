@@ -235,25 +235,48 @@ impl IrradianceOperator {
     /// Adds up to `extra_samples` samples (rays) where the irradiance of observed elements
     /// is most uncertain (their `E` makes the albedo; unobserved elements keep the rays they
     /// were given), after giving newly observed elements their initial samples (not counted
-    /// in `extra_samples`). Element `e` with `n` samples and relative standard error `r` above
-    /// the target `t` needs about `n (r / t)^2 - n` more (capped by
-    /// [`IrradianceOptions::max_samples`]); when the needs exceed the budget, each gets
-    /// its share in proportion. Returns the rays cast.
+    /// in `extra_samples`). With `v` the relative variance per sample pooled over the
+    /// observed elements of an element's object (the mean of `r^2 n` over them, `r` the
+    /// relative standard error of `E` with `n` samples), element `e` with `n_e` samples needs
+    /// `v / t^2 - n_e` more to reach the target `t` (capped by
+    /// [`IrradianceOptions::max_samples`]); when the needs exceed the budget, each gets its
+    /// share in proportion. Pooling keeps each element's own samples out of the decision
+    /// (self-decided stopping biases `E` low). Returns the rays cast.
     pub fn refine(&mut self, caster: &RayCaster, field: &RadianceField, extra_samples: u64) -> u64 {
         let mut rays = self.add_new_elements(caster, field);
         let gathered = self.gather(field);
         let t = self.opts.target_rel_error.max(1e-6) as f64;
+        // The relative variance per sample, pooled over each object's observed elements: an
+        // element's own estimate must not decide its own sampling, or the elements whose
+        // samples happened to miss a bright emitter (low E, low variance) stop early and
+        // keep their low E, biasing the albedo up (measured on the sample: 2.0 % mean
+        // error with per-element decisions, 1.0 % with uniform refinement).
+        let el = &*self.elements;
+        let mut pool: std::collections::BTreeMap<u32, (f64, f64)> = std::collections::BTreeMap::new();
+        for (e, g) in gathered.iter().enumerate() {
+            let Some(g) = g.as_ref().filter(|_| field.is_observed(e as u32)) else {
+                continue;
+            };
+            let (n, r) = (g.samples as f64, g.rel_std_error as f64);
+            if r.is_finite() {
+                let p = pool.entry(el.object(e as u32)).or_default();
+                p.0 += r * r * n;
+                p.1 += 1.0;
+            }
+        }
         let need: Vec<(u32, f64)> = gathered
             .iter()
             .enumerate()
             .filter(|&(e, _)| field.is_observed(e as u32))
             .filter_map(|(e, g)| {
                 let g = g.as_ref()?;
-                let (n, r) = (g.samples as f64, g.rel_std_error as f64);
-                if !r.is_finite() || r <= t {
+                let n = g.samples as f64;
+                let (v, k) = *pool.get(&el.object(e as u32))?;
+                let per_sample = v / k.max(1.0);
+                if per_sample / n <= t * t {
                     return None;
                 }
-                let want = (n * (r / t).powi(2)).min(self.opts.max_samples as f64) - n;
+                let want = (per_sample / (t * t)).min(self.opts.max_samples as f64) - n;
                 (want >= 1.0).then_some((e as u32, want))
             })
             .collect();
