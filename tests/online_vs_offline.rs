@@ -30,7 +30,11 @@
 //! online albedo error depends on the snapshot schedule: the same budgets with
 //! `publish_every: 0` give 0.0107 (seed 1), with `unobserved_samples: 0` 0.0058; more
 //! irradiance rays per frame or initial samples make it larger (0.025-0.046), a bias of
-//! the radiosity fill / refinement, not a budget shortfall. The BRDF budgets do close
+//! the radiosity fill / refinement, not a budget shortfall. Found since: the refinement
+//! let each element's own samples decide whether it needed more (self-decided stopping
+//! biases `E` low); it now decides from each object's pooled variance, and the online
+//! albedo error of the sample is 0.009 (seed 1), no longer larger with more rays (not yet
+//! re-measured against the converged run). The BRDF budgets do close
 //! most of the gap in expectation (a 4x reservoir with all offers: roughness 0.0048 /
 //! 0.0073 / 0.0101, specular 0.0325 / 0.0349 / 0.0121, 70-85 s), but the seed scatter of
 //! the specular amount is as large as the gap.
@@ -126,7 +130,7 @@ const NAMES: [&str; 3] = ["albedo", "roughness", "specular"];
 const FLOORS: [f64; 3] = [0.005, 0.005, 0.015];
 
 #[test]
-#[ignore = "known failure (module docs): converged specular not converged across seeds; online albedo biased by the snapshot schedule; the converged run takes 130-300 s"]
+#[ignore = "known failure (module docs): converged specular not converged across seeds; the converged run takes 130-300 s"]
 fn online_replay_is_within_ten_percent_of_the_converged_error() {
     let (online, t_on) = run_with(ReplayOptions::default());
     let (offline, t_off) = run_with(converged(1));

@@ -50,7 +50,11 @@ fn replay_writes_the_three_files_with_their_fields() {
     let versions: Vec<u64> = subscriber.iter().map(|s| s.version).collect();
     // After frames 3 and 6, and once more at the end when the end-of-stream flush of the
     // deferred irradiance rays cast any (it does with this small budget).
-    assert_eq!(versions, vec![1, 2, 3], "snapshots after frames 3 and 6, and the flushed end");
+    assert_eq!(
+        versions,
+        vec![1, 2, 3],
+        "snapshots after frames 3 and 6, and the flushed end"
+    );
     assert_eq!(report.snapshot.version, 3);
     assert_eq!(report.snapshot.frames_seen, 6);
 

@@ -62,7 +62,7 @@ fn studio_recovers_its_true_materials() {
 }
 
 #[test]
-#[ignore = "known failure (issue 3 note): east end and crate albedo 8-10 % low (low irradiance confidence, 0.22-0.47); sharp lobe (truth 0.15) fitted at the grid edge 0.05"]
+#[ignore = "known failure (issue 3 note): wall_west_right 9.9 % and crate 5.6 % low (low irradiance confidence); sharp lobe (truth 0.15) fitted at the grid edge 0.05"]
 fn loft_recovers_its_true_materials() {
     check_scene("loft.json");
 }
