@@ -900,8 +900,10 @@ struct Verdict {
     diffuse: BTreeSet<u32>,
 }
 
-/// The estimator state after some frame, handed from accumulate to solve. Cloning it is
-/// cheap next to a snapshot's work: the BRDF reservoirs share their cached samples.
+/// The estimator state after some frame, owned by accumulate and handed to solve as a
+/// clone. Cloning it is cheap next to a snapshot's work: radiance statistics, irradiance
+/// hits and BRDF samples are shared copy-on-write.
+#[derive(Clone)]
 struct EstimatorState {
     field: RadianceField,
     irradiance: IrradianceOperator,
@@ -917,13 +919,10 @@ struct Accumulator<'a> {
     elements: Arc<SurfaceElements>,
     mesh: Arc<Mesh>,
     opts: &'a ReplayOptions,
-    field: RadianceField,
-    irradiance: IrradianceOperator,
-    /// Per object id, its BRDF fit (every object of the mesh is offered observations; the
-    /// objects flagged as emitters at a snapshot are not fitted).
-    fits: Vec<(u32, ObjectBrdfFit)>,
-    observations: BTreeMap<u32, u64>,
-    frames_seen: u64,
+    /// The estimator state it owns; what it hands over is a clone of it (every object of the
+    /// mesh has a BRDF fit and is offered observations; the objects flagged as emitters at
+    /// a snapshot are not fitted).
+    est: EstimatorState,
     stats: AccumulateStats,
     /// Objects no longer offered to their BRDF fit (found diffuse).
     frozen: BTreeSet<u32>,
@@ -958,15 +957,18 @@ impl<'a> Accumulator<'a> {
             .map(|id| (id, ObjectBrdfFit::new(id, brdf.clone())))
             .collect();
         Accumulator {
-            field: RadianceField::new(elements.clone(), radiance),
-            irradiance: IrradianceOperator::new(elements.clone(), irr),
+            est: EstimatorState {
+                field: RadianceField::new(elements.clone(), radiance),
+                irradiance: IrradianceOperator::new(elements.clone(), irr),
+                fits,
+                observations: BTreeMap::new(),
+                frames_seen: 0,
+                frames_used: 0,
+            },
             caster,
             elements,
             mesh,
             opts,
-            fits,
-            observations: BTreeMap::new(),
-            frames_seen: 0,
             stats: AccumulateStats {
                 used: 0,
                 counts: ObserveCounts::default(),
@@ -991,7 +993,7 @@ impl<'a> Accumulator<'a> {
         self.verdicts_applied += 1;
         for id in v.diffuse {
             if self.frozen.insert(id) {
-                self.stats.frozen.insert(id, self.frames_seen);
+                self.stats.frozen.insert(id, self.est.frames_seen);
             }
         }
     }
@@ -1031,7 +1033,7 @@ impl<'a> Accumulator<'a> {
             dirty = true;
             for p in &progress {
                 let _ = p.send(Progress {
-                    frames_seen: self.frames_seen,
+                    frames_seen: self.est.frames_seen,
                     frames_used: s.used,
                 });
             }
@@ -1057,10 +1059,10 @@ impl<'a> Accumulator<'a> {
     /// [`ReplayOptions::brdf_rays_per_frame`]).
     fn integrate(&mut self, obs: &FrameObservations, offer_brdf: bool) {
         use rayon::prelude::*;
-        self.frames_seen = obs.frame_index + 1;
+        self.est.frames_seen = obs.frame_index + 1;
         self.stats.used += 1;
         self.stats.counts += obs.counts;
-        self.field.add_frame(obs);
+        self.est.field.add_frame(obs);
 
         let el = &*self.elements;
         let mesh = &*self.mesh;
@@ -1072,7 +1074,7 @@ impl<'a> Accumulator<'a> {
                 .push(i);
         }
         for (id, v) in &by_object {
-            *self.observations.entry(*id).or_default() += v.len() as u64;
+            *self.est.observations.entry(*id).or_default() += v.len() as u64;
         }
         if !offer_brdf {
             return;
@@ -1084,6 +1086,7 @@ impl<'a> Accumulator<'a> {
         let caster = self.caster;
         let element_of = |h: &crate::raycast::Hit| el.element_of(h.triangle, h.b1, h.b2);
         let rays: Vec<u64> = self
+            .est
             .fits
             .par_iter_mut()
             .map(|(id, fit)| {
@@ -1121,15 +1124,17 @@ impl<'a> Accumulator<'a> {
     /// waits for the next frames), then within [`ReplayOptions::irradiance_rays_per_frame`]
     /// the radiosity rays of unobserved elements and refinement where `E` is most uncertain.
     fn refine_irradiance(&mut self) {
-        let (new_rays, pending) =
-            self.irradiance
-                .add_new_elements_within(self.caster, &self.field, self.opts.new_element_rays_per_frame);
+        let (new_rays, pending) = self.est.irradiance.add_new_elements_within(
+            self.caster,
+            &self.est.field,
+            self.opts.new_element_rays_per_frame,
+        );
         let budget = self.opts.irradiance_rays_per_frame;
         let mut rays = 0;
         if self.opts.unobserved_samples > 0 {
-            rays += self.irradiance.add_unobserved_elements_within(
+            rays += self.est.irradiance.add_unobserved_elements_within(
                 self.caster,
-                &self.field,
+                &self.est.field,
                 self.opts.unobserved_samples,
                 budget,
             );
@@ -1137,7 +1142,7 @@ impl<'a> Accumulator<'a> {
         // Refinement only once every observed element has its initial samples (`refine`
         // would otherwise cast them all at once).
         if !pending && rays < budget {
-            rays += self.irradiance.refine(self.caster, &self.field, budget - rays);
+            rays += self.est.irradiance.refine(self.caster, &self.est.field, budget - rays);
         }
         self.stats.irradiance_rays += new_rays + rays;
     }
@@ -1146,11 +1151,12 @@ impl<'a> Accumulator<'a> {
     /// samples and the unobserved elements still without radiosity rays get them, so that
     /// the final snapshot covers every surface. Returns the rays cast.
     fn complete_irradiance(&mut self) -> u64 {
-        let mut rays = self.irradiance.add_new_elements(self.caster, &self.field);
+        let mut rays = self.est.irradiance.add_new_elements(self.caster, &self.est.field);
         if self.opts.unobserved_samples > 0 {
-            rays += self
-                .irradiance
-                .add_unobserved_elements(self.caster, &self.field, self.opts.unobserved_samples);
+            rays +=
+                self.est
+                    .irradiance
+                    .add_unobserved_elements(self.caster, &self.est.field, self.opts.unobserved_samples);
         }
         self.stats.irradiance_rays += rays;
         rays
@@ -1169,14 +1175,8 @@ impl<'a> Accumulator<'a> {
             }
         }
         self.states_sent += 1;
-        let state = Arc::new(EstimatorState {
-            field: self.field.clone(),
-            irradiance: self.irradiance.clone(),
-            fits: self.fits.clone(),
-            observations: self.observations.clone(),
-            frames_seen: self.frames_seen,
-            frames_used: self.stats.used,
-        });
+        self.est.frames_used = self.stats.used;
+        let state = Arc::new(self.est.clone());
         self.stats.handoff.push(t.elapsed());
         state
     }
