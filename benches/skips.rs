@@ -108,7 +108,7 @@ fn main() {
                 b.spec_err
             );
         }
-        let r = replay(&seq, base);
+        let (r, _) = replay(&seq, base);
         let m = &r.metrics;
         println!(
             "invalid pixels: {} of {} selected pixels flagged (clipped, invalid, not finite): {} centre and up to {} \
@@ -130,24 +130,24 @@ fn median(mut v: Vec<Outcome>) -> Outcome {
     v.swap_remove(v.len() / 2)
 }
 
-fn replay(seq: &Path, opts: ReplayOptions) -> ReplayReport {
-    let out = tempfile::tempdir().expect("tempdir");
-    let (mesh, _) = load_mesh(&seq.join("mesh.ply")).expect("mesh");
-    Replay::new(open_sequence(seq).expect("sequence"), mesh, out.path(), opts)
-        .run()
-        .expect("replay")
-}
-
-fn run(seq: &Path, opts: ReplayOptions) -> Outcome {
+/// A replay of `seq` into a temporary folder: its report and its `materials.json`.
+fn replay(seq: &Path, opts: ReplayOptions) -> (ReplayReport, serde_json::Value) {
     let out = tempfile::tempdir().expect("tempdir");
     let (mesh, _) = load_mesh(&seq.join("mesh.ply")).expect("mesh");
     let r = Replay::new(open_sequence(seq).expect("sequence"), mesh, out.path(), opts)
         .run()
         .expect("replay");
+    let est =
+        serde_json::from_slice(&std::fs::read(out.path().join("materials.json")).expect("materials")).expect("json");
+    (r, est)
+}
+
+fn run(seq: &Path, opts: ReplayOptions) -> Outcome {
+    let r = replay(seq, opts);
     let truth: serde_json::Value =
         serde_json::from_slice(&std::fs::read(seq.join("truth/materials.json")).expect("truth")).expect("json");
-    let est: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.path().join("materials.json")).expect("materials")).expect("json");
+    let est = r.1;
+    let r = r.0;
     let (albedo_err, rough_err, spec_err) = errors(&est, &truth);
     Outcome {
         wall_s: r.metrics.wall_time_s,

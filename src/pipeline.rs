@@ -890,7 +890,8 @@ struct AccumulateStats {
     accumulate: Vec<Duration>,
     handoff: Vec<Duration>,
     redundant: u64,
-    /// Objects whose BRDF fit was frozen as diffuse, with the frame it happened at.
+    /// Objects whose BRDF fit was frozen as diffuse (no longer offered observations), with
+    /// the frame it happened at.
     frozen: BTreeMap<u32, u64>,
 }
 
@@ -924,8 +925,6 @@ struct Accumulator<'a> {
     /// a snapshot are not fitted).
     est: EstimatorState,
     stats: AccumulateStats,
-    /// Objects no longer offered to their BRDF fit (found diffuse).
-    frozen: BTreeSet<u32>,
     verdicts: Receiver<Verdict>,
     states_sent: u64,
     verdicts_applied: u64,
@@ -982,7 +981,6 @@ impl<'a> Accumulator<'a> {
                 redundant: 0,
                 frozen: BTreeMap::new(),
             },
-            frozen: BTreeSet::new(),
             verdicts,
             states_sent: 0,
             verdicts_applied: 0,
@@ -992,9 +990,7 @@ impl<'a> Accumulator<'a> {
     fn apply(&mut self, v: Verdict) {
         self.verdicts_applied += 1;
         for id in v.diffuse {
-            if self.frozen.insert(id) {
-                self.stats.frozen.insert(id, self.est.frames_seen);
-            }
+            self.stats.frozen.entry(id).or_insert(self.est.frames_seen);
         }
     }
 
@@ -1079,7 +1075,7 @@ impl<'a> Accumulator<'a> {
         if !offer_brdf {
             return;
         }
-        let frozen = &self.frozen;
+        let frozen = &self.stats.frozen;
         let cap = self.opts.brdf_offers_per_object_per_frame;
         let share = self.opts.brdf_rays_per_frame / by_object.len().max(1) as u64;
         let seed = self.opts.seed;
@@ -1091,7 +1087,7 @@ impl<'a> Accumulator<'a> {
             .par_iter_mut()
             .map(|(id, fit)| {
                 let Some(idx) = by_object.get(id) else { return 0 };
-                if cap == 0 || frozen.contains(id) {
+                if cap == 0 || frozen.contains_key(id) {
                     return 0;
                 }
                 let pick = subsample(idx.len(), cap, seed, obs.frame_index, *id);

@@ -197,15 +197,7 @@ impl IrradianceOperator {
     /// topped up: sample `j` of an element is the same ray whenever it is cast). Returns the
     /// rays cast.
     pub fn add_new_elements(&mut self, caster: &RayCaster, field: &RadianceField) -> u64 {
-        let k = self.opts.initial_samples;
-        let plan: Vec<(u32, u32)> = (0..self.elements.len() as u32)
-            .filter(|&e| field.is_observed(e))
-            .filter_map(|e| {
-                let have = self.hits[e as usize].len() as u32;
-                (have < k).then_some((e, k - have))
-            })
-            .collect();
-        self.cast(caster, &plan)
+        self.add_new_elements_within(caster, field, u64::MAX).0
     }
 
     /// Like [`Self::add_new_elements`], within a budget: the new elements in index order
@@ -341,14 +333,7 @@ impl IrradianceOperator {
     /// (topping it up to `samples`), whether its object is partly observed or never observed:
     /// what [`Self::gather_filled`] needs to solve for their light. Returns the rays cast.
     pub fn add_unobserved_elements(&mut self, caster: &RayCaster, field: &RadianceField, samples: u32) -> u64 {
-        let plan: Vec<(u32, u32)> = (0..self.elements.len() as u32)
-            .filter(|&e| !field.is_observed(e))
-            .filter_map(|e| {
-                let have = self.hits[e as usize].len() as u32;
-                (have < samples).then_some((e, samples - have))
-            })
-            .collect();
-        self.cast(caster, &plan)
+        self.add_unobserved_elements_within(caster, field, samples, u64::MAX)
     }
 
     /// Like [`Self::add_unobserved_elements`], within a budget: elements in index order
