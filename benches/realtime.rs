@@ -11,10 +11,13 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use matfusion::estimate::{ObserveOptions, PixelPlan};
 use matfusion::io::sequence::open_sequence;
 use matfusion::pipeline::{load_mesh, Budget, Replay, ReplayOptions, ReplayReport};
 use matfusion::scene::Scene;
 use matfusion::synth::{synthesize, SynthOptions};
+
+mod common;
 
 const WIDTH: u32 = 1200;
 const HEIGHT: u32 = 680;
@@ -57,18 +60,36 @@ fn main() {
         per_frame.sort_by(f64::total_cmp);
         push("decode only: frames/s", decode_fps);
         push("decode only: ms/frame p50", per_frame[per_frame.len() / 2]);
+        // (1b) Decode only the rows the real-time budget's pixel plans need (bands).
+        let observe = ReplayOptions::default().with_budget(Budget::Realtime).observe;
+        let k = reader.intrinsics();
+        let t = Instant::now();
+        for i in 0..reader.len() {
+            let plan = PixelPlan::new(k.width, k.height, i as u64, &ObserveOptions { seed: 1, ..observe });
+            let f = reader.read_frame_rows(i, plan.rows()).expect("frame");
+            std::hint::black_box(&f);
+        }
+        let banded_fps = reader.len() as f64 / t.elapsed().as_secs_f64();
+        push("decode planned rows only: frames/s", banded_fps);
 
         // (2) As fast as possible.
-        let r = replay(&seq, &mesh, false);
+        let rr = replay(&seq, &mesh, false);
+        let r = &rr.0;
         let afap_fps = r.metrics.frames.used as f64 / r.metrics.wall_time_s;
         push("as fast as possible: frames/s", afap_fps);
         push("as fast as possible / decode only", afap_fps / decode_fps);
+        push("as fast as possible / decode planned rows", afap_fps / banded_fps);
         push("afap: latency p50 ms", r.metrics.latency_ms.overall.p50);
         push("afap: accumulate p50 ms", r.metrics.latency_ms.accumulate.p50);
         push("afap: associate p50 ms", r.metrics.latency_ms.associate.p50);
+        let e = errors(&seq, &rr);
+        push("afap: albedo error %", 100.0 * e.0);
+        push("afap: roughness error", e.1);
+        push("afap: specular error", e.2);
 
         // (3) Real time at the sequence's 30 fps.
-        let r = replay(&seq, &mesh, true);
+        let rr = replay(&seq, &mesh, true);
+        let r = &rr.0;
         let used = r.metrics.frames.used as f64;
         push("realtime: frames used", used);
         push("realtime: frames dropped", r.metrics.frames.dropped as f64);
@@ -79,6 +100,10 @@ fn main() {
         push("realtime: accumulate p99 ms", r.metrics.latency_ms.accumulate.p99);
         push("realtime: decode p99 ms", r.metrics.latency_ms.decode.p99);
         push("realtime: wall s", r.metrics.wall_time_s);
+        let e = errors(&seq, &rr);
+        push("realtime: albedo error %", 100.0 * e.0);
+        push("realtime: roughness error", e.1);
+        push("realtime: specular error", e.2);
         println!("rep {rep} done");
     }
     println!("\n{:<40} per repetition", "measurement");
@@ -91,16 +116,20 @@ fn main() {
 /// EXR decoders side by side on the same frames, interleaved: the exr crate's generic pixel
 /// reader, and matfusion's block path in parallel and on one thread.
 fn decoders(seq: &Path, n: usize) {
-    use matfusion::io::image::{read_exr_generic, read_exr_with, ExrThreads};
+    use matfusion::io::image::{read_exr_generic, read_exr_rows, read_exr_with, ExrThreads};
     let files: Vec<PathBuf> = (0..n).map(|i| seq.join(format!("results/frame{i:06}.exr"))).collect();
-    let mut t = [Vec::new(), Vec::new(), Vec::new()];
-    for f in &files {
+    let observe = ReplayOptions::default().with_budget(Budget::Realtime).observe;
+    let mut t = [Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new()];
+    for (i, f) in files.iter().enumerate() {
+        let plan = PixelPlan::new(WIDTH, HEIGHT, i as u64, &ObserveOptions { seed: 1, ..observe });
         for (k, times) in t.iter_mut().enumerate() {
             let t0 = Instant::now();
             let img = match k {
                 0 => read_exr_generic(f),
                 1 => read_exr_with(f, ExrThreads::Parallel),
-                _ => read_exr_with(f, ExrThreads::Sequential),
+                2 => read_exr_with(f, ExrThreads::Sequential),
+                3 => read_exr_rows(f, ExrThreads::Parallel, Some(plan.rows())),
+                _ => read_exr_rows(f, ExrThreads::Sequential, Some(plan.rows())),
             }
             .expect("decode");
             std::hint::black_box(&img);
@@ -111,26 +140,39 @@ fn decoders(seq: &Path, n: usize) {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
     };
-    let [mut g, mut p, mut q] = t;
-    let (g, p, q) = (med(&mut g), med(&mut p), med(&mut q));
+    let [mut g, mut p, mut q, mut bp, mut bq] = t;
+    let (g, p, q, bp, bq) = (med(&mut g), med(&mut p), med(&mut q), med(&mut bp), med(&mut bq));
     println!(
         "decode {n} frames, median ms: exr generic {g:.1}, block path parallel {p:.1} ({:.2}x), \
-         block path one thread {q:.1} ({:.2}x)",
+         block path one thread {q:.1} ({:.2}x); real-time plan's rows only: parallel {bp:.1} ({:.2}x), \
+         one thread {bq:.1} ({:.2}x)",
         g / p,
-        g / q
+        g / q,
+        g / bp,
+        g / bq
     );
 }
 
-fn replay(seq: &Path, mesh: &matfusion::mesh::Mesh, realtime: bool) -> ReplayReport {
+/// Errors of a replay's final materials against the sequence's truth ([`common::errors`]).
+fn errors(seq: &Path, r: &(ReplayReport, serde_json::Value)) -> (f64, f64, f64) {
+    let truth: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(seq.join("truth/materials.json")).expect("truth")).expect("json");
+    common::errors(&r.1, &truth)
+}
+
+fn replay(seq: &Path, mesh: &matfusion::mesh::Mesh, realtime: bool) -> (ReplayReport, serde_json::Value) {
     let out = tempfile::tempdir().expect("tempdir");
     let opts = ReplayOptions {
         realtime,
         ..ReplayOptions::default()
     }
     .with_budget(Budget::Realtime);
-    Replay::new(open_sequence(seq).expect("sequence"), mesh.clone(), out.path(), opts)
+    let r = Replay::new(open_sequence(seq).expect("sequence"), mesh.clone(), out.path(), opts)
         .run()
-        .expect("replay")
+        .expect("replay");
+    let est =
+        serde_json::from_slice(&std::fs::read(out.path().join("materials.json")).expect("materials")).expect("json");
+    (r, est)
 }
 
 fn env<T: std::str::FromStr>(name: &str, default: T) -> T {

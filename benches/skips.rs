@@ -9,7 +9,9 @@
 //!   last full one get 1/16 of the pixels and no BRDF offers);
 //! - converged elements: the irradiance refinement's target relative error 5 % vs 0 (rays
 //!   keep going to every element);
-//! - invalid pixels: flagged pixels cast no ray (the rays saved are counted by the run).
+//! - invalid pixels: flagged pixels cast no ray (the rays saved are counted by the run);
+//! - undecoded rows (real-time budget only): the pixels in bands of rows and decode skips
+//!   the other blocks, vs the same budget over the whole frame.
 //!
 //! `cargo bench --bench skips` runs the shipped sample (`full` budget) and, when
 //! `cargo bench --bench realtime` has rendered it, the 300-frame 1200x680 sequence
@@ -19,6 +21,8 @@ use std::path::Path;
 
 use matfusion::io::sequence::open_sequence;
 use matfusion::pipeline::{load_mesh, Budget, Replay, ReplayOptions, ReplayReport};
+
+mod common;
 
 struct Outcome {
     wall_s: f64,
@@ -70,6 +74,14 @@ fn main() {
                 o
             }),
         ];
+        let mut cases = cases;
+        if base.observe.bands.is_some() {
+            // Undecoded rows: pixels in bands, decode skips the other blocks, vs the same
+            // budget spread over the whole frame (every block decoded).
+            let mut off = base.clone();
+            off.observe.bands = None;
+            cases.push(("undecoded rows", base.clone(), off));
+        }
         println!(
             "{:<20} {:>9} {:>9} {:>7} {:>9} {:>9} | {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
             "skip",
@@ -148,7 +160,7 @@ fn run(seq: &Path, opts: ReplayOptions) -> Outcome {
         serde_json::from_slice(&std::fs::read(seq.join("truth/materials.json")).expect("truth")).expect("json");
     let est = r.1;
     let r = r.0;
-    let (albedo_err, rough_err, spec_err) = errors(&est, &truth);
+    let (albedo_err, rough_err, spec_err) = common::errors(&est, &truth);
     Outcome {
         wall_s: r.metrics.wall_time_s,
         rays: r.metrics.rays.total,
@@ -156,42 +168,4 @@ fn run(seq: &Path, opts: ReplayOptions) -> Outcome {
         rough_err,
         spec_err,
     }
-}
-
-/// Mean Lambertian max-channel relative albedo error; mean |d roughness| and |d specular|
-/// over the glossy objects (a glossy object reported diffuse counts with roughness 1,
-/// specular 0).
-fn errors(est: &serde_json::Value, truth: &serde_json::Value) -> (f64, f64, f64) {
-    let (mut alb, mut rgh, mut spc) = (Vec::new(), Vec::new(), Vec::new());
-    for t in truth["objects"].as_array().expect("objects") {
-        if t["emitter"] == true {
-            continue;
-        }
-        let id = t["id"].as_u64();
-        let Some(e) = est["objects"]
-            .as_array()
-            .and_then(|v| v.iter().find(|o| o["id"].as_u64() == id))
-        else {
-            continue;
-        };
-        let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
-        if f(&t["specular"]) == 0.0 {
-            let err = (0..3)
-                .map(|c| {
-                    let (a, b) = (f(&e["albedo"][c]), f(&t["albedo"][c]));
-                    if a.is_finite() {
-                        (a - b).abs() / b.max(1e-3)
-                    } else {
-                        1.0
-                    }
-                })
-                .fold(0.0, f64::max);
-            alb.push(err);
-        } else {
-            rgh.push((f(&e["roughness"]) - f(&t["roughness"])).abs());
-            spc.push((f(&e["specular"]) - f(&t["specular"])).abs());
-        }
-    }
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-    (mean(&alb), mean(&rgh), mean(&spc))
 }

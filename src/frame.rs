@@ -10,6 +10,9 @@ pub mod pixel_flags {
     pub const CLIPPED: u8 = 1;
     /// The pixel value is NaN, infinite or negative.
     pub const INVALID: u8 = 2;
+    /// The decoder skipped the pixel's rows: no pixel of them was asked for (see
+    /// `estimate::PixelPlan`). Its stored value (0) means nothing.
+    pub const NOT_DECODED: u8 = 4;
 }
 
 /// A linear HDR RGB image, row-major, origin top-left.

@@ -92,9 +92,9 @@ use serde::Serialize;
 
 use crate::estimate::brdf_fit::{BrdfFitOptions, ObjectBrdfFit, SpecularObservation};
 use crate::estimate::{
-    observe_frame, solve_unobserved, AlbedoOptions, ElementOptions, FrameObservations, IrradianceOperator,
-    IrradianceOptions, MaskBox, ObserveCounts, ObserveOptions, RadianceField, RadianceOptions, SurfaceElements,
-    UnobservedOptions,
+    observe_planned, solve_unobserved, AlbedoOptions, BandOptions, ElementOptions, FrameObservations,
+    IrradianceOperator, IrradianceOptions, MaskBox, ObserveCounts, ObserveOptions, PixelPlan, RadianceField,
+    RadianceOptions, SurfaceElements, UnobservedOptions,
 };
 use crate::frame::Frame;
 use crate::io::sequence::{FrameInfo, SequenceReader};
@@ -222,8 +222,10 @@ pub enum Budget {
     #[default]
     Full,
     /// What keeps a 1200x680 30 fps stream in real time on a 2-core machine with decoding
-    /// (measured by `cargo bench --bench realtime`): 3000 pixels, 6000 + 3000 irradiance
-    /// rays and 8000 BRDF rays per frame, a snapshot every 30 frames (one a second). A 30 fps stream
+    /// (measured by `cargo bench --bench realtime`): 3000 pixels in bands of rows (so that
+    /// decode skips about 6/7 of a PIZ frame's blocks, [`BandOptions`]), 6000 + 3000
+    /// irradiance rays and 8000 BRDF rays per frame, a snapshot every 30 frames (one a
+    /// second). A 30 fps stream
     /// has ten times the frames of a sparse recording, so the estimate gathers similar
     /// totals.
     Realtime,
@@ -236,6 +238,7 @@ impl ReplayOptions {
             Budget::Full => {
                 let d = ReplayOptions::default();
                 self.observe.pixel_budget = d.observe.pixel_budget;
+                self.observe.bands = d.observe.bands;
                 self.irradiance_rays_per_frame = d.irradiance_rays_per_frame;
                 self.new_element_rays_per_frame = d.new_element_rays_per_frame;
                 self.brdf_rays_per_frame = d.brdf_rays_per_frame;
@@ -244,6 +247,7 @@ impl ReplayOptions {
             }
             Budget::Realtime => {
                 self.observe.pixel_budget = 3000;
+                self.observe.bands = Some(BandOptions::default());
                 self.new_element_rays_per_frame = 6_000;
                 self.irradiance_rays_per_frame = 3_000;
                 self.brdf_rays_per_frame = 8_000;
@@ -543,7 +547,7 @@ impl Replay {
                 .expect("spawn source");
             let dec = std::thread::Builder::new()
                 .name("decode".into())
-                .spawn_scoped(s, move || decode_stage(seq, info_rx, frame_tx))
+                .spawn_scoped(s, move || decode_stage(seq, o, info_rx, frame_tx))
                 .expect("spawn decode");
             let (mesh_a, caster_a, pool_a) = (&*mesh, &caster, &pool);
             let associate = std::thread::Builder::new()
@@ -682,6 +686,11 @@ pub fn load_mesh(path: &Path) -> Result<(Mesh, Option<String>)> {
 /// A decoded frame on its way to associate.
 struct Decoded {
     frame: Frame,
+    /// The pixels associate casts (decided before decoding, so that decode can skip the
+    /// rows it does not need).
+    plan: PixelPlan,
+    /// Observed with the reduced budget of [`ReplayOptions::redundant`].
+    redundant: bool,
     /// When the decoded pixels were in memory: the start of the latency window.
     decoded_at: Instant,
     decode_time: Duration,
@@ -752,28 +761,65 @@ struct DecodeStats {
     skipped: BTreeMap<SkipReason, u64>,
 }
 
-fn decode_stage(seq: &dyn SequenceReader, rx: Receiver<FrameInfo>, tx: Sender<Decoded>) -> DecodeStats {
+fn decode_stage(
+    seq: &dyn SequenceReader,
+    opts: &ReplayOptions,
+    rx: Receiver<FrameInfo>,
+    tx: Sender<Decoded>,
+) -> DecodeStats {
     let mut st = DecodeStats {
         skipped: BTreeMap::new(),
     };
+    let observe = ObserveOptions {
+        seed: opts.seed,
+        ..opts.observe
+    };
+    let k = seq.intrinsics();
+    // The pose of the last frame observed with the full budget (redundancy decisions).
+    let mut last_full: Option<crate::camera::Pose> = None;
     for info in rx {
         let i = info.index as usize;
-        if let Err(bad) = &info.pose {
-            log::warn!(
-                "frame {i} skipped: no usable pose in {}{}: {}",
-                bad.path.display(),
-                bad.line.map(|l| format!(" line {l}")).unwrap_or_default(),
-                bad.reason
-            );
-            *st.skipped.entry(SkipReason::BadPose).or_default() += 1;
-            continue;
-        }
+        let pose = match &info.pose {
+            Ok(p) => *p,
+            Err(bad) => {
+                log::warn!(
+                    "frame {i} skipped: no usable pose in {}{}: {}",
+                    bad.path.display(),
+                    bad.line.map(|l| format!(" line {l}")).unwrap_or_default(),
+                    bad.reason
+                );
+                *st.skipped.entry(SkipReason::BadPose).or_default() += 1;
+                continue;
+            }
+        };
+        let redundant = match (&opts.redundant, &last_full) {
+            (Some(r), Some(p)) => is_redundant(p, &pose, r),
+            _ => false,
+        };
+        let frame_observe = match (&opts.redundant, redundant) {
+            (Some(r), true) => ObserveOptions {
+                pixel_budget: ((observe.pixel_budget as f32 * r.pixel_fraction) as usize).max(1),
+                ..observe
+            },
+            _ => observe,
+        };
+        let plan = PixelPlan::new(k.width, k.height, info.index, &frame_observe);
         let t = Instant::now();
-        match seq.read_frame(i) {
+        let read = if plan.all_rows() {
+            seq.read_frame(i)
+        } else {
+            seq.read_frame_rows(i, plan.rows())
+        };
+        match read {
             Ok(frame) => {
                 let decode_time = t.elapsed();
+                if !redundant {
+                    last_full = Some(pose);
+                }
                 let msg = Decoded {
                     frame,
+                    plan,
+                    redundant,
                     decoded_at: Instant::now(),
                     decode_time,
                 };
@@ -805,28 +851,9 @@ fn associate_stage(
     rx: Receiver<Decoded>,
     tx: Sender<Associated>,
 ) {
-    let observe = ObserveOptions {
-        seed: opts.seed,
-        ..opts.observe
-    };
-    let mut last_full: Option<crate::camera::Pose> = None;
     for d in rx {
         let t = Instant::now();
-        let redundant = match (&opts.redundant, &last_full) {
-            (Some(r), Some(p)) => is_redundant(p, &d.frame.pose, r),
-            _ => false,
-        };
-        let frame_observe = match (&opts.redundant, redundant) {
-            (Some(r), true) => ObserveOptions {
-                pixel_budget: ((observe.pixel_budget as f32 * r.pixel_fraction) as usize).max(1),
-                ..observe
-            },
-            _ => {
-                last_full = Some(d.frame.pose);
-                observe
-            }
-        };
-        let mut obs = pool.install(|| observe_frame(&d.frame, mesh, caster, &frame_observe));
+        let mut obs = pool.install(|| observe_planned(&d.frame, mesh, caster, &d.plan, opts.observe.reject_edges));
         if !opts.ignore_objects.is_empty() {
             obs.observations
                 .retain(|o| !opts.ignore_objects.contains(&mesh.face_object[o.triangle as usize]));
@@ -834,7 +861,7 @@ fn associate_stage(
         obs.drop_masked(mesh, &opts.mask_boxes);
         let msg = Associated {
             obs,
-            redundant,
+            redundant: d.redundant,
             decoded_at: d.decoded_at,
             decode_time: d.decode_time,
             associate_time: t.elapsed(),

@@ -154,6 +154,43 @@ fn materials_are_identical_with_one_or_two_threads() {
     }
 }
 
+/// Pixels in bands (the real-time budget's plan): decode skips the rows no selected pixel
+/// lies in, yet every selected pixel was decoded (none counts as flagged), the result is the
+/// same with one or two threads, and the bands cover the frame over the frames.
+#[test]
+fn banded_plans_skip_rows_and_stay_deterministic() {
+    use matfusion::estimate::{BandOptions, PixelPlan};
+    let mut o1 = small(8);
+    o1.observe.bands = Some(BandOptions::default());
+    o1.threads = Some(1);
+    let mut o2 = o1.clone();
+    o2.threads = Some(2);
+    // Three 32-row bands in a 96-row frame: one band per frame, so 2/3 of the rows are not
+    // decoded.
+    let plan = PixelPlan::new(128, 96, 0, &o1.observe);
+    assert!(plan.rows().len() <= 32 && plan.len() <= 3_500, "{}", plan.len());
+    let seq = open_sequence(sample()).unwrap();
+    let frame = seq.read_frame_rows(0, plan.rows()).unwrap();
+    let not_decoded = frame
+        .image
+        .flags
+        .iter()
+        .filter(|f| **f & matfusion::frame::pixel_flags::NOT_DECODED != 0)
+        .count();
+    assert_eq!(not_decoded, 64 * 128, "two of the three PIZ blocks skipped");
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let r1 = replay(&sample(), a.path(), o1);
+    let r2 = replay(&sample(), b.path(), o2);
+    assert_eq!(r1.metrics.frames.used, 8);
+    assert_eq!(r1.metrics.pixels.flagged, 0, "a selected pixel was not decoded");
+    assert!(r1.metrics.pixels.observed > 8 * 1000, "{:?}", r1.metrics.pixels);
+    for f in ["materials.json", "albedo.ply"] {
+        let x = std::fs::read(a.path().join(f)).unwrap();
+        let y = std::fs::read(b.path().join(f)).unwrap();
+        assert!(x == y, "{f} differs between 1 and 2 threads");
+    }
+}
+
 fn copy_dir(from: &Path, to: &Path) {
     std::fs::create_dir_all(to).unwrap();
     for e in std::fs::read_dir(from).unwrap() {

@@ -30,6 +30,9 @@ pub mod unobserved;
 pub use albedo::{estimate_albedo, AlbedoOptions, AlbedoReport, ElementAlbedo, ObjectAlbedo};
 pub use element::{ElementOptions, SurfaceElements};
 pub use irradiance::{ElementIrradiance, Fill, FilledGather, IrradianceOperator, IrradianceOptions};
-pub use observe::{observe_frame, FrameObservations, MaskBox, Observation, ObserveCounts, ObserveOptions};
+pub use observe::{
+    observe_frame, observe_planned, BandOptions, FrameObservations, MaskBox, Observation, ObserveCounts,
+    ObserveOptions, PixelPlan,
+};
 pub use radiance::{DiffuseEstimate, ElementRadiance, FrameSample, ObjectRadiance, RadianceField, RadianceOptions};
 pub use unobserved::{solve_unobserved, UnobservedOptions, UnobservedSolution};

@@ -37,24 +37,153 @@ pub struct ObserveOptions {
     /// is observed whole; a larger one on a regular grid of stride
     /// `ceil(sqrt(pixels / budget))` in both axes, whose offset within the stride cell is
     /// drawn per frame from `Pcg32::keyed(seed, [frame index])`, so that successive frames
-    /// cover different pixels and the choice never depends on thread timing.
+    /// cover different pixels and the choice never depends on thread timing. With
+    /// [`Self::bands`] the grid is confined to a few bands of rows ([`PixelPlan`]).
     pub pixel_budget: usize,
     /// Seed of the grid offsets.
     pub seed: u64,
     /// Drop pixels whose footprint straddles an edge (module docs). Costs four extra rays
     /// per pixel. Default true.
     pub reject_edges: bool,
+    /// Confine a frame's selected pixels to a few bands of rows, so that its decoder reads
+    /// only the compressed blocks that hold them ([`PixelPlan`]). `None` (the default):
+    /// the grid covers the whole frame.
+    pub bands: Option<BandOptions>,
 }
 
 impl Default for ObserveOptions {
     /// 200 000 pixels per frame (one million rays with the edge test: about 0.2 s at
-    /// 5 M rays/s), seed 0, edges rejected.
+    /// 5 M rays/s), seed 0, edges rejected, no bands.
     fn default() -> Self {
         ObserveOptions {
             pixel_budget: 200_000,
             seed: 0,
             reject_edges: true,
+            bands: None,
         }
+    }
+}
+
+/// Bands of rows that hold a frame's selected pixels ([`ObserveOptions::bands`]).
+///
+/// A compressed EXR stores its scanlines in blocks (32 rows for PIZ, B44 and DWAA, 16 for
+/// ZIP and PXR24, 1 for RLE and ZIPS) that are decoded whole. A budget of a few thousand
+/// pixels spread over a 1200x680 frame touches every block, so decoding costs as much as
+/// for the whole frame; the same budget packed `densify` times more densely (in each axis)
+/// into bands of `rows` rows touches about `1 / densify^2` of them. The bands are spread
+/// over the frame's height (a stratified choice with a per-frame offset) and move from
+/// frame to frame, so a few consecutive frames cover the whole view.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BandOptions {
+    /// Rows per band, aligned to multiples of it from the top (32: PIZ blocks).
+    pub rows: u32,
+    /// How many times denser than the whole-frame grid the pixels of a band are, per axis.
+    pub densify: u32,
+}
+
+impl Default for BandOptions {
+    /// PIZ-aligned bands of 32 rows, 3 times denser per axis (about 1/9 of the blocks).
+    fn default() -> Self {
+        BandOptions { rows: 32, densify: 3 }
+    }
+}
+
+/// The pixels of one frame that [`observe_planned`] casts: rows (ascending) crossed with a
+/// regular set of columns. Computed before the frame is decoded, from its size, index and
+/// the options alone, so a decoder can skip the rows no selected pixel lies in
+/// ([`Self::rows`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PixelPlan {
+    width: u32,
+    height: u32,
+    rows: Vec<u32>,
+    x0: u32,
+    x_stride: u32,
+}
+
+impl PixelPlan {
+    /// The plan of frame `frame_index` of a `width` x `height` sequence under `opts`
+    /// ([`ObserveOptions::pixel_budget`], [`ObserveOptions::bands`]).
+    pub fn new(width: u32, height: u32, frame_index: u64, opts: &ObserveOptions) -> Self {
+        let pixels = width as usize * height as usize;
+        let budget = opts.pixel_budget.max(1);
+        let all = |rows: Vec<u32>, x0, x_stride| PixelPlan {
+            width,
+            height,
+            rows,
+            x0,
+            x_stride,
+        };
+        if pixels <= budget {
+            return all((0..height).collect(), 0, 1);
+        }
+        let s = ((pixels as f64 / budget as f64).sqrt().ceil() as u32).max(1);
+        let grid = || {
+            let mut rng = Pcg32::keyed(opts.seed, &[frame_index]);
+            let (ox, oy) = (rng.below(s), rng.below(s));
+            all((oy..height).step_by(s as usize).collect(), ox, s)
+        };
+        let Some(b) = opts.bands.filter(|b| b.rows > 0 && b.densify > 1 && height > b.rows) else {
+            return grid();
+        };
+        let band_rows = b.rows;
+        let n_bands = height.div_ceil(band_rows);
+        let t = s.div_ceil(b.densify).max(1);
+        let per_band = band_rows.div_ceil(t) as usize * width.div_ceil(t) as usize;
+        let k = budget.div_ceil(per_band).max(1);
+        if k >= n_bands as usize {
+            return grid();
+        }
+        let (mut ty, mut tx) = (t, t);
+        if k == 1 {
+            // One band holds more than the budget at the densified stride: thin it out,
+            // rows first, then columns to fill the budget.
+            ty = ((band_rows as f64 * width as f64 / budget as f64).sqrt().floor() as u32).max(1);
+            let rows = band_rows.div_ceil(ty) as usize;
+            tx = ((width as usize * rows).div_ceil(budget) as u32).max(1);
+        }
+        let mut rng = Pcg32::keyed(opts.seed, &[frame_index, 0xBA4D]);
+        let gap = n_bands as f64 / k as f64;
+        let u = rng.next_f64();
+        let (ox, oy) = (rng.below(tx), rng.below(ty));
+        let mut rows = Vec::new();
+        for j in 0..k {
+            let band = (((j as f64 + u) * gap) as u32).min(n_bands - 1);
+            let (y0, y1) = (band * band_rows, ((band + 1) * band_rows).min(height));
+            rows.extend((y0 + oy..y1).step_by(ty as usize));
+        }
+        rows.dedup();
+        all(rows, ox, tx)
+    }
+
+    /// The selected rows, ascending.
+    pub fn rows(&self) -> &[u32] {
+        &self.rows
+    }
+
+    /// The selected columns of every selected row, ascending.
+    pub fn columns(&self) -> impl Iterator<Item = u32> {
+        (self.x0..self.width).step_by(self.x_stride as usize)
+    }
+
+    /// Number of selected pixels.
+    pub fn len(&self) -> usize {
+        self.rows.len() * self.columns().count()
+    }
+
+    /// Whether no pixel is selected.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Whether every row is selected (nothing for a decoder to skip).
+    pub fn all_rows(&self) -> bool {
+        self.rows.len() == self.height as usize
+    }
+
+    /// The frame size the plan is for.
+    pub fn size(&self) -> (u32, u32) {
+        (self.width, self.height)
     }
 }
 
@@ -173,31 +302,51 @@ enum PixelOutcome {
 }
 
 /// Casts the selected pixels of `frame` against `mesh` (through `caster`, built over the
-/// same mesh) and returns what they observed. Rows are processed in parallel (rayon) and
-/// collected in order, so the result does not depend on the number of threads.
+/// same mesh) and returns what they observed: [`observe_planned`] with the frame's
+/// [`PixelPlan`] under `opts`.
 pub fn observe_frame(frame: &Frame, mesh: &Mesh, caster: &RayCaster, opts: &ObserveOptions) -> FrameObservations {
+    let plan = PixelPlan::new(frame.image.width, frame.image.height, frame.index, opts);
+    observe_planned(frame, mesh, caster, &plan, opts.reject_edges)
+}
+
+/// Casts the pixels of `plan` (made for this frame's size; for another size the whole frame
+/// is observed) against `mesh` and returns what they observed. Rows are processed in
+/// parallel (rayon) and collected in order, so the result does not depend on the number of
+/// threads. A selected pixel the decoder skipped ([`pixel_flags::NOT_DECODED`]) counts as
+/// invalid.
+pub fn observe_planned(
+    frame: &Frame,
+    mesh: &Mesh,
+    caster: &RayCaster,
+    plan: &PixelPlan,
+    reject_edges: bool,
+) -> FrameObservations {
     let img = &frame.image;
-    let (w, h) = (img.width, img.height);
     let camera = Camera {
         pose: frame.pose,
         intrinsics: frame.intrinsics,
     };
-    let pixels = w as usize * h as usize;
-    let budget = opts.pixel_budget.max(1);
-    let (stride, ox, oy) = if pixels <= budget {
-        (1u32, 0u32, 0u32)
+    let whole;
+    let plan = if plan.size() == (img.width, img.height) {
+        plan
     } else {
-        let s = ((pixels as f64 / budget as f64).sqrt().ceil() as u32).max(1);
-        let mut rng = Pcg32::keyed(opts.seed, &[frame.index]);
-        (s, rng.below(s), rng.below(s))
+        whole = PixelPlan::new(
+            img.width,
+            img.height,
+            frame.index,
+            &ObserveOptions {
+                pixel_budget: usize::MAX,
+                ..ObserveOptions::default()
+            },
+        );
+        &whole
     };
-    let rows: Vec<u32> = (oy..h).step_by(stride as usize).collect();
-    let per_row: Vec<Vec<PixelOutcome>> = rows
+    let per_row: Vec<Vec<PixelOutcome>> = plan
+        .rows()
         .par_iter()
         .map(|&y| {
-            (ox..w)
-                .step_by(stride as usize)
-                .map(|x| observe_pixel(img, &camera, mesh, caster, opts.reject_edges, x, y))
+            plan.columns()
+                .map(|x| observe_pixel(img, &camera, mesh, caster, reject_edges, x, y))
                 .collect()
         })
         .collect();
@@ -240,7 +389,7 @@ fn observe_pixel(
     if flag & pixel_flags::CLIPPED != 0 {
         return PixelOutcome::Clipped;
     }
-    if flag & pixel_flags::INVALID != 0 {
+    if flag & (pixel_flags::INVALID | pixel_flags::NOT_DECODED) != 0 {
         return PixelOutcome::Invalid;
     }
     let radiance = img.get(x, y);
@@ -341,8 +490,73 @@ mod tests {
                 pixel_budget: 8,
                 seed: 3,
                 reject_edges: true,
+                bands: None,
             },
         );
         assert!(obs.counts.selected <= 8 && obs.counts.selected >= 2, "{:?}", obs.counts);
+    }
+
+    /// Without bands the plan is the regular grid of the documented stride and keyed
+    /// offsets; with bands it stays near the budget, touches few bands, and the bands move
+    /// so that consecutive frames cover the whole height.
+    #[test]
+    fn pixel_plans_grid_and_bands() {
+        let (w, h) = (1200u32, 680u32);
+        let opts = ObserveOptions {
+            pixel_budget: 3000,
+            seed: 9,
+            ..ObserveOptions::default()
+        };
+        for f in 0..20u64 {
+            let plan = PixelPlan::new(w, h, f, &opts);
+            let s = 17; // ceil(sqrt(816000 / 3000))
+            let mut rng = Pcg32::keyed(9, &[f]);
+            let (ox, oy) = (rng.below(s), rng.below(s));
+            assert_eq!(plan.rows(), (oy..h).step_by(s as usize).collect::<Vec<_>>().as_slice());
+            assert_eq!(
+                plan.columns().collect::<Vec<_>>(),
+                (ox..w).step_by(s as usize).collect::<Vec<_>>()
+            );
+        }
+        let banded = ObserveOptions {
+            bands: Some(BandOptions::default()),
+            ..opts
+        };
+        let mut seen = [false; 22];
+        for f in 0..40u64 {
+            let plan = PixelPlan::new(w, h, f, &banded);
+            assert_eq!(plan, PixelPlan::new(w, h, f, &banded), "deterministic");
+            assert!((2000..=4500).contains(&plan.len()), "frame {f}: {} pixels", plan.len());
+            let mut bands: Vec<u32> = plan.rows().iter().map(|y| y / 32).collect();
+            assert!(plan.rows().windows(2).all(|r| r[0] < r[1]) && *plan.rows().last().unwrap() < h);
+            bands.dedup();
+            assert!(bands.len() <= 3, "frame {f}: bands {bands:?}");
+            // Spread over the height, not bunched.
+            assert!(bands.windows(2).all(|b| b[1] - b[0] >= 5), "frame {f}: bands {bands:?}");
+            bands.iter().for_each(|&b| seen[b as usize] = true);
+        }
+        assert!(seen.iter().all(|s| *s), "every band used within 40 frames: {seen:?}");
+        // A redundant frame's small budget stays small in one band.
+        let small = PixelPlan::new(
+            w,
+            h,
+            3,
+            &ObserveOptions {
+                pixel_budget: 187,
+                ..banded
+            },
+        );
+        assert!((100..=300).contains(&small.len()), "{}", small.len());
+        // A frame within the budget is observed whole, bands or not.
+        let whole = PixelPlan::new(
+            64,
+            48,
+            0,
+            &ObserveOptions {
+                pixel_budget: 5000,
+                ..banded
+            },
+        );
+        assert!(whole.all_rows() && whole.len() == 64 * 48);
     }
 }

@@ -73,11 +73,24 @@ pub fn read_exr(path: impl AsRef<Path>) -> Result<HdrImage> {
 /// instructions where it has them). Anything else goes through the exr crate's generic
 /// pixel reader. Both give the same pixels (tested).
 pub fn read_exr_with(path: impl AsRef<Path>, threads: ExrThreads) -> Result<HdrImage> {
+    read_exr_rows(path, threads, None)
+}
+
+/// [`read_exr_with`] that decodes only the blocks holding at least one of `rows` (ascending
+/// row indices; `None`: all). The pixels of skipped blocks are 0 and flagged
+/// [`pixel_flags::NOT_DECODED`]. A file that does not take the fast path is decoded whole.
+pub fn read_exr_rows(path: impl AsRef<Path>, threads: ExrThreads, rows: Option<&[u32]>) -> Result<HdrImage> {
     let path = path.as_ref();
-    match read_exr_blocks(path, threads)? {
+    match read_exr_blocks(path, threads, rows)? {
         Some(img) => Ok(img),
         None => read_exr_generic(path),
     }
+}
+
+/// Whether any of the ascending `rows` lies in `y0..y1`.
+fn any_row_in(rows: &[u32], y0: usize, y1: usize) -> bool {
+    let i = rows.partition_point(|&r| (r as usize) < y0);
+    rows.get(i).is_some_and(|&r| (r as usize) < y1)
 }
 
 fn exr_err(path: &Path, e: exr::error::Error) -> Error {
@@ -88,7 +101,7 @@ fn exr_err(path: &Path, e: exr::error::Error) -> Error {
 }
 
 /// The fast path of [`read_exr_with`]; `Ok(None)` when the file is not of the kind it reads.
-fn read_exr_blocks(path: &Path, threads: ExrThreads) -> Result<Option<HdrImage>> {
+fn read_exr_blocks(path: &Path, threads: ExrThreads, rows: Option<&[u32]>) -> Result<Option<HdrImage>> {
     use exr::block::reader::ChunksReader;
     use exr::meta::attribute::SampleType;
 
@@ -126,10 +139,15 @@ fn read_exr_blocks(path: &Path, threads: ExrThreads) -> Result<Option<HdrImage>>
     let (Ok(w32), Ok(h32)) = (u32::try_from(width), u32::try_from(height)) else {
         return Err(image_err(path, "image too large"));
     };
-    let mut pixels = vec![Rgb::ZERO; width * height];
+    // Zeroed by the allocator: pages of rows that are never decoded are never touched.
+    let mut pixels: Vec<Rgb> = bytemuck::zeroed_vec(width * height);
     let chunks = reader
-        .filter_chunks(false, |_, _, block| block.level == exr::math::Vec2(0, 0))
+        .filter_chunks(false, |_, _, block| {
+            let (y0, bh) = (block.pixel_position.y(), block.pixel_size.height());
+            block.level == exr::math::Vec2(0, 0) && rows.is_none_or(|r| any_row_in(r, y0, y0 + bh))
+        })
         .map_err(|e| exr_err(path, e))?;
+    let mut decoded = vec![rows.is_none(); height];
     let mut line = vec![0f32; 0];
     let mut halves = vec![half::f16::ZERO; 0];
     let mut insert = |_: &exr::meta::MetaData, block: exr::block::UncompressedBlock| -> exr::error::UnitResult {
@@ -139,6 +157,7 @@ fn read_exr_blocks(path: &Path, threads: ExrThreads) -> Result<Option<HdrImage>>
         if x0 + bw > width || y0 + bh > height || block.data.len() < bw * bh * line_bytes_per_pixel {
             return Err(exr::error::Error::Invalid("block outside the data window".into()));
         }
+        decoded[y0..y0 + bh].iter_mut().for_each(|d| *d = true);
         line.resize(bw, 0.0);
         halves.resize(bw, half::f16::ZERO);
         for row in 0..bh {
@@ -176,7 +195,17 @@ fn read_exr_blocks(path: &Path, threads: ExrThreads) -> Result<Option<HdrImage>>
         pixels,
         flags: Vec::new(),
     };
-    flag_exr(&mut out, any_half);
+    flag_exr(&mut out, any_half, &decoded);
+    if decoded.iter().any(|d| !d) {
+        if out.flags.is_empty() {
+            out.flags = vec![0; width * height];
+        }
+        for (y, _) in decoded.iter().enumerate().filter(|(_, d)| !**d) {
+            out.flags[y * width..(y + 1) * width]
+                .iter_mut()
+                .for_each(|f| *f |= pixel_flags::NOT_DECODED);
+        }
+    }
     Ok(Some(out))
 }
 
@@ -226,37 +255,44 @@ pub fn read_exr_generic(path: &Path) -> Result<HdrImage> {
         pixels: px.pixels,
         flags: Vec::new(),
     };
-    flag_exr(&mut out, px.any_half);
+    flag_exr(&mut out, px.any_half, &[]);
     Ok(out)
 }
 
-/// Sets INVALID / CLIPPED flags of a decoded EXR image.
-fn flag_exr(img: &mut HdrImage, half: bool) {
+/// Sets INVALID / CLIPPED flags of a decoded EXR image, in the rows `decoded` marks (all
+/// rows when it is empty).
+fn flag_exr(img: &mut HdrImage, half: bool, decoded: &[bool]) {
     let mut flags: Vec<u8> = Vec::new();
     // Below the limit and not negative: the common case, one comparison pair per pixel
     // (false for NaN too, which falls through to the full test).
     let limit = if half { HALF_MAX } else { f32::INFINITY };
-    for (i, p) in img.pixels.iter().enumerate() {
-        let inside = |c: f32| c >= 0.0 && c < limit;
-        if inside(p.x) & inside(p.y) & inside(p.z) {
+    let w = (img.width as usize).max(1);
+    for (y, row) in img.pixels.chunks_exact(w).enumerate() {
+        if decoded.get(y) == Some(&false) {
             continue;
         }
-        let mut f = 0u8;
-        for c in p.to_array() {
-            if c == f32::INFINITY {
-                f |= pixel_flags::CLIPPED | pixel_flags::INVALID;
-            } else if c.is_nan() || c < 0.0 {
-                // NaN, negative, -inf
-                f |= pixel_flags::INVALID;
-            } else if half && c >= HALF_MAX {
-                f |= pixel_flags::CLIPPED;
+        for (x, p) in row.iter().enumerate() {
+            let inside = |c: f32| c >= 0.0 && c < limit;
+            if inside(p.x) & inside(p.y) & inside(p.z) {
+                continue;
             }
-        }
-        if f != 0 {
-            if flags.is_empty() {
-                flags = vec![0; img.pixels.len()];
+            let mut f = 0u8;
+            for c in p.to_array() {
+                if c == f32::INFINITY {
+                    f |= pixel_flags::CLIPPED | pixel_flags::INVALID;
+                } else if c.is_nan() || c < 0.0 {
+                    // NaN, negative, -inf
+                    f |= pixel_flags::INVALID;
+                } else if half && c >= HALF_MAX {
+                    f |= pixel_flags::CLIPPED;
+                }
             }
-            flags[i] = f;
+            if f != 0 {
+                if flags.is_empty() {
+                    flags = vec![0; img.pixels.len()];
+                }
+                flags[y * w + x] = f;
+            }
         }
     }
     img.flags = flags;
@@ -453,13 +489,27 @@ pub fn read_depth_png(path: impl AsRef<Path>, units_per_metre: f32) -> Result<De
 /// Reads a frame image by extension (case-insensitive): `.exr` with [`read_exr`]; `.png`,
 /// `.jpg`, `.jpeg` with [`read_ldr_srgb`]. Other extensions are an [`Error::Image`].
 pub fn read_frame_image(path: impl AsRef<Path>) -> Result<HdrImage> {
+    read_frame_image_rows(path, None)
+}
+
+/// [`read_frame_image`] that may skip rows: an EXR decodes only the blocks holding one of
+/// `rows` ([`read_exr_rows`]); other formats are decoded whole.
+pub fn read_frame_image_rows(path: impl AsRef<Path>, rows: Option<&[u32]>) -> Result<HdrImage> {
     let path = path.as_ref();
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
         .map(|e| e.to_ascii_lowercase());
     match ext.as_deref() {
-        Some("exr") => read_exr(path),
+        // A few blocks are decoded faster on this thread than on a pool made for them.
+        Some("exr") => {
+            let threads = if rows.is_some() {
+                ExrThreads::Sequential
+            } else {
+                ExrThreads::Parallel
+            };
+            read_exr_rows(path, threads, rows)
+        }
         Some("png" | "jpg" | "jpeg") => read_ldr_srgb(path),
         _ => Err(image_err(
             path,
@@ -594,13 +644,36 @@ mod tests {
                     res.unwrap();
                     let generic = read_exr_generic(&p).unwrap();
                     for threads in [ExrThreads::Parallel, ExrThreads::Sequential] {
-                        let fast = read_exr_blocks(&p, threads).unwrap().expect("fast path taken");
+                        let fast = read_exr_blocks(&p, threads, None).unwrap().expect("fast path taken");
                         assert_eq!((fast.width, fast.height), (generic.width, generic.height));
                         let bits = |i: &HdrImage| -> Vec<u32> {
                             i.pixels.iter().flat_map(|p| p.to_array().map(f32::to_bits)).collect()
                         };
                         assert_eq!(bits(&fast), bits(&generic), "{block:?} {comp:?} kind {kind}");
                         assert_eq!(fast.flags, generic.flags, "{block:?} {comp:?} kind {kind}");
+                        // Only the blocks holding rows 3 and 4: those rows decoded exactly
+                        // as by the generic reader, the blocks between skipped and flagged.
+                        let part = read_exr_blocks(&p, threads, Some(&[3, 4])).unwrap().unwrap();
+                        let mut skipped_rows = 0;
+                        for y in 0..h {
+                            let row = y * w..(y + 1) * w;
+                            let nd = part.flags[row.clone()]
+                                .iter()
+                                .filter(|f| **f & pixel_flags::NOT_DECODED != 0)
+                                .count();
+                            assert!(nd == 0 || nd == w, "row {y} partly decoded");
+                            if nd == w {
+                                skipped_rows += 1;
+                                assert!(y != 3 && y != 4, "{block:?} {comp:?}: row {y} was asked for");
+                                continue;
+                            }
+                            for i in row {
+                                let (a, b) = (part.pixels[i].to_array(), generic.pixels[i].to_array());
+                                assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "{block:?} {comp:?} pixel {i}");
+                                assert_eq!(part.flags[i], generic.flags.get(i).copied().unwrap_or(0));
+                            }
+                        }
+                        assert!(skipped_rows >= 13, "{block:?} {comp:?}: {skipped_rows} rows skipped");
                     }
                     checked += 1;
                 }
@@ -621,7 +694,7 @@ mod tests {
         .write()
         .to_file(&p)
         .unwrap();
-        assert!(read_exr_blocks(&p, ExrThreads::Sequential).unwrap().is_none());
+        assert!(read_exr_blocks(&p, ExrThreads::Sequential, None).unwrap().is_none());
         let img = read_exr(&p).unwrap();
         assert_eq!(img.pixels[5], Rgb::new(2.0, 1.0, 2.0));
     }

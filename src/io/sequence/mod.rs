@@ -43,7 +43,7 @@ use std::path::{Path, PathBuf};
 
 use crate::camera::{Intrinsics, Pose};
 use crate::frame::Frame;
-use crate::io::image::{read_depth_png, read_frame_image};
+use crate::io::image::{read_depth_png, read_frame_image_rows};
 use crate::{Error, Result};
 
 pub use hdr::open_hdr_layout;
@@ -158,6 +158,13 @@ pub trait SequenceReader: Send + Sync {
     /// Fails, naming the file and frame, when `i` is out of range, the pose is bad, a file is
     /// missing or undecodable, or an image's size differs from the intrinsics.
     fn read_frame(&self, i: usize) -> Result<Frame>;
+    /// [`Self::read_frame`] for a consumer that needs only `rows` of the colour image
+    /// (ascending): the reader may leave the others undecoded (flagged
+    /// [`crate::frame::pixel_flags::NOT_DECODED`]). The default decodes everything.
+    fn read_frame_rows(&self, i: usize, rows: &[u32]) -> Result<Frame> {
+        let _ = rows;
+        self.read_frame(i)
+    }
     /// What opening dropped or found wrong.
     fn diagnostics(&self) -> &SequenceDiagnostics;
 }
@@ -215,6 +222,16 @@ impl SequenceReader for IndexedSequence {
     }
 
     fn read_frame(&self, i: usize) -> Result<Frame> {
+        self.read_frame_rows_opt(i, None)
+    }
+
+    fn read_frame_rows(&self, i: usize, rows: &[u32]) -> Result<Frame> {
+        self.read_frame_rows_opt(i, Some(rows))
+    }
+}
+
+impl IndexedSequence {
+    fn read_frame_rows_opt(&self, i: usize, rows: Option<&[u32]>) -> Result<Frame> {
         let Some(info) = self.frames.get(i) else {
             return Err(Error::Sequence {
                 path: self.root.clone(),
@@ -234,7 +251,7 @@ impl SequenceReader for IndexedSequence {
                 })
             }
         };
-        let image = read_frame_image(&info.image_path)?;
+        let image = read_frame_image_rows(&info.image_path, rows)?;
         let k = self.intrinsics;
         if (image.width, image.height) != (k.width, k.height) {
             return Err(Error::Image {
