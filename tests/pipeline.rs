@@ -181,7 +181,7 @@ fn banded_plans_skip_rows_and_stay_deterministic() {
     let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let r1 = replay(&sample(), a.path(), o1);
     let r2 = replay(&sample(), b.path(), o2);
-    assert_eq!(r1.metrics.frames.used, 8);
+    assert_eq!((r1.metrics.frames.used, r2.metrics.threads), (8, 2));
     assert_eq!(r1.metrics.pixels.flagged, 0, "a selected pixel was not decoded");
     assert!(r1.metrics.pixels.observed > 8 * 1000, "{:?}", r1.metrics.pixels);
     for f in ["materials.json", "albedo.ply"] {
