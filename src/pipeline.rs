@@ -3,16 +3,17 @@
 //!
 //! ```text
 //!  source ─[info]─► decode ─[Frame]─► associate ─[observations]─► accumulate ─[state]─► solve ─[snapshot]─► publish ─► files
-//!  (frame_info,     (read_frame;      (observe_frame,              (owns RadianceField,   (owns the         (Publisher:    + subscribers
-//!   realtime         skip + count     redundant-frame               IrradianceOperator,    snapshot          materials.json,
-//!   pacing,          bad frames)      policy, rayon)                ObjectBrdfFits; per-   history; albedo,  albedo.ply)
-//!   holdout, drops)                                                 frame ray budgets)     BRDF fits)          ▲
-//!                                                                        ▲──[verdicts]───────┘
+//!  (frame_info,     (PixelPlan,       (observe_planned,            (owns RadianceField,   (owns the         (Publisher:    + subscribers
+//!   realtime         redundant-frame  rayon)                       IrradianceOperator,    snapshot          materials.json,
+//!   pacing,          policy; read the                              ObjectBrdfFits; per-   history; albedo,  albedo.ply)
+//!   holdout, drops)  planned rows;                                 frame ray budgets)     BRDF fits)          ▲
+//!                    skip + count                                        ▲──[verdicts]───────┘
+//!                    bad frames)
 //! ```
 //!
 //! **Ownership.** Each piece of mutable state has one owning thread: the source owns the
-//! frame cursor and the drop count, decode its skip counts, associate the last fully
-//! observed pose, accumulate the estimator state (radiance field, irradiance operator,
+//! frame cursor and the drop count, decode its skip counts and the last fully observed pose
+//! (redundant-frame decisions), accumulate the estimator state (radiance field, irradiance operator,
 //! per-object BRDF fits) and the per-frame timings, solve what carries from one snapshot to
 //! the next (version, emitters), publish the output
 //! folder and the subscriber list. What crosses threads is a message (a frame, its
@@ -25,7 +26,8 @@
 //!
 //! **Per-frame work is bounded**, so that a frame's cost does not depend on how much of
 //! the scene is new: at most [`ObserveOptions::pixel_budget`] pixels are cast (a keyed
-//! regular grid), at most [`ReplayOptions::new_element_rays_per_frame`] rays for the
+//! regular grid, [`PixelPlan`]; decided by decode before it reads the frame, so that with
+//! [`ObserveOptions::bands`] it decodes only the compressed blocks holding them), at most [`ReplayOptions::new_element_rays_per_frame`] rays for the
 //! irradiance of newly seen elements (what does not fit waits for later frames) and
 //! [`ReplayOptions::irradiance_rays_per_frame`] more (radiosity rays of unobserved elements,
 //! refinement where the irradiance is most uncertain), and

@@ -29,7 +29,7 @@
 //!   (o, o+u, o+u+v), (o, o+u+v, o+v); a `box` has outward normals, inward with
 //!   `"inward": true` (a room seen from inside); a `sphere` is an icosphere with that many
 //!   subdivisions (default 3); a `mesh` is a PLY file, relative paths from the scene file.
-//! - Materials: `albedo` (default [0.5,0.5,0.5], or [0,0,0] for emitters), perceptual
+//! - Materials: `albedo` (default `[0.5,0.5,0.5]`, or `[0,0,0]` for emitters), perceptual
 //!   `roughness` (default 1, GGX alpha = roughness^2), `specular` (default 0; F0 = 0.08 x
 //!   specular), optional `emission` (radiance, front side only). Materials are two-sided.
 //! - `trajectory` / `holdout`: `frames` poses interpolated along the keyframes (linearly

@@ -1,6 +1,12 @@
 //! From a frame to observations: which surface point each selected pixel sees, and what
 //! radiance it saw there.
 //!
+//! **Which pixels.** A frame's [`PixelPlan`] is decided from its size, index and the
+//! options alone, before the frame is decoded: the whole frame within the budget, else a
+//! keyed regular grid, or (with [`ObserveOptions::bands`]) a denser grid confined to a few
+//! bands of rows spread over the frame, which lets the decoder skip the compressed blocks
+//! no selected pixel lies in (on a 1200x680 PIZ frame with 3000 pixels: 3 of 22 blocks).
+//!
 //! Each selected pixel's centre ray (pixel centres at integer coordinates, the pose's
 //! OpenCV axes) is cast against the mesh; the first hit is the observed surface point.
 //! A pixel is dropped, and counted by reason ([`ObserveCounts`]), when it is flagged by
