@@ -39,8 +39,9 @@
 //!
 //! **Skipped work.** Pixels flagged clipped or invalid, or not finite, cast no ray (counted
 //! in [`PixelMetrics`]). A frame whose pose is within [`ReplayOptions::redundant`]'s bounds
-//! of the last fully observed one is observed with a fraction of the pixels and offers
-//! nothing to the BRDF fits (counted in [`FrameCounts::redundant`]). An object a snapshot
+//! of the last fully observed one is observed with a fraction of the pixels (counted in
+//! [`FrameCounts::redundant`]); what it observes is still offered to the BRDF fits of
+//! objects not found diffuse (a highlight moves with the smallest camera motion). An object a snapshot
 //! found diffuse on enough observations is no longer offered to its BRDF fit
 //! ([`ReplayOptions::skip_diffuse_after`], listed in [`Metrics::diffuse_objects_frozen`]).
 //! Elements whose irradiance reached its target error get no more rays.
@@ -171,8 +172,9 @@ pub struct ReplayOptions {
     pub unobserved_samples: u32,
     /// Frames that add little: a pose within these bounds of the last frame observed in full
     /// sees the surfaces that frame just observed, from nearly the same directions. Such a
-    /// frame is observed with a fraction of the pixel budget (its radiance still counts) and
-    /// offers nothing to the BRDF fits. `None`: every frame gets full work.
+    /// frame is observed with a fraction of the pixel budget (its radiance still counts; its
+    /// few observations are offered to the BRDF fits unless
+    /// [`RedundancyOptions::offer_brdf`] is false). `None`: every frame gets full work.
     pub redundant: Option<RedundancyOptions>,
     /// Stop offering observations to the BRDF fit of an object a snapshot found diffuse
     /// with at least `skip_diffuse_after` observations in its reservoir: it keeps being
@@ -270,6 +272,10 @@ pub struct RedundancyOptions {
     pub max_rotation_deg: f32,
     /// Pixel budget of a redundant frame, as a fraction of [`ObserveOptions::pixel_budget`].
     pub pixel_fraction: f32,
+    /// Offer a redundant frame's observations to the BRDF fits (of objects not found
+    /// diffuse). Default true: without it the specular error of the 300-frame 1200x680
+    /// walk doubled (`cargo bench --bench skips`).
+    pub offer_brdf: bool,
 }
 
 impl Default for RedundancyOptions {
@@ -280,6 +286,7 @@ impl Default for RedundancyOptions {
             max_translation_m: 0.05,
             max_rotation_deg: 3.0,
             pixel_fraction: 1.0 / 16.0,
+            offer_brdf: true,
         }
     }
 }
@@ -1043,7 +1050,8 @@ impl<'a> Accumulator<'a> {
             if a.redundant {
                 self.stats.redundant += 1;
             }
-            pool.install(|| self.integrate(&a.obs, !a.redundant));
+            let offer = !a.redundant || self.opts.redundant.is_some_and(|r| r.offer_brdf);
+            pool.install(|| self.integrate(&a.obs, offer));
             if !self.opts.extra_delay_per_frame.is_zero() {
                 std::thread::sleep(self.opts.extra_delay_per_frame);
             }
