@@ -56,9 +56,10 @@
 //! estimation towards detected emitters (elements with apparent albedo above 1), combined
 //! with these samples by multiple importance sampling. That is not implemented yet.
 
+use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use glam::DVec3;
+use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
 use super::element::SurfaceElements;
@@ -68,6 +69,9 @@ use crate::render::pathtracer::luminance;
 use crate::rng::Pcg32;
 use crate::sampling::{sample_cosine_hemisphere, ShadingFrame};
 use crate::Rgb;
+
+/// Lit elements whose observed fraction is below this are left out of light detection.
+const LIGHT_MIN_CONFIDENCE: f32 = 0.5;
 
 /// Cached hit: the ray left the mesh.
 pub const HIT_MISS: u32 = u32::MAX;
@@ -86,6 +90,14 @@ pub struct IrradianceOptions {
     pub max_samples: u32,
     /// Seed of the sample rotations.
     pub seed: u64,
+    /// Next-event samples per observed element towards each light (module docs,
+    /// "Next-event estimation"); 0 disables next-event estimation. Default 16.
+    pub light_samples: u32,
+    /// An object is sampled as a light once its apparent albedo (`pi sum a L / sum a E`
+    /// over its confidently lit observed elements, any channel) exceeds this. Default 2:
+    /// an emitter clearly brighter than reflection allows (a lamp reads tens), not a wall
+    /// whose irradiance is still under-estimated early in a capture.
+    pub light_min_apparent_albedo: f32,
 }
 
 impl Default for IrradianceOptions {
@@ -95,6 +107,8 @@ impl Default for IrradianceOptions {
             target_rel_error: 0.05,
             max_samples: 4096,
             seed: 0,
+            light_samples: 16,
+            light_min_apparent_albedo: 2.0,
         }
     }
 }
@@ -126,7 +140,51 @@ pub struct IrradianceOperator {
     /// Per element, its cached hits; shared copy-on-write, so that a clone of the operator
     /// (the state a snapshot is solved from) copies no hits.
     hits: Vec<Arc<Vec<u32>>>,
+    /// Per element, its next-event samples and the cosine hits on its lights (shared
+    /// copy-on-write like `hits`).
+    lights: Vec<Arc<ElementLights>>,
+    /// Geometry of every object ever sampled as a light, by object id.
+    light_geometry: BTreeMap<u32, Arc<LightGeometry>>,
+    /// The objects currently detected as lights (sorted): new next-event samples go to these.
+    active_lights: Vec<u32>,
     rays: u64,
+}
+
+/// One next-event sample of an element towards a light object.
+#[derive(Clone, Copy, Debug)]
+struct LightSample {
+    /// The element of the light reached (visible front), or [`HIT_MISS`] (occluded, its back
+    /// side, or below the element's horizon: contributes zero, counts in the sample count).
+    hit: u32,
+    /// `n . w` at the element.
+    cos: f32,
+    /// Solid-angle density of the light strategy in that direction, `d^2 / (cos_y A_light)`.
+    pdf: f32,
+}
+
+/// An element's next-event samples (per light object, sorted by object id) and its cosine
+/// samples that reached the front of one of those lights, `(sample index, n . w, light
+/// density)` sorted by sample index: what the balance heuristic needs.
+#[derive(Clone, Debug, Default)]
+struct ElementLights {
+    lights: Vec<(u32, Vec<LightSample>)>,
+    cos_hits: Vec<(u32, f32, f32)>,
+}
+
+impl ElementLights {
+    fn samples_towards(&self, object: u32) -> usize {
+        self.lights
+            .binary_search_by_key(&object, |l| l.0)
+            .map_or(0, |i| self.lights[i].1.len())
+    }
+}
+
+/// The elements of a light object with their cumulative area, for area-uniform sampling.
+#[derive(Debug)]
+struct LightGeometry {
+    elements: Vec<u32>,
+    cdf: Vec<f64>,
+    area: f64,
 }
 
 #[derive(Clone, Copy)]
@@ -161,10 +219,14 @@ impl IrradianceOperator {
     /// An operator with no samples yet.
     pub fn new(elements: Arc<SurfaceElements>, opts: IrradianceOptions) -> Self {
         let n = elements.len();
+        let empty = Arc::new(ElementLights::default());
         IrradianceOperator {
             elements,
             opts,
             hits: (0..n).map(|_| Arc::new(Vec::new())).collect(),
+            lights: vec![empty; n],
+            light_geometry: BTreeMap::new(),
+            active_lights: Vec::new(),
             rays: 0,
         }
     }
@@ -196,8 +258,167 @@ impl IrradianceOperator {
     /// the first time since the last call; those that had rays as unobserved elements are
     /// topped up: sample `j` of an element is the same ray whenever it is cast). Returns the
     /// rays cast.
+    /// Next-event samples are part of the initial samples: first the lights are detected
+    /// again from the gathered irradiance ([`Self::lights`]), then every observed element
+    /// gets [`IrradianceOptions::light_samples`] towards each of them.
     pub fn add_new_elements(&mut self, caster: &RayCaster, field: &RadianceField) -> u64 {
-        self.add_new_elements_within(caster, field, u64::MAX).0
+        let mut rays = self.add_new_elements_within(caster, field, u64::MAX).0;
+        if self.opts.light_samples > 0 {
+            let gathered = self.gather(field);
+            self.detect_lights(field, &gathered);
+            rays += self.add_light_samples_within(caster, field, None, u64::MAX);
+        }
+        rays
+    }
+
+    /// The objects currently sampled as lights by next-event estimation (sorted ids).
+    pub fn lights(&self) -> &[u32] {
+        &self.active_lights
+    }
+
+    /// Next-event samples of element `e` towards light object `object` so far.
+    pub fn light_samples(&self, e: u32, object: u32) -> usize {
+        self.lights[e as usize].samples_towards(object)
+    }
+
+    /// Detects the lights from `gathered` (module docs) and makes them the active ones.
+    fn detect_lights(&mut self, field: &RadianceField, gathered: &[Option<ElementIrradiance>]) {
+        let el = &*self.elements;
+        let mut acc: BTreeMap<u32, (DVec3, DVec3)> = BTreeMap::new();
+        for (e, g) in gathered.iter().enumerate() {
+            let (Some(g), Some(l)) = (g, field.mean(e as u32)) else {
+                continue;
+            };
+            if g.observed_fraction < LIGHT_MIN_CONFIDENCE {
+                continue;
+            }
+            let a = el.area(e as u32) as f64;
+            let s = acc.entry(el.object(e as u32)).or_default();
+            s.0 += l.as_dvec3() * a;
+            s.1 += g.irradiance.as_dvec3() * a;
+        }
+        let t = self.opts.light_min_apparent_albedo as f64;
+        let pi = std::f64::consts::PI;
+        self.active_lights = acc
+            .into_iter()
+            .filter(|(_, (l, e))| (0..3).any(|c| l[c] > 0.0 && (e[c] <= 0.0 || pi * l[c] / e[c] > t)))
+            .map(|(id, _)| id)
+            .collect();
+        for &id in &self.active_lights {
+            self.light_geometry.entry(id).or_insert_with(|| {
+                let elements: Vec<u32> = (0..el.len() as u32).filter(|&e| el.object(e) == id).collect();
+                let mut cdf = Vec::with_capacity(elements.len());
+                let mut area = 0.0f64;
+                for &e in &elements {
+                    area += el.area(e) as f64;
+                    cdf.push(area);
+                }
+                Arc::new(LightGeometry { elements, cdf, area })
+            });
+        }
+    }
+
+    /// Tops up the next-event samples of the observed elements (all of them, or those of
+    /// `only`) towards the active lights, in element order while they fit in `max_rays`.
+    /// Elements of a light object sample no light. Returns the rays cast.
+    fn add_light_samples_within(
+        &mut self,
+        caster: &RayCaster,
+        field: &RadianceField,
+        only: Option<&[u32]>,
+        max_rays: u64,
+    ) -> u64 {
+        let k = self.opts.light_samples as usize;
+        if k == 0 || self.active_lights.is_empty() {
+            return 0;
+        }
+        let el = &*self.elements;
+        let mut budget = max_rays;
+        let mut plan: Vec<(u32, Vec<(u32, u32)>)> = Vec::new();
+        let all: Vec<u32>;
+        let candidates: &[u32] = match only {
+            Some(v) => v,
+            None => {
+                all = (0..el.len() as u32).collect();
+                &all
+            }
+        };
+        'outer: for &e in candidates {
+            if !field.is_observed(e) || self.hits[e as usize].is_empty() {
+                continue;
+            }
+            if self.active_lights.binary_search(&el.object(e)).is_ok() {
+                continue;
+            }
+            let mut want = Vec::new();
+            for &l in &self.active_lights {
+                let have = self.lights[e as usize].samples_towards(l);
+                if have < k {
+                    let need = (k - have) as u64;
+                    if budget < need {
+                        if !want.is_empty() {
+                            plan.push((e, want));
+                        }
+                        break 'outer;
+                    }
+                    budget -= need;
+                    want.push((l, (k - have) as u32));
+                }
+            }
+            if !want.is_empty() {
+                plan.push((e, want));
+            }
+        }
+        self.cast_lights(caster, &plan)
+    }
+
+    /// Casts the next-event samples of `plan` (per element: light objects and counts), in
+    /// parallel, and records the element's cosine hits on lights new to it.
+    fn cast_lights(&mut self, caster: &RayCaster, plan: &[(u32, Vec<(u32, u32)>)]) -> u64 {
+        let el = &*self.elements;
+        let seed = self.opts.seed;
+        let geometry = &self.light_geometry;
+        let (hits, lights) = (&self.hits, &self.lights);
+        let updated: Vec<(ElementLights, u64)> = plan
+            .par_iter()
+            .map(|(e, want)| {
+                let e = *e;
+                let mut cur = (*lights[e as usize]).clone();
+                let mut rays = 0;
+                for &(l, count) in want {
+                    let Some(g) = geometry.get(&l) else { continue };
+                    let pos = match cur.lights.binary_search_by_key(&l, |x| x.0) {
+                        Ok(i) => i,
+                        Err(i) => {
+                            cur.lights.insert(i, (l, Vec::new()));
+                            // Cosine samples already cast that reach this light.
+                            for (j, &t) in hits[e as usize].iter().enumerate() {
+                                if t < HIT_BACK && el.object(t) == l {
+                                    if let Some((c, p)) = cosine_hit_light_pdf(el, seed, e, j as u32, t, g.area) {
+                                        cur.cos_hits.push((j as u32, c, p));
+                                    }
+                                }
+                            }
+                            i
+                        }
+                    };
+                    let start = cur.lights[pos].1.len() as u32;
+                    for i in start..start + count {
+                        cur.lights[pos].1.push(cast_light_sample(el, caster, seed, e, l, g, i));
+                        rays += 1;
+                    }
+                }
+                cur.cos_hits.sort_by_key(|c| c.0);
+                (cur, rays)
+            })
+            .collect();
+        let mut rays = 0;
+        for ((e, _), (cur, r)) in plan.iter().zip(updated) {
+            self.lights[*e as usize] = Arc::new(cur);
+            rays += r;
+        }
+        self.rays += rays;
+        rays
     }
 
     /// Like [`Self::add_new_elements`], within a budget: the new elements in index order
@@ -221,7 +442,12 @@ impl IrradianceOperator {
                 plan.push((e, k - have));
             }
         }
-        (self.cast(caster, &plan), pending)
+        let mut rays = self.cast(caster, &plan);
+        // Their next-event samples towards the lights known so far, within what is left.
+        let new: Vec<u32> = plan.iter().map(|p| p.0).collect();
+        let left = max_rays.saturating_sub(rays);
+        rays += self.add_light_samples_within(caster, field, Some(&new), left);
+        (rays, pending)
     }
 
     /// Adds up to `extra_samples` samples (rays) where the irradiance of observed elements
@@ -234,8 +460,17 @@ impl IrradianceOperator {
     /// [`IrradianceOptions::max_samples`]); when the needs exceed the budget, each gets its
     /// share in proportion. Pooling keeps each element's own samples out of the decision
     /// (self-decided stopping biases `E` low). Returns the rays cast.
-    pub fn refine(&mut self, caster: &RayCaster, field: &RadianceField, extra_samples: u64) -> u64 {
-        let mut rays = self.add_new_elements(caster, field);
+    pub fn refine(&mut self, caster: &RayCaster, field: &RadianceField, mut extra_samples: u64) -> u64 {
+        let mut rays = self.add_new_elements_within(caster, field, u64::MAX).0;
+        if self.opts.light_samples > 0 {
+            // Lights detected from the current field; elements seen before a light was
+            // detected get their next-event samples first, from `extra_samples`.
+            let gathered = self.gather(field);
+            self.detect_lights(field, &gathered);
+            let nee = self.add_light_samples_within(caster, field, None, extra_samples);
+            rays += nee;
+            extra_samples -= nee;
+        }
         let gathered = self.gather(field);
         let t = self.opts.target_rel_error.max(1e-6) as f64;
         // The relative variance per sample, pooled over each object's observed elements: an
@@ -303,6 +538,22 @@ impl IrradianceOperator {
         let mut rays = 0;
         for (&(e, _), h) in plan.iter().zip(new) {
             rays += h.len() as u64;
+            let start = self.hits[e as usize].len() as u32;
+            if !self.lights[e as usize].lights.is_empty() {
+                let lights = Arc::make_mut(&mut self.lights[e as usize]);
+                for (j, &t) in h.iter().enumerate() {
+                    if t >= HIT_BACK {
+                        continue;
+                    }
+                    let o = el.object(t);
+                    if lights.samples_towards(o) > 0 {
+                        let area = self.light_geometry.get(&o).map_or(0.0, |g| g.area);
+                        if let Some((c, p)) = cosine_hit_light_pdf(el, seed, e, start + j as u32, t, area) {
+                            lights.cos_hits.push((start + j as u32, c, p));
+                        }
+                    }
+                }
+            }
             Arc::make_mut(&mut self.hits[e as usize]).extend(h);
         }
         self.rays += rays;
@@ -399,7 +650,7 @@ impl IrradianceOperator {
         for _ in 0..bounces {
             let next: Vec<Rgb> = reflect
                 .par_iter()
-                .map(|&(e, k)| k * self.gather_one(&self.hits[e], &sources).irradiance)
+                .map(|&(e, k)| k * self.gather_one(e, &sources).irradiance)
                 .collect();
             for (&(e, _), l) in reflect.iter().zip(next) {
                 sources[e] = Source::Filled(l);
@@ -419,18 +670,26 @@ impl IrradianceOperator {
     }
 
     fn gather_sources(&self, source: &[Source]) -> Vec<Option<ElementIrradiance>> {
-        self.hits
-            .par_iter()
-            .map(|h| (!h.is_empty()).then(|| self.gather_one(h, source)))
+        (0..self.hits.len())
+            .into_par_iter()
+            .map(|e| (!self.hits[e].is_empty()).then(|| self.gather_one(e, source)))
             .collect()
     }
 
-    /// Gathers one element from its cached hits `h` (not empty) against `source`.
-    fn gather_one(&self, h: &[u32], source: &[Source]) -> ElementIrradiance {
+    /// Gathers element `e` (which has cached hits) against `source`: its cosine samples,
+    /// and its next-event samples combined with them by the balance heuristic (module docs).
+    fn gather_one(&self, e: usize, source: &[Source]) -> ElementIrradiance {
+        let el = &*self.elements;
+        let h = &self.hits[e];
+        let lt = &*self.lights[e];
+        let n = h.len().max(1) as f64;
+        let pi = std::f64::consts::PI;
+        // Cosine strategy: sum of `w L` (times `pi / n` at the end), luminance moments.
         let mut sum = DVec3::ZERO;
         let (mut y1, mut y2) = (0.0f64, 0.0f64);
         let (mut obs, mut fill) = (0u32, 0u32);
-        for &t in h {
+        let mut next = 0usize;
+        for (j, &t) in h.iter().enumerate() {
             let l = match source.get(t as usize) {
                 Some(Source::Observed(m)) => {
                     obs += 1;
@@ -442,26 +701,71 @@ impl IrradianceOperator {
                 }
                 Some(Source::Unknown) | None => continue,
             };
-            sum += l.as_dvec3();
-            let y = luminance(l) as f64;
+            let mut w = 1.0f64;
+            if !lt.lights.is_empty() {
+                let nl = lt.samples_towards(el.object(t)) as f64;
+                if nl > 0.0 {
+                    while next < lt.cos_hits.len() && (lt.cos_hits[next].0 as usize) < j {
+                        next += 1;
+                    }
+                    if let Some(&(_, c, pl)) = lt.cos_hits.get(next).filter(|c| c.0 as usize == j) {
+                        let pc = c as f64 / pi;
+                        w = n * pc / (n * pc + nl * pl as f64);
+                    }
+                }
+            }
+            let v = l.as_dvec3() * w;
+            sum += v;
+            let y = luminance(v.as_vec3()) as f64;
             y1 += y;
             y2 += y * y;
         }
-        let n = h.len().max(1) as f64;
-        let pi = std::f64::consts::PI;
-        let mean_y = y1 / n;
-        let var_y = if h.len() > 1 {
-            ((y2 - n * mean_y * mean_y) / (n - 1.0)).max(0.0)
+        let mean_c = y1 / n;
+        let var_c = if h.len() > 1 {
+            ((y2 - n * mean_c * mean_c) / (n - 1.0)).max(0.0)
         } else {
             0.0
         };
+        let mut irradiance = sum * (pi / n);
+        // In units of `E`: the cosine strategy's variance of the mean, then each light's.
+        let mut mean_y = mean_c * pi;
+        let mut var_y = var_c * pi * pi / n;
+        for (_, samples) in &lt.lights {
+            let nl = samples.len() as f64;
+            if samples.is_empty() {
+                continue;
+            }
+            let (mut s, mut z1, mut z2) = (DVec3::ZERO, 0.0f64, 0.0f64);
+            for smp in samples {
+                if smp.hit == HIT_MISS {
+                    continue;
+                }
+                let l = match source.get(smp.hit as usize) {
+                    Some(Source::Observed(m)) | Some(Source::Filled(m)) => *m,
+                    Some(Source::Unknown) | None => continue,
+                };
+                let pc = smp.cos as f64 / pi;
+                // Per sample `L cos / pl * w_L` with `w_L = nl pl / (n pc + nl pl)`.
+                let v = l.as_dvec3() * (smp.cos as f64 * nl / (n * pc + nl * smp.pdf as f64));
+                s += v;
+                let y = luminance(v.as_vec3()) as f64;
+                z1 += y;
+                z2 += y * y;
+            }
+            irradiance += s / nl;
+            let m = z1 / nl;
+            mean_y += m;
+            if samples.len() > 1 {
+                var_y += ((z2 - nl * m * m) / (nl - 1.0)).max(0.0) / nl;
+            }
+        }
         let rse = if mean_y > 0.0 {
-            ((var_y / n).sqrt() / mean_y) as f32
+            (var_y.sqrt() / mean_y) as f32
         } else {
             f32::INFINITY
         };
         ElementIrradiance {
-            irradiance: (sum * (pi / n)).as_vec3(),
+            irradiance: irradiance.as_vec3(),
             samples: h.len() as u32,
             observed_fraction: (obs as f64 / n) as f32,
             filled_fraction: (fill as f64 / n) as f32,
@@ -493,11 +797,12 @@ fn rotate(x: f32, shift: f32) -> f32 {
     y.min(1.0 - f32::EPSILON)
 }
 
-/// Casts sample `j` of element `e` (module docs) and returns the cached hit.
-fn cast_sample(el: &SurfaceElements, caster: &RayCaster, seed: u64, e: u32, j: u32) -> u32 {
+/// The ray of sample `j` of element `e` (module docs): its point on the element and its
+/// cosine-weighted direction; `None` for a degenerate element.
+fn sample_ray(el: &SurfaceElements, seed: u64, e: u32, j: u32) -> Option<(Vec3, Vec3)> {
     let n = el.normal(e);
-    if n == glam::Vec3::ZERO {
-        return HIT_MISS;
+    if n == Vec3::ZERO {
+        return None;
     }
     let mut rng = Pcg32::keyed(seed, &[0x1EE_u64, e as u64]);
     let shift = [rng.next_f32(), rng.next_f32(), rng.next_f32(), rng.next_f32()];
@@ -508,7 +813,15 @@ fn cast_sample(el: &SurfaceElements, caster: &RayCaster, seed: u64, e: u32, j: u
         rotate(radical_inverse(j, 7), shift[3]),
     ];
     let dir = ShadingFrame::from_normal(n).to_world(sample_cosine_hemisphere(u[0], u[1]));
-    let p = el.sample_point(e, u[2], u[3]);
+    Some((el.sample_point(e, u[2], u[3]), dir))
+}
+
+/// Casts sample `j` of element `e` (module docs) and returns the cached hit.
+fn cast_sample(el: &SurfaceElements, caster: &RayCaster, seed: u64, e: u32, j: u32) -> u32 {
+    let Some((p, dir)) = sample_ray(el, seed, e, j) else {
+        return HIT_MISS;
+    };
+    let n = el.normal(e);
     let o = caster.offset_origin(p, n, dir);
     match caster.closest_hit(o, dir, 0.0, f32::INFINITY) {
         None => HIT_MISS,
@@ -520,6 +833,71 @@ fn cast_sample(el: &SurfaceElements, caster: &RayCaster, seed: u64, e: u32, j: u
                 HIT_BACK
             }
         }
+    }
+}
+
+/// For cosine sample `j` of element `e`, which reached the front of element `t` of a light
+/// of total area `area`: `(n . w, d^2 / (cos_t area))`, the cosine and the light strategy's
+/// solid-angle density of its direction (the hit point recomputed on `t`'s plane).
+fn cosine_hit_light_pdf(el: &SurfaceElements, seed: u64, e: u32, j: u32, t: u32, area: f64) -> Option<(f32, f32)> {
+    let (p, dir) = sample_ray(el, seed, e, j)?;
+    let nt = el.normal(t);
+    let dn = dir.dot(nt);
+    if !(dn < 0.0) || area <= 0.0 {
+        return None;
+    }
+    let dist = (el.corners(t)[0] - p).dot(nt) / dn;
+    if !(dist > 0.0) {
+        return None;
+    }
+    let pdf = dist * dist / (-dn * area as f32);
+    pdf.is_finite().then_some((el.normal(e).dot(dir), pdf))
+}
+
+/// Next-event sample `i` of element `e` towards light object `light` (geometry `g`): a
+/// point uniform on the element, a point uniform in area on the light, one shadow ray.
+fn cast_light_sample(
+    el: &SurfaceElements,
+    caster: &RayCaster,
+    seed: u64,
+    e: u32,
+    light: u32,
+    g: &LightGeometry,
+    i: u32,
+) -> LightSample {
+    let zero = LightSample {
+        hit: HIT_MISS,
+        cos: 0.0,
+        pdf: 0.0,
+    };
+    let n = el.normal(e);
+    if n == Vec3::ZERO || g.elements.is_empty() || g.area <= 0.0 {
+        return zero;
+    }
+    let mut rng = Pcg32::keyed(seed, &[0x4E45_u64, e as u64, light as u64, i as u64]);
+    let x = el.sample_point(e, rng.next_f32(), rng.next_f32());
+    let u = rng.next_f64() * g.area;
+    let k = g.cdf.partition_point(|&c| c <= u).min(g.elements.len() - 1);
+    let target = g.elements[k];
+    let y = el.sample_point(target, rng.next_f32(), rng.next_f32());
+    let v = y - x;
+    let d2 = v.length_squared();
+    let dist = d2.sqrt();
+    if !(dist > 0.0) {
+        return zero;
+    }
+    let w = v / dist;
+    let cos = n.dot(w);
+    let cos_y = -w.dot(el.normal(target));
+    if !(cos > 0.0 && cos_y > 0.0) {
+        return zero;
+    }
+    let pdf = d2 / (cos_y * g.area as f32);
+    let o = caster.offset_origin(x, n, w);
+    let slack = 1e-4 * dist + 4.0 * caster.ray_epsilon();
+    match caster.closest_hit(o, w, 0.0, f32::INFINITY) {
+        Some(h) if h.t >= dist - slack && pdf.is_finite() => LightSample { hit: target, cos, pdf },
+        _ => zero,
     }
 }
 

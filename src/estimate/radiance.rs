@@ -22,8 +22,12 @@
 //! The estimate therefore (1) uses only frame samples whose mean `cos_o` is at least
 //! [`RadianceOptions::min_cos_diffuse`] (falling back to all samples when there are none,
 //! reported by [`DiffuseEstimate::grazing_only`]), and (2) rejects *upper* outliers: with
-//! `m` the median and `s = 1.4826 MAD` (floored at `rel_noise_floor * m`) of the samples'
-//! luminance, samples above `m + k s` are dropped and the rest averaged. Only the upper side
+//! `m` the median and `s = 1.4826 b_n MAD` (floored at `rel_noise_floor * m`; `b_n` the
+//! small-sample correction of Croux and Rousseeuw, 1.5 at three samples) of the samples'
+//! luminance, samples above `m + k s` are dropped and the rest averaged. Elements with fewer
+//! than four samples are not trimmed: with two or three the MAD is often near zero and
+//! trimming removed ordinary render noise, biasing Lambertian albedo low by 1-2 % on a sparse
+//! capture (the loft test scene, 1-7 frames per element). Only the upper side
 //! is trimmed because the contamination is one-sided. For a Lambertian element with
 //! symmetric noise the estimate is unbiased up to the (tiny) trimmed tail; for a glossy one
 //! it is biased *upward* by whatever specular light is present in every view (a broad
@@ -305,8 +309,14 @@ impl RadianceField {
         let med = median(&mut ys);
         let mut dev: Vec<f32> = ys.iter().map(|y| (y - med).abs()).collect();
         let mad = median(&mut dev);
-        let sigma = (1.4826 * mad).max(o.rel_noise_floor * med.abs());
-        let cut = med + o.outlier_k * sigma;
+        let n = ys.len();
+        let sigma = (1.4826 * mad_small_sample_factor(n) * mad).max(o.rel_noise_floor * med.abs());
+        // Below `MIN_TRIM_SAMPLES` nothing tells an outlier from noise: keep every sample.
+        let cut = if n < MIN_TRIM_SAMPLES {
+            f32::INFINITY
+        } else {
+            med + o.outlier_k * sigma
+        };
         let mut sum = DVec3::ZERO;
         let mut used = 0u32;
         for (y, c) in &pool {
@@ -359,6 +369,21 @@ impl RadianceField {
 }
 
 /// Median of a non-empty slice (reorders it); 0 for an empty one.
+/// Fewest frame samples the diffuse estimate trims upper outliers from (module docs).
+const MIN_TRIM_SAMPLES: usize = 4;
+
+/// Small-sample correction of the MAD as an estimate of the standard deviation of normal
+/// data (Croux and Rousseeuw 1992, the `b_n` of their table; `n / (n - 0.8)` beyond 9): the
+/// plain `1.4826 MAD` is biased low for a handful of samples, which trimmed ordinary noise.
+fn mad_small_sample_factor(n: usize) -> f32 {
+    const B: [f32; 10] = [1.0, 1.0, 1.196, 1.495, 1.363, 1.206, 1.200, 1.140, 1.129, 1.107];
+    if n < B.len() {
+        B[n]
+    } else {
+        n as f32 / (n as f32 - 0.8)
+    }
+}
+
 fn median(v: &mut [f32]) -> f32 {
     if v.is_empty() {
         return 0.0;
