@@ -48,13 +48,34 @@
 //! elements whose relative standard error exceeds the target, in proportion to the samples
 //! each needs to reach it.
 //!
-//! **Variance from small bright emitters.** A lamp far brighter than the walls and seen
-//! under a small solid angle is hit by few cosine samples, so most of the variance of `E`
-//! comes from it (on the sample room's floor: a 3 % chance per sample of a lamp 50 times
-//! brighter than the walls, about 20 % relative error at 256 samples). Ratios of sums over
-//! many elements (the per-object albedo) average it out; per-element values need next-event
-//! estimation towards detected emitters (elements with apparent albedo above 1), combined
-//! with these samples by multiple importance sampling. That is not implemented yet.
+//! **Variance from small bright emitters: next-event estimation.** A lamp far brighter
+//! than the walls and seen under a small solid angle is hit by few cosine samples, so most
+//! of the variance of `E` comes from it (on the sample room's floor: a 3 % chance per sample
+//! of a lamp 50 times brighter than the walls, about 20 % relative error at 256 samples; in
+//! the loft test scene it put wall_west_right's albedo 5.6 % low and the crate's 4.9 % low
+//! through `E` alone, with 128 samples per element). Ratios of sums over many elements
+//! average some of it out, not all. So once an object is detected as a light (apparent
+//! albedo `pi sum a L / sum a E` over its elements lit with confidence at least 0.5 above
+//! [`IrradianceOptions::light_min_apparent_albedo`], any channel), every observed element
+//! (except those of lights) also gets [`IrradianceOptions::light_samples`] next-event
+//! samples towards it: a point uniform on the element, a point uniform in area on the light
+//! (density `1 / A` in area, `p_L = d^2 / (cos_y A)` in solid angle), one shadow ray; the
+//! element of the light reached is cached like a cosine hit, with `cos_x` and `p_L`. The two
+//! strategies are combined by the balance heuristic of multiple importance sampling: with
+//! `n_C` cosine samples (`p_C = cos_x / pi`) and `n_L` light samples, every sample of either
+//! strategy that reaches the light contributes `L cos_x / (n_C p_C + n_L p_L)`, every other
+//! cosine sample `pi L / n_C` as before. Unbiased for any object sampled as a light (the
+//! weights sum to one wherever both strategies reach its front), so a light detected by
+//! mistake only costs rays; near a large emitter (the floor under a window) the cosine
+//! samples carry the weight, far from a small one the light samples. For the cosine samples
+//! that reach a light, `p_L` needs the hit distance: it is recomputed once from the
+//! sample's ray (stored with the hit's index), never at gather time. Detection runs in
+//! [`IrradianceOperator::refine`] and the unbounded [`IrradianceOperator::add_new_elements`]
+//! from the current field; samples already cast towards an object stay valid (and used)
+//! whether or not it is still detected. Light samples are counted in the ray budgets: new
+//! elements get them with their initial samples, elements seen before a light was detected
+//! from `refine`'s budget before any variance-driven refinement. Confidence
+//! (`observed_fraction` and the other fractions) is still the cosine samples' alone.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -453,7 +474,8 @@ impl IrradianceOperator {
     /// Adds up to `extra_samples` samples (rays) where the irradiance of observed elements
     /// is most uncertain (their `E` makes the albedo; unobserved elements keep the rays they
     /// were given), after giving newly observed elements their initial samples (not counted
-    /// in `extra_samples`). With `v` the relative variance per sample pooled over the
+    /// in `extra_samples`) and, from `extra_samples` first, the next-event samples of elements
+    /// seen before a light was detected (lights detected anew from the current field). With `v` the relative variance per sample pooled over the
     /// observed elements of an element's object (the mean of `r^2 n` over them, `r` the
     /// relative standard error of `E` with `n` samples), element `e` with `n_e` samples needs
     /// `v / t^2 - n_e` more to reach the target `t` (capped by
