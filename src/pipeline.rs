@@ -532,14 +532,16 @@ impl Replay {
         let (state_tx, state_rx) = unbounded::<Arc<EstimatorState>>();
         let (verdict_tx, verdict_rx) = unbounded::<Verdict>();
         let (snap_tx, snap_rx) = unbounded::<Arc<MaterialSnapshot>>();
-        // Real time: snapshots are solved on a pool of their own (one thread), so that a
-        // snapshot never holds up the per-frame stages' parallel loops. Offline they share
-        // the pipeline's pool.
+        // Real time: snapshots are solved on a pool of their own (one thread, at a lower
+        // scheduling priority), so that a snapshot never holds up the per-frame stages: they
+        // take the cores first and the snapshot the time left. Offline they share the
+        // pipeline's pool.
         let solve_pool = if opts.realtime {
             Some(
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(1)
                     .thread_name(|i| format!("matfusion-solve-{i}"))
+                    .start_handler(|_| lower_thread_priority())
                     .build()
                     .map_err(|e| Error::Invalid(format!("rayon pool: {e}")))?,
             )
@@ -878,6 +880,20 @@ fn associate_stage(
         if tx.send(msg).is_err() {
             break;
         }
+    }
+}
+
+/// Lowers the calling thread's scheduling priority to nice 10 (Linux, where nice values are
+/// per thread; elsewhere a no-op). Used by real-time replay's solve pool: a snapshot is
+/// background work, the per-frame stages must not wait for it. Failure is ignored (the
+/// thread keeps its priority).
+fn lower_thread_priority() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: `gettid` and `setpriority` take plain integers and touch no memory of ours;
+    // `PRIO_PROCESS` with a thread id sets that thread's nice value on Linux.
+    unsafe {
+        let tid = libc::gettid();
+        let _ = libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, 10);
     }
 }
 

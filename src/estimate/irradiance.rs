@@ -91,6 +91,10 @@ use crate::rng::Pcg32;
 use crate::sampling::{sample_cosine_hemisphere, ShadingFrame};
 use crate::Rgb;
 
+/// Observed elements per object whose gathered irradiance steers [`IrradianceOperator::refine`]
+/// (pooled variance, light detection): a keyed subset, new at every call.
+const REFINE_POOL_ELEMENTS: usize = 64;
+
 /// Lit elements whose observed fraction is below this are left out of light detection.
 const LIGHT_MIN_CONFIDENCE: f32 = 0.5;
 
@@ -168,6 +172,8 @@ pub struct IrradianceOperator {
     light_geometry: BTreeMap<u32, Arc<LightGeometry>>,
     /// The objects currently detected as lights (sorted): new next-event samples go to these.
     active_lights: Vec<u32>,
+    /// Calls of [`Self::refine`] so far (keys the subset of elements its statistics use).
+    refinements: u64,
     rays: u64,
 }
 
@@ -248,6 +254,7 @@ impl IrradianceOperator {
             lights: vec![empty; n],
             light_geometry: BTreeMap::new(),
             active_lights: Vec::new(),
+            refinements: 0,
             rays: 0,
         }
     }
@@ -285,7 +292,12 @@ impl IrradianceOperator {
     pub fn add_new_elements(&mut self, caster: &RayCaster, field: &RadianceField) -> u64 {
         let mut rays = self.add_new_elements_within(caster, field, u64::MAX).0;
         if self.opts.light_samples > 0 {
-            let gathered = self.gather(field);
+            let gathered: Vec<(u32, ElementIrradiance)> = self
+                .gather(field)
+                .into_iter()
+                .enumerate()
+                .filter_map(|(e, g)| Some((e as u32, g?)))
+                .collect();
             self.detect_lights(field, &gathered);
             rays += self.add_light_samples_within(caster, field, None, u64::MAX);
         }
@@ -303,18 +315,18 @@ impl IrradianceOperator {
     }
 
     /// Detects the lights from `gathered` (module docs) and makes them the active ones.
-    fn detect_lights(&mut self, field: &RadianceField, gathered: &[Option<ElementIrradiance>]) {
+    fn detect_lights(&mut self, field: &RadianceField, gathered: &[(u32, ElementIrradiance)]) {
         let el = &*self.elements;
         let mut acc: BTreeMap<u32, (DVec3, DVec3)> = BTreeMap::new();
-        for (e, g) in gathered.iter().enumerate() {
-            let (Some(g), Some(l)) = (g, field.mean(e as u32)) else {
+        for &(e, ref g) in gathered {
+            let Some(l) = field.mean(e) else {
                 continue;
             };
             if g.observed_fraction < LIGHT_MIN_CONFIDENCE {
                 continue;
             }
-            let a = el.area(e as u32) as f64;
-            let s = acc.entry(el.object(e as u32)).or_default();
+            let a = el.area(e) as f64;
+            let s = acc.entry(el.object(e)).or_default();
             s.0 += l.as_dvec3() * a;
             s.1 += g.irradiance.as_dvec3() * a;
         }
@@ -475,8 +487,10 @@ impl IrradianceOperator {
     /// is most uncertain (their `E` makes the albedo; unobserved elements keep the rays they
     /// were given), after giving newly observed elements their initial samples (not counted
     /// in `extra_samples`) and, from `extra_samples` first, the next-event samples of elements
-    /// seen before a light was detected (lights detected anew from the current field). With `v` the relative variance per sample pooled over the
-    /// observed elements of an element's object (the mean of `r^2 n` over them, `r` the
+    /// seen before a light was detected (lights detected anew from the current field). With `v`
+    /// the relative variance per sample pooled over the observed elements of an element's
+    /// object (a keyed subset of at most 64 of them, new at every call: the cost of a call
+    /// does not grow with the observed surface) (the mean of `r^2 n` over them, `r` the
     /// relative standard error of `E` with `n` samples), element `e` with `n_e` samples needs
     /// `v / t^2 - n_e` more to reach the target `t` (capped by
     /// [`IrradianceOptions::max_samples`]); when the needs exceed the budget, each gets its
@@ -484,16 +498,40 @@ impl IrradianceOperator {
     /// (self-decided stopping biases `E` low). Returns the rays cast.
     pub fn refine(&mut self, caster: &RayCaster, field: &RadianceField, mut extra_samples: u64) -> u64 {
         let mut rays = self.add_new_elements_within(caster, field, u64::MAX).0;
+        // The statistics that steer refinement and light detection come from a bounded,
+        // keyed subset of each object's observed elements (`REFINE_POOL_ELEMENTS`), so that a
+        // call's cost does not grow with the surface observed so far.
+        self.refinements += 1;
+        let el = &*self.elements;
+        let mut observed: BTreeMap<u32, Vec<u32>> = BTreeMap::new();
+        for e in 0..el.len() as u32 {
+            if field.is_observed(e) && !self.hits[e as usize].is_empty() {
+                observed.entry(el.object(e)).or_default().push(e);
+            }
+        }
+        let seed = self.opts.seed;
+        let subset: Vec<u32> = observed
+            .iter()
+            .flat_map(|(&id, v)| {
+                let k = REFINE_POOL_ELEMENTS.min(v.len());
+                let stride = v.len() as f64 / k.max(1) as f64;
+                let u = Pcg32::keyed(seed, &[0x5EF1, id as u64, self.refinements]).next_f64();
+                (0..k).map(move |i| v[(((i as f64 + u) * stride) as usize).min(v.len() - 1)])
+            })
+            .collect();
+        let sources = self.sources(field);
+        let sample: Vec<(u32, ElementIrradiance)> = subset
+            .par_iter()
+            .map(|&e| (e, self.gather_one(e as usize, &sources)))
+            .collect();
         if self.opts.light_samples > 0 {
             // Lights detected from the current field; elements seen before a light was
             // detected get their next-event samples first, from `extra_samples`.
-            let gathered = self.gather(field);
-            self.detect_lights(field, &gathered);
+            self.detect_lights(field, &sample);
             let nee = self.add_light_samples_within(caster, field, None, extra_samples);
             rays += nee;
             extra_samples -= nee;
         }
-        let gathered = self.gather(field);
         let t = self.opts.target_rel_error.max(1e-6) as f64;
         // The relative variance per sample, pooled over each object's observed elements: an
         // element's own estimate must not decide its own sampling, or the elements whose
@@ -501,32 +539,27 @@ impl IrradianceOperator {
         // keep their low E, biasing the albedo up (measured on the sample: 2.0 % mean
         // error with per-element decisions, 1.0 % with uniform refinement).
         let el = &*self.elements;
-        let mut pool: std::collections::BTreeMap<u32, (f64, f64)> = std::collections::BTreeMap::new();
-        for (e, g) in gathered.iter().enumerate() {
-            let Some(g) = g.as_ref().filter(|_| field.is_observed(e as u32)) else {
-                continue;
-            };
+        let mut pool: BTreeMap<u32, (f64, f64)> = BTreeMap::new();
+        for (e, g) in &sample {
             let (n, r) = (g.samples as f64, g.rel_std_error as f64);
             if r.is_finite() {
-                let p = pool.entry(el.object(e as u32)).or_default();
+                let p = pool.entry(el.object(*e)).or_default();
                 p.0 += r * r * n;
                 p.1 += 1.0;
             }
         }
-        let need: Vec<(u32, f64)> = gathered
+        let need: Vec<(u32, f64)> = observed
             .iter()
-            .enumerate()
-            .filter(|&(e, _)| field.is_observed(e as u32))
-            .filter_map(|(e, g)| {
-                let g = g.as_ref()?;
-                let n = g.samples as f64;
-                let (v, k) = *pool.get(&el.object(e as u32))?;
+            .flat_map(|(id, v)| v.iter().map(move |&e| (*id, e)))
+            .filter_map(|(id, e)| {
+                let n = self.hits[e as usize].len() as f64;
+                let (v, k) = *pool.get(&id)?;
                 let per_sample = v / k.max(1.0);
                 if per_sample / n <= t * t {
                     return None;
                 }
                 let want = (per_sample / (t * t)).min(self.opts.max_samples as f64) - n;
-                (want >= 1.0).then_some((e as u32, want))
+                (want >= 1.0).then_some((e, want))
             })
             .collect();
         let total: f64 = need.iter().map(|x| x.1).sum();
@@ -865,11 +898,11 @@ fn cosine_hit_light_pdf(el: &SurfaceElements, seed: u64, e: u32, j: u32, t: u32,
     let (p, dir) = sample_ray(el, seed, e, j)?;
     let nt = el.normal(t);
     let dn = dir.dot(nt);
-    if !(dn < 0.0) || area <= 0.0 {
+    if dn.is_nan() || dn >= 0.0 || area <= 0.0 {
         return None;
     }
     let dist = (el.corners(t)[0] - p).dot(nt) / dn;
-    if !(dist > 0.0) {
+    if dist.is_nan() || dist <= 0.0 {
         return None;
     }
     let pdf = dist * dist / (-dn * area as f32);
@@ -905,7 +938,7 @@ fn cast_light_sample(
     let v = y - x;
     let d2 = v.length_squared();
     let dist = d2.sqrt();
-    if !(dist > 0.0) {
+    if dist.is_nan() || dist <= 0.0 {
         return zero;
     }
     let w = v / dist;
