@@ -133,4 +133,54 @@ fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
     }
     println!("{}", report.join("\n"));
     assert!(failures.is_empty(), "failed: {failures:?}\n{}", report.join("\n"));
+
+    // The reported uncertainty is not overconfident: across seeds of the fit (its Monte
+    // Carlo directions and its reservoir) the estimates scatter by no more than about the
+    // sigma each fit reports (the jackknife also carries the observations' own scatter, so it
+    // may be larger, but not absurdly: under a quarter of the parameter range).
+    for obj in truth["objects"].as_array().unwrap() {
+        if obj["emitter"].as_bool().unwrap() || obj["specular"].as_f64().unwrap() == 0.0 {
+            continue;
+        }
+        let id = obj["id"].as_u64().unwrap() as u32;
+        let fits: Vec<_> = (1..=5u64)
+            .map(|seed| {
+                let mut fit = ObjectBrdfFit::new(
+                    id,
+                    BrdfFitOptions {
+                        seed,
+                        ..BrdfFitOptions::default()
+                    },
+                );
+                for p in frames.iter().flatten().filter(|p| p.obj == id) {
+                    let o = SpecularObservation {
+                        element: p.tri,
+                        position: p.pos,
+                        normal: p.n,
+                        wo: p.wo,
+                        radiance: p.l,
+                    };
+                    fit.offer(&o, &caster, &|h| h.triangle);
+                }
+                fit.fit(&radiance_of).expect("a fit")
+            })
+            .collect();
+        let spread = |v: Vec<f32>| {
+            let m = v.iter().sum::<f32>() / v.len() as f32;
+            (v.iter().map(|x| (x - m).powi(2)).sum::<f32>() / (v.len() - 1) as f32).sqrt()
+        };
+        let sd_r = spread(fits.iter().map(|f| f.roughness).collect());
+        let sd_s = spread(fits.iter().map(|f| f.specular).collect());
+        let sig_r = fits.iter().map(|f| f.roughness_sigma).sum::<f32>() / 5.0;
+        let sig_s = fits.iter().map(|f| f.specular_sigma).sum::<f32>() / 5.0;
+        let name = obj["name"].as_str().unwrap();
+        println!(
+            "{name:>14}: across 5 seeds roughness sd {sd_r:.4} (mean sigma {sig_r:.4}), specular sd {sd_s:.4} (mean sigma {sig_s:.4})"
+        );
+        assert!(
+            sd_r <= 2.0 * sig_r + 0.005 && sd_s <= 2.0 * sig_s + 0.01,
+            "{name}: overconfident sigma"
+        );
+        assert!(sig_r < 0.25 && sig_s < 0.25, "{name}: sigma uninformative");
+    }
 }

@@ -130,6 +130,59 @@ struct Solve {
     sll: f64,
     /// Sum of the split-half products of the centred `A`.
     saa: f64,
+    /// Sum of the split-half products of the centred `A` and `L - B`.
+    sal: f64,
+    /// Per jackknife group of elements ([`JACKKNIFE_GROUPS`]): that group's share of
+    /// `(S_al, S_aa, S_ll)`.
+    groups: [[f64; 3]; JACKKNIFE_GROUPS],
+}
+
+/// Groups of elements (by a hash of the element index) for the delete-a-group jackknife of
+/// the fit's uncertainty.
+const JACKKNIFE_GROUPS: usize = 16;
+
+/// `(F0, cost)` from the sums `(S_al, S_aa, S_ll)`.
+fn f0_and_cost([sal, saa, sll]: [f64; 3]) -> (f64, f64) {
+    let f0 = if saa > 0.0 {
+        (sal / saa).clamp(0.0, F0_MAX as f64)
+    } else {
+        0.0
+    };
+    (f0, (sll - 2.0 * f0 * sal + f0 * f0 * saa).max(0.0))
+}
+
+/// The grid index of least cost and the parabola-refined roughness (clamped to the
+/// neighbours' interval; the grid value itself at the ends or without curvature).
+fn refine_minimum(grid: &[f32], cost: &[f64]) -> Option<(usize, f32)> {
+    let k = (0..cost.len()).min_by(|&a, &b| cost[a].total_cmp(&cost[b]))?;
+    if k == 0 || k + 1 >= cost.len() {
+        return Some((k, grid[k]));
+    }
+    let (x0, y0) = (grid[k - 1] as f64, cost[k - 1]);
+    let (x1, y1) = (grid[k] as f64, cost[k]);
+    let (x2, y2) = (grid[k + 1] as f64, cost[k + 1]);
+    let d01 = (y1 - y0) / (x1 - x0);
+    let d12 = (y2 - y1) / (x2 - x1);
+    let c2 = (d12 - d01) / (x2 - x0);
+    if c2 > 0.0 {
+        let c1 = d01 - c2 * (x0 + x1);
+        Some((k, (-c1 / (2.0 * c2)).clamp(x0, x2) as f32))
+    } else {
+        Some((k, grid[k]))
+    }
+}
+
+/// Linear interpolation of `values` over the ascending `grid` at `x` (clamped).
+fn interpolate(grid: &[f32], values: &[f64], x: f32) -> f64 {
+    let i = grid.partition_point(|&g| g < x);
+    if i == 0 {
+        return values[0];
+    }
+    if i >= grid.len() {
+        return values[grid.len() - 1];
+    }
+    let t = ((x - grid[i - 1]) / (grid[i] - grid[i - 1])) as f64;
+    values[i - 1] * (1.0 - t) + values[i] * t
 }
 
 /// The result of a fit.
@@ -139,9 +192,12 @@ pub struct BrdfFit {
     pub roughness: f32,
     /// Specular amount (F0 = 0.08 x specular).
     pub specular: f32,
-    /// One-sigma uncertainty of the roughness (from the curvature of the residual).
+    /// One-sigma uncertainty of the roughness: delete-a-group jackknife over 16 groups of
+    /// elements (the whole selection, grid minimum and parabola, repeated without each
+    /// group), so it carries the Monte Carlo noise of the directions and the scatter of the
+    /// observations alike.
     pub roughness_sigma: f32,
-    /// One-sigma uncertainty of the specular amount.
+    /// One-sigma uncertainty of the specular amount (the same jackknife).
     pub specular_sigma: f32,
     /// True when the view-dependent signal does not call for a specular lobe.
     pub diffuse_only: bool,
@@ -370,7 +426,6 @@ impl ObjectBrdfFit {
             })
             .collect();
         let multi = counts.iter().filter(|&&c| c >= 2).count();
-        let used: usize = counts.iter().filter(|&&c| c >= 2).map(|&c| c as usize).sum();
         if multi == 0 {
             return None;
         }
@@ -387,41 +442,45 @@ impl ObjectBrdfFit {
             .zip(&solved)
             .map(|(&phi, r)| (phi, (r.f0 / F0_MAX as f64) as f32, r.cost))
             .collect();
-        let kbest = (0..curve.len()).min_by(|&a, &b| curve[a].2.total_cmp(&curve[b].2))?;
-        let dof = (used as f64 - multi as f64) * 3.0 - 2.0;
-        let sigma2 = curve[kbest].2 / dof.max(1.0);
-        // Parabola through the best grid point and its neighbours.
+        let grid = &self.opts.roughness_grid;
+        let costs: Vec<f64> = solved.iter().map(|r| r.cost).collect();
+        let (kbest, phi_refined) = refine_minimum(grid, &costs)?;
         let (mut phi, mut psi) = (curve[kbest].0, curve[kbest].1);
-        let mut phi_sigma = f32::INFINITY;
         let mut refined: Option<Solve> = None;
-        if kbest > 0 && kbest + 1 < curve.len() {
-            let (x0, y0) = (curve[kbest - 1].0 as f64, curve[kbest - 1].2);
-            let (x1, y1) = (curve[kbest].0 as f64, curve[kbest].2);
-            let (x2, y2) = (curve[kbest + 1].0 as f64, curve[kbest + 1].2);
-            let d01 = (y1 - y0) / (x1 - x0);
-            let d12 = (y2 - y1) / (x2 - x1);
-            let c2 = (d12 - d01) / (x2 - x0); // half the second derivative
-            if c2 > 0.0 {
-                let c1 = d01 - c2 * (x0 + x1);
-                let xm = (-c1 / (2.0 * c2)).clamp(x0, x2);
-                phi = xm as f32;
-                phi_sigma = (sigma2 / c2).sqrt() as f32;
-                // The same directions serve every roughness: solve again at the refined one.
-                let r = self.solve(phi, &counts, &slot, radiance_of);
-                psi = (r.f0 / F0_MAX as f64) as f32;
-                refined = Some(r);
-            }
-        } else {
-            phi_sigma = (self.opts.roughness_grid.last().copied().unwrap_or(1.0)
-                - self.opts.roughness_grid.first().copied().unwrap_or(0.0))
-                * 0.5;
+        if phi_refined != grid[kbest] {
+            phi = phi_refined;
+            // The same directions serve every roughness: solve again at the refined one.
+            let r = self.solve(phi, &counts, &slot, radiance_of);
+            psi = (r.f0 / F0_MAX as f64) as f32;
+            refined = Some(r);
         }
-        let best = refined.unwrap_or(solved[kbest]);
-        let psi_sigma = if best.saa > 0.0 {
-            ((sigma2 / best.saa).sqrt() / F0_MAX as f64) as f32
-        } else {
-            f32::INFINITY
+        // Delete-a-group jackknife: the selection repeated without each group of elements,
+        // the specular amount interpolated between grid values at each repeat's roughness.
+        let mut reps: Vec<(f64, f64)> = Vec::with_capacity(JACKKNIFE_GROUPS);
+        for g in 0..JACKKNIFE_GROUPS {
+            let (f0s, cs): (Vec<f64>, Vec<f64>) = solved
+                .iter()
+                .map(|r| {
+                    let t = [r.sal, r.saa, r.sll];
+                    let without = [t[0] - r.groups[g][0], t[1] - r.groups[g][1], t[2] - r.groups[g][2]];
+                    f0_and_cost(without)
+                })
+                .unzip();
+            if let Some((_, phi_g)) = refine_minimum(grid, &cs) {
+                reps.push((phi_g as f64, interpolate(grid, &f0s, phi_g) / F0_MAX as f64));
+            }
+        }
+        let jack = |f: fn(&(f64, f64)) -> f64| -> f32 {
+            let n = reps.len() as f64;
+            if n < 2.0 {
+                return f32::INFINITY;
+            }
+            let m = reps.iter().map(f).sum::<f64>() / n;
+            ((n - 1.0) / n * reps.iter().map(|r| (f(r) - m).powi(2)).sum::<f64>()).sqrt() as f32
         };
+        let phi_sigma = jack(|r| r.0);
+        let psi_sigma = jack(|r| r.1);
+        let best = refined.unwrap_or(solved[kbest]);
         let explained = if best.sll > 0.0 {
             (1.0 - best.cost / best.sll) as f32
         } else {
@@ -467,10 +526,13 @@ impl ObjectBrdfFit {
         // averages out of every sum instead of inflating it (a plain least squares on noisy
         // regressors would dilute F0 towards 0 and favour the roughness with least noise).
         let (mut sal, mut saa, mut sll) = (0.0f64, 0.0f64, 0.0f64);
+        let mut groups = [[0.0f64; 3]; JACKKNIFE_GROUPS];
         for ((s, h), &i) in self.stored.iter().zip(&ab).zip(slot) {
             if counts[i] < 2 {
                 continue;
             }
+            let g = (crate::rng::splitmix64(s.element as u64) % JACKKNIFE_GROUPS as u64) as usize;
+            let (sal0, saa0, sll0) = (sal, saa, sll);
             let m = &mean[i];
             let dl = s.radiance.as_dvec3() - m[0];
             let l1 = dl - (h[0].1.as_dvec3() - m[2]);
@@ -480,17 +542,19 @@ impl ObjectBrdfFit {
             sal += 0.5 * (a1.dot(l2) + a2.dot(l1));
             saa += a1.dot(a2);
             sll += l1.dot(l2);
+            let gs = &mut groups[g];
+            gs[0] += sal - sal0;
+            gs[1] += saa - saa0;
+            gs[2] += sll - sll0;
         }
-        let f0 = if saa > 0.0 {
-            (sal / saa).clamp(0.0, F0_MAX as f64)
-        } else {
-            0.0
-        };
+        let (f0, cost) = f0_and_cost([sal, saa, sll]);
         Solve {
             f0,
-            cost: (sll - 2.0 * f0 * sal + f0 * f0 * saa).max(0.0),
+            cost,
             sll,
             saa,
+            sal,
+            groups,
         }
     }
 }
