@@ -203,7 +203,7 @@ impl Default for ReplayOptions {
             irradiance: IrradianceOptions::default(),
             new_element_rays_per_frame: u64::MAX,
             irradiance_rays_per_frame: 20_000,
-            brdf_rays_per_frame: 60_000,
+            brdf_rays_per_frame: 120_000,
             brdf: BrdfFitOptions::default(),
             brdf_offers_per_object_per_frame: 128,
             albedo: AlbedoOptions::default(),

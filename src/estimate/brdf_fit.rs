@@ -72,7 +72,9 @@ pub struct BrdfFitOptions {
     pub roughness_grid: Vec<f32>,
     /// Directions per observation drawn from each grid roughness's density (rounded up to an
     /// even number: the two halves of the split-half products). Every roughness is evaluated
-    /// with all `K x N` of them.
+    /// with all `K x N` of them. Default 8: on the sample, the satin ball's specular scattered
+    /// by 0.12 (standard deviation over 5 seeds) with 4, by 0.03 with 8 (a reservoir of 10 000
+    /// instead of 3000 at 4: 0.06, for the same cost).
     pub samples_per_lobe: u32,
     /// Observations kept per object (reservoir size).
     pub reservoir: usize,
@@ -89,7 +91,7 @@ impl Default for BrdfFitOptions {
     fn default() -> Self {
         BrdfFitOptions {
             roughness_grid: vec![0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.6, 0.7, 0.85, 1.0],
-            samples_per_lobe: 4,
+            samples_per_lobe: 8,
             reservoir: 3000,
             seed: 1,
             diffuse_specular: 0.05,
