@@ -17,27 +17,27 @@
 //! the level of the converged estimate's own Monte Carlo scatter. [`converged_is_converged`]
 //! checks that doubling the converged budgets again moves each error by less than its floor.
 //!
-//! **Status:** a known failure. Re-measured on the sample after the per-frame ray budgets
-//! and the radiosity fill (2 shared cores, seeds 1 / 2 / 3 of [`ReplayOptions::seed`]):
-//! - online (defaults): albedo 0.0162 / 0.0145 / 0.0134, roughness 0.0169 / 0.0101 /
-//!   0.0493, specular 0.0322 / 0.0157 / 0.1349; 7-8 s;
-//! - converged (`converged(1)`, seeds 1 / 2): albedo 0.0071 / 0.0070, roughness 0.0094 /
-//!   0.0089, specular 0.0104 / 0.0279; 130-300 s.
+//! **Seeds.** One replay's errors scatter with its seed (the Monte Carlo directions and
+//! the reservoirs), by about as much as the online-to-converged gap, so the online error is
+//! the mean over seeds 1-4 of [`ReplayOptions::seed`] (5-10 s each) and the converged one
+//! that of seed 1 (its scatter is far smaller: seeds 1 / 2 differed by 0.0005 in albedo and
+//! roughness before the BRDF fit doubled its directions; 90-150 s).
 //!
-//! Two things keep it failing. (1) The converged run is not converged in the specular
-//! amount: its two seeds differ by 0.0175 (the satin ball's specular 0.779 vs 0.744),
-//! more than the 0.015 floor, so no online budget can be shown to be within it. (2) The
-//! online albedo error depends on the snapshot schedule: the same budgets with
-//! `publish_every: 0` give 0.0107 (seed 1), with `unobserved_samples: 0` 0.0058; more
-//! irradiance rays per frame or initial samples make it larger (0.025-0.046), a bias of
-//! the radiosity fill / refinement, not a budget shortfall. Found since: the refinement
-//! let each element's own samples decide whether it needed more (self-decided stopping
-//! biases `E` low); it now decides from each object's pooled variance, and the online
-//! albedo error of the sample is 0.009 (seed 1), no longer larger with more rays (not yet
-//! re-measured against the converged run). The BRDF budgets do close
-//! most of the gap in expectation (a 4x reservoir with all offers: roughness 0.0048 /
-//! 0.0073 / 0.0101, specular 0.0325 / 0.0349 / 0.0121, 70-85 s), but the seed scatter of
-//! the specular amount is as large as the gap.
+//! **Status: fails on roughness** (measured here, 2 cores): albedo online 0.0073 vs
+//! converged 0.0072 (bound 0.0130), specular 0.0126 vs 0.0105 (bound 0.0266), **roughness
+//! 0.0188 vs 0.0079 (bound 0.0137)**; online replays 5-6 s each, the converged one 78 s.
+//! The online glossy ball reads 0.21-0.24 (truth 0.2). What moves it, measured: offering
+//! every observation to the fits (no per-frame cap) brings online roughness to 0.0124 but
+//! specular to 0.063; a cap of 512 gives 0.0106 / 0.041; one observation per element and
+//! frame passes the sample (0.0154 / 0.0265 against bounds 0.0199 / 0.0286) but makes the
+//! studio scene's satin ball diffuse. The likely cause is the pixel footprint: the fit
+//! treats a pixel as a point while a far view's pixel averages the lobe over several
+//! facets of the ball, widening it; close views (more pixels) pull the estimate sharper.
+//!
+//! **History.** With 4 directions per grid roughness the satin ball's specular scattered
+//! by 0.12 across seeds and the converged run by 0.0175, more than the floor; the
+//! refinement let each element's own samples decide whether it needed more (biasing `E`
+//! low); both are fixed.
 
 use std::path::Path;
 use std::time::Instant;
@@ -130,12 +130,25 @@ const NAMES: [&str; 3] = ["albedo", "roughness", "specular"];
 const FLOORS: [f64; 3] = [0.005, 0.005, 0.015];
 
 #[test]
-#[ignore = "known failure (module docs): converged specular not converged across seeds; the converged run takes 130-300 s"]
+#[ignore = "known failure (module docs): online roughness 0.0188 vs converged 0.0079 (bound 0.0137); about 2 min"]
 fn online_replay_is_within_ten_percent_of_the_converged_error() {
-    let (online, t_on) = run_with(ReplayOptions::default());
+    let mut eo = [0.0; 3];
+    let mut t_on = 0.0;
+    for seed in 1..=4 {
+        let (online, t) = run_with(ReplayOptions {
+            seed,
+            ..ReplayOptions::default()
+        });
+        let e = errors(&online);
+        println!("online seed {seed}: {e:.4?} ({t:.1} s)");
+        for i in 0..3 {
+            eo[i] += e[i] / 4.0;
+        }
+        t_on += t;
+    }
     let (offline, t_off) = run_with(converged(1));
-    let (eo, ec) = (errors(&online), errors(&offline));
-    println!("online replay {t_on:.1} s, converged replay {t_off:.1} s");
+    let ec = errors(&offline);
+    println!("online replays {t_on:.1} s, converged replay {t_off:.1} s");
     let mut bad = Vec::new();
     for i in 0..3 {
         let bound = 1.1 * ec[i] + FLOORS[i];
