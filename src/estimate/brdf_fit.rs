@@ -26,6 +26,13 @@
 //! directions per grid value the Monte Carlo noise of each value differed, and the best
 //! roughness and its specular amount jumped between neighbouring grid values.
 //!
+//! **Uncertainty.** The elements are split into 16 groups (by a hash of the element index)
+//! and the whole selection (grid minimum, parabola, specular amount interpolated at the
+//! refined roughness) is repeated without each group; the delete-a-group jackknife variance
+//! of those repeats is the reported sigma. It carries the Monte Carlo noise of the directions
+//! and the scatter of the observations; the residual's curvature did neither (it reported
+//! 0.0004 where seeds scattered by 0.06).
+//!
 //! **Online and bounded.** Each object keeps a reservoir (Algorithm R, keyed random numbers,
 //! so deterministic for a fixed observation order) of at most `reservoir` observations. A kept
 //! observation casts its `K x N` rays once and caches the elements they hit, the directions and
