@@ -1124,6 +1124,54 @@ pub(super) mod tests {
         s / a
     }
 
+    /// Next-event estimation inside the sphere: object 1 (the cap above z = 0.5) is a lamp
+    /// observed at radiance 50, the rest at 0.1, so the irradiance of every other element is
+    /// `pi (50 a + 0.1 (1 - a))` with `a` the cap's area fraction. The cap is detected as a
+    /// light; with 16 light samples per element on top of 32 cosine samples the estimate is
+    /// unbiased (mean within 1 %) and its per-element error at least twice smaller than with
+    /// the 32 cosine samples alone (measured: rms 4.7 % against 13.7 %; on a sphere the light
+    /// strategy's integrand is constant, so only the cosine samples' share of the balance
+    /// heuristic and the tessellation remain).
+    #[test]
+    fn next_event_samples_towards_a_detected_lamp_cut_the_variance() {
+        let (_mesh, caster, el) = inward_sphere();
+        let a = area_mean(&el, |_| true, |e| (el.object(e) == 1) as u64 as f64);
+        let seen: Vec<(u32, Rgb)> = (0..el.len() as u32)
+            .map(|e| (e, Rgb::splat(if el.object(e) == 1 { 50.0 } else { 0.1 })))
+            .collect();
+        let field = observed(&el, &seen);
+        let expect = std::f64::consts::PI * (50.0 * a + 0.1 * (1.0 - a));
+        let run = |light_samples: u32| {
+            let mut op = IrradianceOperator::new(
+                el.clone(),
+                IrradianceOptions {
+                    initial_samples: 32,
+                    light_samples,
+                    ..Default::default()
+                },
+            );
+            op.add_new_elements(&caster, &field);
+            let g = op.gather(&field);
+            let errs: Vec<f64> = (0..el.len() as u32)
+                .filter(|&e| el.object(e) != 1)
+                .map(|e| g[e as usize].unwrap().irradiance.x as f64 / expect - 1.0)
+                .collect();
+            let mean = errs.iter().sum::<f64>() / errs.len() as f64;
+            let rms = (errs.iter().map(|x| x * x).sum::<f64>() / errs.len() as f64).sqrt();
+            (op.lights().to_vec(), mean, rms)
+        };
+        let (lights, mean_nee, rms_nee) = run(16);
+        let (none, mean_cos, rms_cos) = run(0);
+        assert_eq!(lights, vec![1], "the cap is detected as the only light");
+        assert!(none.is_empty());
+        assert!(mean_nee.abs() < 0.01, "NEE biased: mean relative error {mean_nee}");
+        assert!(mean_cos.abs() < 0.05, "cosine-only mean {mean_cos}");
+        assert!(
+            rms_nee * 2.0 < rms_cos,
+            "rms relative error: NEE {rms_nee}, cosine only {rms_cos}"
+        );
+    }
+
     /// The radiosity fill against the sphere's analytic answer. Object 1 is a lamp observed
     /// at radiance 1; object 2 (albedo 0.6) is observed where `x < 0` at its true radiance
     /// and hidden where `x >= 0`; object 3 (albedo 0.4) is never observed. With area
