@@ -94,8 +94,9 @@ enum Command {
         #[arg(long)]
         realtime: bool,
         /// Per-frame work budgets: `full` (every pixel of small frames, rays for a converged
-        /// estimate) or `realtime` (what keeps 1200x680 at 30 fps on 2 cores). Default:
-        /// `realtime` with --realtime, else `full`.
+        /// estimate) or `realtime` (what keeps 1200x680 at 30 fps on 2 cores: 3000 pixels in
+        /// three bands of rows, so that only the EXR blocks holding them are decoded).
+        /// Default: `realtime` with --realtime, else `full`.
         #[arg(long, value_enum)]
         budget: Option<BudgetArg>,
         /// Pixels observed per frame at most (overrides the budget's).
