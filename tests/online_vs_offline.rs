@@ -33,6 +33,8 @@
 //! studio scene's satin ball diffuse. The likely cause is the pixel footprint: the fit
 //! treats a pixel as a point while a far view's pixel averages the lobe over several
 //! facets of the ball, widening it; close views (more pixels) pull the estimate sharper.
+//! Fitting the glossy ball on the nearer half of its observations gives 0.197, on the
+//! farther half 0.237 (truth 0.2); the satin ball's broad lobe does not care.
 //!
 //! **History.** With 4 directions per grid roughness the satin ball's specular scattered
 //! by 0.12 across seeds and the converged run by 0.0175, more than the floor; the
