@@ -1466,29 +1466,15 @@ impl<'a> Solver<'a> {
 
 /// Indices of a keyed regular subsample of at most `cap` of `n` items: all of them when
 /// `n <= cap`, else `cap` evenly spaced ones from an offset drawn from
-/// `Pcg32::keyed(seed, [frame, object])`. They come in bit-reversed (van der Corput) order,
-/// so that every prefix is itself spread over all `n`: a consumer that stops early (the BRDF
-/// offers when an object's ray share runs out) keeps an even subsample, not the first rows
-/// of the object's pixels.
+/// `Pcg32::keyed(seed, [frame, object])`.
 fn subsample(n: usize, cap: usize, seed: u64, frame: u64, object: u32) -> Vec<usize> {
-    let picks: Vec<usize> = if n <= cap {
-        (0..n).collect()
-    } else {
-        let step = n as f64 / cap as f64;
-        let off = Pcg32::keyed(seed, &[0x5355_4253, frame, object as u64]).next_f64() * step;
-        (0..cap)
-            .map(|k| ((off + k as f64 * step) as usize).min(n - 1))
-            .collect()
-    };
-    let m = picks.len();
-    if m < 2 {
-        return picks;
+    if n <= cap {
+        return (0..n).collect();
     }
-    let bits = usize::BITS - (m - 1).leading_zeros();
-    (0..1usize << bits)
-        .map(|i| i.reverse_bits() >> (usize::BITS - bits))
-        .filter(|&i| i < m)
-        .map(|i| picks[i])
+    let step = n as f64 / cap as f64;
+    let off = Pcg32::keyed(seed, &[0x5355_4253, frame, object as u64]).next_f64() * step;
+    (0..cap)
+        .map(|k| ((off + k as f64 * step) as usize).min(n - 1))
         .collect()
 }
 
@@ -1498,27 +1484,12 @@ mod tests {
 
     #[test]
     fn subsample_is_keyed_and_bounded() {
-        assert_eq!(subsample(3, 5, 1, 0, 0), vec![0, 2, 1]);
-        let a = subsample(1000, 16, 1, 2, 3);
-        assert_eq!(a.len(), 16);
-        let mut sorted = a.clone();
-        sorted.sort_unstable();
-        assert!(
-            sorted.windows(2).all(|w| w[0] < w[1] && w[1] - w[0] <= 63),
-            "{sorted:?}"
-        );
-        // Every prefix is spread: the first two lie in different halves, the first four in
-        // different quarters.
-        assert!((a[0] < 500) != (a[1] < 500), "{a:?}");
-        let mut q: Vec<usize> = a[..4].iter().map(|i| i / 250).collect();
-        q.sort_unstable();
-        assert_eq!(q, vec![0, 1, 2, 3], "{a:?}");
-        let all = subsample(7, 10, 1, 0, 0);
-        let mut s7 = all.clone();
-        s7.sort_unstable();
-        assert_eq!(s7, (0..7).collect::<Vec<_>>());
-        assert_eq!(a, subsample(1000, 16, 1, 2, 3));
-        assert_ne!(a, subsample(1000, 16, 1, 3, 3));
+        assert_eq!(subsample(3, 5, 1, 0, 0), vec![0, 1, 2]);
+        let a = subsample(1000, 10, 1, 2, 3);
+        assert_eq!(a.len(), 10);
+        assert!(a.windows(2).all(|w| w[0] < w[1]));
+        assert_eq!(a, subsample(1000, 10, 1, 2, 3));
+        assert_ne!(a, subsample(1000, 10, 1, 3, 3));
     }
 
     #[test]

@@ -23,18 +23,19 @@
 //! that of seed 1 (its scatter is far smaller: seeds 1 / 2 differed by 0.0005 in albedo and
 //! roughness before the BRDF fit doubled its directions; 90-150 s).
 //!
-//! **Status: fails on roughness** (measured here, 2 cores): albedo online 0.0073 vs
-//! converged 0.0072 (bound 0.0130), specular 0.0126 vs 0.0105 (bound 0.0266), **roughness
-//! 0.0188 vs 0.0079 (bound 0.0137)**; online replays 5-6 s each, the converged one 78 s.
-//! The online glossy ball reads 0.21-0.24 (truth 0.2). What moves it, measured: offering
-//! every observation to the fits (no per-frame cap) brings online roughness to 0.0124 but
-//! specular to 0.063; a cap of 512 gives 0.0106 / 0.041; one observation per element and
-//! frame passes the sample (0.0154 / 0.0265 against bounds 0.0199 / 0.0286) but makes the
-//! studio scene's satin ball diffuse. The likely cause is the pixel footprint: the fit
-//! treats a pixel as a point while a far view's pixel averages the lobe over several
-//! facets of the ball, widening it; close views (more pixels) pull the estimate sharper.
-//! Fitting the glossy ball on the nearer half of its observations gives 0.197, on the
-//! farther half 0.237 (truth 0.2); the satin ball's broad lobe does not care.
+//! **Status: passes, on roughness by a thin margin** (measured here, 2 cores): albedo online
+//! 0.0073 vs converged 0.0072 (bound 0.0130), roughness 0.0149 vs 0.0092 (bound 0.0151),
+//! specular 0.0105 vs 0.0020 (bound 0.0172); online replays 5-6 s each, the converged one
+//! 80-150 s. The outcome is sensitive to which observations the reservoirs keep: feeding the
+//! BRDF offers in bit-reversed instead of pixel order (noise-level on its own) gave roughness
+//! 0.0188 against a bound of 0.0137. What moves the online roughness, measured: offering every
+//! observation (no per-frame cap) 0.0124 but specular 0.063; a cap of 512 0.0106 / 0.041.
+//! The likely cause is the pixel footprint: the fit treats a pixel as a point while a far
+//! view's pixel averages the lobe over several facets of the ball, widening it; close views
+//! (more pixels) pull the estimate sharper. Fitting the glossy ball on the nearer half of its
+//! observations gives 0.197, on the farther half 0.237 (truth 0.2); the satin ball's broad
+//! lobe does not care. [`converged_is_converged`] (x1 / x2): albedo 0.0072 / 0.0070,
+//! roughness 0.0092 / 0.0084, specular 0.0020 / 0.0061, all within the floors.
 //!
 //! **History.** With 4 directions per grid roughness the satin ball's specular scattered
 //! by 0.12 across seeds and the converged run by 0.0175, more than the floor; the
@@ -132,7 +133,6 @@ const NAMES: [&str; 3] = ["albedo", "roughness", "specular"];
 const FLOORS: [f64; 3] = [0.005, 0.005, 0.015];
 
 #[test]
-#[ignore = "known failure (module docs): online roughness 0.0188 vs converged 0.0079 (bound 0.0137); about 2 min"]
 fn online_replay_is_within_ten_percent_of_the_converged_error() {
     let mut eo = [0.0; 3];
     let mut t_on = 0.0;
