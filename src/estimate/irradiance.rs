@@ -204,6 +204,30 @@ impl ElementLights {
             .binary_search_by_key(&object, |l| l.0)
             .map_or(0, |i| self.lights[i].1.len())
     }
+
+    /// Records which of element `e`'s cosine samples `hits` (sample indices from `first`)
+    /// reached the front of a light: `area_of(object)` is the light's total area, `None` for
+    /// an object not sampled as a light.
+    fn record_cos_hits(
+        &mut self,
+        el: &SurfaceElements,
+        seed: u64,
+        e: u32,
+        first: u32,
+        hits: &[u32],
+        area_of: impl Fn(u32) -> Option<f64>,
+    ) {
+        for (j, &t) in hits.iter().enumerate() {
+            if t >= HIT_BACK {
+                continue;
+            }
+            let Some(area) = area_of(el.object(t)) else { continue };
+            let j = first + j as u32;
+            if let Some((c, p)) = cosine_hit_light_pdf(el, seed, e, j, t, area) {
+                self.cos_hits.push((j, c, p));
+            }
+        }
+    }
 }
 
 /// The elements of a light object with their cumulative area, for area-uniform sampling.
@@ -425,13 +449,7 @@ impl IrradianceOperator {
                         Err(i) => {
                             cur.lights.insert(i, (l, Vec::new()));
                             // Cosine samples already cast that reach this light.
-                            for (j, &t) in hits[e as usize].iter().enumerate() {
-                                if t < HIT_BACK && el.object(t) == l {
-                                    if let Some((c, p)) = cosine_hit_light_pdf(el, seed, e, j as u32, t, g.area) {
-                                        cur.cos_hits.push((j as u32, c, p));
-                                    }
-                                }
-                            }
+                            cur.record_cos_hits(el, seed, e, 0, &hits[e as usize], |o| (o == l).then_some(g.area));
                             i
                         }
                     };
@@ -596,18 +614,10 @@ impl IrradianceOperator {
             let start = self.hits[e as usize].len() as u32;
             if !self.lights[e as usize].lights.is_empty() {
                 let lights = Arc::make_mut(&mut self.lights[e as usize]);
-                for (j, &t) in h.iter().enumerate() {
-                    if t >= HIT_BACK {
-                        continue;
-                    }
-                    let o = el.object(t);
-                    if lights.samples_towards(o) > 0 {
-                        let area = self.light_geometry.get(&o).map_or(0.0, |g| g.area);
-                        if let Some((c, p)) = cosine_hit_light_pdf(el, seed, e, start + j as u32, t, area) {
-                            lights.cos_hits.push((start + j as u32, c, p));
-                        }
-                    }
-                }
+                let towards: Vec<u32> = lights.lights.iter().filter(|l| !l.1.is_empty()).map(|l| l.0).collect();
+                let geometry = &self.light_geometry;
+                let area_of = |o: u32| towards.contains(&o).then(|| geometry.get(&o).map_or(0.0, |g| g.area));
+                lights.record_cos_hits(el, seed, e, start, &h, area_of);
             }
             Arc::make_mut(&mut self.hits[e as usize]).extend(h);
         }
