@@ -367,9 +367,9 @@ impl Percentiles {
 pub struct LatencyMetrics {
     /// Decoded pixels in memory -> observations integrated.
     pub overall: Percentiles,
-    /// `read_frame` per frame (decoding, outside the latency window).
+    /// Reading and decoding a frame (its planned rows), outside the latency window.
     pub decode: Percentiles,
-    /// `observe_frame` per frame.
+    /// `observe_planned` per frame (the pixel rays).
     pub associate: Percentiles,
     /// Integration per frame (radiance field, new irradiance elements, BRDF offers).
     pub accumulate: Percentiles,
