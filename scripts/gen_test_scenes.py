@@ -21,7 +21,7 @@ def ring(cx, cy, rx, ry, n, z_eye, tgt_scale, z_tgt, phase=0.0):
                    "target":[round(tx,4),round(ty,4),z_tgt[i%len(z_tgt)]]})
     return ks
 
-def scene(name, X, Y, H, alb, extra, traj, spp=28, seed=7, west_hole=None):
+def scene(name, X, Y, H, alb, extra, traj, spp=28, seed=7, west_hole=None, size=(64, 48)):
     objs = []
     i = 1
     walls = room(X, Y, H, alb)
@@ -40,7 +40,7 @@ def scene(name, X, Y, H, alb, extra, traj, spp=28, seed=7, west_hole=None):
     for o in extra:
         o = dict(o); o["id"] = i; i += 1; objs.append(o)
     return {"version":1,"name":name,
-            "camera":{"width":64,"height":48,"fov_x_deg":80.0},
+            "camera":{"width":size[0],"height":size[1],"fov_x_deg":80.0},
             "objects":objs,
             "trajectory":{"up":[0,0,1],"frames":20,"keyframes":traj},
             "render":{"spp":spp,"max_depth":64,"fps":30,"precision":"half","seed":seed},
@@ -65,7 +65,9 @@ studio = scene("studio", X,Y,H,
   ],
   ring(2.5, 2.0, 1.7, 1.3, 8, [1.5,1.3,1.6,1.8], 0.9, [0.4,0.9,0.5,2.3]))
 
-# loft: 7 x 3 x 2.8, window on the short west wall, small bright lamp
+# loft: 7 x 3 x 2.8, window on the short west wall, small bright lamp. 128 x 96: at 64 x 48 a
+# pixel spans 1.25 degrees and the sharp lobe (roughness 0.15) is seen in too few pixels to be
+# identified (fit 0.05 +- 0.19, the jackknife sigma saying so); at 128 x 96, 0.13 +- 0.05.
 X,Y,H = 7.0,3.0,2.8
 loft = scene("loft", X,Y,H,
   {"floor":[0.15,0.15,0.15],"ceiling":[0.85,0.85,0.85],"west":[0.6,0.6,0.55],
@@ -83,7 +85,7 @@ loft = scene("loft", X,Y,H,
   [{"eye":e,"target":t} for e,t in [
     ([1.0,1.5,1.6],[6.5,1.5,0.3]), ([2.0,0.4,1.4],[4.0,2.8,0.4]), ([3.5,0.4,1.8],[3.5,2.8,2.4]),
     ([5.0,0.5,1.5],[6.8,2.5,0.2]), ([6.3,1.5,1.6],[0.5,1.5,0.3]), ([3.5,1.5,1.5],[0.0,1.5,1.5]), ([5.0,2.6,1.4],[3.0,0.3,0.4]),
-    ([3.5,2.6,1.8],[3.5,0.2,2.4]), ([1.6,0.4,1.5],[0.0,2.6,1.6]), ([1.5,1.5,1.5],[6.5,1.5,2.6])]], west_hole=(0.5,2.5,0.7,2.1))
+    ([3.5,2.6,1.8],[3.5,0.2,2.4]), ([1.6,0.4,1.5],[0.0,2.6,1.6]), ([1.5,1.5,1.5],[6.5,1.5,2.6])]], west_hole=(0.5,2.5,0.7,2.1), size=(128, 96))
 
 for s in (studio, loft):
     json.dump(s, open(f"{sys.argv[1]}/{s['name']}.json","w"), indent=1)

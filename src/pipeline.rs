@@ -95,7 +95,7 @@ use serde::Serialize;
 
 use crate::estimate::brdf_fit::{BrdfFitOptions, ObjectBrdfFit, SpecularObservation};
 use crate::estimate::{
-    observe_planned, solve_unobserved, AlbedoOptions, BandOptions, ElementOptions, FrameObservations,
+    footprint_points, observe_planned, solve_unobserved, AlbedoOptions, BandOptions, ElementOptions, FrameObservations,
     IrradianceOperator, IrradianceOptions, MaskBox, ObserveCounts, ObserveOptions, PixelPlan, RadianceField,
     RadianceOptions, SurfaceElements, UnobservedOptions,
 };
@@ -1160,7 +1160,15 @@ impl<'a> Accumulator<'a> {
                         wo: o.wo,
                         radiance: o.radiance,
                     };
-                    rays += fit.offer(&so, caster, &element_of);
+                    // The footprint's rays (cast only for a kept observation) count too.
+                    let footprint_rays = std::cell::Cell::new(0u64);
+                    let footprint = |rng: &mut Pcg32, n: usize| {
+                        let Some(cam) = obs.camera else { return Vec::new() };
+                        footprint_rays.set(n as u64);
+                        footprint_points(&cam, mesh, caster, o.pixel, *id, n, rng).unwrap_or_default()
+                    };
+                    rays += fit.offer(&so, &footprint, caster, &element_of);
+                    rays += footprint_rays.get();
                 }
                 rays
             })

@@ -421,6 +421,7 @@ mod tests {
         FrameObservations {
             frame_index: index,
             camera_centre: Vec3::Z,
+            camera: None,
             observations: pixels
                 .iter()
                 .map(|&(radiance, cos_o)| Observation {
@@ -429,6 +430,7 @@ mod tests {
                     radiance,
                     wo: Vec3::Z,
                     cos_o,
+                    pixel: [0, 0],
                 })
                 .collect(),
             counts: Default::default(),
