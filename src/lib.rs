@@ -2,7 +2,7 @@
 //!
 //! The crate is split into a **numerical core** that does no IO and spawns no
 //! threads ([`camera`], [`mesh`], [`frame`], [`rng`], [`sampling`], [`brdf`],
-//! [`raycast`], [`render`]) and the **edges** that read and write files
+//! [`raycast`], [`render`], [`eval`]) and the **edges** that read and write files
 //! ([`io`], [`scene`], [`synth`]), with the threaded [`pipeline`] that replays a sequence
 //! through the estimator and [`publish`], which writes its material snapshots. See `ARCHITECTURE.md` for the code map.
 //!
@@ -16,6 +16,7 @@ pub mod brdf;
 pub mod camera;
 pub mod error;
 pub mod estimate;
+pub mod eval;
 pub mod frame;
 pub mod io;
 pub mod mesh;
