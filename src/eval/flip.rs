@@ -334,8 +334,11 @@ const GAUSS_CX: (f32, f32) = (1.0, 0.0053);
 const GAUSS_CZ1: (f32, f32) = (34.1, 0.04);
 const GAUSS_CZ2: (f32, f32) = (13.5, 0.025);
 
-/// D65 reference white (XYZ, Y = 1) and its reciprocal, as the reference spells them.
+/// D65 reference white (XYZ, Y = 1) and its reciprocal, as the reference spells them
+/// (nine digits: the same f32 values, kept so they can be compared with the source).
+#[allow(clippy::excessive_precision)]
 const D65: Vec3 = Vec3::new(0.950_428_545, 1.0, 1.088_900_371);
+#[allow(clippy::excessive_precision)]
 const INV_D65: Vec3 = Vec3::new(1.052_156_925, 1.0, 0.918_357_670);
 
 /// BT.709 luminance of linear RGB.
@@ -362,7 +365,9 @@ fn linear_rgb_to_xyz(c: Vec3) -> Vec3 {
     )
 }
 
+/// XYZ (D65) to linear sRGB primaries, the reference's nine-digit matrix.
 #[inline]
+#[allow(clippy::excessive_precision)]
 fn xyz_to_linear_rgb(c: Vec3) -> Vec3 {
     Vec3::new(
         3.241_003_275 * c.x + -1.537_398_934 * c.y + -0.498_615_861 * c.z,
