@@ -67,8 +67,6 @@ fn compare_maps(ours: &[f32], theirs: &[f32]) -> Agreement {
 fn matches_reference_fixtures() {
     let manifest: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir().join("manifest.json")).unwrap()).unwrap();
-    let w = manifest["width"].as_u64().unwrap() as u32;
-    let h = manifest["height"].as_u64().unwrap() as u32;
     let fixtures = manifest["fixtures"].as_array().unwrap();
     assert!(fixtures.len() >= 8);
     let mut failures = Vec::new();
@@ -79,6 +77,8 @@ fn matches_reference_fixtures() {
     for f in fixtures {
         let name = f["name"].as_str().unwrap();
         let mode = f["mode"].as_str().unwrap();
+        let w = f["width"].as_u64().unwrap() as u32;
+        let h = f["height"].as_u64().unwrap() as u32;
         let reference = read_image(f["reference"].as_str().unwrap(), w, h);
         let test = read_image(f["test"].as_str().unwrap(), w, h);
         let expected_map = read_f32(f["map"].as_str().unwrap());

@@ -26,6 +26,7 @@ import flip_evaluator as fe
 HERE = os.path.dirname(os.path.abspath(__file__))
 OUT = os.path.join(HERE, "..", "..", "tests", "fixtures", "flip")
 W, H = 96, 64
+TINY_W, TINY_H = 7, 5
 SEED = 20261207
 
 
@@ -104,6 +105,15 @@ def main():
     images["hdr_noise"] = np.maximum(hdr_ref * (1.0 + 0.15 * noise) + 0.01 * noise, 0.0).astype(np.float32)
     images["hdr_gain"] = (hdr_ref * np.float32(1.4)).astype(np.float32)
 
+    # Images smaller than the filters (radius 10 and 9 pixels at the default ppd): every
+    # tap is clamped at a border, several times over.
+    images["tiny_ldr_ref"] = rng.uniform(0.0, 1.0, (TINY_H, TINY_W, 3)).astype(np.float32)
+    images["tiny_ldr_test"] = np.clip(images["tiny_ldr_ref"] + rng.normal(0.0, 0.1, (TINY_H, TINY_W, 3)),
+                                      0.0, 1.0).astype(np.float32)
+    images["tiny_hdr_ref"] = (rng.uniform(0.0, 3.0, (TINY_H, TINY_W, 3)) ** 2).astype(np.float32)
+    images["tiny_hdr_ref"][2, 3] = [400.0, 380.0, 300.0]
+    images["tiny_hdr_test"] = (images["tiny_hdr_ref"] * rng.uniform(0.7, 1.3, (TINY_H, TINY_W, 1))).astype(np.float32)
+
     # (name, mode, reference image, test image, evaluate kwargs, parameters)
     fixtures = [
         ("ldr_noise", "LDR", "ldr_ref", "ldr_noise", {"inputsRGB": False}, {}),
@@ -117,17 +127,17 @@ def main():
         ("hdr_gain", "HDR", "hdr_ref", "hdr_gain", {}, {}),
         ("hdr_noise_fixed_exposures", "HDR", "hdr_ref", "hdr_noise", {},
          {"startExposure": -3.0, "stopExposure": 2.5, "numExposures": 4}),
+        ("tiny_ldr", "LDR", "tiny_ldr_ref", "tiny_ldr_test", {"inputsRGB": False}, {}),
+        ("tiny_hdr", "HDR", "tiny_hdr_ref", "tiny_hdr_test", {}, {}),
     ]
 
     for name, img in images.items():
-        assert img.dtype == np.float32 and img.shape == (H, W, 3) and np.isfinite(img).all()
+        assert img.dtype == np.float32 and img.ndim == 3 and img.shape[2] == 3 and np.isfinite(img).all()
         img.astype("<f4").tofile(os.path.join(OUT, name + ".f32"))
 
     manifest = {
         "generator": "scripts/flip/gen_fixtures.py",
         "reference": "flip-evaluator " + fe_version(),
-        "width": W,
-        "height": H,
         "layout": "little-endian float32, row-major, origin top-left; images H x W x 3 linear RGB, maps H x W",
         "fixtures": [],
     }
@@ -138,11 +148,14 @@ def main():
             ref, test = srgb_encode(ref), srgb_encode(test)
         err, mean, used = fe.evaluate(np.ascontiguousarray(ref), np.ascontiguousarray(test), mode,
                                       applyMagma=False, parameters=dict(params), **kwargs)
-        err = np.asarray(err, np.float32).reshape(H, W)
+        h, w = ref.shape[:2]
+        err = np.asarray(err, np.float32).reshape(h, w)
         err.astype("<f4").tofile(os.path.join(OUT, name + "_map.f32"))
         entry = {
             "name": name,
             "mode": mode,
+            "width": w,
+            "height": h,
             "reference": ref_name + ".f32",
             "test": test_name + ".f32",
             "map": name + "_map.f32",
