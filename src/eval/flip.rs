@@ -16,9 +16,9 @@
 //!   This is the reference's `flip_evaluator.evaluate(ref, test, "LDR", inputsRGB=False)`.
 //!   The reference's *default* for LDR (`inputsRGB=True`) decodes its float input from
 //!   sRGB first: `evaluate(srgb_encode(x), srgb_encode(y), "LDR")` equals
-//!   `ldr_flip(x, y)` (up to the rounding of the encode/decode round trip). An 8-bit PNG
-//!   read with `io::image::read_ldr_srgb` (which linearises) is therefore scored as the
-//!   reference tool scores the PNG file.
+//!   `ldr_flip(x, y)` (up to the rounding of the encode/decode round trip; the fixture
+//!   `ldr_noise_srgb` checks it). `io::image::read_ldr_srgb` linearises with the same sRGB
+//!   EOTF, so its output of sRGB-encoded values is what this function expects.
 //! - [`hdr_flip`] takes scene-referred linear radiance (any non-negative value), as the
 //!   reference's `evaluate(ref, test, "HDR")` does (HDR input is always linear there).
 //!   Per exposure `c`, both images are scaled by `2^c`, tone-mapped, clamped to [0, 1]
