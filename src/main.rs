@@ -119,6 +119,52 @@ enum Command {
         #[arg(long)]
         names: Option<PathBuf>,
     },
+    /// Render novel views with a run's published materials (its `materials.json` and
+    /// `albedo.ply`): path traced through the estimated scene, lit by the emitters the run
+    /// detected (their estimated radiance), light bouncing through the estimated albedo and
+    /// lobes. One linear HDR EXR per pose, named `frame%06d.exr` after the pose's frame
+    /// number, so that `matfusion eval` matches them with the captured frames.
+    Render {
+        /// The sequence folder: its mesh, intrinsics and (without --poses) its poses.
+        seq: PathBuf,
+        /// The run's output folder (holding materials.json and albedo.ply).
+        #[arg(long)]
+        materials: PathBuf,
+        /// A traj.txt to render instead of the sequence's own poses (one row-major
+        /// camera-to-world 4x4 per line, OpenCV axes; frame k is line k).
+        #[arg(long)]
+        poses: Option<PathBuf>,
+        /// A cam_params.json with the intrinsics (default: the sequence's).
+        #[arg(long)]
+        cam: Option<PathBuf>,
+        /// Mesh with per-face object ids (default: SEQ/mesh.ply).
+        #[arg(long)]
+        mesh: Option<PathBuf>,
+        /// Output folder for the frames.
+        #[arg(long)]
+        out: PathBuf,
+        /// Samples per pixel.
+        #[arg(long, default_value_t = 64)]
+        spp: u32,
+        /// Render the diffuse reconstruction of the same run instead (the source paper's
+        /// baseline): no specular lobe, each object's albedo as a diffuse-only estimate
+        /// reports it (`apparent_albedo`).
+        #[arg(long)]
+        diffuse_only: bool,
+        /// Path vertices at most (1: emitters only, 2: direct light, ...). A closed room
+        /// with bright walls loses about 3 % of its light at 6 (the sample's held-out view).
+        #[arg(long, default_value_t = 16)]
+        max_depth: u32,
+        /// Seed of the renderer's random streams.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Render only the frames `replay --holdout-every K` left out (frames K-1, 2K-1, ...).
+        #[arg(long)]
+        holdout_every: Option<usize>,
+        /// Render only the first N poses (after --holdout-every).
+        #[arg(long)]
+        frames: Option<usize>,
+    },
     /// Describe a sequence folder (any supported layout): frames, intrinsics, poses.
     Inspect {
         /// The sequence folder.
@@ -174,6 +220,33 @@ fn main() -> Result<()> {
             out,
         } => cmd_render_scene(&scene, camera, spp, seed, max_depth, &out),
         Command::ExportScene { scene, out } => cmd_export_scene(&scene, &out),
+        Command::Render {
+            seq,
+            materials,
+            poses,
+            cam,
+            mesh,
+            out,
+            spp,
+            diffuse_only,
+            max_depth,
+            seed,
+            holdout_every,
+            frames,
+        } => cmd_render(&RenderArgs {
+            seq,
+            materials,
+            poses,
+            cam,
+            mesh,
+            out,
+            spp,
+            diffuse_only,
+            max_depth,
+            seed,
+            holdout_every,
+            frames,
+        }),
         Command::Replay {
             seq,
             out,
@@ -279,6 +352,118 @@ fn cmd_render_scene(
         "rendered camera {camera} at {spp} spp in {secs:.2} s: {rays} rays ({:.2} M rays/s) -> {}",
         rays as f64 / secs / 1e6,
         out.display()
+    );
+    Ok(())
+}
+
+struct RenderArgs {
+    seq: PathBuf,
+    materials: PathBuf,
+    poses: Option<PathBuf>,
+    cam: Option<PathBuf>,
+    mesh: Option<PathBuf>,
+    out: PathBuf,
+    spp: u32,
+    diffuse_only: bool,
+    max_depth: u32,
+    seed: u64,
+    holdout_every: Option<usize>,
+    frames: Option<usize>,
+}
+
+fn cmd_render(a: &RenderArgs) -> Result<()> {
+    use matfusion::camera::Camera;
+    use matfusion::io::sequence::{open_sequence, read_intrinsics, read_trajectory};
+    use matfusion::render::estimated::{EstimatedMaterials, Reconstruction};
+
+    let mesh_path = a.mesh.clone().unwrap_or_else(|| a.seq.join("mesh.ply"));
+    let (mesh, _) = load_mesh(&mesh_path)?;
+    let published = matfusion::publish::read_published(&a.materials, &mesh)?;
+    let which = if a.diffuse_only {
+        Reconstruction::DiffuseOnly
+    } else {
+        Reconstruction::Full
+    };
+    let est = EstimatedMaterials::new(&mesh, &published.objects, &published.vertex_albedo, which)
+        .map_err(|e| anyhow::anyhow!("{} against {}: {e}", a.materials.display(), mesh_path.display()))?;
+
+    // The poses: (frame number, pose), from --poses or the sequence.
+    let (intrinsics, mut poses) = match &a.poses {
+        Some(p) => {
+            let cam = a.cam.clone().unwrap_or_else(|| a.seq.join("cam_params.json"));
+            let k = read_intrinsics(&cam)?;
+            let poses: Vec<_> = read_trajectory(p)?
+                .into_iter()
+                .enumerate()
+                .map(|(i, p)| (i as u64, p))
+                .collect();
+            (k, poses)
+        }
+        None => {
+            let seq = open_sequence(&a.seq)?;
+            let k = match &a.cam {
+                Some(c) => read_intrinsics(c)?,
+                None => seq.intrinsics(),
+            };
+            let mut v = Vec::new();
+            for i in 0..seq.len() {
+                let Some(info) = seq.frame_info(i) else { break };
+                match &info.pose {
+                    Ok(p) => v.push((info.source_index, *p)),
+                    Err(e) => log::warn!("frame {}: no pose ({e}); not rendered", info.source_index),
+                }
+            }
+            (k, v)
+        }
+    };
+    if let Some(k) = a.holdout_every.filter(|&k| k > 0) {
+        poses = poses
+            .into_iter()
+            .enumerate()
+            .filter(|(i, _)| (i + 1).is_multiple_of(k))
+            .map(|(_, p)| p)
+            .collect();
+    }
+    if let Some(n) = a.frames {
+        poses.truncate(n);
+    }
+    if poses.is_empty() {
+        bail!("no poses to render");
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let caster = RayCaster::new(&mesh);
+    let shaded = ShadedScene::new(&mesh, &caster, |id| est.material(id)).with_vertex_albedo(&est.vertex_albedo);
+    let pb = progress_bar(poses.len() as u64, "render");
+    let start = Instant::now();
+    for (n, (frame, pose)) in poses.iter().enumerate() {
+        let camera = Camera {
+            pose: *pose,
+            intrinsics,
+        };
+        // Each frame its own random stream, so that a frame renders the same alone or in a
+        // batch.
+        let (img, _) = PathTracer::new(
+            &shaded,
+            RenderSettings {
+                spp: a.spp,
+                max_depth: a.max_depth,
+                rr_depth: 5,
+                seed: a.seed ^ frame.wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            },
+        )
+        .render(&camera);
+        let path = a.out.join(format!("frame{frame:06}.exr"));
+        write_exr(&path, &img, ExrPrecision::Float, ExrCompression::ZIP16)?;
+        pb.set_position(n as u64 + 1);
+    }
+    pb.finish_and_clear();
+    println!(
+        "rendered {} {} views at {} spp in {:.1} s -> {}",
+        poses.len(),
+        if a.diffuse_only { "diffuse-only" } else { "estimated" },
+        a.spp,
+        start.elapsed().as_secs_f64(),
+        a.out.display()
     );
     Ok(())
 }

@@ -95,7 +95,7 @@ use serde::Serialize;
 
 use crate::estimate::brdf_fit::{BrdfFitOptions, ObjectBrdfFit, SpecularObservation};
 use crate::estimate::{
-    footprint_points, observe_planned, solve_unobserved, AlbedoOptions, BandOptions, ElementOptions, FrameObservations,
+    observe_planned, solve_unobserved, AlbedoOptions, BandOptions, ElementOptions, FrameObservations,
     IrradianceOperator, IrradianceOptions, MaskBox, ObserveCounts, ObserveOptions, PixelPlan, RadianceField,
     RadianceOptions, SurfaceElements, UnobservedOptions,
 };
@@ -1160,15 +1160,7 @@ impl<'a> Accumulator<'a> {
                         wo: o.wo,
                         radiance: o.radiance,
                     };
-                    // The footprint's rays (cast only for a kept observation) count too.
-                    let footprint_rays = std::cell::Cell::new(0u64);
-                    let footprint = |rng: &mut Pcg32, n: usize| {
-                        let Some(cam) = obs.camera else { return Vec::new() };
-                        footprint_rays.set(n as u64);
-                        footprint_points(&cam, mesh, caster, o.pixel, *id, n, rng).unwrap_or_default()
-                    };
-                    rays += fit.offer(&so, &footprint, caster, &element_of);
-                    rays += footprint_rays.get();
+                    rays += fit.offer(&so, caster, &element_of);
                 }
                 rays
             })
@@ -1374,6 +1366,11 @@ impl<'a> Solver<'a> {
                     None
                 } else if let Some(c) = corrected.get(id) {
                     Some(c.to_array())
+                } else {
+                    alb.and_then(|a| a.albedo).map(|a| a.to_array())
+                },
+                apparent_albedo: if emitter {
+                    None
                 } else {
                     alb.and_then(|a| a.albedo).map(|a| a.to_array())
                 },

@@ -18,14 +18,14 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use crossbeam_channel::{Receiver, Sender};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::io::ply::{write_ply, VertexProperty};
 use crate::mesh::Mesh;
 use crate::{Error, Result, Rgb};
 
 /// How sure the estimate of one object is.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct MaterialUncertainty {
     /// The albedo's confidence in `[0, 1]`: area-weighted fraction of the object's
     /// irradiance that comes from observed surfaces, over the elements used (see
@@ -43,30 +43,39 @@ pub struct MaterialUncertainty {
 }
 
 /// The estimated material of one object.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ObjectMaterial {
     /// Object id (the mesh's per-face id).
     pub id: u32,
     /// Name, when the caller gave a names map.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub name: Option<String>,
     /// Linear diffuse albedo (the estimator's area- and confidence-weighted ratio of sums,
     /// clamped to `[0, 1]`); `None` for emitters and for objects with no usable element.
     pub albedo: Option<[f32; 3]>,
+    /// The albedo a diffuse-only reconstruction of the same run reports: the lobe's mean
+    /// over the views left in (`albedo` takes the fitted lobe out of every observation of a
+    /// glossy object). Equal to `albedo` for diffuse objects; `None` where `albedo` is.
+    /// `render --diffuse-only` (the source paper's baseline) uses it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub apparent_albedo: Option<[f32; 3]>,
     /// Perceptual roughness (1 for diffuse objects).
     pub roughness: f32,
     /// Specular amount, `F0 = 0.08 specular` (0 for diffuse objects).
     pub specular: f32,
     /// True when no specular lobe is reported (fit refused, or its signal too weak).
+    #[serde(default)]
     pub diffuse_only: bool,
     /// True when the object sends out more light than it receives (apparent albedo > 1).
     pub emitter: bool,
     /// Emitters only: the area-weighted mean observed radiance, linear.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub emission: Option<[f32; 3]>,
     /// Pixel observations of the object integrated so far.
+    #[serde(default)]
     pub observations: u64,
     /// How sure the estimate is.
+    #[serde(default)]
     pub uncertainty: MaterialUncertainty,
 }
 
@@ -144,6 +153,61 @@ impl MaterialSnapshot {
         ];
         write_ply(&dir.join("albedo.ply"), &self.mesh, &props, true)
     }
+}
+
+/// A published estimate read back from an output folder: `materials.json` and the per-vertex
+/// albedo of `albedo.ply`.
+#[derive(Clone, Debug)]
+pub struct PublishedMaterials {
+    /// The snapshot version read.
+    pub version: u64,
+    /// Frames integrated into it.
+    pub frames_used: u64,
+    /// Per object, as written.
+    pub objects: Vec<ObjectMaterial>,
+    /// Linear albedo per mesh vertex.
+    pub vertex_albedo: Vec<Rgb>,
+}
+
+#[derive(Deserialize)]
+struct MaterialsIn {
+    #[serde(default)]
+    version: u64,
+    #[serde(default)]
+    frames_used: u64,
+    objects: Vec<ObjectMaterial>,
+}
+
+/// Reads `DIR/materials.json` and `DIR/albedo.ply` as [`MaterialSnapshot::write`] wrote
+/// them. Also reads a synthetic sequence's `truth/` folder (its `materials.json` has the
+/// same object fields, and no `albedo.ply`): without `albedo.ply`, each vertex takes the
+/// albedo of an object of `mesh` it belongs to. Errors name the file and what is wrong.
+pub fn read_published(dir: &Path, mesh: &Mesh) -> Result<PublishedMaterials> {
+    let path = dir.join("materials.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+    let doc: MaterialsIn =
+        serde_json::from_str(&text).map_err(|e| Error::Invalid(format!("{}: {e}", path.display())))?;
+    let ply = dir.join("albedo.ply");
+    let vertex_albedo = if ply.exists() {
+        crate::io::ply::read_vertex_albedo(&ply)?
+    } else {
+        let mut v = vec![Rgb::ZERO; mesh.positions.len()];
+        for (t, tri) in mesh.triangles.iter().enumerate() {
+            let id = mesh.face_object[t];
+            if let Some(a) = doc.objects.iter().find(|o| o.id == id).and_then(|o| o.albedo) {
+                for &i in tri {
+                    v[i as usize] = Rgb::from_array(a);
+                }
+            }
+        }
+        v
+    };
+    Ok(PublishedMaterials {
+        version: doc.version,
+        frames_used: doc.frames_used,
+        objects: doc.objects,
+        vertex_albedo,
+    })
 }
 
 /// The sRGB-encoded 8-bit value of a linear value (clamped to `[0, 1]`).

@@ -102,7 +102,6 @@ fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
                     wo: p.wo,
                     radiance: p.l,
                 },
-                &|_, _| Vec::new(),
                 &caster,
                 &|h| h.triangle,
             );
@@ -161,7 +160,7 @@ fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
                         wo: p.wo,
                         radiance: p.l,
                     };
-                    fit.offer(&o, &|_, _| Vec::new(), &caster, &|h| h.triangle);
+                    fit.offer(&o, &caster, &|h| h.triangle);
                 }
                 fit.fit(&radiance_of).expect("a fit")
             })

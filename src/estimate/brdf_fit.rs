@@ -26,14 +26,6 @@
 //! directions per grid value the Monte Carlo noise of each value differed, and the best
 //! roughness and its specular amount jumped between neighbouring grid values.
 //!
-//! **Pixel footprints.** A pixel's value averages the radiance over its footprint; a sharp
-//! lobe changes across it (a facet boundary, the reflected edge of a window). The `j`-th
-//! direction of every grid roughness is drawn at the `j`-th of `N` stratified points of the
-//! footprint (rays through the pixel, [`ObjectBrdfFit::offer`]), so `A` and `B` estimate the
-//! footprint's average. Treating the pixel as its centre point explained the blur with a
-//! wider lobe: the sample's glossy ball (truth 0.2) fitted 0.21-0.24 over four seeds, the
-//! nearer half of its observations 0.197 and the farther (larger footprints) 0.237.
-//!
 //! **Uncertainty.** The elements are split into 16 groups (by a hash of the element index)
 //! and the whole selection (grid minimum, parabola, specular amount interpolated at the
 //! refined roughness) is repeated without each group; the delete-a-group jackknife variance
@@ -79,18 +71,6 @@ pub struct SpecularObservation {
     pub radiance: Rgb,
 }
 
-/// A point of a pixel's footprint on the surface: where a ray through that point of the
-/// pixel hits, the front normal there and the direction back to the camera.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SurfacePoint {
-    /// World position.
-    pub position: Vec3,
-    /// Unit front normal, on the side of `wo`.
-    pub normal: Vec3,
-    /// Unit direction towards the camera.
-    pub wo: Vec3,
-}
-
 /// Settings of the fit.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BrdfFitOptions {
@@ -105,14 +85,6 @@ pub struct BrdfFitOptions {
     pub samples_per_lobe: u32,
     /// Observations kept per object (reservoir size).
     pub reservoir: usize,
-    /// Weight of the cost's standard error in the choice of the roughness: the grid value
-    /// chosen minimises `cost + noise_penalty x SE(cost)` (an upper confidence bound), SE the
-    /// delete-a-group jackknife of the cost. At small roughness a few bright samples carry
-    /// the estimate of `A`, the split-half cost scatters by as much as the differences
-    /// between grid values, and its least value landed on the grid's sharpest end by chance
-    /// (the sample's glossy ball, truth 0.2: 0.05 in one seed of four; with the penalty
-    /// 0.16-0.19 in all four). Default 1.
-    pub noise_penalty: f64,
     /// Seed of the keyed random streams.
     pub seed: u64,
     /// Below this specular amount an object is reported as diffuse.
@@ -128,7 +100,6 @@ impl Default for BrdfFitOptions {
             roughness_grid: vec![0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.6, 0.7, 0.85, 1.0],
             samples_per_lobe: 8,
             reservoir: 3000,
-            noise_penalty: 1.0,
             seed: 1,
             diffuse_specular: 0.05,
             diffuse_explained: 0.3,
@@ -150,9 +121,8 @@ struct CachedSample {
 struct Stored {
     element: u32,
     radiance: Rgb,
-    /// `(normal, wo)` of the footprint points: sample `k N + j` (grid value `k`, draw `j`)
-    /// was drawn at point `j`; a single point (the pixel centre's) serves every sample.
-    points: std::sync::Arc<[(Vec3, Vec3)]>,
+    normal: Vec3,
+    wo: Vec3,
     /// `K x N` samples, grid-major (even and odd positions are the two halves). Shared, so
     /// that cloning a fit (a snapshot of the estimator state) copies no samples.
     samples: std::sync::Arc<[CachedSample]>,
@@ -287,23 +257,10 @@ impl ObjectBrdfFit {
 
     /// Offers an observation; a kept one casts its rays now (`K x N`) and caches the element
     /// each ray hits (`element_of` maps a hit to its surface element: a triangle, or a cell of
-    /// one). Returns the number of rays cast (those of `footprint` not included).
-    /// Deterministic for a fixed order of offers.
-    ///
-    /// **Footprint.** A pixel's value is the radiance averaged over its footprint, and a sharp
-    /// lobe varies across it (on a tessellated ball seen at 1.25 degrees per pixel the normal
-    /// turns by several degrees within a pixel, the reflected direction by twice that): a fit
-    /// that treats the pixel as its centre point explains the blurred highlight with a wider
-    /// lobe. `footprint(rng, n)` returns `n` points of the pixel's footprint, drawn
-    /// (stratified) with `rng`, where the pixel's rays hit the object; the `j`-th direction
-    /// of every grid roughness is drawn at point `j`, so that `A` and `B` estimate the
-    /// footprint's average. It is called only for kept observations; any other number of
-    /// points than `n` (for example none, when the camera is not known) falls back to the
-    /// centre point of `obs`.
+    /// one). Returns the number of rays cast. Deterministic for a fixed order of offers.
     pub fn offer(
         &mut self,
         obs: &SpecularObservation,
-        footprint: &dyn Fn(&mut Pcg32, usize) -> Vec<SurfacePoint>,
         caster: &RayCaster,
         element_of: &dyn Fn(&crate::raycast::Hit) -> u32,
     ) -> u64 {
@@ -322,21 +279,13 @@ impl ObjectBrdfFit {
             }
             Some(j as usize)
         };
-        let n = self.samples_per_lobe();
-        let mut points = footprint(&mut rng, n);
-        if points.len() != n {
-            points = vec![SurfacePoint {
-                position: obs.position,
-                normal: obs.normal,
-                wo: obs.wo,
-            }];
-        }
-        let samples = self.cast(&points, caster, element_of, &mut rng);
+        let samples = self.cast(obs, caster, element_of, &mut rng);
         let rays = samples.len() as u64;
         let s = Stored {
             element: obs.element,
             radiance: obs.radiance,
-            points: points.iter().map(|p| (p.normal, p.wo)).collect(),
+            normal: obs.normal,
+            wo: obs.wo,
             samples,
         };
         match slot {
@@ -352,7 +301,7 @@ impl ObjectBrdfFit {
 
     fn cast(
         &self,
-        points: &[SurfacePoint],
+        obs: &SpecularObservation,
         caster: &RayCaster,
         element_of: &dyn Fn(&crate::raycast::Hit) -> u32,
         rng: &mut Pcg32,
@@ -367,13 +316,11 @@ impl ObjectBrdfFit {
         let k = grid.len().max(1) as f32;
         let mut out = Vec::with_capacity(grid.len() * n);
         for &alpha in &grid {
-            for j in 0..n {
-                let obs = &points[j % points.len()];
+            for _ in 0..n {
                 let u = [rng.next_f32(), rng.next_f32(), rng.next_f32()];
                 let wi = sample_mixture_dir(obs.normal, obs.wo, alpha, u);
                 let cos = obs.normal.dot(wi);
-                // The density of the point's samples (one per grid value): the average over
-                // the grid.
+                // The density of the whole sample set: the average over the grid.
                 let pdf = grid
                     .iter()
                     .map(|&a| mixture_pdf(obs.normal, obs.wo, wi, a))
@@ -403,11 +350,9 @@ impl ObjectBrdfFit {
             .iter()
             .map(|s| {
                 let mut h = [(Rgb::ZERO, Rgb::ZERO); 2];
-                let np = s.points.len();
                 for (j, c) in s.samples.iter().enumerate() {
                     if c.hit != MISS {
-                        let (normal, wo) = s.points[j % np];
-                        let (a, b) = non_diffuse_parts(normal, wo, c.wi, alpha);
+                        let (a, b) = non_diffuse_parts(s.normal, s.wo, c.wi, alpha);
                         let l = radiance_of(c.hit) * c.w;
                         h[j % 2].0 += l * a;
                         h[j % 2].1 += l * b;
@@ -507,20 +452,7 @@ impl ObjectBrdfFit {
             .map(|(&phi, r)| (phi, (r.f0 / F0_MAX as f64) as f32, r.cost))
             .collect();
         let grid = &self.opts.roughness_grid;
-        // The grid value of least `cost + z SE(cost)` ([`BrdfFitOptions::noise_penalty`]).
-        let z = self.opts.noise_penalty;
-        let se: Vec<f64> = solved
-            .iter()
-            .map(|r| {
-                let reps: Vec<f64> = (0..JACKKNIFE_GROUPS)
-                    .map(|g| f0_and_cost([r.sal - r.groups[g][0], r.saa - r.groups[g][1], r.sll - r.groups[g][2]]).1)
-                    .collect();
-                let n = reps.len() as f64;
-                let m = reps.iter().sum::<f64>() / n;
-                ((n - 1.0) / n * reps.iter().map(|x| (x - m).powi(2)).sum::<f64>()).sqrt()
-            })
-            .collect();
-        let costs: Vec<f64> = solved.iter().zip(&se).map(|(r, e)| r.cost + z * e).collect();
+        let costs: Vec<f64> = solved.iter().map(|r| r.cost).collect();
         let (kbest, phi_refined) = refine_minimum(grid, &costs)?;
         let (mut phi, mut psi) = (curve[kbest].0, curve[kbest].1);
         let mut refined: Option<Solve> = None;
@@ -543,7 +475,6 @@ impl ObjectBrdfFit {
                     f0_and_cost(without)
                 })
                 .unzip();
-            let cs: Vec<f64> = cs.iter().zip(&se).map(|(c, e)| c + z * e).collect();
             if let Some((_, phi_g)) = refine_minimum(grid, &cs) {
                 reps.push((phi_g as f64, interpolate(grid, &f0s, phi_g) / F0_MAX as f64));
             }

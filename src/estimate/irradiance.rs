@@ -1014,14 +1014,12 @@ pub(super) mod tests {
                     radiance: Rgb::ONE,
                     wo: el.normal(e),
                     cos_o: 1.0,
-                    pixel: [0, 0],
                 }
             })
             .collect();
         field.add_frame(&FrameObservations {
             frame_index: 0,
             camera_centre: Vec3::ONE,
-            camera: None,
             observations,
             counts: Default::default(),
         });
@@ -1115,13 +1113,11 @@ pub(super) mod tests {
                 radiance,
                 wo: el.normal(e),
                 cos_o: 1.0,
-                pixel: [0, 0],
             })
             .collect();
         field.add_frame(&FrameObservations {
             frame_index: 0,
             camera_centre: Vec3::ZERO,
-            camera: None,
             observations,
             counts: Default::default(),
         });

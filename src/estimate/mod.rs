@@ -31,8 +31,8 @@ pub use albedo::{estimate_albedo, AlbedoOptions, AlbedoReport, ElementAlbedo, Ob
 pub use element::{ElementOptions, SurfaceElements};
 pub use irradiance::{ElementIrradiance, Fill, FilledGather, IrradianceOperator, IrradianceOptions};
 pub use observe::{
-    footprint_points, observe_frame, observe_planned, BandOptions, FrameObservations, MaskBox, Observation,
-    ObserveCounts, ObserveOptions, PixelPlan,
+    observe_frame, observe_planned, BandOptions, FrameObservations, MaskBox, Observation, ObserveCounts,
+    ObserveOptions, PixelPlan,
 };
 pub use radiance::{DiffuseEstimate, ElementRadiance, FrameSample, ObjectRadiance, RadianceField, RadianceOptions};
 pub use unobserved::{solve_unobserved, UnobservedOptions, UnobservedSolution};

@@ -206,9 +206,6 @@ pub struct Observation {
     pub wo: Vec3,
     /// Cosine between `wo` and the triangle's front normal, in `(0, 1]`.
     pub cos_o: f32,
-    /// The pixel (column, row) whose centre ray found the point; its footprint spans half a
-    /// pixel either way ([`FrameObservations::camera`]).
-    pub pixel: [u32; 2],
 }
 
 /// How many of a frame's selected pixels became observations, and why the others did not.
@@ -253,9 +250,6 @@ pub struct FrameObservations {
     pub frame_index: u64,
     /// Camera centre, world space.
     pub camera_centre: Vec3,
-    /// The camera that took the frame, for rays through points of a pixel's footprint;
-    /// `None` for observations that do not come from an image.
-    pub camera: Option<Camera>,
     /// Observations in pixel order (row-major over the selected pixels).
     pub observations: Vec<Observation>,
     /// What happened to each selected pixel.
@@ -365,7 +359,6 @@ pub fn observe_planned(
     let mut out = FrameObservations {
         frame_index: frame.index,
         camera_centre: frame.pose.centre(),
-        camera: Some(camera),
         observations: Vec::new(),
         counts: ObserveCounts::default(),
     };
@@ -386,52 +379,6 @@ pub fn observe_planned(
         }
     }
     out
-}
-
-/// `n` points of the footprint of `pixel` (the square of one pixel around its centre, as a
-/// box-filtering renderer or sensor integrates it), stratified by a Latin hypercube drawn with
-/// `rng`: where the ray through each point hits the mesh, with the front normal there and
-/// the direction back to the camera. A ray that misses, hits another object than `object`
-/// or a back face is replaced by the nearest successful one; `None` when none succeeds.
-pub fn footprint_points(
-    camera: &Camera,
-    mesh: &Mesh,
-    caster: &RayCaster,
-    pixel: [u32; 2],
-    object: u32,
-    n: usize,
-    rng: &mut Pcg32,
-) -> Option<Vec<crate::estimate::brdf_fit::SurfacePoint>> {
-    use crate::estimate::brdf_fit::SurfacePoint;
-    // A random permutation of the rows (Fisher-Yates) pairs the column and row strata.
-    let mut rows: Vec<usize> = (0..n).collect();
-    for i in (1..n).rev() {
-        let j = rng.below(i as u32 + 1) as usize;
-        rows.swap(i, j);
-    }
-    let mut pts: Vec<Option<SurfacePoint>> = (0..n)
-        .map(|i| {
-            let dx = (i as f32 + rng.next_f32()) / n as f32 - 0.5;
-            let dy = (rows[i] as f32 + rng.next_f32()) / n as f32 - 0.5;
-            let (o, d) = camera.ray(pixel[0] as f32 + dx, pixel[1] as f32 + dy);
-            let h = caster.closest_hit(o, d, 0.0, f32::INFINITY)?;
-            let normal = mesh.face_normal(h.triangle as usize);
-            (h.object == object && normal.dot(d) < 0.0).then_some(SurfacePoint {
-                position: o + d * h.t,
-                normal,
-                wo: -d,
-            })
-        })
-        .collect();
-    let first = pts.iter().flatten().next().copied()?;
-    let mut last = first;
-    for p in pts.iter_mut() {
-        match p {
-            Some(q) => last = *q,
-            None => *p = Some(last),
-        }
-    }
-    Some(pts.into_iter().flatten().collect())
 }
 
 #[inline]
@@ -488,7 +435,6 @@ fn observe_pixel(
         radiance,
         wo: -dir,
         cos_o: cos_o.min(1.0),
-        pixel: [x, y],
     })
 }
 

@@ -121,6 +121,45 @@ pub fn read_ply_with(path: &Path, opts: &ReadOptions) -> Result<PlyRead> {
     })
 }
 
+/// Reads the per-vertex linear albedo of a published `albedo.ply` (float properties
+/// `albedo_r`, `albedo_g`, `albedo_b`, one triple per vertex). Errors ([`Error::Mesh`]) name
+/// the file: unparsable, no vertex element, a vertex without the three properties or with a
+/// non-finite or negative value.
+pub fn read_vertex_albedo(path: &Path) -> Result<Vec<crate::Rgb>> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let err = |reason: String| Error::Mesh {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let mut reader = std::io::BufReader::new(bytes.as_slice());
+    let ply = Parser::<DefaultElement>::new()
+        .read_ply(&mut reader)
+        .map_err(|e| err(format!("unparsable: {e}")))?;
+    let vertices = ply
+        .payload
+        .get("vertex")
+        .ok_or_else(|| err("no 'vertex' element".into()))?;
+    vertices
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            let mut c = [0f32; 3];
+            for (k, name) in ["albedo_r", "albedo_g", "albedo_b"].iter().enumerate() {
+                c[k] = match v.get(*name) {
+                    Some(Property::Float(x)) => *x,
+                    Some(Property::Double(x)) => *x as f32,
+                    Some(_) => return Err(err(format!("vertex {i}: '{name}' is not a float"))),
+                    None => return Err(err(format!("vertex {i} has no '{name}' property"))),
+                };
+                if !(c[k].is_finite() && c[k] >= 0.0) {
+                    return Err(err(format!("vertex {i}: '{name}' = {} is not a finite albedo", c[k])));
+                }
+            }
+            Ok(crate::Rgb::from_array(c))
+        })
+        .collect()
+}
+
 // ---------------------------------------------------------------------------------------
 // Header analysis
 // ---------------------------------------------------------------------------------------

@@ -2,6 +2,7 @@
 //! synthesis (`matfusion synth`), the cross-check against Mitsuba, and (later) novel views
 //! and relighting with estimated materials. Numerical core: no IO; rayon for pixels only.
 
+pub mod estimated;
 pub mod pathtracer;
 
 pub use pathtracer::{PathTracer, RenderSettings, RenderStats, ShadedScene, SurfaceMaterial};

@@ -426,6 +426,29 @@ fn read_cam_params(path: &Path) -> Result<CamParams> {
     Ok(CamParams { intrinsics, scale, fps })
 }
 
+/// Reads the intrinsics of a `cam_params.json` (the HDR / NICE-SLAM layout's camera file).
+/// Errors name the file and the field.
+pub fn read_intrinsics(path: &Path) -> Result<Intrinsics> {
+    read_cam_params(path).map(|c| c.intrinsics)
+}
+
+/// Reads a `traj.txt`: one row-major camera-to-world 4x4 matrix (OpenCV axes) per line,
+/// trailing blank lines ignored. A malformed line is an error naming the file and the line.
+pub fn read_trajectory(path: &Path) -> Result<Vec<Pose>> {
+    let text = read_text(path)?;
+    let lines: Vec<&str> = text.trim_end().lines().collect();
+    lines
+        .iter()
+        .enumerate()
+        .map(|(i, l)| {
+            pose_from_16(l).map_err(|reason| Error::Sequence {
+                path: path.to_path_buf(),
+                reason: format!("line {}: {reason}", i + 1),
+            })
+        })
+        .collect()
+}
+
 /// The size of an image from its header, without decoding the pixels.
 fn image_size(path: &Path) -> Result<(u32, u32)> {
     image::image_dimensions(path).map_err(|e| match e {
