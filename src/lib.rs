@@ -3,7 +3,7 @@
 //! The crate is split into a **numerical core** that does no IO and spawns no
 //! threads ([`camera`], [`mesh`], [`frame`], [`rng`], [`sampling`], [`brdf`],
 //! [`raycast`], [`render`], [`eval`]) and the **edges** that read and write files
-//! ([`io`], [`scene`], [`synth`]), with the threaded [`pipeline`] that replays a sequence
+//! ([`io`], [`scene`], [`synth`], [`evaluate`]), with the threaded [`pipeline`] that replays a sequence
 //! through the estimator and [`publish`], which writes its material snapshots. See `ARCHITECTURE.md` for the code map.
 //!
 //! Conventions (fixed for the whole crate):
@@ -17,6 +17,7 @@ pub mod camera;
 pub mod error;
 pub mod estimate;
 pub mod eval;
+pub mod evaluate;
 pub mod frame;
 pub mod io;
 pub mod mesh;

@@ -119,6 +119,11 @@ enum Command {
         #[arg(long)]
         names: Option<PathBuf>,
     },
+    /// Evaluate test renders against reference frames (the paper's protocol): L2 and
+    /// LDR-/HDR-FLIP per frame, the first --test set ("ours") compared against the second
+    /// (the diffuse-only baseline). Writes REPORT_DIR/report.json, error maps, a plot of
+    /// error per frame and side-by-side strips; prints a summary.
+    Eval(matfusion::evaluate::EvalArgs),
     /// Describe a sequence folder (any supported layout): frames, intrinsics, poses.
     Inspect {
         /// The sequence folder.
@@ -209,6 +214,7 @@ fn main() -> Result<()> {
             cmd_replay(&seq, &out, mesh.as_deref(), names.as_deref(), opts)
         }
         Command::Inspect { seq } => cmd_inspect(&seq),
+        Command::Eval(args) => matfusion::evaluate::run(&args).map(drop).context("eval"),
     }
 }
 

@@ -673,7 +673,7 @@ fn check_ppd(options: &FlipOptions) -> Result<f32, EvalError> {
     Ok(ppd)
 }
 
-fn check_inputs(reference: &HdrImage, test: &HdrImage) -> Result<(usize, usize), EvalError> {
+pub(crate) fn check_inputs(reference: &HdrImage, test: &HdrImage) -> Result<(usize, usize), EvalError> {
     if (reference.width, reference.height) != (test.width, test.height) {
         return Err(EvalError::SizeMismatch {
             reference: (reference.width, reference.height),

@@ -533,10 +533,26 @@ pub fn write_error_map_png(path: impl AsRef<Path>, width: u32, height: u32, map:
         return Err(image_err(path, "empty error map"));
     }
     let rgb = crate::eval::magma::magma_rgb8_image(map);
+    write_rgb8_png(path, width, height, &rgb)
+}
+
+/// Writes interleaved 8-bit RGB (3 bytes a pixel, row-major from the top-left, sRGB
+/// display values) as a PNG. Written to a temporary sibling and renamed onto `path`.
+pub fn write_rgb8_png(path: impl AsRef<Path>, width: u32, height: u32, rgb: &[u8]) -> Result<()> {
+    let path = path.as_ref();
+    if rgb.len() != 3 * width as usize * height as usize {
+        return Err(image_err(
+            path,
+            format!("{width}x{height} RGB image holds {} bytes", rgb.len()),
+        ));
+    }
+    if width == 0 || height == 0 {
+        return Err(image_err(path, "cannot write an empty image"));
+    }
     let tmp = tmp_path(path);
     let result = image::save_buffer_with_format(
         &tmp,
-        &rgb,
+        rgb,
         width,
         height,
         image::ExtendedColorType::Rgb8,
