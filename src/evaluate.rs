@@ -51,10 +51,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::eval::display::{
-    compose_strip, display_scale, l2_map_scale, normalise_map, tone_map_srgb8, Strip, Tile,
-};
-use crate::eval::magma::magma_rgb8_image;
+use crate::eval::display::{compose_strip, display_scale, l2_map_scale, normalise_map, tone_map_srgb8, Strip, Tile};
 use crate::eval::metrics::{compare, frame_metrics, stats, Comparison, FrameMetrics, Stats};
 use crate::eval::{FlipOptions, DEFAULT_PIXELS_PER_DEGREE};
 use crate::frame::HdrImage;
@@ -128,7 +125,12 @@ impl EvalConfig {
             .tests
             .iter()
             .enumerate()
-            .map(|(i, dir)| (args.names.get(i).cloned().unwrap_or_else(|| default_name(dir)), dir.clone()))
+            .map(|(i, dir)| {
+                (
+                    args.names.get(i).cloned().unwrap_or_else(|| default_name(dir)),
+                    dir.clone(),
+                )
+            })
             .collect();
         Ok(EvalConfig {
             reference: args.reference.clone(),
@@ -390,7 +392,10 @@ pub fn evaluate(config: &EvalConfig, progress: &(dyn Fn(u64, u64) + Sync)) -> Re
         .iter()
         .map(|(name, _)| config.out.join("maps").join(folder_name(name)))
         .collect();
-    for d in maps_dirs.iter().chain([&config.out.join("plots"), &config.out.join("strips")]) {
+    for d in maps_dirs
+        .iter()
+        .chain([&config.out.join("plots"), &config.out.join("strips")])
+    {
         std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
     }
 
@@ -410,8 +415,16 @@ pub fn evaluate(config: &EvalConfig, progress: &(dyn Fn(u64, u64) + Sync)) -> Re
     let mut set_reports = Vec::with_capacity(config.tests.len());
     for (s, (name, dir)) in config.tests.iter().enumerate() {
         let rows: Vec<FrameRow> = outcomes.iter().filter_map(|o| o[s].clone()).collect();
-        let missing: Vec<String> = reference.keys().filter(|n| !sets[s].contains_key(*n)).cloned().collect();
-        let extra: Vec<String> = sets[s].keys().filter(|n| !reference.contains_key(*n)).cloned().collect();
+        let missing: Vec<String> = reference
+            .keys()
+            .filter(|n| !sets[s].contains_key(*n))
+            .cloned()
+            .collect();
+        let extra: Vec<String> = sets[s]
+            .keys()
+            .filter(|n| !reference.contains_key(*n))
+            .cloned()
+            .collect();
         for m in &missing {
             log::warn!("test set {name:?} ({}) lacks {m}: skipped", dir.display());
         }
@@ -440,7 +453,7 @@ pub fn evaluate(config: &EvalConfig, progress: &(dyn Fn(u64, u64) + Sync)) -> Re
     let plot = "plots/errors.png".to_string();
     draw_plot(&config.out.join(&plot), &set_reports)?;
     let strips = match &comparison {
-        Some(c) => write_strips(config, c)?,
+        Some(c) => write_strips(config, c, &set_reports)?,
         None => Vec::new(),
     };
     let report = Report {
@@ -496,7 +509,10 @@ fn evaluate_frame(
         metrics.push(Some(m));
     }
     // The L2 map scale: the baseline's map, else the first set's that has the frame.
-    let scale_source = metrics.get(1).and_then(|m| m.as_ref()).or_else(|| metrics.iter().flatten().next());
+    let scale_source = metrics
+        .get(1)
+        .and_then(|m| m.as_ref())
+        .or_else(|| metrics.iter().flatten().next());
     let scale = scale_source.map(|m| l2_map_scale(&m.l2.map)).unwrap_or(1.0);
     let (w, h) = (reference.width, reference.height);
     let st = stem(name);
@@ -581,7 +597,8 @@ fn write_json(path: &Path, report: &Report) -> Result<()> {
 /// Registers the bundled font with plotters (once).
 fn register_font() -> Result<()> {
     static ONCE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    let ok = *ONCE.get_or_init(|| plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, FONT).is_ok());
+    let ok = *ONCE
+        .get_or_init(|| plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, FONT).is_ok());
     if ok {
         Ok(())
     } else {
@@ -679,7 +696,7 @@ pub fn strip_label_height(h: u32) -> u32 {
 
 /// Writes the strips of the frames of largest improvement and deterioration by HDR-FLIP
 /// and by L2.
-fn write_strips(config: &EvalConfig, c: &ComparisonReport) -> Result<Vec<StripRow>> {
+fn write_strips(config: &EvalConfig, c: &ComparisonReport, sets: &[SetReport]) -> Result<Vec<StripRow>> {
     let mut picks: Vec<(&str, &str, &ChangeRow)> = Vec::new();
     for (metric, mc) in [("hdr_flip", &c.hdr_flip), ("l2", &c.l2)] {
         if let Some(r) = mc.largest_improvements.first() {
@@ -692,7 +709,8 @@ fn write_strips(config: &EvalConfig, c: &ComparisonReport) -> Result<Vec<StripRo
     let mut rows = Vec::new();
     for (metric, kind, change) in picks {
         let file = format!("strips/{metric}_{kind}_{}.png", stem(&change.frame));
-        write_strip(config, &change.frame, &config.out.join(&file))?;
+        let hdr = (hdr_of(sets, 0, &change.frame), hdr_of(sets, 1, &change.frame));
+        write_strip(config, &change.frame, hdr, &config.out.join(&file))?;
         rows.push(StripRow {
             file,
             metric: metric.to_string(),
@@ -704,37 +722,56 @@ fn write_strips(config: &EvalConfig, c: &ComparisonReport) -> Result<Vec<StripRo
     Ok(rows)
 }
 
-fn write_strip(config: &EvalConfig, frame: &str, path: &Path) -> Result<()> {
+/// HDR-FLIP of `frame` in set `s` (NaN when the set lacks it, which a compared frame never does).
+fn hdr_of(sets: &[SetReport], s: usize, frame: &str) -> f64 {
+    sets[s]
+        .frames
+        .iter()
+        .find(|r| r.frame == frame)
+        .map_or(f64::NAN, |r| r.hdr_flip)
+}
+
+fn write_strip(config: &EvalConfig, frame: &str, hdr: (f64, f64), path: &Path) -> Result<()> {
     let ref_path = config.reference.join(frame);
     let reference = read_image(&ref_path)?;
     let ours = read_image(&config.tests[0].1.join(frame))?;
     let base = read_image(&config.tests[1].1.join(frame))?;
     let (w, h) = (reference.width, reference.height);
-    let hdr_ours = crate::eval::hdr_flip(&reference, &ours, &config.flip).map_err(|e| Error::Image {
-        path: config.tests[0].1.join(frame),
-        reason: e.to_string(),
-    })?;
-    let hdr_base = crate::eval::hdr_flip(&reference, &base, &config.flip).map_err(|e| Error::Image {
-        path: config.tests[1].1.join(frame),
-        reason: e.to_string(),
-    })?;
+    // The HDR-FLIP maps as written under maps/ (the same colours as `magma_rgb8_image` of
+    // the maps: PNG is lossless), rather than evaluating HDR-FLIP again.
+    let map_of = |set: usize| -> Result<Vec<u8>> {
+        let p = config
+            .out
+            .join("maps")
+            .join(folder_name(&config.tests[set].0))
+            .join(format!("{}_hdr_flip.png", stem(frame)));
+        let img = image::open(&p).map_err(|e| Error::Image {
+            path: p.clone(),
+            reason: format!("cannot read back the map: {e}"),
+        })?;
+        if (img.width(), img.height()) != (w, h) {
+            return Err(Error::Image {
+                path: p,
+                reason: format!("map is {}x{}, the frame {w}x{h}", img.width(), img.height()),
+            });
+        }
+        Ok(img.into_rgb8().into_raw())
+    };
     let scale = display_scale(&reference);
     let pictures = [
         (tone_map_srgb8(&reference, scale), "reference".to_string()),
         (tone_map_srgb8(&ours, scale), config.tests[0].0.clone()),
         (tone_map_srgb8(&base, scale), config.tests[1].0.clone()),
-        (
-            magma_rgb8_image(&hdr_ours.map),
-            format!("HDR-FLIP {} {:.4}", config.tests[0].0, hdr_ours.mean),
-        ),
-        (
-            magma_rgb8_image(&hdr_base.map),
-            format!("HDR-FLIP {} {:.4}", config.tests[1].0, hdr_base.mean),
-        ),
+        (map_of(0)?, format!("HDR-FLIP {} {:.4}", config.tests[0].0, hdr.0)),
+        (map_of(1)?, format!("HDR-FLIP {} {:.4}", config.tests[1].0, hdr.1)),
     ];
     let tiles: Vec<Tile<'_>> = pictures
         .iter()
-        .map(|(rgb, _)| Tile { width: w, height: h, rgb })
+        .map(|(rgb, _)| Tile {
+            width: w,
+            height: h,
+            rgb,
+        })
         .collect();
     let label_h = strip_label_height(h);
     let mut strip = compose_strip(&tiles, STRIP_GAP, label_h).map_err(|e| Error::Image {
@@ -744,7 +781,13 @@ fn write_strip(config: &EvalConfig, frame: &str, path: &Path) -> Result<()> {
     let labels: Vec<String> = pictures
         .iter()
         .enumerate()
-        .map(|(i, (_, l))| if i == 0 { format!("{l} {}", stem(frame)) } else { l.clone() })
+        .map(|(i, (_, l))| {
+            if i == 0 {
+                format!("{l} {}", stem(frame))
+            } else {
+                l.clone()
+            }
+        })
         .collect();
     draw_labels(path, &mut strip, &labels, label_h, w)?;
     write_rgb8_png(path, strip.width, strip.height, &strip.rgb)
@@ -761,8 +804,12 @@ fn draw_labels(path: &Path, strip: &mut Strip, labels: &[String], label_h: u32, 
     let size = (label_h as f64 * 0.7).max(10.0);
     for (&(x, y), label) in origins.iter().zip(labels) {
         let area = root.clone().shrink((x, y), (tile_w, label_h));
-        area.draw(&Text::new(label.as_str(), (2, (label_h as i32 - size as i32) / 2), ("sans-serif", size).into_font().color(&BLACK)))
-            .map_err(|e| plot_err(path, e))?;
+        area.draw(&Text::new(
+            label.as_str(),
+            (2, (label_h as i32 - size as i32) / 2),
+            ("sans-serif", size).into_font().color(&BLACK),
+        ))
+        .map_err(|e| plot_err(path, e))?;
     }
     root.present().map_err(|e| plot_err(path, e))
 }

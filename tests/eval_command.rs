@@ -88,7 +88,10 @@ fn errors_grow_with_noise_amplitude() {
         .collect();
     for m in 0..3 {
         assert!(scores[0][m] > 0.0, "metric {m}: {scores:?}");
-        assert!(scores[0][m] < scores[1][m] && scores[1][m] < scores[2][m], "metric {m}: {scores:?}");
+        assert!(
+            scores[0][m] < scores[1][m] && scores[1][m] < scores[2][m],
+            "metric {m}: {scores:?}"
+        );
     }
 }
 
@@ -170,7 +173,10 @@ fn eval_command_end_to_end() {
             let h = hdr_flip(&r, &t, &o).unwrap();
             assert!(close(row.hdr_flip, h.mean), "{row:?}");
             let e = h.exposures.unwrap();
-            assert_eq!((row.hdr_exposure.start, row.hdr_exposure.stop, row.hdr_exposure.count), (e.start, e.stop, e.count));
+            assert_eq!(
+                (row.hdr_exposure.start, row.hdr_exposure.stop, row.hdr_exposure.count),
+                (e.start, e.stop, e.count)
+            );
             for m in ["l2", "ldr_flip", "hdr_flip"] {
                 let p = out.join(&set.maps).join(format!("frame{:06}_{m}.png", row.index));
                 assert_eq!(png_size(&p), (W, H), "{}", p.display());
@@ -186,8 +192,11 @@ fn eval_command_end_to_end() {
     assert_eq!((c.ours.as_str(), c.baseline.as_str(), c.frames), ("ours", "diffuse", 4));
     let rows = |s: usize, i: u32| parsed.sets[s].frames.iter().find(|r| r.index == i).unwrap();
     type Pick = fn(&matfusion::evaluate::FrameRow) -> f64;
-    let pairs: [(&matfusion::evaluate::MetricComparison, Pick); 3] =
-        [(&c.l2, |r| r.l2), (&c.ldr_flip, |r| r.ldr_flip), (&c.hdr_flip, |r| r.hdr_flip)];
+    let pairs: [(&matfusion::evaluate::MetricComparison, Pick); 3] = [
+        (&c.l2, |r| r.l2),
+        (&c.ldr_flip, |r| r.ldr_flip),
+        (&c.hdr_flip, |r| r.hdr_flip),
+    ];
     for (m, f) in pairs {
         let imp: Vec<(u32, f64)> = (0..4).map(|i| (i, f(rows(1, i)) - f(rows(0, i)))).collect();
         assert_eq!(m.improved, imp.iter().filter(|x| x.1 > 0.0).count());
@@ -212,7 +221,10 @@ fn eval_command_end_to_end() {
     assert!(out.join("strips/hdr_flip_deterioration_frame000002.png").exists());
 
     let summary = matfusion::evaluate::summary(&parsed, &out, 1.0);
-    assert!(summary.contains("ours lacks 1 frame(s), skipped: frame000004.exr"), "{summary}");
+    assert!(
+        summary.contains("ours lacks 1 frame(s), skipped: frame000004.exr"),
+        "{summary}"
+    );
     assert!(summary.contains("improves 3/4"), "{summary}");
 }
 
@@ -238,13 +250,17 @@ fn size_mismatch_and_unreadable_files_are_named() {
     let mut small = HdrImage::new(40, H);
     small.pixels.fill(Rgb::splat(0.5));
     write(&td, 1, &small);
-    let err = evaluate(&config(&rd, &[("t", &td)], &out), &|_, _| {}).unwrap_err().to_string();
+    let err = evaluate(&config(&rd, &[("t", &td)], &out), &|_, _| {})
+        .unwrap_err()
+        .to_string();
     assert!(err.contains(&td.join("frame000001.exr").display().to_string()), "{err}");
     assert!(err.contains(&rd.join("frame000001.exr").display().to_string()), "{err}");
     assert!(err.contains("40x32") && err.contains("48x32"), "{err}");
 
     std::fs::write(td.join("frame000001.exr"), b"not an exr").unwrap();
-    let err = evaluate(&config(&rd, &[("t", &td)], &out), &|_, _| {}).unwrap_err().to_string();
+    let err = evaluate(&config(&rd, &[("t", &td)], &out), &|_, _| {})
+        .unwrap_err()
+        .to_string();
     assert!(err.contains(&td.join("frame000001.exr").display().to_string()), "{err}");
 
     let err = evaluate(&config(&tmp.path().join("nope"), &[("t", &td)], &out), &|_, _| {})
@@ -286,7 +302,10 @@ fn binary_reports_errors_without_panicking() {
     assert!(ok.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&ok.stderr));
     // Default names: the parent of a `results` folder.
     assert!(stdout.contains("seq_a vs seq_b over 1 frames"), "{stdout}");
-    assert!(stdout.contains("seq_b lacks 1 frame(s), skipped: frame000001.exr"), "{stdout}");
+    assert!(
+        stdout.contains("seq_b lacks 1 frame(s), skipped: frame000001.exr"),
+        "{stdout}"
+    );
 
     let mut bad = HdrImage::new(8, 8);
     bad.pixels.fill(Rgb::splat(0.2));

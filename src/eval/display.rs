@@ -208,8 +208,16 @@ mod tests {
         let b = vec![20u8; 3 * 4 * 2];
         let s = compose_strip(
             &[
-                Tile { width: 2, height: 3, rgb: &a },
-                Tile { width: 4, height: 2, rgb: &b },
+                Tile {
+                    width: 2,
+                    height: 3,
+                    rgb: &a,
+                },
+                Tile {
+                    width: 4,
+                    height: 2,
+                    rgb: &b,
+                },
             ],
             1,
             2,
@@ -224,7 +232,15 @@ mod tests {
         assert_eq!(px(3, 3), [20, 20, 20]);
         assert_eq!(px(6, 4), STRIP_BACKGROUND);
         assert!(matches!(
-            compose_strip(&[Tile { width: 2, height: 2, rgb: &a }], 0, 0),
+            compose_strip(
+                &[Tile {
+                    width: 2,
+                    height: 2,
+                    rgb: &a
+                }],
+                0,
+                0
+            ),
             Err(StripError::TileSize { index: 0, .. })
         ));
     }

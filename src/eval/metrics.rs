@@ -38,7 +38,11 @@ pub fn l2(reference: &HdrImage, test: &HdrImage) -> Result<L2Result, EvalError> 
         .iter()
         .zip(&test.pixels)
         .map(|(r, t)| {
-            let d = [t.x as f64 - r.x as f64, t.y as f64 - r.y as f64, t.z as f64 - r.z as f64];
+            let d = [
+                t.x as f64 - r.x as f64,
+                t.y as f64 - r.y as f64,
+                t.z as f64 - r.z as f64,
+            ];
             let e = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / 3.0;
             sum += e;
             e as f32
@@ -192,7 +196,11 @@ pub fn compare(ours: &[f64], baseline: &[f64], k: usize) -> Comparison {
     let mut down: Vec<FrameChange> = changes.iter().copied().filter(|c| c.improvement < 0.0).collect();
     down.sort_by(|a, b| a.improvement.total_cmp(&b.improvement));
     down.truncate(k);
-    let finite: Vec<f64> = changes.iter().map(|c| c.improvement).filter(|x| x.is_finite()).collect();
+    let finite: Vec<f64> = changes
+        .iter()
+        .map(|c| c.improvement)
+        .filter(|x| x.is_finite())
+        .collect();
     Comparison {
         frames: changes.len(),
         improved,
@@ -248,7 +256,10 @@ mod tests {
     #[test]
     fn l2_rejects_bad_input() {
         let r = HdrImage::new(4, 4);
-        assert!(matches!(l2(&r, &HdrImage::new(4, 3)), Err(EvalError::SizeMismatch { .. })));
+        assert!(matches!(
+            l2(&r, &HdrImage::new(4, 3)),
+            Err(EvalError::SizeMismatch { .. })
+        ));
         let mut t = r.clone();
         t.pixels[5] = Rgb::new(f32::NAN, 0.0, 0.0);
         assert!(matches!(l2(&r, &t), Err(EvalError::NonFinite { x: 1, y: 1, .. })));
