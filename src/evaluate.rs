@@ -613,6 +613,9 @@ fn plot_err(path: &Path, e: impl std::fmt::Display) -> Error {
     }
 }
 
+/// Picks one metric of a row.
+type RowMetric = fn(&FrameRow) -> f64;
+
 /// Colours of the sets' lines, in order (then repeated).
 const SET_COLOURS: [(u8, u8, u8); 6] = [
     (214, 39, 40),
@@ -634,7 +637,7 @@ fn draw_plot(path: &Path, sets: &[SetReport]) -> Result<()> {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
         let panels = root.split_evenly((3, 1));
-        let metrics: [(&str, fn(&FrameRow) -> f64); 3] = [
+        let metrics: [(&str, RowMetric); 3] = [
             ("L2 (mean squared error, linear radiance)", |r| r.l2),
             ("LDR-FLIP", |r| r.ldr_flip),
             ("HDR-FLIP", |r| r.hdr_flip),
