@@ -38,8 +38,8 @@
 //!   sets): for the frame of largest improvement and of largest deterioration by HDR-FLIP
 //!   and by L2, a row of reference, ours, baseline (tone mapped for display: scaled so the
 //!   reference's 99th-percentile luminance maps to white, clamped, sRGB transfer curve; the
-//!   same scale for the three) and the HDR-FLIP maps of ours and baseline, each under a
-//!   label; tiles at the frames' resolution, [`STRIP_GAP`] pixels apart.
+//!   same scale for the three) and the HDR-FLIP maps of ours and baseline (the PNGs under
+//!   `maps/`), each under a label; tiles at the frames' resolution, [`STRIP_GAP`] pixels apart.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::IsTerminal;
