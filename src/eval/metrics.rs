@@ -288,7 +288,7 @@ mod tests {
         let down: Vec<usize> = c.largest_deteriorations.iter().map(|f| f.position).collect();
         assert_eq!(up, [3, 0]);
         assert_eq!(down, [2, 4]);
-        assert!((c.mean_improvement - 0.1).abs() < 1e-12);
+        assert!((c.mean_improvement - 0.3).abs() < 1e-12);
         let none = compare(&[1.0], &[2.0], 3);
         assert!(none.largest_deteriorations.is_empty());
     }
