@@ -164,12 +164,47 @@ enum Command {
         /// Render only the first N poses (after --holdout-every).
         #[arg(long)]
         frames: Option<usize>,
+        /// Relight: a scene-edit file (JSON) placing virtual objects and lights into the
+        /// estimated scene and scaling its own emitters; format in the docs of
+        /// `matfusion::render::edit` and in the README.
+        #[arg(long)]
+        edit: Option<PathBuf>,
     },
     /// Evaluate test renders against reference frames (the paper's protocol): L2 and
     /// LDR-/HDR-FLIP per frame, the first --test set ("ours") compared against the second
     /// (the diffuse-only baseline). Writes REPORT_DIR/report.json, error maps, a plot of
     /// error per frame and side-by-side strips; prints a summary.
     Eval(matfusion::evaluate::EvalArgs),
+    /// The source paper's evaluation protocol in one command: replay SEQ with the target
+    /// frames left out (every K-th with --holdout-every, or the held-out views in
+    /// SEQ/holdout/ that `matfusion synth` writes), render the targets with the estimate
+    /// and with its diffuse-only reconstruction (the baseline), and `eval` both against the
+    /// captured targets. OUT gets estimate/, targets/, ours/, baseline/ and report/.
+    Evaluate {
+        /// The sequence folder (any supported layout).
+        seq: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Mesh with per-face object ids (default: SEQ/mesh.ply).
+        #[arg(long)]
+        mesh: Option<PathBuf>,
+        /// Leave every K-th frame out and evaluate on those (default: SEQ/holdout/).
+        #[arg(long)]
+        holdout_every: Option<usize>,
+        /// Samples per pixel of the renders.
+        #[arg(long, default_value_t = 256)]
+        spp: u32,
+        /// Path vertices at most in the renders.
+        #[arg(long, default_value_t = 16)]
+        max_depth: u32,
+        /// Seed of the estimate and of the renders.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Use only the first N frames of the sequence (and of SEQ/holdout/).
+        #[arg(long)]
+        frames: Option<usize>,
+    },
     /// Describe a sequence folder (any supported layout): frames, intrinsics, poses.
     Inspect {
         /// The sequence folder.
@@ -238,6 +273,7 @@ fn main() -> Result<()> {
             seed,
             holdout_every,
             frames,
+            edit,
         } => cmd_render(&RenderArgs {
             seq,
             materials,
@@ -251,6 +287,7 @@ fn main() -> Result<()> {
             seed,
             holdout_every,
             frames,
+            edit,
         }),
         Command::Replay {
             seq,
@@ -288,6 +325,28 @@ fn main() -> Result<()> {
         }
         Command::Inspect { seq } => cmd_inspect(&seq),
         Command::Eval(args) => matfusion::evaluate::run(&args).map(drop).context("eval"),
+        Command::Evaluate {
+            seq,
+            out,
+            mesh,
+            holdout_every,
+            spp,
+            max_depth,
+            seed,
+            frames,
+        } => cmd_evaluate(
+            &EvaluateArgs {
+                seq,
+                out,
+                mesh,
+                holdout_every,
+                spp,
+                max_depth,
+                seed,
+                frames,
+            },
+            cli.threads,
+        ),
     }
 }
 
@@ -375,23 +434,45 @@ struct RenderArgs {
     seed: u64,
     holdout_every: Option<usize>,
     frames: Option<usize>,
+    edit: Option<PathBuf>,
 }
 
 fn cmd_render(a: &RenderArgs) -> Result<()> {
-    use matfusion::camera::Camera;
     use matfusion::io::sequence::{open_sequence, read_intrinsics, read_trajectory};
     use matfusion::render::estimated::{EstimatedMaterials, Reconstruction};
 
     let mesh_path = a.mesh.clone().unwrap_or_else(|| a.seq.join("mesh.ply"));
-    let (mesh, _) = load_mesh(&mesh_path)?;
+    let (mut mesh, _) = load_mesh(&mesh_path)?;
     let published = matfusion::publish::read_published(&a.materials, &mesh)?;
     let which = if a.diffuse_only {
         Reconstruction::DiffuseOnly
     } else {
         Reconstruction::Full
     };
-    let est = EstimatedMaterials::new(&mesh, &published.objects, &published.vertex_albedo, which)
+    let mut est = EstimatedMaterials::new(&mesh, &published.objects, &published.vertex_albedo, which)
         .map_err(|e| anyhow::anyhow!("{} against {}: {e}", a.materials.display(), mesh_path.display()))?;
+    if let Some(edit_path) = &a.edit {
+        let text = std::fs::read_to_string(edit_path).with_context(|| format!("reading {}", edit_path.display()))?;
+        let edit: matfusion::render::edit::SceneEdit =
+            serde_json::from_str(&text).with_context(|| format!("{}: not a scene-edit file", edit_path.display()))?;
+        let base = edit_path.parent().unwrap_or(Path::new("."));
+        let meshes = edit
+            .mesh_paths()
+            .iter()
+            .map(|p| load_mesh(&base.join(p)).map(|(m, _)| m))
+            .collect::<matfusion::Result<Vec<_>>>()?;
+        let first = mesh.object_ids().last().copied().unwrap_or(0) + 1;
+        let parts = edit
+            .parts(first, &meshes)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", edit_path.display()))?;
+        println!(
+            "edit {}: {} virtual objects and lights (ids from {first}), estimated emitters x {}",
+            edit_path.display(),
+            parts.parts.len(),
+            parts.emitter_scale
+        );
+        est.apply_edit(&mut mesh, parts);
+    }
 
     // The poses: (frame number, pose), from --poses or the sequence.
     let (intrinsics, mut poses) = match &a.poses {
@@ -436,41 +517,164 @@ fn cmd_render(a: &RenderArgs) -> Result<()> {
     if poses.is_empty() {
         bail!("no poses to render");
     }
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let caster = RayCaster::new(&mesh);
-    let shaded = ShadedScene::new(&mesh, &caster, |id| est.material(id)).with_vertex_albedo(&est.vertex_albedo);
+    render_views(
+        &mesh,
+        &est,
+        intrinsics,
+        &poses,
+        &a.out,
+        (a.spp, a.max_depth, a.seed),
+        if a.diffuse_only { "diffuse-only" } else { "estimated" },
+    )
+}
+
+/// Path traces `poses` (frame number, pose) through `mesh` with `est`, one linear EXR per
+/// pose named `frame%06d.exr` after its frame number; each frame its own random stream
+/// (seeded by the frame number), so a frame renders the same alone or in a batch.
+fn render_views(
+    mesh: &matfusion::mesh::Mesh,
+    est: &matfusion::render::estimated::EstimatedMaterials,
+    intrinsics: matfusion::camera::Intrinsics,
+    poses: &[(u64, matfusion::camera::Pose)],
+    out: &Path,
+    (spp, max_depth, seed): (u32, u32, u64),
+    what: &str,
+) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let caster = RayCaster::new(mesh);
+    let shaded = ShadedScene::new(mesh, &caster, |id| est.material(id)).with_vertex_albedo(&est.vertex_albedo);
     let pb = progress_bar(poses.len() as u64, "render");
     let start = Instant::now();
     for (n, (frame, pose)) in poses.iter().enumerate() {
-        let camera = Camera {
+        let camera = matfusion::camera::Camera {
             pose: *pose,
             intrinsics,
         };
-        // Each frame its own random stream, so that a frame renders the same alone or in a
-        // batch.
         let (img, _) = PathTracer::new(
             &shaded,
             RenderSettings {
-                spp: a.spp,
-                max_depth: a.max_depth,
+                spp,
+                max_depth,
                 rr_depth: 5,
-                seed: a.seed ^ frame.wrapping_mul(0x9E37_79B9_7F4A_7C15),
+                seed: seed ^ frame.wrapping_mul(0x9E37_79B9_7F4A_7C15),
             },
         )
         .render(&camera);
-        let path = a.out.join(format!("frame{frame:06}.exr"));
+        let path = out.join(format!("frame{frame:06}.exr"));
         write_exr(&path, &img, ExrPrecision::Float, ExrCompression::ZIP16)?;
         pb.set_position(n as u64 + 1);
     }
     pb.finish_and_clear();
     println!(
-        "rendered {} {} views at {} spp in {:.1} s -> {}",
+        "rendered {} {what} views at {spp} spp in {:.1} s -> {}",
         poses.len(),
-        if a.diffuse_only { "diffuse-only" } else { "estimated" },
-        a.spp,
         start.elapsed().as_secs_f64(),
-        a.out.display()
+        out.display()
     );
+    Ok(())
+}
+
+struct EvaluateArgs {
+    seq: PathBuf,
+    out: PathBuf,
+    mesh: Option<PathBuf>,
+    holdout_every: Option<usize>,
+    spp: u32,
+    max_depth: u32,
+    seed: u64,
+    frames: Option<usize>,
+}
+
+/// The source paper's protocol end to end (module docs of `matfusion::evaluate`): replay
+/// with targets left out, the targets rendered with the estimate and with its diffuse-only
+/// reconstruction, both evaluated against the captured targets.
+fn cmd_evaluate(a: &EvaluateArgs, threads: Option<usize>) -> Result<()> {
+    use matfusion::io::sequence::open_sequence;
+    use matfusion::render::estimated::{EstimatedMaterials, Reconstruction};
+
+    let mesh_path = a.mesh.clone().unwrap_or_else(|| a.seq.join("mesh.ply"));
+    let estimate = a.out.join("estimate");
+    let targets_dir = a.out.join("targets");
+    // The targets: every K-th frame of the sequence (left out of the replay), or the
+    // sequence's own held-out views (SEQ/holdout, as `matfusion synth` writes them).
+    let (target_seq, holdout_every) = match a.holdout_every.filter(|&k| k > 0) {
+        Some(k) => (a.seq.clone(), Some(k)),
+        None if a.seq.join("holdout").is_dir() => (a.seq.join("holdout"), None),
+        None => bail!(
+            "{} has no holdout/ folder of held-out views: give --holdout-every K",
+            a.seq.display()
+        ),
+    };
+    println!("== 1/4 replay {} (targets left out)", a.seq.display());
+    let opts = ReplayOptions {
+        seed: a.seed,
+        holdout_every,
+        max_frames: a.frames,
+        threads,
+        ..Default::default()
+    };
+    cmd_replay(&a.seq, &estimate, a.mesh.as_deref(), None, opts)?;
+
+    println!("== 2/4 targets from {}", target_seq.display());
+    let seq = open_sequence(&target_seq)?;
+    std::fs::create_dir_all(&targets_dir).with_context(|| format!("creating {}", targets_dir.display()))?;
+    let n = a.frames.map_or(seq.len(), |m| m.min(seq.len()));
+    let mut poses = Vec::new();
+    for i in 0..n {
+        if let Some(k) = holdout_every {
+            if !(i + 1).is_multiple_of(k) {
+                continue;
+            }
+        }
+        // Decoded through the sequence reader (linear radiance whatever the layout), written
+        // as the EXR frames eval reads.
+        let number = seq.frame_info(i).map_or(i as u64, |f| f.source_index);
+        match seq.read_frame(i) {
+            Ok(f) => {
+                let name = targets_dir.join(format!("frame{number:06}.exr"));
+                write_exr(&name, &f.image, ExrPrecision::Float, ExrCompression::ZIP16)?;
+                poses.push((number, f.pose));
+            }
+            Err(e) => log::warn!("target frame {i} skipped: {e}"),
+        }
+    }
+    if poses.is_empty() {
+        bail!("no target frame could be read from {}", target_seq.display());
+    }
+
+    println!(
+        "== 3/4 render {} targets with the estimate and the diffuse-only baseline",
+        poses.len()
+    );
+    let (mesh, _) = load_mesh(&mesh_path)?;
+    let published = matfusion::publish::read_published(&estimate, &mesh)?;
+    for (which, dir, what) in [
+        (Reconstruction::Full, "ours", "estimated"),
+        (Reconstruction::DiffuseOnly, "baseline", "diffuse-only"),
+    ] {
+        let est = EstimatedMaterials::new(&mesh, &published.objects, &published.vertex_albedo, which)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", estimate.display()))?;
+        render_views(
+            &mesh,
+            &est,
+            seq.intrinsics(),
+            &poses,
+            &a.out.join(dir),
+            (a.spp, a.max_depth, a.seed),
+            what,
+        )?;
+    }
+
+    println!("== 4/4 eval");
+    let args = matfusion::evaluate::EvalArgs {
+        reference: targets_dir,
+        tests: vec![a.out.join("ours"), a.out.join("baseline")],
+        out: a.out.join("report"),
+        names: vec!["ours".into(), "baseline".into()],
+        ppd: matfusion::eval::DEFAULT_PIXELS_PER_DEGREE,
+        top: 3,
+    };
+    matfusion::evaluate::run(&args).context("eval")?;
     Ok(())
 }
 

@@ -23,7 +23,16 @@ fn render(materials: &Path, out: &Path, seed: u64, extra: &[&str]) {
         .arg(materials)
         .arg("--out")
         .arg(out)
-        .args(["--spp", "32", "--frames", "1", "--max-depth", "64", "--seed", &seed.to_string()])
+        .args([
+            "--spp",
+            "32",
+            "--frames",
+            "1",
+            "--max-depth",
+            "64",
+            "--seed",
+            &seed.to_string(),
+        ])
         .args(extra)
         .status()
         .expect("runs matfusion");
@@ -43,7 +52,11 @@ fn true_materials_reproduce_the_held_out_frame_within_monte_carlo_error() {
     assert_eq!((ra.width, ra.height), (reference.width, reference.height));
     let n = ra.pixels.len() as f64;
     let msd = |x: &[glam::Vec3], y: &[glam::Vec3]| {
-        x.iter().zip(y).map(|(p, q)| (*p - *q).length_squared() as f64).sum::<f64>() / n
+        x.iter()
+            .zip(y)
+            .map(|(p, q)| (*p - *q).length_squared() as f64)
+            .sum::<f64>()
+            / n
     };
     // Two independent renders differ by 2 var (per pixel, summed over channels); the
     // reference has 32/256 of our variance. Without bias, E|ours - ref|^2 = var (1 + 1/8).
@@ -51,7 +64,10 @@ fn true_materials_reproduce_the_held_out_frame_within_monte_carlo_error() {
     let err = msd(&ra.pixels, &reference.pixels);
     let expected = var * (1.0 + 32.0 / 256.0);
     println!("mean squared difference to the reference {err:.4e}, Monte Carlo expectation {expected:.4e}");
-    assert!(err < 1.3 * expected, "{err:.4e} vs {expected:.4e}: a bias beyond the noise");
+    assert!(
+        err < 1.3 * expected,
+        "{err:.4e} vs {expected:.4e}: a bias beyond the noise"
+    );
     // The mean radiance agrees closely (a wrong albedo or emitter shows here first).
     let mean = |v: &[glam::Vec3]| v.iter().map(|p| p.element_sum() as f64).sum::<f64>() / n;
     let (m, mr) = (mean(&ra.pixels), mean(&reference.pixels));
@@ -70,5 +86,9 @@ fn diffuse_only_renders_without_the_lobes() {
     // brighter with the lobes.
     let max = |v: &[glam::Vec3]| v.iter().map(|p| p.max_element()).fold(0.0f32, f32::max);
     assert_ne!(f.pixels, d.pixels);
-    println!("brightest pixel: with lobes {:.3}, diffuse only {:.3}", max(&f.pixels), max(&d.pixels));
+    println!(
+        "brightest pixel: with lobes {:.3}, diffuse only {:.3}",
+        max(&f.pixels),
+        max(&d.pixels)
+    );
 }

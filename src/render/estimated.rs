@@ -127,6 +127,21 @@ impl EstimatedMaterials {
         })
     }
 
+    /// Applies a scene edit ([`crate::render::edit`]): the estimated emitters' radiance
+    /// scaled, the virtual objects and lights appended to `mesh` (which must be the mesh
+    /// this was made for) with their materials and albedo.
+    pub fn apply_edit(&mut self, mesh: &mut Mesh, edit: crate::render::edit::EditParts) {
+        for (_, m) in &mut self.objects {
+            m.emission *= edit.emitter_scale;
+        }
+        for (id, part, material) in edit.parts {
+            mesh.append(&part);
+            self.vertex_albedo
+                .extend(std::iter::repeat_n(material.brdf.albedo, part.positions.len()));
+            self.objects.push((id, material));
+        }
+    }
+
     /// The material of object `id` (for [`crate::render::ShadedScene::new`]).
     pub fn material(&self, id: u32) -> Option<SurfaceMaterial> {
         self.objects.iter().find(|(i, _)| *i == id).map(|(_, m)| *m)

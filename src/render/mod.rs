@@ -2,6 +2,7 @@
 //! synthesis (`matfusion synth`), the cross-check against Mitsuba, and (later) novel views
 //! and relighting with estimated materials. Numerical core: no IO; rayon for pixels only.
 
+pub mod edit;
 pub mod estimated;
 pub mod pathtracer;
 
