@@ -92,3 +92,70 @@ fn diffuse_only_renders_without_the_lobes() {
         max(&d.pixels)
     );
 }
+
+fn edit_file(dir: &Path, text: &str) -> PathBuf {
+    let p = dir.join("edit.json");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn relighting_switches_the_estimated_lights_and_adds_virtual_ones() {
+    let tmp = tempfile::tempdir().unwrap();
+    let truth = sample().join("truth");
+    // The room's own emitters off and nothing added: no light anywhere, every pixel black.
+    let dark = edit_file(tmp.path(), r#"{"version": 1, "emitter_scale": 0.0}"#);
+    let out = tmp.path().join("dark");
+    render(&truth, &out, 1, &["--edit", dark.to_str().unwrap()]);
+    let img = read_exr(out.join("frame000000.exr")).unwrap();
+    assert!(
+        img.pixels.iter().all(|p| *p == glam::Vec3::ZERO),
+        "light without emitters"
+    );
+
+    // Only a virtual panel light: light again, and twice the emission gives twice the image
+    // (same random streams, linear light transport).
+    let one = edit_file(
+        tmp.path(),
+        r#"{"emitter_scale": 0.0, "lights": [{"shape": {"type": "quad", "origin": [1.6, 1.35, 2.5],
+            "edge_u": [0, 0.8, 0], "edge_v": [0.8, 0, 0]}, "emission": [10, 10, 10]}]}"#,
+    );
+    let (o1, o2) = (tmp.path().join("one"), tmp.path().join("two"));
+    render(&truth, &o1, 1, &["--edit", one.to_str().unwrap()]);
+    let two = edit_file(
+        tmp.path(),
+        r#"{"emitter_scale": 0.0, "lights": [{"shape": {"type": "quad", "origin": [1.6, 1.35, 2.5],
+            "edge_u": [0, 0.8, 0], "edge_v": [0.8, 0, 0]}, "emission": [20, 20, 20]}]}"#,
+    );
+    render(&truth, &o2, 1, &["--edit", two.to_str().unwrap()]);
+    let (a, b) = (
+        read_exr(o1.join("frame000000.exr")).unwrap(),
+        read_exr(o2.join("frame000000.exr")).unwrap(),
+    );
+    let sum = |v: &[glam::Vec3]| v.iter().map(|p| p.element_sum() as f64).sum::<f64>();
+    assert!(sum(&a.pixels) > 0.0);
+    let ratio = sum(&b.pixels) / sum(&a.pixels);
+    assert!(
+        (ratio - 2.0).abs() < 1e-3,
+        "doubling the light gives {ratio}x the image"
+    );
+
+    // A bad edit names the entry.
+    let bad = edit_file(
+        tmp.path(),
+        r#"{"objects": [{"shape": {"type": "sphere", "center": [2, 2, 0.3], "radius": 0.3}, "specular": 3}]}"#,
+    );
+    let o = Command::new(env!("CARGO_BIN_EXE_matfusion"))
+        .args(["render", sample().join("holdout").to_str().unwrap(), "--mesh"])
+        .arg(sample().join("mesh.ply"))
+        .arg("--materials")
+        .arg(&truth)
+        .arg("--out")
+        .arg(tmp.path().join("bad"))
+        .args(["--edit", bad.to_str().unwrap(), "--frames", "1", "--spp", "1"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let msg = String::from_utf8_lossy(&o.stderr);
+    assert!(msg.contains("objects[0].specular"), "{msg}");
+}
