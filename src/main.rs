@@ -164,6 +164,10 @@ enum Command {
         /// Render only the first N poses (after --holdout-every).
         #[arg(long)]
         frames: Option<usize>,
+        /// Also write a tone-mapped sRGB preview `frame%06d.png` beside each EXR (the
+        /// 99th-percentile luminance of the frame mapped to white).
+        #[arg(long)]
+        preview: bool,
         /// Relight: a scene-edit file (JSON) placing virtual objects and lights into the
         /// estimated scene and scaling its own emitters; format in the docs of
         /// `matfusion::render::edit` and in the README.
@@ -273,6 +277,7 @@ fn main() -> Result<()> {
             seed,
             holdout_every,
             frames,
+            preview,
             edit,
         } => cmd_render(&RenderArgs {
             seq,
@@ -287,6 +292,7 @@ fn main() -> Result<()> {
             seed,
             holdout_every,
             frames,
+            preview,
             edit,
         }),
         Command::Replay {
@@ -434,6 +440,7 @@ struct RenderArgs {
     seed: u64,
     holdout_every: Option<usize>,
     frames: Option<usize>,
+    preview: bool,
     edit: Option<PathBuf>,
 }
 
@@ -525,6 +532,7 @@ fn cmd_render(a: &RenderArgs) -> Result<()> {
         &a.out,
         (a.spp, a.max_depth, a.seed),
         if a.diffuse_only { "diffuse-only" } else { "estimated" },
+        a.preview,
     )
 }
 
@@ -539,6 +547,7 @@ fn render_views(
     out: &Path,
     (spp, max_depth, seed): (u32, u32, u64),
     what: &str,
+    preview: bool,
 ) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let caster = RayCaster::new(mesh);
@@ -562,6 +571,11 @@ fn render_views(
         .render(&camera);
         let path = out.join(format!("frame{frame:06}.exr"));
         write_exr(&path, &img, ExrPrecision::Float, ExrCompression::ZIP16)?;
+        if preview {
+            use matfusion::eval::display::{display_scale, tone_map_srgb8};
+            let rgb = tone_map_srgb8(&img, display_scale(&img));
+            matfusion::io::image::write_rgb8_png(path.with_extension("png"), img.width, img.height, &rgb)?;
+        }
         pb.set_position(n as u64 + 1);
     }
     pb.finish_and_clear();
@@ -662,6 +676,7 @@ fn cmd_evaluate(a: &EvaluateArgs, threads: Option<usize>) -> Result<()> {
             &a.out.join(dir),
             (a.spp, a.max_depth, a.seed),
             what,
+            false,
         )?;
     }
 
