@@ -530,14 +530,13 @@ fn cmd_render(a: &RenderArgs) -> Result<()> {
         intrinsics,
         &poses,
         &a.out,
-        (a.spp, a.max_depth, a.seed),
+        (a.spp, a.max_depth, a.seed, a.preview),
         if a.diffuse_only { "diffuse-only" } else { "estimated" },
-        a.preview,
     )
 }
 
-/// Path traces `poses` (frame number, pose) through `mesh` with `est`, one linear EXR per
-/// pose named `frame%06d.exr` after its frame number; each frame its own random stream
+/// Path traces `poses` (frame number, pose) through `mesh` with `est` (spp, path vertices,
+/// seed, PNG previews), one linear EXR per pose named `frame%06d.exr` after its frame number; each frame its own random stream
 /// (seeded by the frame number), so a frame renders the same alone or in a batch.
 fn render_views(
     mesh: &matfusion::mesh::Mesh,
@@ -545,9 +544,8 @@ fn render_views(
     intrinsics: matfusion::camera::Intrinsics,
     poses: &[(u64, matfusion::camera::Pose)],
     out: &Path,
-    (spp, max_depth, seed): (u32, u32, u64),
+    (spp, max_depth, seed, preview): (u32, u32, u64, bool),
     what: &str,
-    preview: bool,
 ) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let caster = RayCaster::new(mesh);
@@ -674,9 +672,8 @@ fn cmd_evaluate(a: &EvaluateArgs, threads: Option<usize>) -> Result<()> {
             seq.intrinsics(),
             &poses,
             &a.out.join(dir),
-            (a.spp, a.max_depth, a.seed),
+            (a.spp, a.max_depth, a.seed, false),
             what,
-            false,
         )?;
     }
 
