@@ -375,6 +375,90 @@ impl<'s, 'a> PathTracer<'s, 'a> {
         (img, stats)
     }
 
+    /// Renders one image progressively, with more samples where they matter: a first pass
+    /// of a quarter of the budget (at least 4 paths per pixel) measures each pixel's
+    /// variance; the rest of the budget (`settings.spp` paths per pixel on average) goes to
+    /// the pixels in proportion to their standard deviation relative to their brightness
+    /// (`sigma / (mean + 1 % of the image's mean)`, the allocation that minimises the summed
+    /// relative variance), at most 16 x `spp` per pixel. Each pixel's value is the mean of
+    /// all its paths (the allocation depends on the first pass, a bias far below the noise
+    /// it removes). Parallel over rows; deterministic. Returns the image, the statistics and
+    /// the paths traced per pixel.
+    pub fn render_progressive(&self, camera: &Camera) -> (HdrImage, RenderStats, Vec<u32>) {
+        let k = camera.intrinsics;
+        let (w, h) = (k.width as usize, k.height as usize);
+        let spp = self.settings.spp.max(1);
+        let first = (spp / 4).max(4).min(spp);
+        let trace = |x: usize, y: usize, n: u32, pass: u64, stats: &mut RenderStats| {
+            let pixel = (y * w + x) as u64;
+            let mut rng = Pcg32::keyed(self.settings.seed, &[pixel, pass]);
+            let (mut sum, mut sq) = (glam::DVec3::ZERO, 0.0f64);
+            for _ in 0..n {
+                let u = x as f32 + rng.next_f32() - 0.5;
+                let v = y as f32 + rng.next_f32() - 0.5;
+                let (o, d) = camera.ray(u, v);
+                let l = self.li(o, d, &mut rng, stats);
+                if l.is_finite() {
+                    sum += l.as_dvec3();
+                    sq += (luminance(l) as f64).powi(2);
+                }
+            }
+            (sum, sq)
+        };
+        let pass = |counts: &(dyn Fn(usize) -> u32 + Sync), key: u64| -> (Vec<(glam::DVec3, f64)>, RenderStats) {
+            let rows: Vec<(Vec<(glam::DVec3, f64)>, RenderStats)> = (0..h)
+                .into_par_iter()
+                .map(|y| {
+                    let mut stats = RenderStats::default();
+                    let row = (0..w)
+                        .map(|x| trace(x, y, counts(y * w + x), key, &mut stats))
+                        .collect();
+                    (row, stats)
+                })
+                .collect();
+            let mut all = Vec::with_capacity(w * h);
+            let mut stats = RenderStats::default();
+            for (row, s) in rows {
+                all.extend(row);
+                stats += s;
+            }
+            (all, stats)
+        };
+        let (p1, mut stats) = pass(&|_| first, 0);
+        // Relative standard deviation of each pixel's paths.
+        let n1 = first as f64;
+        let means: Vec<f64> = p1.iter().map(|(s, _)| luminance(s.as_vec3()) as f64 / n1).collect();
+        let floor = 0.01 * means.iter().sum::<f64>() / means.len().max(1) as f64 + 1e-12;
+        let weight: Vec<f64> = p1
+            .iter()
+            .zip(&means)
+            .map(|((_, sq), m)| ((sq / n1 - m * m).max(0.0)).sqrt() / (m + floor))
+            .collect();
+        let total_w: f64 = weight.iter().sum();
+        let rest = (spp - first) as f64 * (w * h) as f64;
+        let cap = 16 * spp;
+        let extra: Vec<u32> = weight
+            .iter()
+            .map(|&wt| {
+                if total_w > 0.0 {
+                    ((rest * wt / total_w).round() as u32).min(cap - first)
+                } else {
+                    spp - first
+                }
+            })
+            .collect();
+        let (p2, s2) = pass(&|i| extra[i], 1);
+        stats += s2;
+        let mut img = HdrImage::new(k.width, k.height);
+        let mut counts = Vec::with_capacity(w * h);
+        for (i, px) in img.pixels.iter_mut().enumerate() {
+            let n = first + extra[i];
+            *px = ((p1[i].0 + p2[i].0) / n as f64).as_vec3();
+            counts.push(n);
+        }
+        (img, stats, counts)
+    }
+
     /// The z-depth (metres along the optical axis) and object id seen through each pixel
     /// centre; depth 0 and id `u32::MAX` where nothing is hit.
     pub fn depth_and_ids(&self, camera: &Camera) -> (DepthMap, Vec<u32>) {
