@@ -186,3 +186,30 @@ fn renders_are_deterministic_whatever_the_thread_count() {
         img.mean()
     );
 }
+
+#[test]
+fn progressive_rendering_keeps_the_budget_and_the_furnace_answer() {
+    // The furnace of albedo 0.5 (answer 2 at unbounded depth) rendered progressively: every
+    // pixel still reads the geometric series, and the paths spent average to the budget.
+    let scene = scene_from(serde_json::json!({
+        "camera": {"width": 16, "height": 16, "fov_x_deg": 90.0},
+        "objects": [{"id": 0, "shape": {"type": "box", "min": [-1,-1,-1], "max": [1,1,1], "inward": true},
+                     "emission": [1.0, 1.0, 1.0], "albedo": [0.5, 0.5, 0.5]}],
+        "trajectory": {"frames": 1, "keyframes": [{"eye": [0.1, -0.2, 0.05], "target": [1, 0.3, 0.2]}]}
+    }));
+    let caster = RayCaster::new(&scene.mesh);
+    let shaded = ShadedScene::new(&scene.mesh, &caster, scene_materials(&scene));
+    let settings = RenderSettings {
+        spp: 64,
+        max_depth: 64,
+        rr_depth: 3,
+        seed: 11,
+    };
+    let (img, _, counts) = PathTracer::new(&shaded, settings).render_progressive(&scene.trajectory[0]);
+    let mean_paths = counts.iter().map(|&c| c as f64).sum::<f64>() / counts.len() as f64;
+    assert!((mean_paths - 64.0).abs() < 1.0, "mean paths {mean_paths}");
+    assert!(counts.iter().all(|&c| (16..=16 * 64).contains(&c)));
+    let n = img.pixels.len() as f32;
+    let mean = img.pixels.iter().copied().sum::<Vec3>() / n;
+    assert!((mean - Vec3::splat(2.0)).abs().max_element() < 0.02, "{mean}");
+}
