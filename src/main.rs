@@ -124,62 +124,7 @@ enum Command {
     /// detected (their estimated radiance), light bouncing through the estimated albedo and
     /// lobes. One linear HDR EXR per pose, named `frame%06d.exr` after the pose's frame
     /// number, so that `matfusion eval` matches them with the captured frames.
-    Render {
-        /// The sequence folder: its mesh, intrinsics and (without --poses) its poses.
-        seq: PathBuf,
-        /// The run's output folder (holding materials.json and albedo.ply).
-        #[arg(long)]
-        materials: PathBuf,
-        /// A traj.txt to render instead of the sequence's own poses (one row-major
-        /// camera-to-world 4x4 per line, OpenCV axes; frame k is line k).
-        #[arg(long)]
-        poses: Option<PathBuf>,
-        /// A cam_params.json with the intrinsics (default: the sequence's).
-        #[arg(long)]
-        cam: Option<PathBuf>,
-        /// Mesh with per-face object ids (default: SEQ/mesh.ply).
-        #[arg(long)]
-        mesh: Option<PathBuf>,
-        /// Output folder for the frames.
-        #[arg(long)]
-        out: PathBuf,
-        /// Paths per pixel (on average with --progressive).
-        #[arg(long, default_value_t = 64)]
-        spp: u32,
-        /// Render the diffuse reconstruction of the same run instead (the source paper's
-        /// baseline): no specular lobe, each object's albedo as a diffuse-only estimate
-        /// reports it (`apparent_albedo`).
-        #[arg(long)]
-        diffuse_only: bool,
-        /// Path vertices at most (1: emitters only, 2: direct light, ...). A closed room
-        /// with bright walls loses about 3 % of its light at 6 (the sample's held-out view).
-        #[arg(long, default_value_t = 16)]
-        max_depth: u32,
-        /// Seed of the renderer's random streams.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Render only the frames `replay --holdout-every K` left out (frames K-1, 2K-1, ...).
-        #[arg(long)]
-        holdout_every: Option<usize>,
-        /// Render only the first N poses (after --holdout-every).
-        #[arg(long)]
-        frames: Option<usize>,
-        /// Progressive: a quarter of the paths first, the rest where the relative noise is
-        /// largest (default: the same number in every pixel). On the sample's held-out
-        /// views at 64 paths it matched uniform sampling (HDR-FLIP 0.0556 vs 0.0551 against
-        /// a 1024-path reference, L2 4.60e-4 vs 4.55e-4): their noise is even.
-        #[arg(long)]
-        progressive: bool,
-        /// Also write a tone-mapped sRGB preview `frame%06d.png` beside each EXR (the
-        /// 99th-percentile luminance of the frame mapped to white).
-        #[arg(long)]
-        preview: bool,
-        /// Relight: a scene-edit file (JSON) placing virtual objects and lights into the
-        /// estimated scene and scaling its own emitters; format in the docs of
-        /// `matfusion::render::edit` and in the README.
-        #[arg(long)]
-        edit: Option<PathBuf>,
-    },
+    Render(RenderArgs),
     /// Evaluate test renders against reference frames (the paper's protocol): L2 and
     /// LDR-/HDR-FLIP per frame, the first --test set ("ours") compared against the second
     /// (the diffuse-only baseline). Writes REPORT_DIR/report.json, error maps, a plot of
@@ -270,39 +215,7 @@ fn main() -> Result<()> {
             out,
         } => cmd_render_scene(&scene, camera, spp, seed, max_depth, &out),
         Command::ExportScene { scene, out } => cmd_export_scene(&scene, &out),
-        Command::Render {
-            seq,
-            materials,
-            poses,
-            cam,
-            mesh,
-            out,
-            spp,
-            diffuse_only,
-            max_depth,
-            seed,
-            holdout_every,
-            frames,
-            progressive,
-            preview,
-            edit,
-        } => cmd_render(&RenderArgs {
-            seq,
-            materials,
-            poses,
-            cam,
-            mesh,
-            out,
-            spp,
-            diffuse_only,
-            max_depth,
-            seed,
-            holdout_every,
-            frames,
-            progressive,
-            preview,
-            edit,
-        }),
+        Command::Render(args) => cmd_render(&args),
         Command::Replay {
             seq,
             out,
@@ -435,21 +348,62 @@ fn cmd_render_scene(
     Ok(())
 }
 
+/// Arguments of `matfusion render`.
+#[derive(clap::Args)]
 struct RenderArgs {
+    /// The sequence folder: its mesh, intrinsics and (without --poses) its poses.
     seq: PathBuf,
+    /// The run's output folder (holding materials.json and albedo.ply).
+    #[arg(long)]
     materials: PathBuf,
+    /// A traj.txt to render instead of the sequence's own poses (one row-major
+    /// camera-to-world 4x4 per line, OpenCV axes; frame k is line k).
+    #[arg(long)]
     poses: Option<PathBuf>,
+    /// A cam_params.json with the intrinsics (default: the sequence's).
+    #[arg(long)]
     cam: Option<PathBuf>,
+    /// Mesh with per-face object ids (default: SEQ/mesh.ply).
+    #[arg(long)]
     mesh: Option<PathBuf>,
+    /// Output folder for the frames.
+    #[arg(long)]
     out: PathBuf,
+    /// Paths per pixel (on average with --progressive).
+    #[arg(long, default_value_t = 64)]
     spp: u32,
+    /// Render the diffuse reconstruction of the same run instead (the source paper's
+    /// baseline): no specular lobe, each object's albedo as a diffuse-only estimate
+    /// reports it (`apparent_albedo`).
+    #[arg(long)]
     diffuse_only: bool,
+    /// Path vertices at most (1: emitters only, 2: direct light, ...). A closed room
+    /// with bright walls loses about 3 % of its light at 6 (the sample's held-out view).
+    #[arg(long, default_value_t = 16)]
     max_depth: u32,
+    /// Seed of the renderer's random streams.
+    #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Render only the frames `replay --holdout-every K` left out (frames K-1, 2K-1, ...).
+    #[arg(long)]
     holdout_every: Option<usize>,
+    /// Render only the first N poses (after --holdout-every).
+    #[arg(long)]
     frames: Option<usize>,
+    /// Progressive: a quarter of the paths first, the rest where the relative noise is
+    /// largest (default: the same number in every pixel). On the sample's held-out
+    /// views at 64 paths it matched uniform sampling (HDR-FLIP 0.0556 vs 0.0551 against
+    /// a 1024-path reference, L2 4.60e-4 vs 4.55e-4): their noise is even.
+    #[arg(long)]
     progressive: bool,
+    /// Also write a tone-mapped sRGB preview `frame%06d.png` beside each EXR (the
+    /// 99th-percentile luminance of the frame mapped to white).
+    #[arg(long)]
     preview: bool,
+    /// Relight: a scene-edit file (JSON) placing virtual objects and lights into the
+    /// estimated scene and scaling its own emitters; format in the docs of
+    /// `matfusion::render::edit` and in the README.
+    #[arg(long)]
     edit: Option<PathBuf>,
 }
 

@@ -200,14 +200,7 @@ pub fn ldr_flip(reference: &HdrImage, test: &HdrImage, options: &FlipOptions) ->
     let filters = Filters::new(ppd);
     let to_ycxcz = |c: Vec3| linear_rgb_to_ycxcz(c.clamp(Vec3::ZERO, Vec3::ONE));
     let mut ws = Workspace::new(w * h);
-    ws.ref_ycc
-        .par_iter_mut()
-        .zip(reference.pixels.par_iter())
-        .for_each(|(o, &c)| *o = to_ycxcz(c));
-    ws.test_ycc
-        .par_iter_mut()
-        .zip(test.pixels.par_iter())
-        .for_each(|(o, &c)| *o = to_ycxcz(c));
+    ws.convert(reference, test, to_ycxcz);
     let mut map = vec![0.0f32; w * h];
     ws.ldr_pass(w, h, &filters, &mut map);
     Ok(FlipResult {
@@ -261,14 +254,7 @@ pub fn hdr_flip(reference: &HdrImage, test: &HdrImage, options: &FlipOptions) ->
         let exposure = start + i as f32 * step;
         let m = 2.0f32.powf(exposure);
         let to_ycxcz = |c: Vec3| linear_rgb_to_ycxcz(tm.apply(c * m).clamp(Vec3::ZERO, Vec3::ONE));
-        ws.ref_ycc
-            .par_iter_mut()
-            .zip(reference.pixels.par_iter())
-            .for_each(|(o, &c)| *o = to_ycxcz(c));
-        ws.test_ycc
-            .par_iter_mut()
-            .zip(test.pixels.par_iter())
-            .for_each(|(o, &c)| *o = to_ycxcz(c));
+        ws.convert(reference, test, to_ycxcz);
         ws.ldr_pass(w, h, &filters, &mut pass);
         map.par_iter_mut().zip(pass.par_iter()).for_each(|(d, &s)| {
             if s > *d {
@@ -540,6 +526,15 @@ struct Workspace {
 }
 
 impl Workspace {
+    /// Both images through `to_ycxcz` into the YCxCz buffers.
+    fn convert(&mut self, reference: &HdrImage, test: &HdrImage, to_ycxcz: impl Fn(Vec3) -> Vec3 + Sync) {
+        for (out, img) in [(&mut self.ref_ycc, reference), (&mut self.test_ycc, test)] {
+            out.par_iter_mut()
+                .zip(img.pixels.par_iter())
+                .for_each(|(o, &c)| *o = to_ycxcz(c));
+        }
+    }
+
     fn new(n: usize) -> Self {
         Workspace {
             ref_ycc: vec![Vec3::ZERO; n],
