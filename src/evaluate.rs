@@ -11,7 +11,9 @@
 //! from a test set is reported (by name, in `report.json` and the summary) and skipped for
 //! that set; a test frame without a reference frame is reported and ignored. A test frame
 //! whose size differs from its reference frame is an error naming both files; so is a file
-//! that cannot be read, or a frame on which a metric fails (for example a non-finite pixel).
+//! that cannot be read. A pixel with a non-finite or negative channel in either image (a
+//! saturated half float read as infinity) is masked: zero in both images before the
+//! metrics, counted per row as `masked_pixels`.
 //!
 //! # Metrics (per frame and test set)
 //! - **L2**: the mean over pixels of the squared error of linear radiance, where a pixel's
@@ -198,6 +200,10 @@ pub struct FrameRow {
     pub hdr_exposure: ExposureRow,
     /// The scale the L2 map PNG was divided by (see the module docs).
     pub l2_map_scale: f32,
+    /// Pixels masked because either image had a non-finite or negative channel there (set
+    /// to zero in both before the metrics).
+    #[serde(default)]
+    pub masked_pixels: usize,
 }
 
 /// One test set's results.
@@ -481,7 +487,7 @@ fn evaluate_frame(
 ) -> Result<FrameOutcome> {
     let ref_path = config.reference.join(name);
     let reference = read_image(&ref_path)?;
-    let mut metrics: Vec<Option<FrameMetrics>> = Vec::with_capacity(sets.len());
+    let mut metrics: Vec<Option<(FrameMetrics, usize)>> = Vec::with_capacity(sets.len());
     for (s, (_, dir)) in config.tests.iter().enumerate() {
         if !sets[s].contains_key(name) {
             metrics.push(None);
@@ -502,23 +508,28 @@ fn evaluate_frame(
                 ),
             });
         }
-        let m = frame_metrics(&reference, &test, &config.flip).map_err(|e| Error::Image {
+        // Pixels without usable radiance in either image are masked (zero in both) and
+        // counted, not fatal.
+        let (mut r, mut t) = (reference.clone(), test);
+        let masked = crate::eval::metrics::mask_invalid(&mut r, &mut t);
+        let m = frame_metrics(&r, &t, &config.flip).map_err(|e| Error::Image {
             path: path.clone(),
             reason: format!("against reference {}: {e}", ref_path.display()),
         })?;
-        metrics.push(Some(m));
+        metrics.push(Some((m, masked)));
     }
     // The L2 map scale: the baseline's map, else the first set's that has the frame.
     let scale_source = metrics
         .get(1)
         .and_then(|m| m.as_ref())
-        .or_else(|| metrics.iter().flatten().next());
+        .or_else(|| metrics.iter().flatten().next())
+        .map(|(m, _)| m);
     let scale = scale_source.map(|m| l2_map_scale(&m.l2.map)).unwrap_or(1.0);
     let (w, h) = (reference.width, reference.height);
     let st = stem(name);
     let mut rows = Vec::with_capacity(sets.len());
     for (s, m) in metrics.into_iter().enumerate() {
-        let Some(m) = m else {
+        let Some((m, masked)) = m else {
             rows.push(None);
             continue;
         };
@@ -543,6 +554,7 @@ fn evaluate_frame(
                 count: e.count,
             },
             l2_map_scale: scale,
+            masked_pixels: masked,
         }));
     }
     Ok(rows)

@@ -316,3 +316,27 @@ fn binary_reports_errors_without_panicking() {
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert!(stderr.contains("frame000001.exr") && stderr.contains("8x8"), "{stderr}");
 }
+
+#[test]
+fn non_finite_pixels_are_masked_and_counted() {
+    // A saturated reference pixel (infinity) and a NaN in the test: both pixels are masked
+    // (zero in both images), the metrics equal those of the images with those pixels zeroed.
+    let tmp = tempfile::tempdir().unwrap();
+    let (rd, td, out) = (tmp.path().join("r"), tmp.path().join("t"), tmp.path().join("o"));
+    let mut r = reference(0);
+    let mut t = noisy(&r, 0.05, 3);
+    r.pixels[5] = Rgb::splat(f32::INFINITY);
+    t.pixels[9] = Rgb::new(0.2, f32::NAN, 0.2);
+    write(&rd, 0, &r);
+    write(&td, 0, &t);
+    let report = evaluate(&config(&rd, &[("t", &td)], &out), &|_, _| {}).unwrap();
+    let row = &report.sets[0].frames[0];
+    assert_eq!(row.masked_pixels, 2);
+    for i in [5, 9] {
+        r.pixels[i] = Rgb::ZERO;
+        t.pixels[i] = Rgb::ZERO;
+    }
+    let want = hdr_flip(&r, &t, &FlipOptions::default()).unwrap().mean;
+    assert!(close(row.hdr_flip, want), "{} vs {want}", row.hdr_flip);
+    assert!(close(row.l2, l2(&r, &t).unwrap().mean));
+}

@@ -74,6 +74,22 @@ impl FrameMetrics {
     }
 }
 
+/// Pixels that carry no usable radiance in either image (a channel non-finite or negative:
+/// a saturated half float read as infinity, a NaN from a broken renderer) are set to zero in
+/// both, so that they count as agreeing and the metrics stay finite. Returns how many.
+pub fn mask_invalid(reference: &mut HdrImage, test: &mut HdrImage) -> usize {
+    let bad = |c: &crate::Rgb| !c.is_finite() || c.min_element() < 0.0;
+    let mut n = 0;
+    for (r, t) in reference.pixels.iter_mut().zip(test.pixels.iter_mut()) {
+        if bad(r) || bad(t) {
+            *r = crate::Rgb::ZERO;
+            *t = crate::Rgb::ZERO;
+            n += 1;
+        }
+    }
+    n
+}
+
 /// L2, LDR-FLIP and HDR-FLIP of `test` against `reference` (see [`FrameMetrics`]).
 /// `options` is used for both FLIP variants (pixels per degree; the HDR options).
 pub fn frame_metrics(reference: &HdrImage, test: &HdrImage, options: &FlipOptions) -> Result<FrameMetrics, EvalError> {
@@ -218,6 +234,29 @@ pub fn compare(ours: &[f64], baseline: &[f64], k: usize) -> Comparison {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn invalid_pixels_are_masked_in_both_images() {
+        let mut r = HdrImage::new(3, 1);
+        let mut t = HdrImage::new(3, 1);
+        r.pixels = vec![
+            crate::Rgb::ONE,
+            crate::Rgb::splat(f32::INFINITY),
+            crate::Rgb::splat(0.5),
+        ];
+        t.pixels = vec![
+            crate::Rgb::splat(2.0),
+            crate::Rgb::ONE,
+            crate::Rgb::new(0.5, f32::NAN, -1.0),
+        ];
+        assert_eq!(mask_invalid(&mut r, &mut t), 2);
+        assert_eq!(r.pixels, vec![crate::Rgb::ONE, crate::Rgb::ZERO, crate::Rgb::ZERO]);
+        assert_eq!(
+            t.pixels,
+            vec![crate::Rgb::splat(2.0), crate::Rgb::ZERO, crate::Rgb::ZERO]
+        );
+    }
+
     use super::*;
     use crate::Rgb;
 
