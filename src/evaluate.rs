@@ -675,7 +675,15 @@ fn draw_plot(path: &Path, sets: &[SetReport]) -> Result<()> {
                 .x_desc("frame index")
                 .y_desc("error")
                 .y_label_formatter(&|v| format!("{v:.3e}"))
-                .x_label_formatter(&|v| format!("{v:.0}"))
+                // Frame indices are integers: at most one tick per frame, none between.
+                .x_labels(((xmax - xmin) as usize + 1).clamp(2, 11))
+                .x_label_formatter(&|v| {
+                    if (v - v.round()).abs() < 1e-6 {
+                        format!("{v:.0}")
+                    } else {
+                        String::new()
+                    }
+                })
                 .draw()
                 .map_err(|e| plot_err(path, e))?;
             for (k, set) in sets.iter().enumerate() {
