@@ -135,31 +135,7 @@ enum Command {
     /// SEQ/holdout/ that `matfusion synth` writes), render the targets with the estimate
     /// and with its diffuse-only reconstruction (the baseline), and `eval` both against the
     /// captured targets. OUT gets estimate/, targets/, ours/, baseline/ and report/.
-    Evaluate {
-        /// The sequence folder (any supported layout).
-        seq: PathBuf,
-        /// Output folder.
-        #[arg(long)]
-        out: PathBuf,
-        /// Mesh with per-face object ids (default: SEQ/mesh.ply).
-        #[arg(long)]
-        mesh: Option<PathBuf>,
-        /// Leave every K-th frame out and evaluate on those (default: SEQ/holdout/).
-        #[arg(long)]
-        holdout_every: Option<usize>,
-        /// Samples per pixel of the renders.
-        #[arg(long, default_value_t = 256)]
-        spp: u32,
-        /// Path vertices at most in the renders.
-        #[arg(long, default_value_t = 16)]
-        max_depth: u32,
-        /// Seed of the estimate and of the renders.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Use only the first N frames of the sequence (and of SEQ/holdout/).
-        #[arg(long)]
-        frames: Option<usize>,
-    },
+    Evaluate(EvaluateArgs),
     /// Describe a sequence folder (any supported layout): frames, intrinsics, poses.
     Inspect {
         /// The sequence folder.
@@ -252,28 +228,7 @@ fn main() -> Result<()> {
         }
         Command::Inspect { seq } => cmd_inspect(&seq),
         Command::Eval(args) => matfusion::evaluate::run(&args).map(drop).context("eval"),
-        Command::Evaluate {
-            seq,
-            out,
-            mesh,
-            holdout_every,
-            spp,
-            max_depth,
-            seed,
-            frames,
-        } => cmd_evaluate(
-            &EvaluateArgs {
-                seq,
-                out,
-                mesh,
-                holdout_every,
-                spp,
-                max_depth,
-                seed,
-                frames,
-            },
-            cli.threads,
-        ),
+        Command::Evaluate(args) => cmd_evaluate(&args, cli.threads),
     }
 }
 
@@ -473,11 +428,11 @@ fn cmd_render(a: &RenderArgs) -> Result<()> {
             (k, v)
         }
     };
-    if let Some(k) = a.holdout_every.filter(|&k| k > 0) {
+    if a.holdout_every.is_some_and(|k| k > 0) {
         poses = poses
             .into_iter()
             .enumerate()
-            .filter(|(i, _)| (i + 1).is_multiple_of(k))
+            .filter(|(i, _)| matfusion::pipeline::is_held_out(*i, a.holdout_every))
             .map(|(_, p)| p)
             .collect();
     }
@@ -579,14 +534,31 @@ fn render_views(
     Ok(())
 }
 
+/// Arguments of `matfusion evaluate`.
+#[derive(clap::Args)]
 struct EvaluateArgs {
+    /// The sequence folder (any supported layout).
     seq: PathBuf,
+    /// Output folder.
+    #[arg(long)]
     out: PathBuf,
+    /// Mesh with per-face object ids (default: SEQ/mesh.ply).
+    #[arg(long)]
     mesh: Option<PathBuf>,
+    /// Leave every K-th frame out and evaluate on those (default: SEQ/holdout/).
+    #[arg(long)]
     holdout_every: Option<usize>,
+    /// Samples per pixel of the renders.
+    #[arg(long, default_value_t = 256)]
     spp: u32,
+    /// Path vertices at most in the renders.
+    #[arg(long, default_value_t = 16)]
     max_depth: u32,
+    /// Seed of the estimate and of the renders.
+    #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Use only the first N frames of the sequence (and of SEQ/holdout/).
+    #[arg(long)]
     frames: Option<usize>,
 }
 
@@ -626,10 +598,8 @@ fn cmd_evaluate(a: &EvaluateArgs, threads: Option<usize>) -> Result<()> {
     let n = a.frames.map_or(seq.len(), |m| m.min(seq.len()));
     let mut poses = Vec::new();
     for i in 0..n {
-        if let Some(k) = holdout_every {
-            if !(i + 1).is_multiple_of(k) {
-                continue;
-            }
+        if holdout_every.is_some() && !matfusion::pipeline::is_held_out(i, holdout_every) {
+            continue;
         }
         // Decoded through the sequence reader (linear radiance whatever the layout), written
         // as the EXR frames eval reads.

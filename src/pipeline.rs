@@ -726,6 +726,13 @@ struct SourceStats {
     dropped: u64,
 }
 
+/// Whether frame `index` (0-based, in sequence order) is left out by
+/// [`ReplayOptions::holdout_every`]: frames K-1, 2K-1, ... (`None` or `Some(0)`: none). The
+/// one rule replay, `render --holdout-every` and `evaluate` share.
+pub fn is_held_out(index: usize, every: Option<usize>) -> bool {
+    every.is_some_and(|k| k > 0 && (index + 1).is_multiple_of(k))
+}
+
 fn source_stage(seq: &dyn SequenceReader, opts: &ReplayOptions, tx: Sender<FrameInfo>) -> SourceStats {
     let n = opts.max_frames.map_or(seq.len(), |m| m.min(seq.len()));
     let mut st = SourceStats {
@@ -746,11 +753,9 @@ fn source_stage(seq: &dyn SequenceReader, opts: &ReplayOptions, tx: Sender<Frame
             }
         }
         st.frames_in += 1;
-        if let Some(k) = opts.holdout_every.filter(|&k| k > 0) {
-            if (i + 1).is_multiple_of(k) {
-                st.holdout += 1;
-                continue;
-            }
+        if is_held_out(i, opts.holdout_every) {
+            st.holdout += 1;
+            continue;
         }
         if opts.realtime {
             match tx.try_send(info.clone()) {
