@@ -47,6 +47,14 @@ pub enum Error {
         /// What was wrong; names the field where it applies.
         reason: String,
     },
+    /// A message of the live wire format ([`crate::io::wire`]) that could not be used.
+    #[error("wire {peer}: {reason}")]
+    Wire {
+        /// Who sent it (peer address) and, where known, the frame.
+        peer: String,
+        /// What was wrong.
+        reason: String,
+    },
     /// Invalid arguments to a core routine (for example a non-rigid pose).
     #[error("invalid input: {0}")]
     Invalid(String),

@@ -20,6 +20,7 @@ pub mod eval;
 pub mod evaluate;
 pub mod frame;
 pub mod io;
+pub mod live;
 pub mod mesh;
 pub mod pipeline;
 pub mod publish;

@@ -119,6 +119,17 @@ enum Command {
         #[arg(long)]
         names: Option<PathBuf>,
     },
+    /// Take frames live over TCP from a SLAM system (or `matfusion send`), in the wire
+    /// format of docs/wire.md, and run the replay pipeline on them: snapshots are published
+    /// into OUT as frames arrive, and after each producer's stream. Producers connect one
+    /// after another; one that connects while another streams is refused. A live stream
+    /// never makes the server wait: frames the pipeline cannot take are dropped and counted.
+    /// SIGINT or SIGTERM ends the current stream, writes the final snapshot and exits.
+    Live(LiveArgs),
+    /// Stream a recorded sequence to a `matfusion live` server the way a live system would:
+    /// as fast as the server takes it (lossless, nothing dropped), or with --realtime at the
+    /// sequence's frame rate as a live stream (the server drops what it cannot take).
+    Send(SendArgs),
     /// Render novel views with a run's published materials (its `materials.json` and
     /// `albedo.ply`): path traced through the estimated scene, lit by the emitters the run
     /// detected (their estimated radiance), light bouncing through the estimated albedo and
@@ -141,6 +152,88 @@ enum Command {
         /// The sequence folder.
         seq: PathBuf,
     },
+}
+
+/// Arguments of `matfusion live`.
+#[derive(clap::Args)]
+struct LiveArgs {
+    /// Address to listen on (loopback by default; 0.0.0.0:PORT for every interface).
+    #[arg(long, default_value = "127.0.0.1:7878")]
+    listen: String,
+    /// The reconstructed mesh with per-face object ids (PLY).
+    #[arg(long)]
+    mesh: PathBuf,
+    /// Output folder: materials.json, albedo.ply and, at the end, metrics.json.
+    #[arg(long)]
+    out: PathBuf,
+    /// Seed of the estimate's random streams.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Per-frame work budgets (see `replay --help`). Default `realtime`.
+    #[arg(long, value_enum, default_value = "realtime")]
+    budget: BudgetArg,
+    /// Pixels observed per frame at most (overrides the budget's).
+    #[arg(long)]
+    pixel_budget: Option<usize>,
+    /// Publish a snapshot every N integrated frames (and after every stream). Default: the
+    /// budget's.
+    #[arg(long)]
+    publish_every: Option<usize>,
+    /// Offline semantics: every snapshot solved in order and diffuse verdicts applied at
+    /// fixed points, so that frames sent losslessly (`send` without --realtime) give the
+    /// materials of `replay` with the same seed and budget, bit for bit. Without it (live
+    /// capture) snapshots are solved on a low-priority thread and the newest state wins.
+    #[arg(long)]
+    deterministic: bool,
+    /// Exit after this many producers' streams have ended (default: run until a signal).
+    #[arg(long)]
+    max_streams: Option<u64>,
+    /// Disconnect a producer silent for this many seconds.
+    #[arg(long, default_value_t = 30.0)]
+    idle_timeout: f64,
+    /// Largest frame accepted, in pixels (width x height).
+    #[arg(long, default_value_t = 4096 * 4096)]
+    max_pixels: u64,
+    /// JSON map of object names, {"<id>": "<name>", ...}, reported in materials.json.
+    #[arg(long)]
+    names: Option<PathBuf>,
+}
+
+/// Arguments of `matfusion send`.
+#[derive(clap::Args)]
+struct SendArgs {
+    /// The sequence folder (any supported layout).
+    seq: PathBuf,
+    /// The live server's address.
+    #[arg(long, default_value = "127.0.0.1:7878")]
+    to: String,
+    /// Release frames at their capture times, as a live stream.
+    #[arg(long)]
+    realtime: bool,
+    /// Pixel format on the wire: `auto` sends half floats when they hold the frame exactly,
+    /// else single floats.
+    #[arg(long, value_enum, default_value = "auto")]
+    format: FormatArg,
+    /// Send only the first N frames.
+    #[arg(long)]
+    frames: Option<usize>,
+    /// Decode every frame before streaming, so that file decoding does not limit the rate
+    /// (for throughput measurements).
+    #[arg(long)]
+    preload: bool,
+}
+
+/// `send --format` values.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum FormatArg {
+    /// Half floats when exact, else single floats.
+    Auto,
+    /// Half floats.
+    F16,
+    /// Single floats.
+    F32,
+    /// 8-bit sRGB.
+    Srgb8,
 }
 
 /// `--budget` values.
@@ -227,6 +320,8 @@ fn main() -> Result<()> {
             cmd_replay(&seq, &out, mesh.as_deref(), names.as_deref(), opts)
         }
         Command::Inspect { seq } => cmd_inspect(&seq),
+        Command::Live(args) => cmd_live(&args, cli.threads),
+        Command::Send(args) => cmd_send(&args),
         Command::Eval(args) => matfusion::evaluate::run(&args).map(drop).context("eval"),
         Command::Evaluate(args) => cmd_evaluate(&args, cli.threads),
     }
@@ -764,6 +859,12 @@ fn cmd_replay(
         Ok(r) => r?,
         Err(_) => bail!("the replay panicked"),
     };
+    print_summary(&format!("replay {} -> {}", seq_path.display(), out.display()), &report);
+    Ok(())
+}
+
+/// The one-screen summary of a run (replay or live).
+fn print_summary(title: &str, report: &matfusion::pipeline::ReplayReport) {
     let m = &report.metrics;
     let f = &m.frames;
     let reasons: Vec<String> = f
@@ -780,9 +881,7 @@ fn cmd_replay(
         })
         .collect();
     println!(
-        "replay {} -> {}: {} frames in, {} used, {} skipped{}, {} dropped",
-        seq_path.display(),
-        out.display(),
+        "{title}: {} frames in, {} used, {} skipped{}, {} dropped",
         f.frames_in,
         f.used,
         f.skipped,
@@ -838,6 +937,112 @@ fn cmd_replay(
         m.diffuse_objects_frozen.keys().collect::<Vec<_>>(),
         m.pixels.flagged,
         m.states_superseded
+    );
+    if let Some(g) = &m.ingest {
+        println!(
+            "live: {} connections, {} streams ({} refused, {} protocol errors, {} disconnects), {:.1} MB in; \
+             arrival to published snapshot p50 {:.0} ms p99 {:.0} ms",
+            g.connections,
+            g.streams,
+            g.refused_connections,
+            g.protocol_errors,
+            g.disconnects,
+            g.bytes_in as f64 / 1e6,
+            m.latency_ms.to_snapshot.p50,
+            m.latency_ms.to_snapshot.p99
+        );
+    }
+}
+
+fn cmd_live(a: &LiveArgs, threads: Option<usize>) -> Result<()> {
+    let budget = match a.budget {
+        BudgetArg::Full => Budget::Full,
+        BudgetArg::Realtime => Budget::Realtime,
+    };
+    let mut opts = ReplayOptions {
+        realtime: !a.deterministic,
+        seed: a.seed,
+        threads,
+        ..Default::default()
+    }
+    .with_budget(budget);
+    if let Some(p) = a.pixel_budget {
+        opts.observe.pixel_budget = p;
+    }
+    if let Some(n) = a.publish_every {
+        opts.publish_every = n;
+    }
+    if let Some(n) = &a.names {
+        opts.names = Some(read_names(n)?);
+    }
+    if !(a.idle_timeout.is_finite() && a.idle_timeout > 0.0) {
+        bail!("--idle-timeout must be a positive number of seconds");
+    }
+    let (mesh, warning) = load_mesh(&a.mesh)?;
+    if let Some(w) = warning {
+        log::warn!("{w}");
+    }
+    let live = matfusion::live::LiveOptions {
+        limits: matfusion::io::wire::Limits {
+            max_pixels: a.max_pixels,
+        },
+        idle_timeout: std::time::Duration::from_secs_f64(a.idle_timeout),
+        max_streams: a.max_streams,
+    };
+    let server = matfusion::live::LiveServer::bind(&a.listen, live)?;
+    let stop = server.shutdown_handle();
+    let mut signals = signal_hook::iterator::Signals::new([signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM])
+        .context("installing the SIGINT/SIGTERM handler")?;
+    let signal_handle = signals.handle();
+    let watcher = std::thread::spawn(move || {
+        if let Some(sig) = signals.forever().next() {
+            eprintln!("matfusion live: signal {sig}: ending the stream and writing the final snapshot");
+            stop.shutdown();
+        }
+    });
+    eprintln!(
+        "matfusion live: listening on {} (wire v{}), publishing into {}",
+        server.local_addr(),
+        matfusion::io::wire::VERSION,
+        a.out.display()
+    );
+    let report = server.run(mesh, &a.out, opts, |_| {});
+    signal_handle.close();
+    let _ = watcher.join();
+    let report = report?;
+    print_summary(&format!("live {} -> {}", a.listen, a.out.display()), &report);
+    Ok(())
+}
+
+fn cmd_send(a: &SendArgs) -> Result<()> {
+    let reader = matfusion::io::sequence::open_sequence(&a.seq)?;
+    let opts = matfusion::live::SendOptions {
+        realtime: a.realtime,
+        format: match a.format {
+            FormatArg::Auto => matfusion::live::SendFormat::Auto,
+            FormatArg::F16 => matfusion::live::SendFormat::F16,
+            FormatArg::F32 => matfusion::live::SendFormat::F32,
+            FormatArg::Srgb8 => matfusion::live::SendFormat::Srgb8,
+        },
+        max_frames: a.frames,
+        preload: a.preload,
+        name: format!("matfusion send {}", a.seq.display()),
+    };
+    let r = matfusion::live::send_sequence(reader.as_ref(), &a.to, &opts)?;
+    println!(
+        "send {} -> {}: {} frames sent ({} not sent), {} queued, {} dropped, {} rejected; \
+         {:.1} MB in {:.2} s ({:.1} frames/s); server: {}",
+        a.seq.display(),
+        a.to,
+        r.sent,
+        r.not_sent,
+        r.queued,
+        r.dropped,
+        r.rejected,
+        r.bytes as f64 / 1e6,
+        r.seconds,
+        r.frames_per_second,
+        r.server_summary
     );
     Ok(())
 }

@@ -303,8 +303,16 @@ pub enum SkipReason {
     MissingFile,
     /// The image file could not be decoded.
     CorruptFile,
-    /// The image's size differs from the sequence's intrinsics.
+    /// The image's size differs from the sequence's intrinsics (live: the payload length
+    /// or the intrinsics are wrong).
     WrongSize,
+    /// Live: an unknown pixel or depth format.
+    UnknownFormat,
+    /// Live: a frame index not above the previous one of its stream.
+    OutOfOrder,
+    /// Live: the producer disconnected (or the server shut down) before the frame's
+    /// payload was complete.
+    Incomplete,
 }
 
 /// What happened to the frames of a run. `frames_in = used + skipped + dropped`.
@@ -380,6 +388,9 @@ pub struct LatencyMetrics {
     pub handoff: Percentiles,
     /// Writing one snapshot to disk.
     pub publish: Percentiles,
+    /// Decoded pixels in memory (received from the network, for a live run) -> the first
+    /// snapshot holding the frame written to disk: how stale the published materials are.
+    pub to_snapshot: Percentiles,
 }
 
 /// Rays cast and Monte Carlo samples drawn during a run.
@@ -425,6 +436,9 @@ pub struct Metrics {
     pub realtime: bool,
     /// Threads of the rayon pool.
     pub threads: usize,
+    /// A live run: what the network side counted (absent for a replay).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ingest: Option<IngestMetrics>,
 }
 
 /// Pixel outcomes over all integrated frames (see [`ObserveCounts`]).
@@ -462,9 +476,74 @@ pub struct ReplayReport {
     pub snapshot: Arc<MaterialSnapshot>,
 }
 
+/// Where a run's frames come from.
+enum Input {
+    /// A recorded sequence, read by the source and decode stages.
+    Sequence(Box<dyn SequenceReader>),
+    /// Frames received over the network ([`crate::live`]).
+    Live(LiveInput),
+}
+
+/// The receiving end of a live stream: what the network reader hands the pipeline, and
+/// the counts it keeps (merged into `metrics.json` when the run ends).
+pub struct LiveInput {
+    /// Messages from the network reader, in arrival order. The run ends when every sender
+    /// is dropped.
+    pub messages: Receiver<LiveMessage>,
+    /// What the network reader counted; read once the channel has disconnected.
+    pub ingest: Arc<std::sync::Mutex<IngestMetrics>>,
+}
+
+/// A message from the network reader to the pipeline.
+pub enum LiveMessage {
+    /// A frame, validated ([`crate::io::wire::FrameHeader::validate`]) but not yet decoded.
+    Frame(Box<ReceivedFrame>),
+    /// A producer's stream ended (end-of-stream message, disconnect or shutdown): publish
+    /// what was estimated so far.
+    EndOfStream,
+}
+
+/// A frame as it came off the wire.
+pub struct ReceivedFrame {
+    /// The pipeline's frame index (the producer's, offset past earlier streams').
+    pub index: u64,
+    /// The validated header.
+    pub header: crate::io::wire::ValidHeader,
+    /// Colour then depth, as sent.
+    pub payload: Vec<u8>,
+    /// When the last payload byte was in memory: the start of the latency window.
+    pub received_at: Instant,
+}
+
+/// What the network side of a live run counted (`metrics.json` field `ingest`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct IngestMetrics {
+    /// Connections accepted by the listener.
+    pub connections: u64,
+    /// Streams (producers) that were accepted with a Welcome.
+    pub streams: u64,
+    /// Connections refused (another producer streaming, a bad first message, shutdown).
+    pub refused_connections: u64,
+    /// Connections closed for a protocol error (bad magic, wrong header size, unknown
+    /// message kind, oversized payload, garbage).
+    pub protocol_errors: u64,
+    /// Streams that ended without an end-of-stream message (disconnect, timeout, shutdown).
+    pub disconnects: u64,
+    /// Frame headers received (each is then queued, dropped, rejected or incomplete).
+    pub frames_in: u64,
+    /// Frames queued for the pipeline.
+    pub queued: u64,
+    /// Frames dropped because the pipeline's queue was full (live streams).
+    pub dropped: u64,
+    /// Frames rejected, by reason.
+    pub rejected: BTreeMap<SkipReason, u64>,
+    /// Bytes read from producers.
+    pub bytes_in: u64,
+}
+
 /// A replay of a sequence through the pipeline, set up and then run once.
 pub struct Replay {
-    seq: Box<dyn SequenceReader>,
+    input: Input,
     mesh: Arc<Mesh>,
     out: PathBuf,
     opts: ReplayOptions,
@@ -476,7 +555,21 @@ impl Replay {
     /// A replay of `seq` over `mesh` into folder `out`.
     pub fn new(seq: Box<dyn SequenceReader>, mesh: Mesh, out: &Path, opts: ReplayOptions) -> Self {
         Replay {
-            seq,
+            input: Input::Sequence(seq),
+            mesh: Arc::new(mesh),
+            out: out.to_path_buf(),
+            opts,
+            subscribers: Vec::new(),
+            progress: Vec::new(),
+        }
+    }
+
+    /// A run over frames received live ([`crate::live`]) instead of a sequence. The
+    /// options' `realtime` chooses the semantics of solve and of the diffuse verdicts (module
+    /// docs); the source's pacing and holdout do not apply.
+    pub fn live(input: LiveInput, mesh: Mesh, out: &Path, opts: ReplayOptions) -> Self {
+        Replay {
+            input: Input::Live(input),
             mesh: Arc::new(mesh),
             out: out.to_path_buf(),
             opts,
@@ -506,7 +599,7 @@ impl Replay {
     pub fn run(self) -> Result<ReplayReport> {
         let start = Instant::now();
         let Replay {
-            seq,
+            input,
             mesh,
             out,
             opts,
@@ -527,11 +620,11 @@ impl Replay {
         let mut publisher = Publisher::new(&out, subscribers)?;
         let cap = opts.channel_capacity.max(1);
         let (info_tx, info_rx) = bounded::<FrameInfo>(cap);
-        let (frame_tx, frame_rx) = bounded::<Decoded>(cap);
-        let (obs_tx, obs_rx) = bounded::<Associated>(cap);
-        let (state_tx, state_rx) = unbounded::<Arc<EstimatorState>>();
+        let (frame_tx, frame_rx) = bounded::<Work<Decoded>>(cap);
+        let (obs_tx, obs_rx) = bounded::<Work<Associated>>(cap);
+        let (state_tx, state_rx) = unbounded::<HandOff>();
         let (verdict_tx, verdict_rx) = unbounded::<Verdict>();
-        let (snap_tx, snap_rx) = unbounded::<Arc<MaterialSnapshot>>();
+        let (snap_tx, snap_rx) = unbounded::<(Arc<MaterialSnapshot>, Vec<Instant>)>();
         // Real time: snapshots are solved on a pool of their own (one thread, at a lower
         // scheduling priority), so that a snapshot never holds up the per-frame stages: they
         // take the cores first and the snapshot the time left. Offline they share the
@@ -549,17 +642,31 @@ impl Replay {
             None
         };
 
-        let seq: &dyn SequenceReader = seq.as_ref();
+        let (seq, live) = match &input {
+            Input::Sequence(seq) => (Some(seq.as_ref()), None),
+            Input::Live(l) => (None, Some(l)),
+        };
         let (assoc, src, dec, acc, solve, publ) = std::thread::scope(|s| {
             let o = &opts;
-            let src = std::thread::Builder::new()
-                .name("source".into())
-                .spawn_scoped(s, move || source_stage(seq, o, info_tx))
-                .expect("spawn source");
-            let dec = std::thread::Builder::new()
-                .name("decode".into())
-                .spawn_scoped(s, move || decode_stage(seq, o, info_rx, frame_tx))
-                .expect("spawn decode");
+            let (src, dec) = if let Some(seq) = seq {
+                let src = std::thread::Builder::new()
+                    .name("source".into())
+                    .spawn_scoped(s, move || source_stage(seq, o, info_tx))
+                    .expect("spawn source");
+                let dec = std::thread::Builder::new()
+                    .name("decode".into())
+                    .spawn_scoped(s, move || decode_stage(seq, o, info_rx, frame_tx))
+                    .expect("spawn decode");
+                (Some(src), dec)
+            } else {
+                drop((info_tx, info_rx));
+                let rx = live.expect("live input").messages.clone();
+                let dec = std::thread::Builder::new()
+                    .name("decode".into())
+                    .spawn_scoped(s, move || live_decode_stage(o, rx, frame_tx))
+                    .expect("spawn decode");
+                (None, dec)
+            };
             let (mesh_a, caster_a, pool_a) = (&*mesh, &caster, &pool);
             let associate = std::thread::Builder::new()
                 .name("associate".into())
@@ -586,7 +693,14 @@ impl Replay {
             let join = |name: &str| Error::Invalid(format!("pipeline stage {name} panicked"));
             (
                 associate.join().map_err(|_| join("associate")),
-                src.join().map_err(|_| join("source")),
+                src.map_or(
+                    Ok(SourceStats {
+                        frames_in: 0,
+                        holdout: 0,
+                        dropped: 0,
+                    }),
+                    |h| h.join().map_err(|_| join("source")),
+                ),
                 dec.join().map_err(|_| join("decode")),
                 acc.join().map_err(|_| join("accumulate")),
                 solve.join().map_err(|_| join("solve")),
@@ -598,13 +712,26 @@ impl Replay {
         let dec = dec?;
         let acc = acc?;
         let solve = solve?;
-        let (publish_times, last) = publ??;
-        let snapshot = last.ok_or_else(|| Error::Invalid("no snapshot was published".into()))?;
+        let published = publ??;
+        let snapshot = published
+            .last
+            .ok_or_else(|| Error::Invalid("no snapshot was published".into()))?;
+        let publish_times = published.times;
 
         let mut skipped_by_reason = dec.skipped;
         if src.holdout > 0 {
             skipped_by_reason.insert(SkipReason::Holdout, src.holdout);
         }
+        let ingest = live.map(|l| l.ingest.lock().map(|g| g.clone()).unwrap_or_default());
+        let (frames_in, dropped) = match &ingest {
+            Some(g) => {
+                for (r, n) in &g.rejected {
+                    *skipped_by_reason.entry(*r).or_default() += n;
+                }
+                (g.frames_in, g.dropped)
+            }
+            None => (src.frames_in, src.dropped),
+        };
         let skipped = skipped_by_reason.values().sum();
         let wall = start.elapsed().as_secs_f64();
         let c = acc.counts;
@@ -622,11 +749,11 @@ impl Replay {
         };
         let metrics = Metrics {
             frames: FrameCounts {
-                frames_in: src.frames_in,
+                frames_in,
                 used: acc.used,
                 skipped,
                 skipped_by_reason,
-                dropped: src.dropped,
+                dropped,
                 redundant: acc.redundant,
             },
             diffuse_objects_frozen: acc.frozen.clone(),
@@ -638,6 +765,7 @@ impl Replay {
                 snapshot: Percentiles::of(&solve.snapshot),
                 handoff: Percentiles::of(&acc.handoff),
                 publish: Percentiles::of(&publish_times),
+                to_snapshot: Percentiles::of(&published.to_snapshot),
             },
             rays,
             pixels: PixelMetrics {
@@ -654,6 +782,7 @@ impl Replay {
             frames_per_second: acc.used as f64 / wall.max(1e-9),
             realtime: opts.realtime,
             threads,
+            ingest,
         };
         let text = serde_json::to_string_pretty(&metrics).expect("metrics serialise") + "\n";
         write_atomic(&out.join("metrics.json"), text.as_bytes())?;
@@ -693,6 +822,13 @@ pub fn load_mesh(path: &Path) -> Result<(Mesh, Option<String>)> {
 
 // ---------------------------------------------------------------------------------------
 // Messages
+
+/// What flows between the per-frame stages: a frame, or a request to publish what has been
+/// integrated so far (a live stream ended).
+enum Work<T> {
+    Frame(T),
+    Flush,
+}
 
 /// A decoded frame on its way to associate.
 struct Decoded {
@@ -777,22 +913,62 @@ struct DecodeStats {
     skipped: BTreeMap<SkipReason, u64>,
 }
 
+/// Decode's choice of pixels per frame: the keyed plan, reduced for a redundant frame.
+struct Planner {
+    observe: ObserveOptions,
+    redundant: Option<RedundancyOptions>,
+    /// The pose of the last frame observed with the full budget (redundancy decisions).
+    last_full: Option<crate::camera::Pose>,
+}
+
+impl Planner {
+    fn new(opts: &ReplayOptions) -> Self {
+        Planner {
+            observe: ObserveOptions {
+                seed: opts.seed,
+                ..opts.observe
+            },
+            redundant: opts.redundant,
+            last_full: None,
+        }
+    }
+
+    /// The pixels to observe of frame `index` of `width x height` at `pose`, and whether the
+    /// frame is redundant.
+    fn plan(&self, index: u64, pose: &crate::camera::Pose, width: u32, height: u32) -> (PixelPlan, bool) {
+        let redundant = match (&self.redundant, &self.last_full) {
+            (Some(r), Some(p)) => is_redundant(p, pose, r),
+            _ => false,
+        };
+        let frame_observe = match (&self.redundant, redundant) {
+            (Some(r), true) => ObserveOptions {
+                pixel_budget: ((self.observe.pixel_budget as f32 * r.pixel_fraction) as usize).max(1),
+                ..self.observe
+            },
+            _ => self.observe,
+        };
+        (PixelPlan::new(width, height, index, &frame_observe), redundant)
+    }
+
+    /// A frame was decoded and goes on to be observed.
+    fn used(&mut self, pose: crate::camera::Pose, redundant: bool) {
+        if !redundant {
+            self.last_full = Some(pose);
+        }
+    }
+}
+
 fn decode_stage(
     seq: &dyn SequenceReader,
     opts: &ReplayOptions,
     rx: Receiver<FrameInfo>,
-    tx: Sender<Decoded>,
+    tx: Sender<Work<Decoded>>,
 ) -> DecodeStats {
     let mut st = DecodeStats {
         skipped: BTreeMap::new(),
     };
-    let observe = ObserveOptions {
-        seed: opts.seed,
-        ..opts.observe
-    };
     let k = seq.intrinsics();
-    // The pose of the last frame observed with the full budget (redundancy decisions).
-    let mut last_full: Option<crate::camera::Pose> = None;
+    let mut planner = Planner::new(opts);
     for info in rx {
         let i = info.index as usize;
         let pose = match &info.pose {
@@ -808,18 +984,7 @@ fn decode_stage(
                 continue;
             }
         };
-        let redundant = match (&opts.redundant, &last_full) {
-            (Some(r), Some(p)) => is_redundant(p, &pose, r),
-            _ => false,
-        };
-        let frame_observe = match (&opts.redundant, redundant) {
-            (Some(r), true) => ObserveOptions {
-                pixel_budget: ((observe.pixel_budget as f32 * r.pixel_fraction) as usize).max(1),
-                ..observe
-            },
-            _ => observe,
-        };
-        let plan = PixelPlan::new(k.width, k.height, info.index, &frame_observe);
+        let (plan, redundant) = planner.plan(info.index, &pose, k.width, k.height);
         let t = Instant::now();
         let read = if plan.all_rows() {
             seq.read_frame(i)
@@ -829,9 +994,7 @@ fn decode_stage(
         match read {
             Ok(frame) => {
                 let decode_time = t.elapsed();
-                if !redundant {
-                    last_full = Some(pose);
-                }
+                planner.used(pose, redundant);
                 let msg = Decoded {
                     frame,
                     plan,
@@ -839,7 +1002,7 @@ fn decode_stage(
                     decoded_at: Instant::now(),
                     decode_time,
                 };
-                if tx.send(msg).is_err() {
+                if tx.send(Work::Frame(msg)).is_err() {
                     break;
                 }
             }
@@ -859,15 +1022,57 @@ fn decode_stage(
     st
 }
 
+/// Decode for a live run: the frames arrive validated with their payload in memory (the
+/// latency window opens at their arrival); decode plans the pixels and converts the rows
+/// the plan needs. Rejections were counted by the network reader.
+fn live_decode_stage(opts: &ReplayOptions, rx: Receiver<LiveMessage>, tx: Sender<Work<Decoded>>) -> DecodeStats {
+    let mut planner = Planner::new(opts);
+    for m in rx {
+        let msg = match m {
+            LiveMessage::EndOfStream => Work::Flush,
+            LiveMessage::Frame(f) => {
+                let t = Instant::now();
+                let k = f.header.intrinsics;
+                let (plan, redundant) = planner.plan(f.index, &f.header.pose, k.width, k.height);
+                let rows = (!plan.all_rows()).then(|| plan.rows());
+                let frame = crate::io::wire::decode_frame(f.index, &f.header, &f.payload, rows);
+                planner.used(f.header.pose, redundant);
+                Work::Frame(Decoded {
+                    frame,
+                    plan,
+                    redundant,
+                    decoded_at: f.received_at,
+                    decode_time: t.elapsed(),
+                })
+            }
+        };
+        if tx.send(msg).is_err() {
+            break;
+        }
+    }
+    DecodeStats {
+        skipped: BTreeMap::new(),
+    }
+}
+
 fn associate_stage(
     mesh: &Mesh,
     caster: &RayCaster,
     pool: &rayon::ThreadPool,
     opts: &ReplayOptions,
-    rx: Receiver<Decoded>,
-    tx: Sender<Associated>,
+    rx: Receiver<Work<Decoded>>,
+    tx: Sender<Work<Associated>>,
 ) {
-    for d in rx {
+    for w in rx {
+        let d = match w {
+            Work::Frame(d) => d,
+            Work::Flush => {
+                if tx.send(Work::Flush).is_err() {
+                    break;
+                }
+                continue;
+            }
+        };
         let t = Instant::now();
         let mut obs = pool.install(|| observe_planned(&d.frame, mesh, caster, &d.plan, opts.observe.reject_edges));
         if !opts.ignore_objects.is_empty() {
@@ -882,7 +1087,7 @@ fn associate_stage(
             decode_time: d.decode_time,
             associate_time: t.elapsed(),
         };
-        if tx.send(msg).is_err() {
+        if tx.send(Work::Frame(msg)).is_err() {
             break;
         }
     }
@@ -910,16 +1115,27 @@ fn is_redundant(a: &crate::camera::Pose, b: &crate::camera::Pose, r: &Redundancy
     moved <= r.max_translation_m && cos.acos().to_degrees() <= r.max_rotation_deg
 }
 
-type PublishOutcome = Result<(Vec<Duration>, Option<Arc<MaterialSnapshot>>)>;
+struct Published {
+    /// Time to write each snapshot.
+    times: Vec<Duration>,
+    /// Per integrated frame: its arrival to its first snapshot on disk.
+    to_snapshot: Vec<Duration>,
+    last: Option<Arc<MaterialSnapshot>>,
+}
 
-fn publish_stage(publisher: &mut Publisher, rx: Receiver<Arc<MaterialSnapshot>>) -> PublishOutcome {
+fn publish_stage(publisher: &mut Publisher, rx: Receiver<(Arc<MaterialSnapshot>, Vec<Instant>)>) -> Result<Published> {
     let mut times = Vec::new();
+    let mut to_snapshot = Vec::new();
     let mut last = None;
     let mut first_err = None;
-    for snap in rx {
+    for (snap, arrivals) in rx {
         let t = Instant::now();
         match publisher.publish(&snap) {
-            Ok(()) => times.push(t.elapsed()),
+            Ok(()) => {
+                let done = Instant::now();
+                times.push(done - t);
+                to_snapshot.extend(arrivals.iter().map(|a| done - *a));
+            }
             Err(e) => {
                 log::error!("snapshot {} not published: {e}", snap.version);
                 first_err.get_or_insert(e);
@@ -929,7 +1145,11 @@ fn publish_stage(publisher: &mut Publisher, rx: Receiver<Arc<MaterialSnapshot>>)
     }
     match first_err {
         Some(e) => Err(e),
-        None => Ok((times, last)),
+        None => Ok(Published {
+            times,
+            to_snapshot,
+            last,
+        }),
     }
 }
 
@@ -972,6 +1192,13 @@ struct EstimatorState {
     frames_used: u64,
 }
 
+/// A state for solve, with the arrival times of the frames integrated since the previous
+/// hand-over (for [`LatencyMetrics::to_snapshot`]; timings never enter a snapshot).
+struct HandOff {
+    state: Arc<EstimatorState>,
+    arrivals: Vec<Instant>,
+}
+
 struct Accumulator<'a> {
     caster: &'a RayCaster,
     elements: Arc<SurfaceElements>,
@@ -985,6 +1212,8 @@ struct Accumulator<'a> {
     verdicts: Receiver<Verdict>,
     states_sent: u64,
     verdicts_applied: u64,
+    /// Arrival times of the frames integrated since the last hand-over.
+    arrivals: Vec<Instant>,
 }
 
 impl<'a> Accumulator<'a> {
@@ -1041,6 +1270,7 @@ impl<'a> Accumulator<'a> {
             verdicts,
             states_sent: 0,
             verdicts_applied: 0,
+            arrivals: Vec::new(),
         }
     }
 
@@ -1054,14 +1284,29 @@ impl<'a> Accumulator<'a> {
     fn run(
         mut self,
         pool: &rayon::ThreadPool,
-        rx: Receiver<Associated>,
-        tx: Sender<Arc<EstimatorState>>,
+        rx: Receiver<Work<Associated>>,
+        tx: Sender<HandOff>,
         progress: Vec<Sender<Progress>>,
     ) -> AccumulateStats {
         let every = self.opts.publish_every as u64;
         let mut dirty = false;
         let mut sent = false;
-        for a in rx {
+        for w in rx {
+            let a = match w {
+                Work::Frame(a) => a,
+                Work::Flush => {
+                    // A live stream ended: what it brought is published now (with the
+                    // deferred irradiance work done), not at the next frame of another one.
+                    let flushed = pool.install(|| self.complete_irradiance());
+                    if dirty || flushed > 0 {
+                        let state = pool.install(|| self.handoff());
+                        dirty = false;
+                        sent = true;
+                        let _ = tx.send(state);
+                    }
+                    continue;
+                }
+            };
             let t = Instant::now();
             if self.opts.realtime {
                 while let Ok(v) = self.verdicts.try_recv() {
@@ -1078,6 +1323,7 @@ impl<'a> Accumulator<'a> {
             }
             let done = Instant::now();
             self.stats.latency.push(done - a.decoded_at);
+            self.arrivals.push(a.decoded_at);
             // After the frame counts as integrated: this frame's share of irradiance work.
             pool.install(|| self.refine_irradiance());
             let s = &mut self.stats;
@@ -1217,7 +1463,7 @@ impl<'a> Accumulator<'a> {
     }
 
     /// The state to solve a snapshot from.
-    fn handoff(&mut self) -> Arc<EstimatorState> {
+    fn handoff(&mut self) -> HandOff {
         let t = Instant::now();
         // Offline: the verdict of the state before last, waited for (module docs).
         if !self.opts.realtime {
@@ -1232,7 +1478,10 @@ impl<'a> Accumulator<'a> {
         self.est.frames_used = self.stats.used;
         let state = Arc::new(self.est.clone());
         self.stats.handoff.push(t.elapsed());
-        state
+        HandOff {
+            state,
+            arrivals: std::mem::take(&mut self.arrivals),
+        }
     }
 }
 
@@ -1271,18 +1520,23 @@ impl<'a> Solver<'a> {
     fn run(
         mut self,
         pool: &rayon::ThreadPool,
-        rx: Receiver<Arc<EstimatorState>>,
-        tx: Sender<Arc<MaterialSnapshot>>,
+        rx: Receiver<HandOff>,
+        tx: Sender<(Arc<MaterialSnapshot>, Vec<Instant>)>,
         verdicts: Sender<Verdict>,
     ) -> SolveStats {
         let mut st = SolveStats {
             snapshot: Vec::new(),
             superseded: 0,
         };
-        while let Ok(mut state) = rx.recv() {
+        while let Ok(HandOff {
+            mut state,
+            mut arrivals,
+        }) = rx.recv()
+        {
             if self.opts.realtime {
                 while let Ok(newer) = rx.try_recv() {
-                    state = newer;
+                    state = newer.state;
+                    arrivals.extend(newer.arrivals);
                     st.superseded += 1;
                 }
             }
@@ -1301,7 +1555,7 @@ impl<'a> Solver<'a> {
                     .collect()
             };
             let _ = verdicts.send(Verdict { diffuse });
-            if tx.send(snap).is_err() {
+            if tx.send((snap, arrivals)).is_err() {
                 break;
             }
         }

@@ -31,7 +31,7 @@ pub enum ExrPrecision {
 }
 
 /// The largest finite half float. A half sample at (or above) it has saturated.
-const HALF_MAX: f32 = 65504.0;
+pub(crate) const HALF_MAX: f32 = 65504.0;
 
 fn image_err(path: &Path, reason: impl Into<String>) -> Error {
     Error::Image {
@@ -261,7 +261,7 @@ pub fn read_exr_generic(path: &Path) -> Result<HdrImage> {
 
 /// Sets INVALID / CLIPPED flags of a decoded EXR image, in the rows `decoded` marks (all
 /// rows when it is empty).
-fn flag_exr(img: &mut HdrImage, half: bool, decoded: &[bool]) {
+pub(crate) fn flag_exr(img: &mut HdrImage, half: bool, decoded: &[bool]) {
     let mut flags: Vec<u8> = Vec::new();
     // Below the limit and not negative: the common case, one comparison pair per pixel
     // (false for NaN too, which falls through to the full test).
@@ -382,7 +382,7 @@ pub fn srgb_to_linear(c: f32) -> f32 {
 }
 
 /// The 256-entry table of [`srgb_to_linear`] for 8-bit codes (computed in f64, then rounded).
-fn srgb8_table() -> &'static [f32; 256] {
+pub(crate) fn srgb8_table() -> &'static [f32; 256] {
     static TABLE: std::sync::OnceLock<[f32; 256]> = std::sync::OnceLock::new();
     TABLE.get_or_init(|| {
         let mut t = [0.0f32; 256];

@@ -4,3 +4,4 @@
 pub mod image;
 pub mod ply;
 pub mod sequence;
+pub mod wire;
