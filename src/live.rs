@@ -266,12 +266,16 @@ fn accept_loop(
             let spawned = std::thread::Builder::new()
                 .name(format!("live-conn-{peer}"))
                 .spawn_scoped(s, move || {
-                    serve(stream, &peer, sh);
-                    if let Ok(mut cur) = sh.shutdown.current.lock() {
-                        *cur = None;
-                    }
+                    // Released before the producer hears its Bye, so that a producer that
+                    // connects as soon as the previous one has heard it is accepted.
+                    let release = || {
+                        if let Ok(mut cur) = sh.shutdown.current.lock() {
+                            *cur = None;
+                        }
+                        sh.busy.store(false, Ordering::SeqCst);
+                    };
+                    serve(stream, &peer, sh, release);
                     let ended = sh.ended.fetch_add(1, Ordering::SeqCst) + 1;
-                    sh.busy.store(false, Ordering::SeqCst);
                     if sh.opts.max_streams.is_some_and(|m| ended >= m) {
                         sh.shutdown.flag.store(true, Ordering::SeqCst);
                         sh.shutdown.wake();
@@ -354,8 +358,10 @@ fn read_payload(r: &mut impl Read, len: u64, keep: bool, sh: &Shared) -> std::re
     Ok(out)
 }
 
-/// One producer's stream, from its Hello to its End (or whatever ends it).
-fn serve(stream: TcpStream, peer: &str, sh: &Shared) {
+/// One producer's stream, from its Hello to its End (or whatever ends it). `release` frees
+/// the producer slot; it is called once the stream's frames are all handed to the pipeline,
+/// before the last reply.
+fn serve(stream: TcpStream, peer: &str, sh: &Shared, release: impl FnOnce()) {
     let _ = stream.set_read_timeout(Some(sh.opts.idle_timeout));
     let _ = stream.set_nodelay(true);
     let Ok(write_half) = stream.try_clone() else {
@@ -380,12 +386,6 @@ fn serve(stream: TcpStream, peer: &str, sh: &Shared) {
         StreamEnd::Done { summary } => (ByeStatus::Done, summary, true),
         StreamEnd::Refused(reason) => {
             count(sh.ingest, |m| m.refused_connections += 1);
-            let msg = wire::encode_message(
-                Kind::Welcome,
-                &wire::small_header(WelcomeStatus::Refused as u32),
-                reason.as_bytes(),
-            );
-            let _ = reply_tx.send(msg);
             (ByeStatus::ProtocolError, reason, false)
         }
         StreamEnd::Protocol(reason) => {
@@ -407,6 +407,14 @@ fn serve(stream: TcpStream, peer: &str, sh: &Shared) {
     if accepted {
         // Publish what this stream brought before the next producer may start.
         let _ = sh.tx.send(LiveMessage::EndOfStream);
+    }
+    release();
+    if !accepted {
+        let _ = reply_tx.send(wire::encode_message(
+            Kind::Welcome,
+            &wire::small_header(WelcomeStatus::Refused as u32),
+            text.as_bytes(),
+        ));
     }
     let _ = reply_tx.send(wire::encode_message(
         Kind::Bye,
