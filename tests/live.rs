@@ -201,7 +201,7 @@ fn a_recording_sent_losslessly_gives_the_offline_materials() {
             ..Default::default()
         },
     );
-    let seq = open_sequence(&sample()).unwrap();
+    let seq = open_sequence(sample()).unwrap();
     let sent = send_sequence(
         seq.as_ref(),
         &server.addr,
@@ -215,7 +215,7 @@ fn a_recording_sent_losslessly_gives_the_offline_materials() {
     let live = server.run.join().unwrap().unwrap();
     let (mesh, _) = load_mesh(&sample().join("mesh.ply")).unwrap();
     let offline = Replay::new(
-        open_sequence(&sample()).unwrap(),
+        open_sequence(sample()).unwrap(),
         mesh,
         &dir.path().join("offline"),
         opts,
@@ -244,7 +244,7 @@ fn bad_input_is_answered_with_a_reason_and_loses_nothing() {
             ..Default::default()
         },
     );
-    let seq = open_sequence(&sample()).unwrap();
+    let seq = open_sequence(sample()).unwrap();
     let frames: Vec<_> = (0..6).map(|i| frame_of(&seq.read_frame(i).unwrap())).collect();
     let (px, m, k) = &frames[0];
 
@@ -398,7 +398,7 @@ fn spawn_live(out: &Path) -> (std::process::Child, String) {
 
 #[test]
 fn a_signal_during_a_stream_writes_the_final_snapshot() {
-    let seq = open_sequence(&sample()).unwrap();
+    let seq = open_sequence(sample()).unwrap();
     let frames: Vec<_> = (0..5).map(|i| frame_of(&seq.read_frame(i).unwrap())).collect();
     for signal in [libc::SIGTERM, libc::SIGINT] {
         let dir = tempfile::tempdir().unwrap();
@@ -424,29 +424,15 @@ fn a_signal_during_a_stream_writes_the_final_snapshot() {
     }
 }
 
-#[test]
-fn a_soak_of_thousands_of_frames_accounts_for_every_one() {
-    let dir = tempfile::tempdir().unwrap();
-    let opts = ReplayOptions {
-        realtime: true,
-        publish_every: 400,
-        ..ReplayOptions::default().with_budget(matfusion::pipeline::Budget::Realtime)
-    };
-    let server = start(
-        dir.path(),
-        opts,
-        LiveOptions {
-            max_streams: Some(1),
-            ..Default::default()
-        },
-    );
-    let seq = open_sequence(&sample()).unwrap();
+/// Streams `n` frames of 32x24 (every 100th with a non-finite pose) in `mode`, one every
+/// `pace`; returns the server's replies counted (queued, dropped, rejected) and the summary.
+fn soak_stream(addr: &str, mode: u32, n: u64, pace: Duration) -> ([u64; 3], String) {
+    let seq = open_sequence(sample()).unwrap();
     let k = seq.intrinsics().scaled_to(32, 24);
     let poses: Vec<[f64; 16]> = (0..seq.len())
         .map(|i| seq.frame_info(i).unwrap().pose.as_ref().unwrap().to_row_major())
         .collect();
-    let n = 3000u64;
-    let mut s = open_stream(&server.addr, 0);
+    let mut s = open_stream(addr, mode);
     let mut reader = s.try_clone().unwrap();
     let replies = std::thread::spawn(move || {
         let mut counts = [0u64; 3];
@@ -460,31 +446,59 @@ fn a_soak_of_thousands_of_frames_accounts_for_every_one() {
         }
     });
     let px: Vec<f32> = (0..32 * 24 * 3).map(|i| 0.1 + (i % 7) as f32 * 0.05).collect();
-    let mut w = std::io::BufWriter::new(&mut s);
+    let start = Instant::now();
     for i in 0..n {
         let mut m = poses[i as usize % poses.len()];
         if i % 100 == 99 {
             m[0] = f64::INFINITY;
         }
-        w.write_all(&frame_msg(i, &m, &k, &px, None)).unwrap();
+        if let Some(wait) = (start + pace * i as u32).checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        s.write_all(&frame_msg(i, &m, &k, &px, None)).unwrap();
     }
-    w.write_all(&end()).unwrap();
-    w.flush().unwrap();
-    drop(w);
-    let (counts, summary) = replies.join().unwrap();
-    let [queued, dropped, rejected] = counts;
-    assert_eq!(queued + dropped + rejected, n, "{counts:?}");
-    assert_eq!(rejected, 30);
+    s.write_all(&end()).unwrap();
+    replies.join().unwrap()
+}
+
+#[test]
+fn a_soak_of_thousands_of_frames_accounts_for_every_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = ReplayOptions {
+        realtime: true,
+        publish_every: 400,
+        ..ReplayOptions::default().with_budget(matfusion::pipeline::Budget::Realtime)
+    };
+    let server = start(
+        dir.path(),
+        opts,
+        LiveOptions {
+            max_streams: Some(2),
+            ..Default::default()
+        },
+    );
+    let n = 1500u64;
+    // A live stream at 1000 frames per second (the pipeline drops what it cannot take),
+    // then a lossless one as fast as the server reads (nothing dropped).
+    let (live, live_summary) = soak_stream(&server.addr, 0, n, Duration::from_millis(1));
+    let (lossless, lossless_summary) = soak_stream(&server.addr, 1, n, Duration::ZERO);
+    for ([queued, dropped, rejected], summary) in [(live, &live_summary), (lossless, &lossless_summary)] {
+        assert_eq!(queued + dropped + rejected, n, "{summary}");
+        assert_eq!(rejected, 15, "{summary}");
+        assert!(summary.contains(&format!("\"queued\":{queued}")), "{summary}");
+    }
+    assert_eq!(lossless, [n - 15, 0, 15]);
     let report = server.run.join().unwrap().unwrap();
     let f = &report.metrics.frames;
-    assert_eq!(f.frames_in, n);
-    assert_eq!(f.used, queued, "{f:?}");
-    assert_eq!(f.dropped, dropped);
+    assert_eq!(f.frames_in, 2 * n);
+    assert_eq!(f.used, live[0] + lossless[0], "{f:?}");
+    assert_eq!(f.dropped, live[1]);
     assert_eq!(f.skipped_by_reason.get(&SkipReason::BadPose), Some(&30));
     assert_eq!(f.frames_in, f.used + f.skipped + f.dropped, "{f:?}");
-    assert!(summary.contains(&format!("\"queued\":{queued}")), "{summary}");
+    let g = report.metrics.ingest.as_ref().unwrap();
+    assert_eq!((g.streams, g.queued, g.dropped), (2, f.used, f.dropped));
     println!(
-        "soak: {n} frames of 32x24, {queued} used, {dropped} dropped, {rejected} rejected, {} snapshots, wall {:.1} s",
-        report.metrics.snapshots, report.metrics.wall_time_s
+        "soak: 2 x {n} frames of 32x24; live stream {} used, {} dropped; lossless {} used; {} snapshots, wall {:.1} s",
+        live[0], live[1], lossless[0], report.metrics.snapshots, report.metrics.wall_time_s
     );
 }
