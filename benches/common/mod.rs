@@ -1,5 +1,9 @@
 //! Helpers shared by the benchmarks.
 
+#![allow(dead_code)]
+
+pub mod capture;
+
 /// Mean Lambertian max-channel relative albedo error; mean |d roughness| and |d specular|
 /// over the glossy objects (a glossy object reported diffuse counts with roughness 1,
 /// specular 0).
