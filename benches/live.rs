@@ -91,7 +91,7 @@ fn main() {
             }
         }
     }
-    println!("{:<36} {}", "measure", "per repetition");
+    println!("{:<36} per repetition", "measure");
     for (name, v) in &rows {
         let vals: Vec<String> = v.iter().map(|x| format!("{x:.1}")).collect();
         println!("{name:<36} {}", vals.join("  "));

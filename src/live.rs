@@ -71,7 +71,8 @@ pub struct LiveOptions {
     pub limits: Limits,
     /// A producer silent for this long (mid-message or between messages) is disconnected.
     pub idle_timeout: Duration,
-    /// Stop after this many streams have ended (`None`: run until shut down).
+    /// Stop after this many welcomed streams have ended (`None`: run until shut down).
+    /// Connections refused before or at their Hello do not count.
     pub max_streams: Option<u64>,
 }
 
@@ -274,7 +275,11 @@ fn accept_loop(
                         }
                         sh.busy.store(false, Ordering::SeqCst);
                     };
-                    serve(stream, &peer, sh, release);
+                    // Only streams that were welcomed count towards `max_streams` (not a
+                    // probe that connects and says nothing, nor a refused Hello).
+                    if !serve(stream, &peer, sh, release) {
+                        return;
+                    }
                     let ended = sh.ended.fetch_add(1, Ordering::SeqCst) + 1;
                     if sh.opts.max_streams.is_some_and(|m| ended >= m) {
                         sh.shutdown.flag.store(true, Ordering::SeqCst);
@@ -360,13 +365,14 @@ fn read_payload(r: &mut impl Read, len: u64, keep: bool, sh: &Shared) -> std::re
 
 /// One producer's stream, from its Hello to its End (or whatever ends it). `release` frees
 /// the producer slot; it is called once the stream's frames are all handed to the pipeline,
-/// before the last reply.
-fn serve(stream: TcpStream, peer: &str, sh: &Shared, release: impl FnOnce()) {
+/// before the last reply. Returns whether the stream was welcomed.
+fn serve(stream: TcpStream, peer: &str, sh: &Shared, release: impl FnOnce()) -> bool {
     let _ = stream.set_read_timeout(Some(sh.opts.idle_timeout));
     let _ = stream.set_nodelay(true);
     let Ok(write_half) = stream.try_clone() else {
         log::warn!("live: {peer}: cannot clone the socket");
-        return;
+        release();
+        return false;
     };
     let (reply_tx, reply_rx) = unbounded::<Vec<u8>>();
     let writer = std::thread::Builder::new().name("live-writer".into()).spawn(move || {
@@ -425,6 +431,7 @@ fn serve(stream: TcpStream, peer: &str, sh: &Shared, release: impl FnOnce()) {
     if let Ok(w) = writer {
         let _ = w.join();
     }
+    accepted
 }
 
 enum StreamEnd {

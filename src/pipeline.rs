@@ -566,7 +566,8 @@ impl Replay {
 
     /// A run over frames received live ([`crate::live`]) instead of a sequence. The
     /// options' `realtime` chooses the semantics of solve and of the diffuse verdicts (module
-    /// docs); the source's pacing and holdout do not apply.
+    /// docs); the source's pacing, `holdout_every` and `max_frames` do not apply (a live
+    /// run takes what the producers send).
     pub fn live(input: LiveInput, mesh: Mesh, out: &Path, opts: ReplayOptions) -> Self {
         Replay {
             input: Input::Live(input),

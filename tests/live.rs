@@ -201,6 +201,12 @@ fn a_recording_sent_losslessly_gives_the_offline_materials() {
             ..Default::default()
         },
     );
+    // A probe that is refused (here: it says something that is not a Hello) does not count
+    // towards `max_streams`: the server still takes the stream after it.
+    let mut probe = connect(&server.addr);
+    probe.write_all(&[0u8; 20]).unwrap();
+    let (kind, status, _, text) = read_msg(&mut probe).unwrap();
+    assert_eq!((kind, status), (17, 1), "{text}");
     let seq = open_sequence(sample()).unwrap();
     let sent = send_sequence(
         seq.as_ref(),
@@ -228,7 +234,8 @@ fn a_recording_sent_losslessly_gives_the_offline_materials() {
     let f = &live.metrics.frames;
     assert_eq!((f.frames_in, f.used, f.skipped, f.dropped), (12, 12, 0, 0));
     let g = live.metrics.ingest.as_ref().unwrap();
-    assert_eq!((g.connections, g.streams, g.queued, g.disconnects), (1, 1, 12, 0));
+    assert_eq!((g.connections, g.streams, g.queued, g.disconnects), (2, 1, 12, 0));
+    assert_eq!(g.refused_connections, 1);
     assert_eq!(live.metrics.latency_ms.to_snapshot.count, 12);
 }
 

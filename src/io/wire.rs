@@ -238,8 +238,9 @@ impl Prefix {
     pub fn parse(b: &[u8; PREFIX_LEN]) -> Result<(Kind, Prefix), Rejection> {
         if b[0..4] != MAGIC {
             return Err(Rejection::Fatal(format!(
-                "bad magic {:02x?} (expected \"MFLV\"): not a matfusion wire stream, or out of step",
-                &b[0..4]
+                "bad magic {:?} (bytes {}; expected \"MFLV\"): not a matfusion wire stream, or out of step",
+                String::from_utf8_lossy(&b[0..4]),
+                b[0..4].iter().map(|x| format!("{x:02x}")).collect::<Vec<_>>().join(" ")
             )));
         }
         let version = u16::from_le_bytes([b[4], b[5]]);
@@ -355,7 +356,7 @@ pub struct Limits {
 }
 
 impl Default for Limits {
-    /// 4096 x 4096 pixels (at most 200 MB of f32 colour plus depth).
+    /// 4096 x 4096 pixels (a payload of at most 256 MiB: f32 colour plus f32 depth).
     fn default() -> Self {
         Limits {
             max_pixels: 4096 * 4096,
