@@ -607,7 +607,7 @@ fn write_json(path: &Path, report: &Report) -> Result<()> {
 }
 
 /// Registers the bundled font with plotters (once).
-fn register_font() -> Result<()> {
+pub(crate) fn register_font() -> Result<()> {
     static ONCE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     let ok = *ONCE
         .get_or_init(|| plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, FONT).is_ok());
@@ -618,7 +618,7 @@ fn register_font() -> Result<()> {
     }
 }
 
-fn plot_err(path: &Path, e: impl std::fmt::Display) -> Error {
+pub(crate) fn plot_err(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::Image {
         path: path.to_path_buf(),
         reason: format!("cannot draw: {e}"),

@@ -12,6 +12,7 @@
 //!   (x right, y down, z forward); pixel centres sit at integer coordinates;
 //! - roughness is perceptual: the GGX width is `alpha = roughness^2`.
 
+pub mod bench;
 pub mod brdf;
 pub mod camera;
 pub mod error;

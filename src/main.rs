@@ -130,6 +130,11 @@ enum Command {
     /// as fast as the server takes it (lossless, nothing dropped), or with --realtime at the
     /// sequence's frame rate as a live stream (the server drops what it cannot take).
     Send(SendArgs),
+    /// Measure what the estimator's budgets buy: `bench sweep` (error against run time for
+    /// budget settings around the defaults, on ground-truth sequences) and `bench scale`
+    /// (time per frame and memory against mesh size and sequence length).
+    #[command(subcommand)]
+    Bench(BenchCommand),
     /// Render novel views with a run's published materials (its `materials.json` and
     /// `albedo.ply`): path traced through the estimated scene, lit by the emitters the run
     /// detected (their estimated radiance), light bouncing through the estimated albedo and
@@ -151,6 +156,56 @@ enum Command {
     Inspect {
         /// The sequence folder.
         seq: PathBuf,
+    },
+}
+
+/// `matfusion bench` sub-commands.
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Sweep the budgets (pixels per frame, Monte Carlo samples per element and per
+    /// observation, refinement and BRDF ray schedules; one at a time and all together) on
+    /// ground-truth sequences (`truth/materials.json`, held-out views in `holdout/`, as
+    /// `matfusion synth` writes them). Per setting: replay wall time, per-frame work, rays,
+    /// albedo / roughness / specular errors against the truth, HDR-FLIP of the held-out views
+    /// rendered with the estimate. Writes OUT/sweep.csv and OUT/sweep.png (Pareto front per
+    /// panel, the default ringed) and prints where the default sits.
+    Sweep {
+        /// Ground-truth sequence folders.
+        #[arg(required = true)]
+        seq: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Seeds per setting.
+        #[arg(long, default_value_t = 1)]
+        seeds: u64,
+        /// Samples per pixel of the held-out renders.
+        #[arg(long, default_value_t = 32)]
+        spp: u32,
+        /// Only these knobs (all, pixels, element_samples, observation_samples, refinement,
+        /// brdf_rays); the default setting is always run.
+        #[arg(long, value_delimiter = ',')]
+        knobs: Vec<String>,
+    },
+    /// Time per frame and resident memory as a run goes on, for the sequence's mesh
+    /// subdivided to each --faces count and its frames cycled to --frames (real-time
+    /// budget, one snapshot at the end). Writes OUT/scale.csv, OUT/scale_runs.json and
+    /// OUT/scale.png.
+    Scale {
+        /// The sequence (its mesh.ply is subdivided, its frames cycled).
+        seq: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Face counts (at least; subdivision quadruples).
+        #[arg(long, value_delimiter = ',', default_value = "10000,100000,1000000")]
+        faces: Vec<usize>,
+        /// Frames per run.
+        #[arg(long, default_value_t = 2000)]
+        frames: usize,
+        /// Frames per measurement window.
+        #[arg(long, default_value_t = 100)]
+        window: u64,
     },
 }
 
@@ -321,6 +376,7 @@ fn main() -> Result<()> {
         }
         Command::Inspect { seq } => cmd_inspect(&seq),
         Command::Live(args) => cmd_live(&args, cli.threads),
+        Command::Bench(b) => cmd_bench(b, cli.threads),
         Command::Send(args) => cmd_send(&args),
         Command::Eval(args) => matfusion::evaluate::run(&args).map(drop).context("eval"),
         Command::Evaluate(args) => cmd_evaluate(&args, cli.threads),
@@ -1011,6 +1067,137 @@ fn cmd_live(a: &LiveArgs, threads: Option<usize>) -> Result<()> {
     let _ = watcher.join();
     let report = report?;
     print_summary(&format!("live {} -> {}", a.listen, a.out.display()), &report);
+    Ok(())
+}
+
+fn cmd_bench(b: BenchCommand, threads: Option<usize>) -> Result<()> {
+    match b {
+        BenchCommand::Sweep {
+            seq,
+            out,
+            seeds,
+            spp,
+            knobs,
+        } => {
+            for s in &seq {
+                if !matfusion::bench::is_ground_truth(s) {
+                    bail!(
+                        "{}: not a ground-truth sequence (needs truth/materials.json and mesh.ply)",
+                        s.display()
+                    );
+                }
+            }
+            let o = matfusion::bench::SweepOptions {
+                sequences: seq,
+                out: out.clone(),
+                seeds,
+                spp,
+                max_depth: 16,
+                threads,
+                knobs,
+            };
+            println!(
+                "{:<12} {:<26} {:>7} {:>9} {:>9} {:>7} {:>8} {:>8} {:>8} {:>8}",
+                "sequence",
+                "setting",
+                "wall s",
+                "frame p50",
+                "frame p99",
+                "Mrays",
+                "albedo",
+                "rough",
+                "spec",
+                "HDR-FLIP"
+            );
+            let pb = progress_bar(0, "sweep");
+            let rows = matfusion::bench::sweep(&o, &mut |done, total, r| {
+                pb.set_length(total as u64);
+                pb.set_position(done as u64);
+                pb.println(format!(
+                    "{:<12} {:<26} {:>7.2} {:>9.2} {:>9.2} {:>7.2} {:>8.4} {:>8.4} {:>8.4} {:>8.4}",
+                    r.sequence,
+                    r.setting,
+                    r.wall_s,
+                    r.frame_ms_p50,
+                    r.frame_ms_p99,
+                    r.mrays,
+                    r.albedo_rel,
+                    r.roughness,
+                    r.specular,
+                    r.hdr_flip
+                ));
+            })?;
+            pb.finish_and_clear();
+            if !std::io::stderr().is_terminal() {
+                for r in &rows {
+                    println!(
+                        "{:<12} {:<26} {:>7.2} {:>9.2} {:>9.2} {:>7.2} {:>8.4} {:>8.4} {:>8.4} {:>8.4}",
+                        r.sequence,
+                        r.setting,
+                        r.wall_s,
+                        r.frame_ms_p50,
+                        r.frame_ms_p99,
+                        r.mrays,
+                        r.albedo_rel,
+                        r.roughness,
+                        r.specular,
+                        r.hdr_flip
+                    );
+                }
+            }
+            println!("where the default sits (Pareto front of each panel, and the front's knee):");
+            for (panel, on, knee) in matfusion::bench::default_position(&rows) {
+                println!(
+                    "  {panel}: default {} the front; knee: {knee}",
+                    if on { "on" } else { "OFF" }
+                );
+            }
+            println!(
+                "wrote {} and {}",
+                out.join("sweep.csv").display(),
+                out.join("sweep.png").display()
+            );
+        }
+        BenchCommand::Scale {
+            seq,
+            out,
+            faces,
+            frames,
+            window,
+        } => {
+            let o = matfusion::bench::ScaleOptions {
+                sequence: seq,
+                out: out.clone(),
+                faces,
+                frames,
+                window,
+                threads,
+            };
+            let (_, runs) = matfusion::bench::scale(&o, &mut |r| {
+                println!(
+                    "{} faces ({} elements): {} frames in {:.1} s; latency p50 {:.2} ms p99 {:.2} ms \
+                     (associate {:.2}, accumulate {:.2}); final snapshot {:.0} ms; RSS {:.0} -> {:.0} MB (peak {:.0})",
+                    r.faces,
+                    r.elements,
+                    r.frames_used,
+                    r.wall_s,
+                    r.latency_p50_ms,
+                    r.latency_p99_ms,
+                    r.associate_p50_ms,
+                    r.accumulate_p50_ms,
+                    r.snapshot_ms,
+                    r.rss_first_mb,
+                    r.rss_last_mb,
+                    r.peak_mb
+                );
+            })?;
+            println!(
+                "{} runs; wrote {}, scale_runs.json and scale.png",
+                runs.len(),
+                out.join("scale.csv").display()
+            );
+        }
+    }
     Ok(())
 }
 

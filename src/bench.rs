@@ -1,0 +1,974 @@
+//! `matfusion bench`: what the estimator's budgets buy, measured on ground-truth sequences.
+//!
+//! - [`sweep`]: the budgets (pixels per frame, Monte Carlo samples per element and per
+//!   observation, the refinement and BRDF ray schedules) varied one at a time and all
+//!   together around the defaults; for each setting a replay with the held-out views left
+//!   out, its errors against the sequence's `truth/materials.json` (albedo relative error of
+//!   the Lambertian objects, roughness and specular error of the glossy ones) and the
+//!   HDR-FLIP of the held-out views rendered with the estimate against the captured ones;
+//!   against wall time and per-frame work. Writes `sweep.csv` and `sweep.png` (Pareto front
+//!   per panel, default setting marked) and says where the default sits on each front.
+//! - [`scale`]: the same estimator over the same frames on the mesh subdivided to 10k ..
+//!   1M+ faces, the sequence's frames cycled to thousands of frames: time per frame and
+//!   resident memory as the run goes on, per mesh size. Writes `scale.csv` and `scale.png`.
+//!
+//! An edge module: it runs replays and renders and writes files; the numbers it reports
+//! come from [`crate::pipeline::Metrics`] and from comparisons with the truth.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use crate::camera::Camera;
+use crate::eval::flip::{hdr_flip, FlipOptions};
+use crate::frame::Frame;
+use crate::io::sequence::{open_sequence, FrameInfo, SequenceReader};
+use crate::mesh::Mesh;
+use crate::pipeline::{load_mesh, Budget, Replay, ReplayOptions, ReplayReport};
+use crate::publish::ObjectMaterial;
+use crate::raycast::RayCaster;
+use crate::render::estimated::{EstimatedMaterials, Reconstruction};
+use crate::render::{PathTracer, RenderSettings, ShadedScene};
+use crate::{Error, Result};
+
+/// Errors of an estimate against the truth.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct MaterialErrors {
+    /// Lambertian objects (truth specular 0): mean over objects of the largest per-channel
+    /// relative albedo error.
+    pub albedo_rel: f64,
+    /// Glossy objects: mean |roughness - truth| (an object reported diffuse counts with
+    /// roughness 1, specular 0, as published).
+    pub roughness: f64,
+    /// Glossy objects: mean |specular - truth|.
+    pub specular: f64,
+}
+
+/// Compares published objects with a `truth/materials.json` document (emitters skipped).
+pub fn material_errors(est: &[ObjectMaterial], truth: &serde_json::Value) -> MaterialErrors {
+    let (mut alb, mut rgh, mut spc) = (Vec::new(), Vec::new(), Vec::new());
+    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+    for t in truth["objects"].as_array().map_or(&[][..], |v| v.as_slice()) {
+        if t["emitter"] == true {
+            continue;
+        }
+        let Some(e) = t["id"].as_u64().and_then(|id| est.iter().find(|o| o.id as u64 == id)) else {
+            continue;
+        };
+        if f(&t["specular"]) == 0.0 {
+            let err = (0..3)
+                .map(|c| match e.albedo {
+                    Some(a) if a[c].is_finite() => {
+                        (a[c] as f64 - f(&t["albedo"][c])).abs() / f(&t["albedo"][c]).max(1e-3)
+                    }
+                    _ => 1.0,
+                })
+                .fold(0.0, f64::max);
+            alb.push(err);
+        } else {
+            rgh.push((e.roughness as f64 - f(&t["roughness"])).abs());
+            spc.push((e.specular as f64 - f(&t["specular"])).abs());
+        }
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    MaterialErrors {
+        albedo_rel: mean(&alb),
+        roughness: mean(&rgh),
+        specular: mean(&spc),
+    }
+}
+
+fn read_json(path: &Path) -> Result<serde_json::Value> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    serde_json::from_slice(&bytes).map_err(|e| Error::Sequence {
+        path: path.to_path_buf(),
+        reason: format!("not JSON: {e}"),
+    })
+}
+
+// ---------------------------------------------------------------------------------------
+// The budget sweep
+
+/// One setting of the sweep: the options and what was changed.
+#[derive(Clone, Debug)]
+pub struct Setting {
+    /// Short name (`default`, `all x0.25`, `pixels x0.25`, ...).
+    pub name: String,
+    /// The knob changed (`default`, `all`, `pixels`, `element_samples`,
+    /// `observation_samples`, `refinement`, `brdf_rays`).
+    pub knob: &'static str,
+    /// The factor applied to it.
+    pub factor: f64,
+    /// The replay options.
+    pub opts: ReplayOptions,
+}
+
+fn scaled(v: u64, f: f64) -> u64 {
+    ((v as f64 * f).round() as u64).max(1)
+}
+
+/// Applies `factor` to one knob of `o` (`frame_pixels`: pixels of the sequence's frames, the
+/// pixel budget's effective base).
+fn apply(o: &mut ReplayOptions, knob: &str, factor: f64, frame_pixels: usize) {
+    let all = knob == "all";
+    if all || knob == "pixels" {
+        let base = o.observe.pixel_budget.min(frame_pixels);
+        o.observe.pixel_budget = scaled(base as u64, factor) as usize;
+    }
+    if all || knob == "element_samples" {
+        o.irradiance.initial_samples = scaled(o.irradiance.initial_samples as u64, factor) as u32;
+        o.irradiance.light_samples = scaled(o.irradiance.light_samples as u64, factor) as u32;
+        o.unobserved_samples = scaled(o.unobserved_samples as u64, factor) as u32;
+    }
+    if all || knob == "observation_samples" {
+        // Even and at least 2 (the split halves of the estimator).
+        let s = (o.brdf.samples_per_lobe as f64 * factor / 2.0).round().max(1.0) as u32 * 2;
+        o.brdf.samples_per_lobe = s;
+    }
+    if all || knob == "refinement" {
+        o.irradiance_rays_per_frame = scaled(o.irradiance_rays_per_frame, factor);
+    }
+    if all || knob == "brdf_rays" {
+        o.brdf_rays_per_frame = scaled(o.brdf_rays_per_frame, factor);
+    }
+}
+
+/// The sweep's settings around `base`: the default, all budgets together at 1/8 .. 2x, and
+/// each knob alone at its factors.
+pub fn settings(base: &ReplayOptions, frame_pixels: usize) -> Vec<Setting> {
+    let mut out = vec![Setting {
+        name: "default".into(),
+        knob: "default",
+        factor: 1.0,
+        opts: base.clone(),
+    }];
+    let plan: [(&'static str, &[f64]); 6] = [
+        ("all", &[0.125, 0.25, 0.5, 2.0]),
+        ("pixels", &[0.0625, 0.25]),
+        ("element_samples", &[0.25, 4.0]),
+        ("observation_samples", &[0.25, 0.5, 2.0]),
+        ("refinement", &[0.25, 4.0]),
+        ("brdf_rays", &[0.25, 4.0]),
+    ];
+    for (knob, factors) in plan {
+        for &f in factors {
+            let mut o = base.clone();
+            apply(&mut o, knob, f, frame_pixels);
+            out.push(Setting {
+                name: format!("{knob} x{f}"),
+                knob,
+                factor: f,
+                opts: o,
+            });
+        }
+    }
+    out
+}
+
+/// One measured setting (a row of `sweep.csv`).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct SweepRow {
+    /// The sequence folder's name.
+    pub sequence: String,
+    /// Setting name.
+    pub setting: String,
+    /// Knob changed.
+    pub knob: String,
+    /// Factor applied.
+    pub factor: f64,
+    /// Seed of the run.
+    pub seed: u64,
+    /// Replay wall time, seconds (the renders for HDR-FLIP excluded).
+    pub wall_s: f64,
+    /// Per-frame work, median: associate + accumulate medians, ms (the latency of a frame
+    /// when the pipeline is not behind, decoding apart).
+    pub frame_ms_p50: f64,
+    /// Per-frame work, 99th percentile: associate + accumulate p99, ms.
+    pub frame_ms_p99: f64,
+    /// Rays cast, millions.
+    pub mrays: f64,
+    /// Errors against the truth.
+    pub albedo_rel: f64,
+    /// Mean roughness error of glossy objects.
+    pub roughness: f64,
+    /// Mean specular error of glossy objects.
+    pub specular: f64,
+    /// Mean HDR-FLIP of the held-out views rendered with the estimate (NaN without views).
+    pub hdr_flip: f64,
+}
+
+/// Settings of [`sweep`].
+#[derive(Clone, Debug)]
+pub struct SweepOptions {
+    /// Ground-truth sequences (each with `truth/materials.json` and `holdout/`).
+    pub sequences: Vec<PathBuf>,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Seeds per setting (errors are averaged over them in the plot; each run is a row).
+    pub seeds: u64,
+    /// Samples per pixel of the held-out renders.
+    pub spp: u32,
+    /// Path vertices of the held-out renders.
+    pub max_depth: u32,
+    /// Threads of each replay.
+    pub threads: Option<usize>,
+    /// Only these knobs (empty: all).
+    pub knobs: Vec<String>,
+}
+
+/// Held-out views: camera and captured image.
+type Views = Vec<(Camera, crate::frame::HdrImage)>;
+
+/// The held-out views of `seq` (its `holdout/` folder) as (camera, image).
+fn held_out(seq: &Path) -> Result<Views> {
+    let dir = seq.join("holdout");
+    if !dir.is_dir() {
+        return Ok(Vec::new());
+    }
+    let hs = open_sequence(&dir)?;
+    let mut v = Vec::new();
+    for i in 0..hs.len() {
+        let f = hs.read_frame(i)?;
+        v.push((
+            Camera {
+                pose: f.pose,
+                intrinsics: f.intrinsics,
+            },
+            f.image,
+        ));
+    }
+    Ok(v)
+}
+
+/// Mean HDR-FLIP of the views rendered with `report`'s final snapshot against `views`.
+fn held_out_flip(
+    report: &ReplayReport,
+    views: &[(Camera, crate::frame::HdrImage)],
+    spp: u32,
+    max_depth: u32,
+    seed: u64,
+) -> Result<f64> {
+    if views.is_empty() {
+        return Ok(f64::NAN);
+    }
+    let snap = &report.snapshot;
+    let mesh = &*snap.mesh;
+    let est = EstimatedMaterials::new(mesh, &snap.objects, &snap.vertex_albedo, Reconstruction::Full)
+        .map_err(Error::Invalid)?;
+    let caster = RayCaster::new(mesh);
+    let shaded = ShadedScene::new(mesh, &caster, |id| est.material(id)).with_vertex_albedo(&est.vertex_albedo);
+    let mut sum = 0.0;
+    for (k, (cam, target)) in views.iter().enumerate() {
+        let tracer = PathTracer::new(
+            &shaded,
+            RenderSettings {
+                spp,
+                max_depth,
+                rr_depth: 5,
+                seed: seed ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            },
+        );
+        let (img, _) = tracer.render(cam);
+        let r = hdr_flip(target, &img, &FlipOptions::default()).map_err(|e| Error::Invalid(format!("FLIP: {e}")))?;
+        sum += r.mean;
+    }
+    Ok(sum / views.len() as f64)
+}
+
+/// Runs the sweep: every setting on every sequence and seed; writes `sweep.csv` and
+/// `sweep.png` into the output folder and returns the rows. `progress(done, total, row)`
+/// is called after each run.
+pub fn sweep(o: &SweepOptions, progress: &mut dyn FnMut(usize, usize, &SweepRow)) -> Result<Vec<SweepRow>> {
+    std::fs::create_dir_all(&o.out).map_err(|e| Error::io(&o.out, e))?;
+    let mut plan = Vec::new();
+    for seq in &o.sequences {
+        let reader = open_sequence(seq)?;
+        let k = reader.intrinsics();
+        let base = ReplayOptions {
+            threads: o.threads,
+            ..Default::default()
+        };
+        for s in settings(&base, (k.width * k.height) as usize) {
+            if o.knobs.is_empty() || s.knob == "default" || o.knobs.iter().any(|k| k == s.knob) {
+                plan.push((seq.clone(), s));
+            }
+        }
+    }
+    let total = plan.len() * o.seeds.max(1) as usize;
+    let mut rows = Vec::new();
+    let mut cache: Option<(PathBuf, Mesh, serde_json::Value, Views)> = None;
+    for (seq, setting) in &plan {
+        if cache.as_ref().is_none_or(|c| &c.0 != seq) {
+            let (mesh, _) = load_mesh(&seq.join("mesh.ply"))?;
+            let truth = read_json(&seq.join("truth/materials.json"))?;
+            cache = Some((seq.clone(), mesh, truth, held_out(seq)?));
+        }
+        let (_, mesh, truth, views) = cache.as_ref().expect("cached");
+        for seed in 1..=o.seeds.max(1) {
+            let tmp = o.out.join("runs").join(format!(
+                "{}-{}-{seed}",
+                seq.file_name().and_then(|n| n.to_str()).unwrap_or("seq"),
+                setting.name.replace([' ', '.'], "_")
+            ));
+            let opts = ReplayOptions {
+                seed,
+                ..setting.opts.clone()
+            };
+            let report = Replay::new(open_sequence(seq)?, mesh.clone(), &tmp, opts).run()?;
+            let e = material_errors(&report.snapshot.objects, truth);
+            let flip = held_out_flip(&report, views, o.spp, o.max_depth, seed)?;
+            let l = &report.metrics.latency_ms;
+            let row = SweepRow {
+                sequence: seq.file_name().and_then(|n| n.to_str()).unwrap_or("seq").to_string(),
+                setting: setting.name.clone(),
+                knob: setting.knob.to_string(),
+                factor: setting.factor,
+                seed,
+                wall_s: report.metrics.wall_time_s,
+                frame_ms_p50: l.associate.p50 + l.accumulate.p50,
+                frame_ms_p99: l.associate.p99 + l.accumulate.p99,
+                mrays: report.metrics.rays.total as f64 / 1e6,
+                albedo_rel: e.albedo_rel,
+                roughness: e.roughness,
+                specular: e.specular,
+                hdr_flip: flip,
+            };
+            rows.push(row);
+            progress(rows.len(), total, rows.last().expect("row"));
+        }
+    }
+    write_csv(&o.out.join("sweep.csv"), &rows)?;
+    draw_sweep(&o.out.join("sweep.png"), &rows)?;
+    Ok(rows)
+}
+
+fn write_csv<T: serde::Serialize>(path: &Path, rows: &[T]) -> Result<()> {
+    let mut text = String::new();
+    for (i, r) in rows.iter().enumerate() {
+        let v = serde_json::to_value(r).map_err(|e| Error::Invalid(format!("csv: {e}")))?;
+        let obj = v
+            .as_object()
+            .ok_or_else(|| Error::Invalid("csv row is not an object".into()))?;
+        if i == 0 {
+            text += &obj.keys().cloned().collect::<Vec<_>>().join(",");
+            text.push('\n');
+        }
+        let cells: Vec<String> = obj
+            .values()
+            .map(|c| match c {
+                serde_json::Value::String(s) => s.replace(',', ";"),
+                serde_json::Value::Null => "nan".into(),
+                other => other.to_string(),
+            })
+            .collect();
+        text += &cells.join(",");
+        text.push('\n');
+    }
+    crate::publish::write_atomic(path, text.as_bytes())
+}
+
+/// A point of a panel: (cost, error, setting name).
+type Point = (f64, f64, String);
+
+/// Settings averaged over seeds, per sequence: (sequence, setting) -> mean row.
+fn mean_rows(rows: &[SweepRow]) -> Vec<SweepRow> {
+    let mut out: Vec<(SweepRow, f64)> = Vec::new();
+    for r in rows {
+        match out
+            .iter_mut()
+            .find(|(m, _)| m.sequence == r.sequence && m.setting == r.setting)
+        {
+            Some((m, n)) => {
+                *n += 1.0;
+                let w = 1.0 / *n;
+                let mix = |a: &mut f64, b: f64| *a += (b - *a) * w;
+                mix(&mut m.wall_s, r.wall_s);
+                mix(&mut m.frame_ms_p50, r.frame_ms_p50);
+                mix(&mut m.frame_ms_p99, r.frame_ms_p99);
+                mix(&mut m.mrays, r.mrays);
+                mix(&mut m.albedo_rel, r.albedo_rel);
+                mix(&mut m.roughness, r.roughness);
+                mix(&mut m.specular, r.specular);
+                mix(&mut m.hdr_flip, r.hdr_flip);
+            }
+            None => out.push((r.clone(), 1.0)),
+        }
+    }
+    out.into_iter().map(|(m, _)| m).collect()
+}
+
+/// Indices of the points on the Pareto front (no other point has lower or equal cost and
+/// lower or equal error, one of them strictly), by ascending cost.
+pub fn pareto_front(points: &[(f64, f64)]) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..points.len())
+        .filter(|&i| points[i].0.is_finite() && points[i].1.is_finite())
+        .collect();
+    idx.sort_by(|&a, &b| {
+        points[a]
+            .0
+            .total_cmp(&points[b].0)
+            .then(points[a].1.total_cmp(&points[b].1))
+    });
+    let mut front = Vec::new();
+    let mut best = f64::INFINITY;
+    for i in idx {
+        if points[i].1 < best {
+            best = points[i].1;
+            front.push(i);
+        }
+    }
+    front
+}
+
+/// The knee of a front (indices into `points`, by ascending cost): the front point farthest
+/// from the chord joining its ends, in log cost and error normalised to the front's range.
+pub fn knee(points: &[(f64, f64)], front: &[usize]) -> Option<usize> {
+    if front.len() < 3 {
+        return front.first().copied();
+    }
+    let (a, b) = (points[front[0]], points[*front.last()?]);
+    let lx = |x: f64| x.max(1e-12).ln();
+    let (x0, x1) = (lx(a.0), lx(b.0));
+    let (y0, y1) = (b.1, a.1);
+    let nx = |x: f64| (lx(x) - x0) / (x1 - x0).max(1e-12);
+    let ny = |y: f64| (y - y0) / (y1 - y0).max(1e-12);
+    // Chord from (0, 1) to (1, 0): distance of (x, y) below it is (1 - x - y) / sqrt 2.
+    front.iter().copied().max_by(|&i, &j| {
+        let d = |k: usize| 1.0 - nx(points[k].0) - ny(points[k].1);
+        d(i).total_cmp(&d(j))
+    })
+}
+
+/// Where the default sits on each panel's front: `(panel, on_front, knee_setting)`.
+pub fn default_position(rows: &[SweepRow]) -> Vec<(String, bool, String)> {
+    let mut out = Vec::new();
+    for seq_rows in by_sequence(&mean_rows(rows)) {
+        for (cost_name, cost) in COSTS {
+            for (err_name, err) in ERRORS {
+                let pts: Vec<(f64, f64)> = seq_rows.iter().map(|r| (cost(r), err(r))).collect();
+                let front = pareto_front(&pts);
+                let on = front.iter().any(|&i| seq_rows[i].setting == "default");
+                let k = knee(&pts, &front).map_or("-".to_string(), |i| seq_rows[i].setting.clone());
+                out.push((format!("{}: {err_name} vs {cost_name}", seq_rows[0].sequence), on, k));
+            }
+        }
+    }
+    out
+}
+
+/// Three significant digits, without exponent for the ranges a sweep spans.
+fn sig3(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let digits = (2 - v.abs().log10().floor() as i32).max(0) as usize;
+    format!("{v:.digits$}")
+}
+
+fn by_sequence(rows: &[SweepRow]) -> Vec<Vec<SweepRow>> {
+    let mut out: Vec<Vec<SweepRow>> = Vec::new();
+    for r in rows {
+        match out.iter_mut().find(|v| v[0].sequence == r.sequence) {
+            Some(v) => v.push(r.clone()),
+            None => out.push(vec![r.clone()]),
+        }
+    }
+    out
+}
+
+type RowValue = fn(&SweepRow) -> f64;
+const COSTS: [(&str, RowValue); 2] = [
+    ("wall time (s)", |r| r.wall_s),
+    ("per-frame work p99 (ms)", |r| r.frame_ms_p99),
+];
+const ERRORS: [(&str, RowValue); 4] = [
+    ("albedo rel. error", |r| r.albedo_rel),
+    ("roughness error", |r| r.roughness),
+    ("specular error", |r| r.specular),
+    ("held-out HDR-FLIP", |r| r.hdr_flip),
+];
+
+const KNOB_COLOURS: [(&str, (u8, u8, u8)); 7] = [
+    ("default", (0, 0, 0)),
+    ("all", (214, 39, 40)),
+    ("pixels", (31, 119, 180)),
+    ("element_samples", (44, 160, 44)),
+    ("observation_samples", (148, 103, 189)),
+    ("refinement", (255, 127, 14)),
+    ("brdf_rays", (23, 190, 207)),
+];
+
+/// `sweep.png`: per sequence, 2 rows (wall time, per-frame work p99) x 4 columns (the
+/// errors); points coloured by knob, the Pareto front as a line, the default as a ring.
+fn draw_sweep(path: &Path, rows: &[SweepRow]) -> Result<()> {
+    use plotters::prelude::*;
+    crate::evaluate::register_font()?;
+    let seqs = by_sequence(&mean_rows(rows));
+    let (pw, ph) = (420u32, 330u32);
+    let (w, h) = (pw * 4, ph * 2 * seqs.len().max(1) as u32);
+    let mut buf = vec![255u8; 3 * w as usize * h as usize];
+    let pe = |e: &dyn std::fmt::Display| crate::evaluate::plot_err(path, e);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| pe(&e))?;
+        let panels = root.split_evenly((2 * seqs.len().max(1), 4));
+        let mut k = 0;
+        for seq_rows in &seqs {
+            for (cost_name, cost) in COSTS {
+                for (err_name, err) in ERRORS {
+                    let area = &panels[k];
+                    k += 1;
+                    let pts: Vec<Point> = seq_rows.iter().map(|r| (cost(r), err(r), r.knob.clone())).collect();
+                    let xy: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.1)).collect();
+                    let finite = || xy.iter().filter(|p| p.0.is_finite() && p.1.is_finite());
+                    let xmin = finite().map(|p| p.0).fold(f64::INFINITY, f64::min).max(1e-6);
+                    let xmax = finite().map(|p| p.0).fold(0.0, f64::max).max(xmin * 1.01);
+                    let ymax = finite().map(|p| p.1).fold(0.0, f64::max);
+                    let ymax = if ymax > 0.0 { ymax * 1.1 } else { 1.0 };
+                    let mut chart = ChartBuilder::on(area)
+                        .caption(format!("{}: {err_name}", seq_rows[0].sequence), ("sans-serif", 15))
+                        .margin(8)
+                        .x_label_area_size(34)
+                        .y_label_area_size(58)
+                        .build_cartesian_2d((xmin * 0.8..xmax * 1.25).log_scale(), 0.0..ymax)
+                        .map_err(|e| pe(&e))?;
+                    chart
+                        .configure_mesh()
+                        .x_desc(cost_name)
+                        .x_labels(6)
+                        .y_labels(6)
+                        .x_label_formatter(&|v| sig3(*v))
+                        .y_label_formatter(&|v| format!("{v:.3}"))
+                        .label_style(("sans-serif", 11))
+                        .draw()
+                        .map_err(|e| pe(&e))?;
+                    let front = pareto_front(&xy);
+                    chart
+                        .draw_series(LineSeries::new(
+                            front.iter().map(|&i| xy[i]),
+                            BLACK.mix(0.5).stroke_width(1),
+                        ))
+                        .map_err(|e| pe(&e))?;
+                    for (knob, (r, g, b)) in KNOB_COLOURS {
+                        let colour = RGBColor(r, g, b);
+                        let mine: Vec<(f64, f64)> = pts
+                            .iter()
+                            .filter(|p| p.2 == knob && p.0.is_finite() && p.1.is_finite())
+                            .map(|p| (p.0, p.1))
+                            .collect();
+                        let series = chart
+                            .draw_series(mine.iter().map(|&p| Circle::new(p, 4, colour.filled())))
+                            .map_err(|e| pe(&e))?;
+                        if k == 1 {
+                            series
+                                .label(knob)
+                                .legend(move |(x, y)| Circle::new((x + 6, y), 4, colour.filled()));
+                        }
+                    }
+                    if let Some(d) = seq_rows.iter().find(|r| r.setting == "default") {
+                        chart
+                            .draw_series(std::iter::once(Circle::new(
+                                (cost(d), err(d)),
+                                9,
+                                BLACK.stroke_width(2),
+                            )))
+                            .map_err(|e| pe(&e))?;
+                    }
+                    if k == 1 {
+                        chart
+                            .configure_series_labels()
+                            .position(SeriesLabelPosition::LowerLeft)
+                            .label_font(("sans-serif", 11))
+                            .background_style(WHITE.mix(0.85))
+                            .border_style(BLACK)
+                            .draw()
+                            .map_err(|e| pe(&e))?;
+                    }
+                }
+            }
+        }
+        root.present().map_err(|e| pe(&e))?;
+    }
+    crate::io::image::write_rgb8_png(path, w, h, &buf)
+}
+
+// ---------------------------------------------------------------------------------------
+// Scale
+
+/// A sequence's frames cycled to `len` frames (frame `i` is frame `i mod n` of the inner
+/// sequence, with index `i` and timestamp `i / fps`): a long capture from a short one.
+pub struct Cycled {
+    inner: Box<dyn SequenceReader>,
+    frames: Vec<FrameInfo>,
+}
+
+impl Cycled {
+    /// `inner` cycled to `len` frames.
+    pub fn new(inner: Box<dyn SequenceReader>, len: usize) -> Self {
+        let n = inner.len().max(1);
+        let fps = inner.fps().max(1e-3);
+        let frames = (0..len)
+            .filter_map(|i| {
+                inner.frame_info(i % n).map(|f| FrameInfo {
+                    index: i as u64,
+                    source_index: i as u64,
+                    timestamp: i as f64 / fps,
+                    ..f.clone()
+                })
+            })
+            .collect();
+        Cycled { inner, frames }
+    }
+
+    fn fix(&self, i: usize, f: Result<Frame>) -> Result<Frame> {
+        f.map(|mut f| {
+            f.index = i as u64;
+            f.timestamp = self.frames[i].timestamp;
+            f
+        })
+    }
+}
+
+impl SequenceReader for Cycled {
+    fn layout(&self) -> crate::io::sequence::Layout {
+        self.inner.layout()
+    }
+    fn root(&self) -> &Path {
+        self.inner.root()
+    }
+    fn len(&self) -> usize {
+        self.frames.len()
+    }
+    fn intrinsics(&self) -> crate::camera::Intrinsics {
+        self.inner.intrinsics()
+    }
+    fn depth_intrinsics(&self) -> Option<crate::camera::Intrinsics> {
+        self.inner.depth_intrinsics()
+    }
+    fn fps(&self) -> f64 {
+        self.inner.fps()
+    }
+    fn frame_info(&self, i: usize) -> Option<&FrameInfo> {
+        self.frames.get(i)
+    }
+    fn read_frame(&self, i: usize) -> Result<Frame> {
+        if i >= self.frames.len() {
+            return Err(Error::Invalid(format!("frame {i} out of range")));
+        }
+        self.fix(i, self.inner.read_frame(i % self.inner.len().max(1)))
+    }
+    fn read_frame_rows(&self, i: usize, rows: &[u32]) -> Result<Frame> {
+        if i >= self.frames.len() {
+            return Err(Error::Invalid(format!("frame {i} out of range")));
+        }
+        self.fix(i, self.inner.read_frame_rows(i % self.inner.len().max(1), rows))
+    }
+    fn diagnostics(&self) -> &crate::io::sequence::SequenceDiagnostics {
+        self.inner.diagnostics()
+    }
+}
+
+/// `mesh` with every triangle split into four (edge midpoints, shared between neighbours)
+/// until it has at least `min_faces` faces; object ids carried over. The surface is the
+/// same, so frames of the original mesh are frames of the subdivided one.
+pub fn subdivide(mesh: &Mesh, min_faces: usize) -> Result<Mesh> {
+    use std::collections::HashMap;
+    let mut pos = mesh.positions.clone();
+    let mut tris = mesh.triangles.clone();
+    let mut ids = mesh.face_object.clone();
+    while tris.len() < min_faces {
+        let mut mid: HashMap<(u32, u32), u32> = HashMap::with_capacity(tris.len() * 2);
+        let mut next_tris = Vec::with_capacity(tris.len() * 4);
+        let mut next_ids = Vec::with_capacity(tris.len() * 4);
+        for (t, id) in tris.iter().zip(&ids) {
+            let mut m = |a: u32, b: u32| {
+                let key = (a.min(b), a.max(b));
+                *mid.entry(key).or_insert_with(|| {
+                    pos.push((pos[a as usize] + pos[b as usize]) * 0.5);
+                    (pos.len() - 1) as u32
+                })
+            };
+            let [a, b, c] = *t;
+            let (ab, bc, ca) = (m(a, b), m(b, c), m(c, a));
+            next_tris.extend([[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]);
+            next_ids.extend([*id; 4]);
+        }
+        tris = next_tris;
+        ids = next_ids;
+    }
+    Mesh::new(pos, None, tris, Some(ids)).map_err(Error::Invalid)
+}
+
+/// Resident and peak resident memory of this process, MB (Linux; 0 elsewhere).
+pub fn memory_mb() -> (f64, f64) {
+    let text = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let field = |name: &str| {
+        text.lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse::<f64>().ok())
+            .map_or(0.0, |kb| kb / 1024.0)
+    };
+    (field("VmRSS:"), field("VmHWM:"))
+}
+
+/// Resets the peak-resident counter (`VmHWM`) of this process (Linux; ignored elsewhere).
+fn reset_peak_memory() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
+/// A window of a scale run (a row of `scale.csv`).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ScaleRow {
+    /// Faces of the mesh.
+    pub faces: usize,
+    /// Surface elements of the estimate.
+    pub elements: usize,
+    /// Frames integrated at the end of the window.
+    pub frames: u64,
+    /// Mean wall time per frame over the window, ms.
+    pub ms_per_frame: f64,
+    /// Resident memory at the end of the window, MB.
+    pub rss_mb: f64,
+}
+
+/// Settings of [`scale`].
+#[derive(Clone, Debug)]
+pub struct ScaleOptions {
+    /// The sequence whose frames are cycled and whose mesh is subdivided.
+    pub sequence: PathBuf,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Smallest face count per run (the mesh is subdivided until it has at least this many).
+    pub faces: Vec<usize>,
+    /// Frames per run.
+    pub frames: usize,
+    /// Frames per window.
+    pub window: u64,
+    /// Threads.
+    pub threads: Option<usize>,
+}
+
+/// Summary of one scale run.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ScaleRun {
+    /// Faces of the mesh.
+    pub faces: usize,
+    /// Surface elements.
+    pub elements: usize,
+    /// Frames used.
+    pub frames_used: u64,
+    /// Wall time, s.
+    pub wall_s: f64,
+    /// Per-frame latency p50 / p99, ms.
+    pub latency_p50_ms: f64,
+    /// Per-frame latency p99, ms.
+    pub latency_p99_ms: f64,
+    /// Accumulate p50, ms.
+    pub accumulate_p50_ms: f64,
+    /// Associate p50, ms.
+    pub associate_p50_ms: f64,
+    /// Solving the final snapshot, ms.
+    pub snapshot_ms: f64,
+    /// Resident memory after the first window and at the end, MB.
+    pub rss_first_mb: f64,
+    /// Resident memory at the end, MB.
+    pub rss_last_mb: f64,
+    /// Peak resident memory of the run, MB.
+    pub peak_mb: f64,
+}
+
+/// Runs the scale measurement; writes `scale.csv`, `scale_runs.json` and `scale.png`.
+pub fn scale(o: &ScaleOptions, progress: &mut dyn FnMut(&ScaleRun)) -> Result<(Vec<ScaleRow>, Vec<ScaleRun>)> {
+    std::fs::create_dir_all(&o.out).map_err(|e| Error::io(&o.out, e))?;
+    let (base, _) = load_mesh(&o.sequence.join("mesh.ply"))?;
+    let mut rows = Vec::new();
+    let mut runs = Vec::new();
+    for &faces in &o.faces {
+        let mesh = subdivide(&base, faces)?;
+        let nf = mesh.num_triangles();
+        let opts = ReplayOptions {
+            threads: o.threads,
+            // Per-frame budgets bounded (the real-time preset), one snapshot at the end so
+            // that the per-frame timings are not interleaved with snapshot solves (whose
+            // cost is reported apart).
+            publish_every: 0,
+            ..ReplayOptions::default().with_budget(Budget::Realtime)
+        };
+        let elements = crate::estimate::SurfaceElements::new(&mesh, &opts.elements).len();
+        let seq = Cycled::new(open_sequence(&o.sequence)?, o.frames);
+        let dir = o.out.join("runs").join(format!("faces_{nf}"));
+        reset_peak_memory();
+        let mut replay = Replay::new(Box::new(seq), mesh, &dir, ReplayOptions { ..opts });
+        let prog = replay.progress();
+        let window = o.window.max(1);
+        let (report, mine) = std::thread::scope(|s| {
+            let run = s.spawn(move || replay.run());
+            let mut mine = Vec::new();
+            let mut t = Instant::now();
+            let mut last = 0u64;
+            for p in prog {
+                if p.frames_used >= last + window {
+                    let now = Instant::now();
+                    let ms = (now - t).as_secs_f64() * 1e3 / (p.frames_used - last) as f64;
+                    mine.push(ScaleRow {
+                        faces: nf,
+                        elements,
+                        frames: p.frames_used,
+                        ms_per_frame: ms,
+                        rss_mb: memory_mb().0,
+                    });
+                    t = now;
+                    last = p.frames_used;
+                }
+            }
+            (run.join(), mine)
+        });
+        let report = report.map_err(|_| Error::Invalid("scale run panicked".into()))??;
+        let m = &report.metrics;
+        let run = ScaleRun {
+            faces: nf,
+            elements,
+            frames_used: m.frames.used,
+            wall_s: m.wall_time_s,
+            latency_p50_ms: m.latency_ms.overall.p50,
+            latency_p99_ms: m.latency_ms.overall.p99,
+            accumulate_p50_ms: m.latency_ms.accumulate.p50,
+            associate_p50_ms: m.latency_ms.associate.p50,
+            snapshot_ms: m.latency_ms.snapshot.max,
+            rss_first_mb: mine.first().map_or(0.0, |r| r.rss_mb),
+            rss_last_mb: mine.last().map_or(0.0, |r| r.rss_mb),
+            peak_mb: memory_mb().1,
+        };
+        progress(&run);
+        rows.extend(mine);
+        runs.push(run);
+        drop(report);
+    }
+    write_csv(&o.out.join("scale.csv"), &rows)?;
+    let text = serde_json::to_string_pretty(&runs).map_err(|e| Error::Invalid(e.to_string()))? + "\n";
+    crate::publish::write_atomic(&o.out.join("scale_runs.json"), text.as_bytes())?;
+    draw_scale(&o.out.join("scale.png"), &rows)?;
+    Ok((rows, runs))
+}
+
+/// `scale.png`: time per frame and resident memory against frames, one line per mesh size.
+fn draw_scale(path: &Path, rows: &[ScaleRow]) -> Result<()> {
+    use plotters::prelude::*;
+    crate::evaluate::register_font()?;
+    let (w, h) = (1200u32, 460u32);
+    let mut buf = vec![255u8; 3 * w as usize * h as usize];
+    let pe = |e: &dyn std::fmt::Display| crate::evaluate::plot_err(path, e);
+    let mut sizes: Vec<usize> = rows.iter().map(|r| r.faces).collect();
+    sizes.dedup();
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| pe(&e))?;
+        let panels = root.split_evenly((1, 2));
+        let xmax = rows.iter().map(|r| r.frames).max().unwrap_or(1) as f64;
+        type ScaleValue = fn(&ScaleRow) -> f64;
+        let metrics: [(&str, ScaleValue); 2] = [
+            ("wall time per frame (ms), window means", |r| r.ms_per_frame),
+            ("resident memory (MB)", |r| r.rss_mb),
+        ];
+        for (area, (title, f)) in panels.iter().zip(metrics) {
+            let ymax = rows.iter().map(f).fold(0.0, f64::max).max(1e-3) * 1.15;
+            let mut chart = ChartBuilder::on(area)
+                .caption(title, ("sans-serif", 17))
+                .margin(10)
+                .x_label_area_size(36)
+                .y_label_area_size(60)
+                .build_cartesian_2d(0.0..xmax, 0.0..ymax)
+                .map_err(|e| pe(&e))?;
+            chart
+                .configure_mesh()
+                .x_desc("frames integrated")
+                .label_style(("sans-serif", 12))
+                .draw()
+                .map_err(|e| pe(&e))?;
+            for (k, &faces) in sizes.iter().enumerate() {
+                let (r, g, b) = KNOB_COLOURS[(k + 1) % KNOB_COLOURS.len()].1;
+                let colour = RGBColor(r, g, b);
+                let pts: Vec<(f64, f64)> = rows
+                    .iter()
+                    .filter(|r| r.faces == faces)
+                    .map(|r| (r.frames as f64, f(r)))
+                    .collect();
+                chart
+                    .draw_series(LineSeries::new(pts, colour.stroke_width(2)))
+                    .map_err(|e| pe(&e))?
+                    .label(format!("{faces} faces"))
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .label_font(("sans-serif", 12))
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| pe(&e))?;
+        }
+        root.present().map_err(|e| pe(&e))?;
+    }
+    crate::io::image::write_rgb8_png(path, w, h, &buf)
+}
+
+/// Sequences under `dir` that [`sweep`] can use (a `truth/materials.json` and a mesh).
+pub fn is_ground_truth(seq: &Path) -> bool {
+    seq.join("truth/materials.json").exists() && seq.join("mesh.ply").exists()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pareto_front_and_knee() {
+        // (cost, error): 3 dominates 4, the front is 0, 1, 2, 5 by cost.
+        let p = [
+            (1.0, 0.9),
+            (2.0, 0.3),
+            (4.0, 0.2),
+            (3.0, 0.35),
+            (5.0, 0.25),
+            (8.0, 0.18),
+        ];
+        assert_eq!(pareto_front(&p), vec![0, 1, 2, 5]);
+        assert_eq!(knee(&p, &pareto_front(&p)), Some(1));
+    }
+
+    #[test]
+    fn cycled_frames_repeat_with_new_indices() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room");
+        let inner = open_sequence(&root).unwrap();
+        let n = inner.len();
+        let c = Cycled::new(open_sequence(&root).unwrap(), 2 * n + 3);
+        assert_eq!(c.len(), 2 * n + 3);
+        let (a, b) = (c.read_frame(1).unwrap(), c.read_frame(n + 1).unwrap());
+        assert_eq!((a.index, b.index), (1, n as u64 + 1));
+        assert_eq!(a.image, b.image);
+        assert_eq!(a.pose, b.pose);
+        assert!(b.timestamp > a.timestamp);
+        assert!(c.read_frame(2 * n + 3).is_err());
+        assert_eq!(sig3(12.345), "12.3");
+        assert_eq!(sig3(0.0123), "0.0123");
+    }
+
+    #[test]
+    fn subdivision_keeps_the_surface_and_ids() {
+        let m = Mesh::new(
+            vec![glam::Vec3::ZERO, glam::Vec3::X, glam::Vec3::Y, glam::Vec3::ONE],
+            None,
+            vec![[0, 1, 2], [1, 3, 2]],
+            Some(vec![4, 7]),
+        )
+        .unwrap();
+        let s = subdivide(&m, 20).unwrap();
+        assert_eq!(s.num_triangles(), 32);
+        let area = |m: &Mesh| (0..m.num_triangles()).map(|t| m.face_area(t) as f64).sum::<f64>();
+        assert!((area(&s) - area(&m)).abs() < 1e-6);
+        assert_eq!(s.face_object.iter().filter(|&&i| i == 4).count(), 16);
+        // Shared midpoints: 2 triangles -> 4 + 5 + ... vertices, no duplicates.
+        assert_eq!(s.positions.len(), 25);
+    }
+}
