@@ -3,7 +3,8 @@
 //! - [`sweep`]: the budgets (pixels per frame, Monte Carlo samples per element and per
 //!   observation, the refinement and BRDF ray schedules) varied one at a time and all
 //!   together around the defaults; for each setting a replay with the held-out views left
-//!   out, its errors against the sequence's `truth/materials.json` (albedo relative error of
+//!   out (`holdout/`, or else every [`SWEEP_HOLDOUT_EVERY`]-th frame), its errors against
+//!   the sequence's `truth/materials.json` (albedo relative error of
 //!   the Lambertian objects, roughness and specular error of the glossy ones) and the
 //!   HDR-FLIP of the held-out views rendered with the estimate against the captured ones;
 //!   against wall time and per-frame work. Writes `sweep.csv` and `sweep.png` (Pareto front
@@ -218,15 +219,23 @@ pub struct SweepOptions {
 /// Held-out views: camera and captured image.
 type Views = Vec<(Camera, crate::frame::HdrImage)>;
 
-/// The held-out views of `seq` (its `holdout/` folder) as (camera, image).
-fn held_out(seq: &Path) -> Result<Views> {
+/// Every K-th frame is held out of a sweep's replays of a sequence without `holdout/`.
+pub const SWEEP_HOLDOUT_EVERY: usize = 4;
+
+/// The held-out views of `seq` as (camera, image): its `holdout/` folder, or else every
+/// [`SWEEP_HOLDOUT_EVERY`]-th frame (then also left out of the replay: the second value).
+fn held_out(seq: &Path) -> Result<(Views, Option<usize>)> {
     let dir = seq.join("holdout");
-    if !dir.is_dir() {
-        return Ok(Vec::new());
-    }
-    let hs = open_sequence(&dir)?;
+    let (hs, every) = if dir.is_dir() {
+        (open_sequence(&dir)?, None)
+    } else {
+        (open_sequence(seq)?, Some(SWEEP_HOLDOUT_EVERY))
+    };
     let mut v = Vec::new();
     for i in 0..hs.len() {
+        if every.is_some() && !crate::pipeline::is_held_out(i, every) {
+            continue;
+        }
         let f = hs.read_frame(i)?;
         v.push((
             Camera {
@@ -236,7 +245,7 @@ fn held_out(seq: &Path) -> Result<Views> {
             f.image,
         ));
     }
-    Ok(v)
+    Ok((v, every))
 }
 
 /// Mean HDR-FLIP of the views rendered with `report`'s final snapshot against `views`.
@@ -295,14 +304,14 @@ pub fn sweep(o: &SweepOptions, progress: &mut dyn FnMut(usize, usize, &SweepRow)
     }
     let total = plan.len() * o.seeds.max(1) as usize;
     let mut rows = Vec::new();
-    let mut cache: Option<(PathBuf, Mesh, serde_json::Value, Views)> = None;
+    let mut cache: Option<(PathBuf, Mesh, serde_json::Value, (Views, Option<usize>))> = None;
     for (seq, setting) in &plan {
         if cache.as_ref().is_none_or(|c| &c.0 != seq) {
             let (mesh, _) = load_mesh(&seq.join("mesh.ply"))?;
             let truth = read_json(&seq.join("truth/materials.json"))?;
             cache = Some((seq.clone(), mesh, truth, held_out(seq)?));
         }
-        let (_, mesh, truth, views) = cache.as_ref().expect("cached");
+        let (_, mesh, truth, (views, holdout_every)) = cache.as_ref().expect("cached");
         for seed in 1..=o.seeds.max(1) {
             let tmp = o.out.join("runs").join(format!(
                 "{}-{}-{seed}",
@@ -311,6 +320,7 @@ pub fn sweep(o: &SweepOptions, progress: &mut dyn FnMut(usize, usize, &SweepRow)
             ));
             let opts = ReplayOptions {
                 seed,
+                holdout_every: *holdout_every,
                 ..setting.opts.clone()
             };
             let report = Replay::new(open_sequence(seq)?, mesh.clone(), &tmp, opts).run()?;

@@ -164,8 +164,8 @@ enum Command {
 enum BenchCommand {
     /// Sweep the budgets (pixels per frame, Monte Carlo samples per element and per
     /// observation, refinement and BRDF ray schedules; one at a time and all together) on
-    /// ground-truth sequences (`truth/materials.json`, held-out views in `holdout/`, as
-    /// `matfusion synth` writes them). Per setting: replay wall time, per-frame work, rays,
+    /// ground-truth sequences (`truth/materials.json` as `matfusion synth` writes it; the
+    /// held-out views of `holdout/`, or else every 4th frame left out of the replays). Per setting: replay wall time, per-frame work, rays,
     /// albedo / roughness / specular errors against the truth, HDR-FLIP of the held-out views
     /// rendered with the estimate. Writes OUT/sweep.csv and OUT/sweep.png (Pareto front per
     /// panel, the default ringed) and prints where the default sits.
