@@ -48,7 +48,8 @@ pub struct ElementAlbedo {
     pub apparent: Rgb,
     /// True when some channel of `apparent` exceeds 1: more light leaves than arrives.
     pub emitter_candidate: bool,
-    /// Confidence: the irradiance's observed hemisphere fraction.
+    /// Confidence: the irradiance's observed hemisphere fraction; 0 for an unlit element
+    /// (zero irradiance and zero radiance in every channel: its albedo is unknown).
     pub confidence: f32,
 }
 
@@ -118,7 +119,10 @@ pub fn estimate_albedo(
             ratio(l.y, g.irradiance.y),
             ratio(l.z, g.irradiance.z),
         );
-        let conf = g.observed_fraction;
+        // `0 / 0` (no light arrives and none leaves, in every channel) says nothing about
+        // the albedo: no confidence, so the element stays out of its object's albedo.
+        let unlit = g.irradiance.max_element() <= 0.0 && l.max_element() <= 0.0;
+        let conf = if unlit { 0.0 } else { g.observed_fraction };
         elements.push(Some(ElementAlbedo {
             albedo: apparent.clamp(Rgb::ZERO, Rgb::ONE),
             apparent,

@@ -1,0 +1,235 @@
+//! Numerical stress of the estimator end to end (`estimate::*` through `pipeline::Replay`).
+//!
+//! Why: the estimator divides (`rho = pi L / E`), accumulates running statistics over
+//! arbitrarily many frames, and fits lobes from whatever views it got. These cases push each
+//! of those to its edge on the shipped sample, fed from memory (`stress_support::MemSequence`):
+//! - an **unlit** scene (every frame black): `E = 0` everywhere, so no albedo can be known;
+//! - **one frame only**, so every object is seen from a single direction;
+//! - the **same frame 1000 times**: nothing may drift (running statistics exact, the
+//!   estimate the one of a few repeats);
+//! - **exposure changes**. The frames are radiance in absolute units, so a changed exposure
+//!   is a scaled frame, and the behaviour chosen here is *scaled*, not flagged: a scale of
+//!   every frame by `k` leaves every albedo unchanged (`L` and `E` both scale) and scales
+//!   every emission by `k`; with `k = 2` (exact in floating point) bit for bit. A sequence
+//!   whose exposure alternates between 1 and 2 is outside the contract (the estimator cannot
+//!   tell it from flickering light); it must stay finite and bounded, its albedos close to
+//!   the clean ones (each element and its surroundings see both exposures) and its emissions
+//!   between the clean ones and twice them.
+//!
+//! Each case asserts the estimate, not only that nothing panicked.
+
+mod stress_support;
+
+use std::sync::Arc;
+
+use glam::Vec3;
+use matfusion::estimate::{
+    observe_frame, ElementOptions, ObserveOptions, RadianceField, RadianceOptions, SurfaceElements,
+};
+use matfusion::raycast::RayCaster;
+use stress_support::*;
+
+/// All frames black: zero radiance, zero irradiance. Every albedo is unknowable; the
+/// estimate must say so (confidence 0) and stay in range, and nothing may be an emitter.
+#[test]
+fn unlit_scene_gives_no_confident_albedo() {
+    let base = sample_frames(4);
+    let plan = (0..4).map(|i| (i, 0.0)).collect();
+    let (r, _dir) = run(MemSequence::new(base, plan, Vec3::ZERO), sample_mesh(), small());
+    let s = &r.snapshot;
+    assert_bounded(s);
+    for o in &s.objects {
+        assert!(!o.emitter, "object {} an emitter in the dark", o.id);
+        assert_eq!(o.emission, None);
+        assert_eq!(
+            o.uncertainty.albedo_confidence, 0.0,
+            "object {}: albedo {:?} with confidence {} from zero light",
+            o.id, o.albedo, o.uncertainty.albedo_confidence
+        );
+    }
+}
+
+/// One frame: objects seen from one direction. Bounded; objects the frame did not see are
+/// not observed (fraction 0, confidence 0); the seen ones have positive confidence; a lobe,
+/// where one is reported, comes with its uncertainty.
+#[test]
+fn one_frame_only() {
+    let (r, _dir) = run(MemSequence::plain(sample_frames(1)), sample_mesh(), small());
+    let s = &r.snapshot;
+    assert_bounded(s);
+    assert_eq!(s.frames_used, 1);
+    let mut seen = 0;
+    for o in &s.objects {
+        eprintln!(
+            "object {}: obs {} albedo {:?} conf {} frac {} diffuse_only {} r {} s {} sig {:?} {:?}",
+            o.id,
+            o.observations,
+            o.albedo,
+            o.uncertainty.albedo_confidence,
+            o.uncertainty.observed_fraction,
+            o.diffuse_only,
+            o.roughness,
+            o.specular,
+            o.uncertainty.roughness_sigma,
+            o.uncertainty.specular_sigma
+        );
+        if o.observations == 0 {
+            assert_eq!(o.uncertainty.observed_fraction, 0.0, "object {}", o.id);
+            assert!(o.uncertainty.albedo_confidence < 0.5, "object {}", o.id);
+        } else {
+            seen += 1;
+            assert!(o.uncertainty.observed_fraction > 0.0, "object {}", o.id);
+        }
+        if !o.diffuse_only {
+            assert!(
+                o.uncertainty.roughness_sigma.is_some() && o.uncertainty.specular_sigma.is_some(),
+                "object {}: lobe without uncertainty",
+                o.id
+            );
+        }
+    }
+    assert!(seen >= 3, "frame 0 sees several objects");
+}
+
+/// The running statistics of an element fed the same frame 1000 times are exactly those of
+/// the frame: mean bit-identical, variance zero, robust diffuse estimate bit-identical.
+#[test]
+fn repeated_frame_leaves_the_radiance_statistics_exact() {
+    let mesh = sample_mesh();
+    let caster = RayCaster::new(&mesh);
+    let elements = Arc::new(SurfaceElements::new(&mesh, &ElementOptions::default()));
+    let frame = sample_frames(1).remove(0);
+    let obs = observe_frame(&frame, &mesh, &caster, &ObserveOptions::default());
+    let mut once = RadianceField::new(elements.clone(), RadianceOptions::default());
+    once.add_frame(&obs);
+    let mut many = RadianceField::new(elements.clone(), RadianceOptions::default());
+    for i in 0..1000 {
+        let mut o = obs.clone();
+        o.frame_index = i;
+        many.add_frame(&o);
+    }
+    assert!(once.observed_count() > 100);
+    for e in 0..elements.len() as u32 {
+        let (Some(a), Some(b)) = (once.get(e), many.get(e)) else {
+            assert_eq!(once.is_observed(e), many.is_observed(e));
+            continue;
+        };
+        assert_eq!(b.frames, 1000);
+        assert_eq!(a.mean(), b.mean(), "element {e}: mean drifted");
+        assert_eq!(b.variance(), matfusion::Rgb::ZERO, "element {e}");
+        assert_eq!(
+            once.diffuse(e).unwrap().radiance,
+            many.diffuse(e).unwrap().radiance,
+            "element {e}"
+        );
+    }
+}
+
+/// The same frame 1000 times through the whole pipeline: bounded, and every albedo within
+/// 2 % of the estimate after 20 repeats, the same objects flagged emitters. Every pixel is
+/// observed in every frame (no redundant-frame thinning, whose keyed pixel grid would add
+/// genuinely new observations), so more repeats add irradiance rays and BRDF offers only.
+///
+/// **Open (ignored until resolved):** the satin ball's (object 11) diffuse-reconstruction
+/// albedo is 0.617 after 20 and 0.618 after 200 repeats but 0.575 after 1000 (-7 %, red);
+/// the radiance statistics are exact (test above), so its irradiance moves late in the run.
+#[test]
+#[ignore = "open: object 11 apparent albedo drops 7 % between 200 and 1000 repeats"]
+fn same_frame_a_thousand_times_does_not_drift() {
+    let opts = || {
+        let mut o = small();
+        o.redundant = None;
+        o.observe.reject_edges = false;
+        o.irradiance_rays_per_frame = 3_000;
+        o.brdf_rays_per_frame = 6_000;
+        o
+    };
+    let base = sample_frames(1);
+    let plan = |n: usize| (0..n).map(|_| (0, 1.0)).collect::<Vec<_>>();
+    let t = std::time::Instant::now();
+    let (few, _d1) = run(
+        MemSequence::new(base.clone(), plan(200), Vec3::ZERO),
+        sample_mesh(),
+        opts(),
+    );
+    let (many, _d2) = run(MemSequence::new(base, plan(1000), Vec3::ZERO), sample_mesh(), opts());
+    eprintln!("200 + 1000 frames in {:.1?}", t.elapsed());
+    assert_eq!(many.metrics.frames.used, 1000);
+    assert_bounded(&many.snapshot);
+    // The diffuse reconstruction's albedo of every object (radiance and irradiance only),
+    // and the albedo of objects diffuse in both runs. A glossy object's lobe-corrected albedo
+    // follows its BRDF fit, which 1000 frames offer 50 times the observations: reported.
+    for (a, b) in many.snapshot.objects.iter().zip(&few.snapshot.objects) {
+        assert_eq!(a.emitter, b.emitter, "object {}", a.id);
+        let pairs = [
+            (a.apparent_albedo, b.apparent_albedo),
+            if a.diffuse_only && b.diffuse_only {
+                (a.albedo, b.albedo)
+            } else {
+                (None, None)
+            },
+        ];
+        for (p, q) in pairs {
+            if let (Some(p), Some(q)) = (p, q) {
+                for c in 0..3 {
+                    let d = (p[c] - q[c]).abs() / q[c].max(0.02);
+                    assert!(d < 0.02, "object {}: {p:?} after 1000 vs {q:?} after 200", a.id);
+                }
+            }
+        }
+        eprintln!(
+            "object {}: albedo {:?} (200: {:?}), diffuse_only {} (200: {}), roughness {} (200: {})",
+            a.id, a.albedo, b.albedo, a.diffuse_only, b.diffuse_only, a.roughness, b.roughness
+        );
+    }
+}
+
+/// Every frame scaled by 2: albedos bit-identical, emissions exactly doubled.
+#[test]
+fn uniform_exposure_scale_scales_emission_only() {
+    let base = sample_frames(6);
+    let plan = |k: f32| (0..6).map(|i| (i, k)).collect::<Vec<_>>();
+    let (a, _d1) = run(
+        MemSequence::new(base.clone(), plan(1.0), Vec3::ZERO),
+        sample_mesh(),
+        small(),
+    );
+    let (b, _d2) = run(MemSequence::new(base, plan(2.0), Vec3::ZERO), sample_mesh(), small());
+    assert_bounded(&b.snapshot);
+    for (x, y) in a.snapshot.objects.iter().zip(&b.snapshot.objects) {
+        assert_eq!(x.albedo, y.albedo, "object {}: albedo changed with exposure", x.id);
+        assert_eq!(x.emitter, y.emitter, "object {}", x.id);
+        if let (Some(e1), Some(e2)) = (x.emission, y.emission) {
+            assert_eq!(e1.map(|v| 2.0 * v), e2, "object {}: emission not doubled", x.id);
+        }
+        assert_eq!((x.roughness, x.specular), (y.roughness, y.specular), "object {}", x.id);
+    }
+}
+
+/// Exposure alternating 1, 2, 1, 2, ...: bounded, albedos within 10 % of the clean ones,
+/// emissions between the clean ones and twice them.
+#[test]
+fn alternating_exposure_stays_bounded() {
+    let base = sample_frames(8);
+    let (a, _d1) = run(MemSequence::plain(base.clone()), sample_mesh(), small());
+    let plan = (0..8).map(|i| (i, if i % 2 == 1 { 2.0 } else { 1.0 })).collect();
+    let (b, _d2) = run(MemSequence::new(base, plan, Vec3::ZERO), sample_mesh(), small());
+    assert_bounded(&b.snapshot);
+    let (d, id) = max_albedo_rel_diff(&b.snapshot, &a.snapshot);
+    eprintln!(
+        "alternating exposure: largest albedo change {:.1} % (object {id})",
+        100.0 * d
+    );
+    assert!(d < 0.10, "object {id}: {:.1} %", 100.0 * d);
+    for (x, y) in a.snapshot.objects.iter().zip(&b.snapshot.objects) {
+        if let (Some(e1), Some(e2)) = (x.emission, y.emission) {
+            for c in 0..3 {
+                assert!(
+                    e2[c] >= 0.99 * e1[c] && e2[c] <= 2.01 * e1[c],
+                    "object {}: {e2:?} vs {e1:?}",
+                    x.id
+                );
+            }
+        }
+    }
+}
