@@ -15,6 +15,9 @@
 //! `sqrt(MIN_ALPHA)` the same BRDF bit for bit. Property-based (proptest) with modest case
 //! counts.
 
+// `!(x > 0.0)` is deliberate, as in `src/brdf.rs`: it is also true for NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use glam::Vec3;
 use matfusion::brdf::{alpha_from_roughness, mixture_pdf, non_diffuse_parts, DisneyBrdf, MIN_ALPHA};
 use matfusion::sampling::{
