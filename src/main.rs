@@ -1113,7 +1113,7 @@ fn cmd_bench(b: BenchCommand, threads: Option<usize>) -> Result<()> {
             let rows = matfusion::bench::sweep(&o, &mut |done, total, r| {
                 pb.set_length(total as u64);
                 pb.set_position(done as u64);
-                pb.println(format!(
+                let line = format!(
                     "{:<12} {:<26} {:>7.2} {:>9.2} {:>9.2} {:>7.2} {:>8.4} {:>8.4} {:>8.4} {:>8.4}",
                     r.sequence,
                     r.setting,
@@ -1125,26 +1125,14 @@ fn cmd_bench(b: BenchCommand, threads: Option<usize>) -> Result<()> {
                     r.roughness,
                     r.specular,
                     r.hdr_flip
-                ));
+                );
+                if pb.is_hidden() {
+                    println!("{line}");
+                } else {
+                    pb.println(line);
+                }
             })?;
             pb.finish_and_clear();
-            if !std::io::stderr().is_terminal() {
-                for r in &rows {
-                    println!(
-                        "{:<12} {:<26} {:>7.2} {:>9.2} {:>9.2} {:>7.2} {:>8.4} {:>8.4} {:>8.4} {:>8.4}",
-                        r.sequence,
-                        r.setting,
-                        r.wall_s,
-                        r.frame_ms_p50,
-                        r.frame_ms_p99,
-                        r.mrays,
-                        r.albedo_rel,
-                        r.roughness,
-                        r.specular,
-                        r.hdr_flip
-                    );
-                }
-            }
             println!("where the default sits (Pareto front of each panel, and the front's knee):");
             for (panel, on, knee) in matfusion::bench::default_position(&rows) {
                 println!(
