@@ -148,6 +148,13 @@ pub fn run(seq: impl SequenceReader + 'static, mesh: Mesh, opts: ReplayOptions) 
     (r, out)
 }
 
+/// [`run`] for a reader already boxed (as `open_sequence` returns one).
+pub fn run_boxed(seq: Box<dyn SequenceReader>, mesh: Mesh, opts: ReplayOptions) -> (ReplayReport, tempfile::TempDir) {
+    let out = tempfile::tempdir().unwrap();
+    let r = Replay::new(seq, mesh, out.path(), opts).run().unwrap();
+    (r, out)
+}
+
 /// Every number of a snapshot within its documented range: albedo in [0, 1], roughness and
 /// specular in [0, 1], emission finite and non-negative, confidences and the observed
 /// fraction in [0, 1], sigmas finite and non-negative, vertex albedo in [0, 1].
