@@ -57,9 +57,9 @@ fn bad_pixels(f: &Frame, k: usize) -> Vec<usize> {
     let w = f.image.width as usize;
     let n = f.image.pixels.len();
     let row = 20 + 7 * k;
-    let mut v: Vec<usize> = (0..n).filter(|i| (i + 11 * k) % 53 == 0 || i / w == row).collect();
-    v.dedup();
-    v
+    (0..n)
+        .filter(|i| (i + 11 * k).is_multiple_of(53) || i / w == row)
+        .collect()
 }
 
 /// The bad value of kind `i % 7` replacing `p`.
