@@ -219,12 +219,15 @@ pub struct SweepOptions {
 /// Held-out views: camera and captured image.
 type Views = Vec<(Camera, crate::frame::HdrImage)>;
 
+/// Held-out views and the holdout rule of the replays (`None`: the sequence's own views).
+type HeldOut = (Views, Option<usize>);
+
 /// Every K-th frame is held out of a sweep's replays of a sequence without `holdout/`.
 pub const SWEEP_HOLDOUT_EVERY: usize = 4;
 
 /// The held-out views of `seq` as (camera, image): its `holdout/` folder, or else every
 /// [`SWEEP_HOLDOUT_EVERY`]-th frame (then also left out of the replay: the second value).
-fn held_out(seq: &Path) -> Result<(Views, Option<usize>)> {
+fn held_out(seq: &Path) -> Result<HeldOut> {
     let dir = seq.join("holdout");
     let (hs, every) = if dir.is_dir() {
         (open_sequence(&dir)?, None)
@@ -304,7 +307,7 @@ pub fn sweep(o: &SweepOptions, progress: &mut dyn FnMut(usize, usize, &SweepRow)
     }
     let total = plan.len() * o.seeds.max(1) as usize;
     let mut rows = Vec::new();
-    let mut cache: Option<(PathBuf, Mesh, serde_json::Value, (Views, Option<usize>))> = None;
+    let mut cache: Option<(PathBuf, Mesh, serde_json::Value, HeldOut)> = None;
     for (seq, setting) in &plan {
         if cache.as_ref().is_none_or(|c| &c.0 != seq) {
             let (mesh, _) = load_mesh(&seq.join("mesh.ply"))?;
@@ -853,11 +856,13 @@ pub fn scale(o: &ScaleOptions, progress: &mut dyn FnMut(&ScaleRun)) -> Result<(V
         rows.extend(mine);
         runs.push(run);
         drop(report);
+        // Written after every run, so that a long sweep stopped half-way keeps what it
+        // measured.
+        write_csv(&o.out.join("scale.csv"), &rows)?;
+        let text = serde_json::to_string_pretty(&runs).map_err(|e| Error::Invalid(e.to_string()))? + "\n";
+        crate::publish::write_atomic(&o.out.join("scale_runs.json"), text.as_bytes())?;
+        draw_scale(&o.out.join("scale.png"), &rows)?;
     }
-    write_csv(&o.out.join("scale.csv"), &rows)?;
-    let text = serde_json::to_string_pretty(&runs).map_err(|e| Error::Invalid(e.to_string()))? + "\n";
-    crate::publish::write_atomic(&o.out.join("scale_runs.json"), text.as_bytes())?;
-    draw_scale(&o.out.join("scale.png"), &rows)?;
     Ok((rows, runs))
 }
 
