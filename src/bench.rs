@@ -270,15 +270,7 @@ fn held_out_flip(
     let shaded = ShadedScene::new(mesh, &caster, |id| est.material(id)).with_vertex_albedo(&est.vertex_albedo);
     let mut sum = 0.0;
     for (k, (cam, target)) in views.iter().enumerate() {
-        let tracer = PathTracer::new(
-            &shaded,
-            RenderSettings {
-                spp,
-                max_depth,
-                rr_depth: 5,
-                seed: seed ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-            },
-        );
+        let tracer = PathTracer::new(&shaded, RenderSettings::for_view(spp, max_depth, seed, k as u64));
         let (img, _) = tracer.render(cam);
         let r = hdr_flip(target, &img, &FlipOptions::default()).map_err(|e| Error::Invalid(format!("FLIP: {e}")))?;
         sum += r.mean;

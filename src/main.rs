@@ -652,15 +652,7 @@ fn render_views(
             pose: *pose,
             intrinsics,
         };
-        let tracer = PathTracer::new(
-            &shaded,
-            RenderSettings {
-                spp,
-                max_depth,
-                rr_depth: 5,
-                seed: seed ^ frame.wrapping_mul(0x9E37_79B9_7F4A_7C15),
-            },
-        );
+        let tracer = PathTracer::new(&shaded, RenderSettings::for_view(spp, max_depth, seed, *frame));
         let img = if progressive {
             tracer.render_progressive(&camera).0
         } else {

@@ -163,6 +163,19 @@ impl Default for RenderSettings {
     }
 }
 
+impl RenderSettings {
+    /// The settings of view `view` of a set of views rendered with one `seed`: its own
+    /// random streams (the seed mixed with the view's key), Russian roulette from vertex 5.
+    pub fn for_view(spp: u32, max_depth: u32, seed: u64, view: u64) -> Self {
+        RenderSettings {
+            spp,
+            max_depth,
+            rr_depth: 5,
+            seed: seed ^ view.wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        }
+    }
+}
+
 /// What a render cost.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct RenderStats {
