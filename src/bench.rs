@@ -200,7 +200,8 @@ pub struct SweepRow {
 /// Settings of [`sweep`].
 #[derive(Clone, Debug)]
 pub struct SweepOptions {
-    /// Ground-truth sequences (each with `truth/materials.json` and `holdout/`).
+    /// Ground-truth sequences (each with `truth/materials.json`; held-out views from
+    /// `holdout/`, or else every [`SWEEP_HOLDOUT_EVERY`]-th frame).
     pub sequences: Vec<PathBuf>,
     /// Output folder.
     pub out: PathBuf,
@@ -803,7 +804,7 @@ pub fn scale(o: &ScaleOptions, progress: &mut dyn FnMut(&ScaleRun)) -> Result<(V
         let seq = Cycled::new(open_sequence(&o.sequence)?, o.frames);
         let dir = o.out.join("runs").join(format!("faces_{nf}"));
         reset_peak_memory();
-        let mut replay = Replay::new(Box::new(seq), mesh, &dir, ReplayOptions { ..opts });
+        let mut replay = Replay::new(Box::new(seq), mesh, &dir, opts);
         let prog = replay.progress();
         let window = o.window.max(1);
         let (report, mine) = std::thread::scope(|s| {

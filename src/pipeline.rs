@@ -554,8 +554,12 @@ pub struct Replay {
 impl Replay {
     /// A replay of `seq` over `mesh` into folder `out`.
     pub fn new(seq: Box<dyn SequenceReader>, mesh: Mesh, out: &Path, opts: ReplayOptions) -> Self {
+        Self::with_input(Input::Sequence(seq), mesh, out, opts)
+    }
+
+    fn with_input(input: Input, mesh: Mesh, out: &Path, opts: ReplayOptions) -> Self {
         Replay {
-            input: Input::Sequence(seq),
+            input,
             mesh: Arc::new(mesh),
             out: out.to_path_buf(),
             opts,
@@ -569,14 +573,7 @@ impl Replay {
     /// docs); the source's pacing, `holdout_every` and `max_frames` do not apply (a live
     /// run takes what the producers send).
     pub fn live(input: LiveInput, mesh: Mesh, out: &Path, opts: ReplayOptions) -> Self {
-        Replay {
-            input: Input::Live(input),
-            mesh: Arc::new(mesh),
-            out: out.to_path_buf(),
-            opts,
-            subscribers: Vec::new(),
-            progress: Vec::new(),
-        }
+        Self::with_input(Input::Live(input), mesh, out, opts)
     }
 
     /// A receiver of every snapshot published (after it is on disk).
