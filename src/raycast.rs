@@ -56,6 +56,28 @@ struct PreTri {
 /// blind zone to `1e-4 * DIR_SCALE` = 1.6e-6 metres, below every ray offset we use.
 const DIR_SCALE: f32 = 1.0 / 64.0;
 
+/// Every triangle's box is grown by this fraction of the scene scale (the largest absolute
+/// coordinate) on each side before the BVH is built. obvhs' PLOC builder makes degenerate
+/// trees from zero-thickness boxes: the coplanar, axis-aligned triangles that walls, floors
+/// and ceilings of rooms are made of. Measured on a box room tessellated into 786k triangles
+/// (`examples`-style probe, one thread, rays from the room's interior): 30 us per ray
+/// unpadded, about 1 us padded; a box room rotated off the axes did not show it. A pad keeps
+/// every box conservative, so hits are unchanged.
+const BOX_PAD: f32 = 1e-5;
+
+/// A triangle with its box grown by a pad (see [`BOX_PAD`]).
+struct PaddedTriangle<'a>(&'a Triangle, f32);
+
+impl obvhs::Boundable for PaddedTriangle<'_> {
+    fn aabb(&self) -> obvhs::aabb::Aabb {
+        let b = self.0.aabb();
+        obvhs::aabb::Aabb {
+            min: b.min - self.1,
+            max: b.max + self.1,
+        }
+    }
+}
+
 /// Tolerance of the barycentric edge tests.
 const BARY_EPS: f32 = 1e-6;
 
@@ -125,8 +147,12 @@ impl RayCaster {
             BuildQuality::Medium => BvhBuildParams::medium_build(),
             BuildQuality::High => BvhBuildParams::slow_build(),
         };
+        let (lo, hi) = mesh.bounds();
+        let scene_scale = lo.abs().max(hi.abs()).max_element().max(1.0);
+        let pad = scene_scale * BOX_PAD;
+        let padded: Vec<PaddedTriangle> = obvhs_tris.iter().map(|t| PaddedTriangle(t, pad)).collect();
         let mut build_time = std::time::Duration::ZERO;
-        let bvh = obvhs::cwbvh::builder::build_cwbvh_from_tris(&obvhs_tris, params, &mut build_time);
+        let bvh = obvhs::cwbvh::builder::build_cwbvh(&padded, params, &mut build_time);
         let slot_face: Vec<u32> = bvh.primitive_indices.clone();
         let tris = slot_face
             .iter()
@@ -140,8 +166,6 @@ impl RayCaster {
             })
             .collect();
         let slot_object = slot_face.iter().map(|&f| mesh.face_object[f as usize]).collect();
-        let (lo, hi) = mesh.bounds();
-        let scene_scale = lo.abs().max(hi.abs()).max_element().max(1.0);
         RayCaster {
             bvh,
             tris,

@@ -102,20 +102,15 @@ pub fn invert_cosine_hemisphere_sample(w: Vec3) -> (f32, f32) {
 ///
 /// No `acos`: `sin^2 theta = alpha^2 u2 / (1 + (alpha^2 - 1) u2)` is computed directly,
 /// which stays accurate for tiny `alpha` where `1 - cos^2` would cancel. The denominator is
-/// evaluated as `1 + (alpha^2 - 1) u2`, or, where that form is off by more than 2 %, as
-/// `(1 - u2) + alpha^2 u2` (exact `1 - u2`): `alpha^2 - 1` rounds away the `alpha^2` below
-/// `2^-24` (roughness below 0.0156), and for `u2` near 1 the half vector then came out
-/// with length up to 1.08 (`cos^2` clamped to 1 plus a non-zero `sin^2`). Only those cases
-/// take the second form, so every other sample keeps its bits; the first form's error
-/// below 2 % (smooth roughness near 0.05, `u2` within about `alpha^2` of 1) is kept.
+/// evaluated as `(1 - u2) + alpha^2 u2` (exact `1 - u2`), not as `1 + (alpha^2 - 1) u2`:
+/// there `alpha^2 - 1` rounds away the `alpha^2` below `2^-24` (roughness below 0.0156),
+/// and for `u2` near 1 the half vector came out with length up to 1.08 (`cos^2` clamped to
+/// 1 plus a non-zero `sin^2`); smooth surfaces near roughness 0.05 were off by up to a few
+/// per cent in that corner too.
 #[inline]
 pub fn sample_ggx_half(alpha: f32, u1: f32, u2: f32) -> Vec3 {
     let a2 = alpha * alpha;
-    let mut den = 1.0 + (a2 - 1.0) * u2;
-    let accurate = (1.0 - u2) + a2 * u2;
-    if (den - accurate).abs() > 0.02 * accurate {
-        den = accurate;
-    }
+    let den = (1.0 - u2) + a2 * u2;
     let cos2 = ((1.0 - u2) / den).clamp(0.0, 1.0);
     let sin2 = (a2 * u2 / den).clamp(0.0, 1.0);
     let (cos_t, sin_t) = (cos2.sqrt(), sin2.sqrt());

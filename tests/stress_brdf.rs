@@ -171,9 +171,9 @@ proptest! {
     ) {
         let alpha = alpha_from_roughness(r);
         let h = sample_ggx_half(alpha, u1, u2);
-        // Within 1 %: the warp's `1 + (alpha^2 - 1) u2` keeps an error below 2 % (see
-        // `sample_ggx_half`); above that it switches to the exact form.
-        prop_assert!(h.is_finite() && (h.length() - 1.0).abs() < 0.011 && h.z >= 0.0, "h {h} |h| {}", h.length());
+        // Unit to rounding: the warp's denominator `(1 - u2) + alpha^2 u2` is exact where
+        // `1 + (alpha^2 - 1) u2` lost alpha^2 (|h| was up to 1.08; see `sample_ggx_half`).
+        prop_assert!(h.is_finite() && (h.length() - 1.0).abs() < 1e-5 && h.z >= 0.0, "h {h} |h| {}", h.length());
         let d = ggx_d(alpha, h.z);
         prop_assert!(d.is_finite() && d >= 0.0, "D {d} at cos {}", h.z);
         let c = sample_cosine_hemisphere(u1, u2);
