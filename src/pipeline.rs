@@ -408,6 +408,9 @@ pub struct RayMetrics {
     pub total: u64,
     /// Monte Carlo samples: irradiance + BRDF.
     pub monte_carlo_samples: u64,
+    /// Irradiance samples held in the cache at the end (cosine hits and next-event
+    /// samples; refinement stops at `IrradianceOptions::max_cached_samples`).
+    pub irradiance_cached_samples: u64,
 }
 
 /// Everything `metrics.json` holds.
@@ -740,6 +743,7 @@ impl Replay {
             brdf: acc.brdf_rays,
             total: 0,
             monte_carlo_samples: acc.irradiance_rays + acc.brdf_rays,
+            irradiance_cached_samples: acc.cached_samples,
         };
         let rays = RayMetrics {
             total: rays.observe_centre + rays.observe_corner_max + rays.irradiance + rays.brdf,
@@ -1159,6 +1163,8 @@ struct AccumulateStats {
     counts: ObserveCounts,
     irradiance_rays: u64,
     brdf_rays: u64,
+    /// Samples in the irradiance cache at the end.
+    cached_samples: u64,
     latency: Vec<Duration>,
     decode: Vec<Duration>,
     associate: Vec<Duration>,
@@ -1257,6 +1263,7 @@ impl<'a> Accumulator<'a> {
                 counts: ObserveCounts::default(),
                 irradiance_rays: 0,
                 brdf_rays: 0,
+                cached_samples: 0,
                 latency: Vec::new(),
                 decode: Vec::new(),
                 associate: Vec::new(),
@@ -1349,6 +1356,7 @@ impl<'a> Accumulator<'a> {
             let state = pool.install(|| self.handoff());
             let _ = tx.send(state);
         }
+        self.stats.cached_samples = self.est.irradiance.cached_samples();
         self.stats
     }
 

@@ -113,6 +113,13 @@ pub struct IrradianceOptions {
     pub target_rel_error: f32,
     /// Most samples any element gets. Default 4096.
     pub max_samples: u32,
+    /// Most cached samples (cosine hits and next-event samples, all elements together) that
+    /// [`IrradianceOperator::refine`]'s variance-driven refinement adds to: once the cache
+    /// holds this many, refinement stops (initial, next-event and radiosity samples of newly
+    /// seen elements are still cast: they are each element's minimum). This bounds the
+    /// memory of a capture of any length: 4 bytes per cosine sample, 12 per next-event
+    /// sample. Default 2^26 (67 M samples, about 256 MB of cosine hits).
+    pub max_cached_samples: u64,
     /// Seed of the sample rotations.
     pub seed: u64,
     /// Next-event samples per observed element towards each light (module docs,
@@ -131,6 +138,7 @@ impl Default for IrradianceOptions {
             initial_samples: 128,
             target_rel_error: 0.05,
             max_samples: 4096,
+            max_cached_samples: 1 << 26,
             seed: 0,
             light_samples: 16,
             light_min_apparent_albedo: 2.0,
@@ -175,6 +183,14 @@ pub struct IrradianceOperator {
     /// Calls of [`Self::refine`] so far (keys the subset of elements its statistics use).
     refinements: u64,
     rays: u64,
+    /// Samples held in `hits` and `lights`, all elements together.
+    cached: u64,
+    /// Every element below this index is observed or has its radiosity samples
+    /// ([`Self::add_unobserved_elements_within`] starts here: elements never leave either
+    /// state, so each call's scan is bounded by the work it does).
+    unobserved_done: u32,
+    /// The `samples` argument `unobserved_done` was established for.
+    unobserved_samples: u32,
 }
 
 /// One next-event sample of an element towards a light object.
@@ -270,16 +286,21 @@ impl IrradianceOperator {
     /// An operator with no samples yet.
     pub fn new(elements: Arc<SurfaceElements>, opts: IrradianceOptions) -> Self {
         let n = elements.len();
+        // One shared empty cache for every element (copied on first write): a Replica-scale
+        // mesh allocates nothing per element until it is sampled.
         let empty = Arc::new(ElementLights::default());
         IrradianceOperator {
             elements,
             opts,
-            hits: (0..n).map(|_| Arc::new(Vec::new())).collect(),
+            hits: vec![Arc::new(Vec::new()); n],
             lights: vec![empty; n],
             light_geometry: BTreeMap::new(),
             active_lights: Vec::new(),
             refinements: 0,
             rays: 0,
+            cached: 0,
+            unobserved_done: 0,
+            unobserved_samples: 0,
         }
     }
 
@@ -294,6 +315,12 @@ impl IrradianceOperator {
     /// Rays cast so far.
     pub fn rays_cast(&self) -> u64 {
         self.rays
+    }
+
+    /// Samples held in the cache, all elements together (cosine and next-event samples;
+    /// bounded for refinement by [`IrradianceOptions::max_cached_samples`]).
+    pub fn cached_samples(&self) -> u64 {
+        self.cached
     }
 
     /// Samples of element `e` so far.
@@ -392,15 +419,11 @@ impl IrradianceOperator {
         let el = &*self.elements;
         let mut budget = max_rays;
         let mut plan: Vec<(u32, Vec<(u32, u32)>)> = Vec::new();
-        let all: Vec<u32>;
-        let candidates: &[u32] = match only {
-            Some(v) => v,
-            None => {
-                all = (0..el.len() as u32).collect();
-                &all
-            }
+        let candidates: Box<dyn Iterator<Item = u32> + '_> = match only {
+            Some(v) => Box::new(v.iter().copied()),
+            None => Box::new(0..el.len() as u32),
         };
-        'outer: for &e in candidates {
+        'outer: for e in candidates {
             if !field.is_observed(e) || self.hits[e as usize].is_empty() {
                 continue;
             }
@@ -468,6 +491,7 @@ impl IrradianceOperator {
             self.lights[*e as usize] = Arc::new(cur);
             rays += r;
         }
+        self.cached += rays;
         self.rays += rays;
         rays
     }
@@ -581,6 +605,9 @@ impl IrradianceOperator {
             })
             .collect();
         let total: f64 = need.iter().map(|x| x.1).sum();
+        // The cache's bound: refinement adds only what fits under it.
+        let room = self.opts.max_cached_samples.saturating_sub(self.cached);
+        let extra_samples = extra_samples.min(room);
         if total <= 0.0 || extra_samples == 0 {
             return rays;
         }
@@ -622,6 +649,7 @@ impl IrradianceOperator {
             Arc::make_mut(&mut self.hits[e as usize]).extend(h);
         }
         self.rays += rays;
+        self.cached += rays;
         rays
     }
 
@@ -663,7 +691,12 @@ impl IrradianceOperator {
     ) -> u64 {
         let mut budget = max_rays;
         let mut plan: Vec<(u32, u32)> = Vec::new();
-        for e in 0..self.elements.len() as u32 {
+        if samples != self.unobserved_samples {
+            self.unobserved_done = 0;
+            self.unobserved_samples = samples;
+        }
+        let mut e = self.unobserved_done;
+        while e < self.elements.len() as u32 {
             let have = self.hits[e as usize].len() as u32;
             if !field.is_observed(e) && have < samples {
                 let need = (samples - have) as u64;
@@ -673,7 +706,10 @@ impl IrradianceOperator {
                 budget -= need;
                 plan.push((e, samples - have));
             }
+            e += 1;
         }
+        // Every element below `e` is now observed or has `samples` (those of `plan` once cast).
+        self.unobserved_done = e;
         self.cast(caster, &plan)
     }
 
