@@ -3,7 +3,13 @@
 //! one run; reports the median of the repetitions and the ratio. Also the path tracer's
 //! rays per second on a small room.
 //!
-//! `cargo bench --bench raycast` (env `MATFUSION_BENCH_TRIS` sets the mesh size, default ~330k).
+//! Then the same comparison for flat geometry: a box room tessellated into about 786k
+//! coplanar, axis-aligned triangles (walls, floor and ceiling as a room scan has them), rays
+//! leaving its surfaces, with the BVH built from padded triangle boxes (the default) and
+//! unpadded (obvhs' own build), interleaved.
+//!
+//! `cargo bench --bench raycast` (env `MATFUSION_BENCH_SUBDIV` sets the spheres' subdivision,
+//! default 5: ~330k triangles; `MATFUSION_BENCH_FLAT` the flat room's faces, default 786k).
 
 use std::time::Instant;
 
@@ -152,5 +158,86 @@ fn main() {
     println!(
         "occlusion (tmax 2 m): {:.2} M rays/s",
         n_rays as f64 / t_occ[reps / 2] / 1e6
+    );
+
+    flat_room(reps);
+}
+
+/// Padded against unpadded triangle boxes on a tessellated box room (module docs).
+fn flat_room(reps: usize) {
+    use matfusion::raycast::BuildQuality;
+    let faces: usize = std::env::var("MATFUSION_BENCH_FLAT")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(700_000);
+    let room = shape_mesh(
+        &ShapeDesc::Box {
+            min: [0.0, 0.0, 0.0],
+            max: [6.0, 5.0, 2.8],
+            inward: true,
+        },
+        0,
+    )
+    .unwrap();
+    let mesh = matfusion::bench::subdivide(&room, faces).unwrap();
+    let t0 = Instant::now();
+    let padded = RayCaster::new(&mesh);
+    let t_padded = t0.elapsed().as_secs_f64();
+    let t0 = Instant::now();
+    let unpadded = RayCaster::with_box_pad(&mesh, BuildQuality::default(), 0.0);
+    let t_unpadded = t0.elapsed().as_secs_f64();
+    // Rays from random points of random triangles into their hemisphere, as irradiance
+    // sampling casts them.
+    let mut rng = Pcg32::new(3, 4);
+    let n_rays = 100_000usize;
+    let nt = mesh.num_triangles();
+    let rays: Vec<(Vec3, Vec3)> = (0..n_rays)
+        .map(|_| {
+            let t = ((rng.next_f32() * nt as f32) as usize).min(nt - 1);
+            let [a, b, c] = mesh.corners(t);
+            let (mut u, mut v) = (rng.next_f32(), rng.next_f32());
+            if u + v > 1.0 {
+                (u, v) = (1.0 - u, 1.0 - v);
+            }
+            let n = mesh.face_normal(t);
+            let d = loop {
+                let w = Vec3::new(rng.next_f32(), rng.next_f32(), rng.next_f32()) * 2.0 - 1.0;
+                if w.length_squared() > 1e-3 && w.length_squared() <= 1.0 {
+                    break w.normalize();
+                }
+            };
+            let d = if d.dot(n) < 0.0 { -d } else { d };
+            (padded.offset_origin(a + (b - a) * u + (c - a) * v, n, d), d)
+        })
+        .collect();
+    let run = |c: &RayCaster| {
+        rays.par_iter()
+            .map(|&(o, d)| c.closest_hit(o, d, 0.0, f32::INFINITY).map_or(0.0, |h| h.t as f64))
+            .sum::<f64>()
+    };
+    let (a, b) = (run(&padded), run(&unpadded));
+    println!(
+        "flat room: {nt} triangles, BVH built in {t_padded:.2} s padded, {t_unpadded:.2} s unpadded; \
+         checksum of hit distances {a:.3} / {b:.3} (must agree)"
+    );
+    let (mut tp, mut tu) = (Vec::new(), Vec::new());
+    for _ in 0..reps.min(5) {
+        let t = Instant::now();
+        std::hint::black_box(run(&padded));
+        tp.push(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        std::hint::black_box(run(&unpadded));
+        tu.push(t.elapsed().as_secs_f64());
+    }
+    tp.sort_by(f64::total_cmp);
+    tu.sort_by(f64::total_cmp);
+    let (mp, mu) = (tp[tp.len() / 2], tu[tu.len() / 2]);
+    println!(
+        "flat room closest hit, {} rays, {} threads: padded {:.2} M rays/s, unpadded {:.2} M rays/s, ratio padded/unpadded = {:.1}",
+        n_rays,
+        rayon::current_num_threads(),
+        n_rays as f64 / mp / 1e6,
+        n_rays as f64 / mu / 1e6,
+        mu / mp
     );
 }

@@ -60,9 +60,10 @@ const DIR_SCALE: f32 = 1.0 / 64.0;
 /// coordinate) on each side before the BVH is built. obvhs' PLOC builder makes degenerate
 /// trees from zero-thickness boxes: the coplanar, axis-aligned triangles that walls, floors
 /// and ceilings of rooms are made of. Measured on a box room tessellated into 786k triangles
-/// (`examples`-style probe, one thread, rays from the room's interior): 30 us per ray
-/// unpadded, about 1 us padded; a box room rotated off the axes did not show it. A pad keeps
-/// every box conservative, so hits are unchanged.
+/// (one thread, rays from the room's interior): 30 us per ray unpadded, 0.6 us padded; the
+/// same room rotated off the axes did not show it (`cargo bench --bench raycast` measures
+/// both builds side by side). A pad keeps every box conservative: the same triangles are
+/// tested for every ray, only in another order.
 const BOX_PAD: f32 = 1e-5;
 
 /// A triangle with its box grown by a pad (see [`BOX_PAD`]).
@@ -132,6 +133,13 @@ impl RayCaster {
 
     /// Builds the BVH over `mesh` with the given quality.
     pub fn with_quality(mesh: &Mesh, quality: BuildQuality) -> Self {
+        Self::with_box_pad(mesh, quality, BOX_PAD)
+    }
+
+    /// Builds the BVH with triangle boxes grown by `pad` times the scene scale (the default
+    /// is `1e-5`; `0` gives obvhs' unpadded build, for the benchmark that measures the
+    /// difference on flat geometry).
+    pub fn with_box_pad(mesh: &Mesh, quality: BuildQuality, pad: f32) -> Self {
         let obvhs_tris: Vec<Triangle> = (0..mesh.num_triangles())
             .map(|t| {
                 let [a, b, c] = mesh.corners(t);
@@ -149,7 +157,7 @@ impl RayCaster {
         };
         let (lo, hi) = mesh.bounds();
         let scene_scale = lo.abs().max(hi.abs()).max_element().max(1.0);
-        let pad = scene_scale * BOX_PAD;
+        let pad = scene_scale * pad.max(0.0);
         let padded: Vec<PaddedTriangle> = obvhs_tris.iter().map(|t| PaddedTriangle(t, pad)).collect();
         let mut build_time = std::time::Duration::ZERO;
         let bvh = obvhs::cwbvh::builder::build_cwbvh(&padded, params, &mut build_time);

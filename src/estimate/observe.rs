@@ -446,7 +446,9 @@ mod tests {
 
     #[test]
     fn counts_every_reason() {
-        // A floor quad at z = 0 facing up, seen from above, half the view beyond its edge.
+        // A floor quad at z = 0 facing up, seen from above, half the view beyond its edge
+        // (which falls inside a pixel column: exactly on a column of pixel corners, the
+        // conservative triangle test counts the corner rays as hits, and no pixel straddles).
         let p = vec![
             Vec3::new(-1.0, -1.0, 0.0),
             Vec3::new(1.0, -1.0, 0.0),
@@ -456,7 +458,7 @@ mod tests {
         let mesh = Mesh::new(p, None, vec![[0, 1, 2], [0, 2, 3]], Some(vec![1, 1])).unwrap();
         let caster = RayCaster::new(&mesh);
         let k = Intrinsics::from_fov_x(8, 4, 90.0);
-        let pose = Pose::look_at(Vec3::new(1.0, 0.0, 1.0), Vec3::new(1.0, 0.0, 0.0), Vec3::Y).unwrap();
+        let pose = Pose::look_at(Vec3::new(1.1, 0.0, 1.0), Vec3::new(1.1, 0.0, 0.0), Vec3::Y).unwrap();
         let mut img = HdrImage::new(8, 4);
         img.pixels.iter_mut().for_each(|p| *p = Rgb::splat(0.5));
         img.flags = vec![0; 32];
