@@ -333,6 +333,74 @@ pub struct FrameCounts {
     pub redundant: u64,
 }
 
+/// Durations recorded per frame, in bounded memory whatever the length of the capture: the
+/// values themselves up to [`Timings::EXACT`] of them, then a histogram of logarithmic bins
+/// 1 % wide (1 us to about 2.4 hours; outside, the end bins) into which the kept values move.
+/// Count, mean and maximum stay exact; percentiles are exact (nearest rank) while the values
+/// are kept and within 1 % after.
+#[derive(Clone, Debug, Default)]
+pub struct Timings {
+    exact: Vec<Duration>,
+    bins: Vec<u64>,
+    count: usize,
+    sum_ms: f64,
+    max_ms: f64,
+}
+
+impl Timings {
+    /// Values kept exactly before the histogram takes over (32 KiB).
+    pub const EXACT: usize = 4096;
+    /// Bins of the histogram: `1.01^k` microseconds.
+    const BINS: usize = 2300;
+
+    /// Records one duration.
+    pub fn push(&mut self, d: Duration) {
+        let ms = d.as_secs_f64() * 1e3;
+        self.count += 1;
+        self.sum_ms += ms;
+        self.max_ms = self.max_ms.max(ms);
+        if self.bins.is_empty() {
+            self.exact.push(d);
+            if self.exact.len() > Self::EXACT {
+                self.bins = vec![0; Self::BINS];
+                for d in std::mem::take(&mut self.exact) {
+                    self.bins[Self::bin(d.as_secs_f64() * 1e3)] += 1;
+                }
+            }
+        } else {
+            self.bins[Self::bin(ms)] += 1;
+        }
+    }
+
+    /// Durations recorded.
+    pub fn len(&self) -> usize {
+        self.count
+    }
+
+    /// True when nothing was recorded.
+    pub fn is_empty(&self) -> bool {
+        self.count == 0
+    }
+
+    fn bin(ms: f64) -> usize {
+        let us = (ms * 1e3).max(1.0);
+        ((us.ln() / 1.01f64.ln()) as usize).min(Self::BINS - 1)
+    }
+
+    /// The geometric centre of bin `k`, milliseconds.
+    fn bin_value(k: usize) -> f64 {
+        1.01f64.powf(k as f64 + 0.5) * 1e-3
+    }
+}
+
+impl Extend<Duration> for Timings {
+    fn extend<I: IntoIterator<Item = Duration>>(&mut self, iter: I) {
+        for d in iter {
+            self.push(d);
+        }
+    }
+}
+
 /// Percentiles of a set of durations, milliseconds (nearest rank).
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Percentiles {
@@ -351,6 +419,32 @@ pub struct Percentiles {
 }
 
 impl Percentiles {
+    /// Percentiles of recorded timings (exact while they keep their values, [`Timings`]).
+    pub fn of_timings(t: &Timings) -> Self {
+        if t.bins.is_empty() {
+            return Self::of(&t.exact);
+        }
+        let at = |q: f64| {
+            let rank = ((q * t.count as f64).ceil() as u64).clamp(1, t.count as u64);
+            let mut seen = 0;
+            for (k, &n) in t.bins.iter().enumerate() {
+                seen += n;
+                if seen >= rank {
+                    return Timings::bin_value(k).min(t.max_ms);
+                }
+            }
+            t.max_ms
+        };
+        Percentiles {
+            count: t.count,
+            p50: at(0.5),
+            p95: at(0.95),
+            p99: at(0.99),
+            max: t.max_ms,
+            mean: t.sum_ms / t.count as f64,
+        }
+    }
+
     /// Percentiles of `d` (all zero when empty).
     pub fn of(d: &[Duration]) -> Self {
         if d.is_empty() {
@@ -760,14 +854,14 @@ impl Replay {
             },
             diffuse_objects_frozen: acc.frozen.clone(),
             latency_ms: LatencyMetrics {
-                overall: Percentiles::of(&acc.latency),
-                decode: Percentiles::of(&acc.decode),
-                associate: Percentiles::of(&acc.associate),
-                accumulate: Percentiles::of(&acc.accumulate),
-                snapshot: Percentiles::of(&solve.snapshot),
-                handoff: Percentiles::of(&acc.handoff),
-                publish: Percentiles::of(&publish_times),
-                to_snapshot: Percentiles::of(&published.to_snapshot),
+                overall: Percentiles::of_timings(&acc.latency),
+                decode: Percentiles::of_timings(&acc.decode),
+                associate: Percentiles::of_timings(&acc.associate),
+                accumulate: Percentiles::of_timings(&acc.accumulate),
+                snapshot: Percentiles::of_timings(&solve.snapshot),
+                handoff: Percentiles::of_timings(&acc.handoff),
+                publish: Percentiles::of_timings(&publish_times),
+                to_snapshot: Percentiles::of_timings(&published.to_snapshot),
             },
             rays,
             pixels: PixelMetrics {
@@ -1119,15 +1213,15 @@ fn is_redundant(a: &crate::camera::Pose, b: &crate::camera::Pose, r: &Redundancy
 
 struct Published {
     /// Time to write each snapshot.
-    times: Vec<Duration>,
+    times: Timings,
     /// Per integrated frame: its arrival to its first snapshot on disk.
-    to_snapshot: Vec<Duration>,
+    to_snapshot: Timings,
     last: Option<Arc<MaterialSnapshot>>,
 }
 
 fn publish_stage(publisher: &mut Publisher, rx: Receiver<(Arc<MaterialSnapshot>, Vec<Instant>)>) -> Result<Published> {
-    let mut times = Vec::new();
-    let mut to_snapshot = Vec::new();
+    let mut times = Timings::default();
+    let mut to_snapshot = Timings::default();
     let mut last = None;
     let mut first_err = None;
     for (snap, arrivals) in rx {
@@ -1165,11 +1259,11 @@ struct AccumulateStats {
     brdf_rays: u64,
     /// Samples in the irradiance cache at the end.
     cached_samples: u64,
-    latency: Vec<Duration>,
-    decode: Vec<Duration>,
-    associate: Vec<Duration>,
-    accumulate: Vec<Duration>,
-    handoff: Vec<Duration>,
+    latency: Timings,
+    decode: Timings,
+    associate: Timings,
+    accumulate: Timings,
+    handoff: Timings,
     redundant: u64,
     /// Objects whose BRDF fit was frozen as diffuse (no longer offered observations), with
     /// the frame it happened at.
@@ -1264,11 +1358,11 @@ impl<'a> Accumulator<'a> {
                 irradiance_rays: 0,
                 brdf_rays: 0,
                 cached_samples: 0,
-                latency: Vec::new(),
-                decode: Vec::new(),
-                associate: Vec::new(),
-                accumulate: Vec::new(),
-                handoff: Vec::new(),
+                latency: Timings::default(),
+                decode: Timings::default(),
+                associate: Timings::default(),
+                accumulate: Timings::default(),
+                handoff: Timings::default(),
                 redundant: 0,
                 frozen: BTreeMap::new(),
             },
@@ -1495,7 +1589,7 @@ impl<'a> Accumulator<'a> {
 // Solve: snapshots from estimator states
 
 struct SolveStats {
-    snapshot: Vec<Duration>,
+    snapshot: Timings,
     superseded: u64,
 }
 
@@ -1531,7 +1625,7 @@ impl<'a> Solver<'a> {
         verdicts: Sender<Verdict>,
     ) -> SolveStats {
         let mut st = SolveStats {
-            snapshot: Vec::new(),
+            snapshot: Timings::default(),
             superseded: 0,
         };
         while let Ok(HandOff {
@@ -1788,5 +1882,30 @@ mod tests {
         let p = Percentiles::of(&d);
         assert_eq!((p.p50, p.p95, p.p99, p.max), (50.0, 95.0, 99.0, 100.0));
         assert_eq!(Percentiles::of(&[]).count, 0);
+        let mut t = Timings::default();
+        t.extend(d.iter().copied());
+        assert_eq!(Percentiles::of_timings(&t), p);
+    }
+
+    #[test]
+    fn timings_stay_bounded_and_within_one_percent() {
+        // 100 000 durations, 0.1 ms to 10 s log-uniformly: far more than are kept.
+        let n = 100_000u32;
+        let d: Vec<Duration> = (0..n)
+            .map(|i| Duration::from_secs_f64(1e-4 * 1e5f64.powf((i as f64 * 0.618_034).fract())))
+            .collect();
+        let mut t = Timings::default();
+        t.extend(d.iter().copied());
+        assert!(t.exact.is_empty() && t.bins.len() == Timings::BINS);
+        let (exact, binned) = (Percentiles::of(&d), Percentiles::of_timings(&t));
+        assert_eq!((binned.count, binned.max), (exact.count, exact.max));
+        assert!((binned.mean - exact.mean).abs() <= 1e-9 * exact.mean);
+        for (a, b) in [
+            (exact.p50, binned.p50),
+            (exact.p95, binned.p95),
+            (exact.p99, binned.p99),
+        ] {
+            assert!((a - b).abs() <= 0.01 * a, "exact {a} binned {b}");
+        }
     }
 }
