@@ -82,9 +82,10 @@ impl obvhs::Boundable for PaddedTriangle<'_> {
 /// Tolerance of the barycentric edge tests.
 const BARY_EPS: f32 = 1e-6;
 
-/// Double-sided Möller-Trumbore. Returns (t, b1, b2) when the ray hits within [tmin, tmax].
+/// Double-sided Möller-Trumbore. Returns (t, b1, b2) when the ray hits within [tmin, tmax)
+/// (within [tmin, tmax] when `closed`).
 #[inline(always)]
-fn intersect(tri: &PreTri, o: Vec3A, d: Vec3A, tmin: f32, tmax: f32) -> Option<(f32, f32, f32)> {
+fn intersect(tri: &PreTri, o: Vec3A, d: Vec3A, tmin: f32, tmax: f32, closed: bool) -> Option<(f32, f32, f32)> {
     let p = d.cross(tri.e2);
     let det = tri.e1.dot(p);
     if det == 0.0 || !det.is_finite() {
@@ -105,7 +106,7 @@ fn intersect(tri: &PreTri, o: Vec3A, d: Vec3A, tmin: f32, tmax: f32) -> Option<(
         return None;
     }
     let t = tri.e2.dot(q) * inv;
-    if t >= tmin && t < tmax {
+    if t >= tmin && (t < tmax || (closed && t == tmax)) {
         let b1 = b1.clamp(0.0, 1.0);
         let b2 = b2.clamp(0.0, 1.0 - b1);
         Some((t, b1, b2))
@@ -223,29 +224,34 @@ impl RayCaster {
         }
         let ray = Ray::new(o, d, tmin / DIR_SCALE, tmax / DIR_SCALE);
         let mut hit = RayHit::none();
-        let mut best = (0.0f32, 0.0f32);
-        let tris = &self.tris;
-        let found = self.bvh.ray_traverse(ray, &mut hit, |r, slot| {
-            match intersect(&tris[slot], r.origin, r.direction, r.tmin, r.tmax) {
+        // The closest candidate so far: (t, mesh triangle, slot, b1, b2). Candidates at the
+        // same `t` (a ray through an edge or vertex shared by coplanar triangles) are decided
+        // by the lower triangle index, so the hit is a function of the geometry alone, not
+        // of the order the BVH's layout visits them in.
+        let mut best: Option<(f32, u32, usize, f32, f32)> = None;
+        let (tris, faces) = (&self.tris, &self.slot_face);
+        self.bvh.ray_traverse(ray, &mut hit, |r, slot| {
+            let closed = best.is_some();
+            match intersect(&tris[slot], r.origin, r.direction, r.tmin, r.tmax, closed) {
                 Some((t, b1, b2)) => {
-                    best = (b1, b2);
+                    let face = faces[slot];
+                    if best.is_none_or(|(bt, bf, ..)| t < bt || face < bf) {
+                        best = Some((t, face, slot, b1, b2));
+                    }
                     t
                 }
                 None => f32::INFINITY,
             }
         });
-        if !found {
-            return None;
-        }
-        let slot = hit.primitive_id as usize;
-        // `best` holds the barycentrics of the last accepted candidate, which is the closest:
-        // obvhs shrinks tmax to each accepted t, so later candidates only pass when closer.
+        // obvhs shrinks tmax to each accepted t, so a later candidate passes `intersect` only
+        // when closer or (closed interval) tied with the best.
+        let (t, triangle, slot, b1, b2) = best?;
         Some(Hit {
-            triangle: self.slot_face[slot],
+            triangle,
             object: self.slot_object[slot],
-            t: hit.t * DIR_SCALE,
-            b1: best.0,
-            b2: best.1,
+            t: t * DIR_SCALE,
+            b1,
+            b2,
         })
     }
 
@@ -261,7 +267,7 @@ impl RayCaster {
         let ray = Ray::new(o, d, tmin / DIR_SCALE, tmax / DIR_SCALE);
         let tris = &self.tris;
         !self.bvh.ray_traverse_miss(ray, |r, slot| {
-            intersect(&tris[slot], r.origin, r.direction, r.tmin, r.tmax).map_or(f32::INFINITY, |h| h.0)
+            intersect(&tris[slot], r.origin, r.direction, r.tmin, r.tmax, false).map_or(f32::INFINITY, |h| h.0)
         })
     }
 
@@ -345,6 +351,60 @@ mod tests {
         assert!(rc.visible(Vec3::new(1.5, 3.0, 3.0), Vec3::new(1.5, 3.0, 0.0)));
     }
 
+    /// Rays aimed at the shared vertices of a tessellated room (where
+    /// several triangles are hit at once) get the same hit from differently built BVHs:
+    /// ties are decided by the triangle index, not by the order a layout visits them in.
+    #[test]
+    fn hits_do_not_depend_on_the_bvh_layout() {
+        let floor = crate::scene::shape_mesh(
+            &crate::scene::ShapeDesc::Box {
+                min: [0.0, 0.0, 0.0],
+                max: [2.0, 2.0, 1.0],
+                inward: true,
+            },
+            0,
+        )
+        .unwrap();
+        let mesh = crate::bench::subdivide(&floor, 3000).unwrap();
+        let casters = [
+            // (Unpadded, obvhs' build loses rays aimed exactly at some vertices of this flat
+            // floor: the zero-thickness boxes again; hence no `0.0` here.)
+            RayCaster::with_box_pad(&mesh, BuildQuality::Fast, 1e-5),
+            RayCaster::with_box_pad(&mesh, BuildQuality::Medium, 1e-5),
+            RayCaster::with_box_pad(&mesh, BuildQuality::High, 1e-3),
+        ];
+        let o = Vec3::new(0.93, 1.07, 0.61);
+        let mut ties = 0;
+        for p in &mesh.positions {
+            let d = (*p - o).normalize();
+            let hits: Vec<Option<Hit>> = casters.iter().map(|c| c.closest_hit(o, d, 0.0, 10.0)).collect();
+            assert!(hits.iter().all(|h| h.is_some()), "vertex {p} missed: {hits:?}");
+            assert_eq!(hits[0], hits[1], "vertex {p}");
+            assert_eq!(hits[0], hits[2], "vertex {p}");
+            // How many triangles this ray hits at the same distance (exact ties).
+            let t = hits[0].unwrap().t;
+            let at_t = (0..mesh.num_triangles())
+                .filter(|&f| {
+                    let [a, b, c] = mesh.corners(f);
+                    let tri = PreTri {
+                        v0: a.into(),
+                        e1: (b - a).into(),
+                        e2: (c - a).into(),
+                    };
+                    intersect(&tri, o.into(), (d * DIR_SCALE).into(), 0.0, f32::INFINITY, false)
+                        .is_some_and(|h| h.0 * DIR_SCALE == t)
+                })
+                .count();
+            if at_t > 1 {
+                ties += 1;
+            }
+        }
+        assert!(
+            ties > 0,
+            "no exact tie among the rays: the test would not exercise the rule"
+        );
+    }
+
     #[test]
     fn matches_brute_force_on_random_rays() {
         let sphere = crate::scene::shape_mesh(
@@ -378,7 +438,7 @@ mod tests {
             let brute = pre
                 .iter()
                 .enumerate()
-                .filter_map(|(i, t)| intersect(t, o.into(), d.into(), 0.0, f32::INFINITY).map(|h| (i, h.0)))
+                .filter_map(|(i, t)| intersect(t, o.into(), d.into(), 0.0, f32::INFINITY, false).map(|h| (i, h.0)))
                 .min_by(|a, b| a.1.total_cmp(&b.1));
             let got = rc.closest_hit(o, d, 0.0, f32::INFINITY);
             match (brute, got) {
