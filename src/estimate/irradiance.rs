@@ -95,6 +95,11 @@ use crate::Rgb;
 /// (pooled variance, light detection): a keyed subset, new at every call.
 const REFINE_POOL_ELEMENTS: usize = 64;
 
+/// Registered elements [`IrradianceOperator::refine`] weighs the needs of per call: a window
+/// that rotates over them, so that a call's cost does not grow with the observed surface
+/// (scenes with fewer observed elements are weighed whole at every call).
+const REFINE_WINDOW: usize = 32_768;
+
 /// Lit elements whose observed fraction is below this are left out of light detection.
 const LIGHT_MIN_CONFIDENCE: f32 = 0.5;
 
@@ -191,6 +196,18 @@ pub struct IrradianceOperator {
     unobserved_done: u32,
     /// The `samples` argument `unobserved_done` was established for.
     unobserved_samples: u32,
+    /// How far into the field's first-seen order new elements have been taken in.
+    new_done: usize,
+    /// The observed elements with their initial samples, in the order they got them, and
+    /// by object: what refinement and light top-ups iterate over (never every element).
+    registered: Arc<Vec<u32>>,
+    by_object: BTreeMap<u32, Arc<Vec<u32>>>,
+    /// Where the next refinement window starts in `registered`.
+    refine_cursor: usize,
+    /// Where the top-up of next-event samples for lights detected after elements were
+    /// registered continues in `registered`, and the light set it tops up towards.
+    light_cursor: usize,
+    light_cursor_for: Vec<u32>,
 }
 
 /// One next-event sample of an element towards a light object.
@@ -261,6 +278,61 @@ enum Source {
     Unknown,
 }
 
+/// What a gather reads the radiance reaching a hit from.
+trait Sources: Sync {
+    /// The source of element `e`; `None` when out of range.
+    fn source(&self, e: u32) -> Option<Source>;
+}
+
+impl Sources for [Source] {
+    #[inline]
+    fn source(&self, e: u32) -> Option<Source> {
+        self.get(e as usize).copied()
+    }
+}
+
+impl Sources for Vec<Source> {
+    #[inline]
+    fn source(&self, e: u32) -> Option<Source> {
+        self.get(e as usize).copied()
+    }
+}
+
+/// Sources looked up from the field as hits need them (for gathers of a few elements,
+/// where building the table of every element would cost more than the gather).
+struct LazySources<'a> {
+    field: &'a RadianceField,
+    object_means: BTreeMap<u32, Option<Rgb>>,
+}
+
+impl<'a> LazySources<'a> {
+    fn new(field: &'a RadianceField) -> Self {
+        let object_means = field.objects().into_iter().map(|(id, o)| (id, o.mean)).collect();
+        LazySources { field, object_means }
+    }
+}
+
+impl Sources for LazySources<'_> {
+    #[inline]
+    fn source(&self, e: u32) -> Option<Source> {
+        if e as usize >= self.field.elements().len() {
+            return None;
+        }
+        Some(match self.field.mean(e) {
+            Some(m) => Source::Observed(m),
+            None => match self
+                .object_means
+                .get(&self.field.elements().object(e))
+                .copied()
+                .flatten()
+            {
+                Some(m) => Source::Filled(m),
+                None => Source::Unknown,
+            },
+        })
+    }
+}
+
 /// How [`IrradianceOperator::gather_filled`] fills the unobserved elements of an object.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Fill {
@@ -301,6 +373,12 @@ impl IrradianceOperator {
             cached: 0,
             unobserved_done: 0,
             unobserved_samples: 0,
+            new_done: 0,
+            registered: Arc::new(Vec::new()),
+            by_object: BTreeMap::new(),
+            refine_cursor: 0,
+            light_cursor: 0,
+            light_cursor_for: Vec::new(),
         }
     }
 
@@ -419,11 +497,21 @@ impl IrradianceOperator {
         let el = &*self.elements;
         let mut budget = max_rays;
         let mut plan: Vec<(u32, Vec<(u32, u32)>)> = Vec::new();
-        let candidates: Box<dyn Iterator<Item = u32> + '_> = match only {
-            Some(v) => Box::new(v.iter().copied()),
-            None => Box::new(0..el.len() as u32),
+        // Without `only`: the registered elements, from where the last call stopped for the
+        // same light set (a new set starts over; each call's scan is bounded by its work
+        // once every element is topped up towards the current lights).
+        if only.is_none() && self.light_cursor_for != self.active_lights {
+            self.light_cursor = 0;
+            self.light_cursor_for = self.active_lights.clone();
+        }
+        let registered = self.registered.clone();
+        let candidates: &[u32] = match only {
+            Some(v) => v,
+            None => &registered[self.light_cursor..],
         };
-        'outer: for e in candidates {
+        // Candidates before `scanned` are topped up (the one a full budget stopped at is not).
+        let mut scanned = candidates.len();
+        'outer: for (idx, &e) in candidates.iter().enumerate() {
             if !field.is_observed(e) || self.hits[e as usize].is_empty() {
                 continue;
             }
@@ -439,6 +527,7 @@ impl IrradianceOperator {
                         if !want.is_empty() {
                             plan.push((e, want));
                         }
+                        scanned = idx;
                         break 'outer;
                     }
                     budget -= need;
@@ -448,6 +537,9 @@ impl IrradianceOperator {
             if !want.is_empty() {
                 plan.push((e, want));
             }
+        }
+        if only.is_none() {
+            self.light_cursor += scanned;
         }
         self.cast_lights(caster, &plan)
     }
@@ -496,8 +588,9 @@ impl IrradianceOperator {
         rays
     }
 
-    /// Like [`Self::add_new_elements`], within a budget: the new elements in index order
-    /// while their initial samples fit in `max_rays`. Returns the rays cast and whether new
+    /// Like [`Self::add_new_elements`], within a budget: the new elements in the order the
+    /// field first saw them ([`RadianceField::first_seen`], read from where the last call
+    /// stopped: no scan of every element) while their initial samples fit in `max_rays`. Returns the rays cast and whether new
     /// elements are left for a later call. Deterministic: the same field and budget give the
     /// same rays.
     pub fn add_new_elements_within(&mut self, caster: &RayCaster, field: &RadianceField, max_rays: u64) -> (u64, bool) {
@@ -505,9 +598,12 @@ impl IrradianceOperator {
         let mut budget = max_rays;
         let mut pending = false;
         let mut plan: Vec<(u32, u32)> = Vec::new();
-        for e in 0..self.elements.len() as u32 {
+        let seen = field.first_seen();
+        let mut i = self.new_done;
+        while i < seen.len() {
+            let e = seen[i];
             let have = self.hits[e as usize].len() as u32;
-            if field.is_observed(e) && have < k {
+            if have < k {
                 let need = (k - have) as u64;
                 if budget < need {
                     pending = true;
@@ -516,8 +612,20 @@ impl IrradianceOperator {
                 budget -= need;
                 plan.push((e, k - have));
             }
+            i += 1;
         }
+        let taken = seen[self.new_done..i].to_vec();
+        self.new_done = i;
         let mut rays = self.cast(caster, &plan);
+        // Every element taken in now has its initial samples (or had them as an unobserved
+        // element): registered for refinement.
+        let el = &*self.elements;
+        for &e in &taken {
+            if !self.hits[e as usize].is_empty() {
+                Arc::make_mut(&mut self.registered).push(e);
+                Arc::make_mut(self.by_object.entry(el.object(e)).or_default()).push(e);
+            }
+        }
         // Their next-event samples towards the lights known so far, within what is left.
         let new: Vec<u32> = plan.iter().map(|p| p.0).collect();
         let left = max_rays.saturating_sub(rays);
@@ -536,7 +644,10 @@ impl IrradianceOperator {
     /// relative standard error of `E` with `n` samples), element `e` with `n_e` samples needs
     /// `v / t^2 - n_e` more to reach the target `t` (capped by
     /// [`IrradianceOptions::max_samples`]); when the needs exceed the budget, each gets its
-    /// share in proportion. Pooling keeps each element's own samples out of the decision
+    /// share in proportion. The needs are weighed over a window of at most
+    /// `REFINE_WINDOW` (32 768) of the observed elements that rotates from call to call, and
+    /// lights detected late are topped up from a cursor, so that no part of a call grows with
+    /// the observed surface; refinement stops at [`IrradianceOptions::max_cached_samples`]. Pooling keeps each element's own samples out of the decision
     /// (self-decided stopping biases `E` low). Returns the rays cast.
     pub fn refine(&mut self, caster: &RayCaster, field: &RadianceField, mut extra_samples: u64) -> u64 {
         let mut rays = self.add_new_elements_within(caster, field, u64::MAX).0;
@@ -544,13 +655,7 @@ impl IrradianceOperator {
         // keyed subset of each object's observed elements (`REFINE_POOL_ELEMENTS`), so that a
         // call's cost does not grow with the surface observed so far.
         self.refinements += 1;
-        let el = &*self.elements;
-        let mut observed: BTreeMap<u32, Vec<u32>> = BTreeMap::new();
-        for e in 0..el.len() as u32 {
-            if field.is_observed(e) && !self.hits[e as usize].is_empty() {
-                observed.entry(el.object(e)).or_default().push(e);
-            }
-        }
+        let observed = self.by_object.clone();
         let seed = self.opts.seed;
         let subset: Vec<u32> = observed
             .iter()
@@ -561,7 +666,7 @@ impl IrradianceOperator {
                 (0..k).map(move |i| v[(((i as f64 + u) * stride) as usize).min(v.len() - 1)])
             })
             .collect();
-        let sources = self.sources(field);
+        let sources = LazySources::new(field);
         let sample: Vec<(u32, ElementIrradiance)> = subset
             .par_iter()
             .map(|&e| (e, self.gather_one(e as usize, &sources)))
@@ -590,9 +695,18 @@ impl IrradianceOperator {
                 p.1 += 1.0;
             }
         }
-        let need: Vec<(u32, f64)> = observed
-            .iter()
-            .flat_map(|(id, v)| v.iter().map(move |&e| (*id, e)))
+        // The needs of one window of the registered elements (all of them when they fit).
+        let reg = &self.registered;
+        let w = REFINE_WINDOW.min(reg.len());
+        let start = if reg.len() > w {
+            self.refine_cursor % reg.len()
+        } else {
+            0
+        };
+        self.refine_cursor = (start + w) % reg.len().max(1);
+        let need: Vec<(u32, f64)> = (start..start + w)
+            .map(|i| reg[i % reg.len()])
+            .map(|e| (el.object(e), e))
             .filter_map(|(id, e)| {
                 let n = self.hits[e as usize].len() as f64;
                 let (v, k) = *pool.get(&id)?;
@@ -779,7 +893,7 @@ impl IrradianceOperator {
 
     /// Gathers element `e` (which has cached hits) against `source`: its cosine samples,
     /// and its next-event samples combined with them by the balance heuristic (module docs).
-    fn gather_one(&self, e: usize, source: &[Source]) -> ElementIrradiance {
+    fn gather_one<S: Sources + ?Sized>(&self, e: usize, source: &S) -> ElementIrradiance {
         let el = &*self.elements;
         let h = &self.hits[e];
         let lt = &*self.lights[e];
@@ -791,14 +905,14 @@ impl IrradianceOperator {
         let (mut obs, mut fill) = (0u32, 0u32);
         let mut next = 0usize;
         for (j, &t) in h.iter().enumerate() {
-            let l = match source.get(t as usize) {
+            let l = match source.source(t) {
                 Some(Source::Observed(m)) => {
                     obs += 1;
-                    *m
+                    m
                 }
                 Some(Source::Filled(m)) => {
                     fill += 1;
-                    *m
+                    m
                 }
                 Some(Source::Unknown) | None => continue,
             };
@@ -841,8 +955,8 @@ impl IrradianceOperator {
                 if smp.hit == HIT_MISS {
                     continue;
                 }
-                let l = match source.get(smp.hit as usize) {
-                    Some(Source::Observed(m)) | Some(Source::Filled(m)) => *m,
+                let l = match source.source(smp.hit) {
+                    Some(Source::Observed(m)) | Some(Source::Filled(m)) => m,
                     Some(Source::Unknown) | None => continue,
                 };
                 let pc = smp.cos as f64 / pi;

@@ -193,17 +193,43 @@ pub struct RadianceField {
     /// state a snapshot is solved from) copies only the elements updated after it.
     stats: Vec<Option<Arc<ElementRadiance>>>,
     frames: u64,
+    /// The observed elements in the order they were first seen (what the irradiance
+    /// operator reads new elements from, without scanning every element).
+    first_seen: Arc<Vec<u32>>,
+    /// Per object (every object of the mesh): its element count and area, and the running
+    /// area-weighted sum of its observed elements' means, observed area and count, kept
+    /// up to date frame by frame so that [`Self::objects`] costs nothing per element.
+    objects: BTreeMap<u32, ObjectAggregate>,
+}
+
+/// The running per-object aggregate behind [`RadianceField::objects`].
+#[derive(Clone, Copy, Debug, Default)]
+struct ObjectAggregate {
+    elements: usize,
+    area: f64,
+    observed_elements: usize,
+    observed_area: f64,
+    /// Sum over observed elements of `area * mean` (the `f64` Welford means).
+    sum: DVec3,
 }
 
 impl RadianceField {
     /// An empty field (every element unobserved) over `elements`.
     pub fn new(elements: Arc<SurfaceElements>, opts: RadianceOptions) -> Self {
         let n = elements.len();
+        let mut objects: BTreeMap<u32, ObjectAggregate> = BTreeMap::new();
+        for e in 0..n as u32 {
+            let o = objects.entry(elements.object(e)).or_default();
+            o.elements += 1;
+            o.area += elements.area(e) as f64;
+        }
         RadianceField {
             elements,
             opts,
             stats: vec![None; n],
             frames: 0,
+            first_seen: Arc::new(Vec::new()),
+            objects,
         }
     }
 
@@ -256,16 +282,28 @@ impl RadianceField {
                 pixels: n,
                 frame: obs.frame_index,
             };
-            let st = self.stats[e as usize].get_or_insert_with(|| {
-                Arc::new(ElementRadiance {
-                    frames: 0,
-                    pixels: 0,
-                    mean: DVec3::ZERO,
-                    m2: DVec3::ZERO,
-                    kept: Vec::new(),
-                })
-            });
+            let area = el.area(e) as f64;
+            let agg = self.objects.entry(el.object(e)).or_default();
+            let st = match &mut self.stats[e as usize] {
+                Some(st) => {
+                    agg.sum -= st.mean * area;
+                    st
+                }
+                slot @ None => {
+                    agg.observed_elements += 1;
+                    agg.observed_area += area;
+                    Arc::make_mut(&mut self.first_seen).push(e);
+                    slot.insert(Arc::new(ElementRadiance {
+                        frames: 0,
+                        pixels: 0,
+                        mean: DVec3::ZERO,
+                        m2: DVec3::ZERO,
+                        kept: Vec::new(),
+                    }))
+                }
+            };
             Arc::make_mut(st).push(s, self.opts.max_kept_samples, self.opts.seed, e);
+            agg.sum += st.mean * area;
             seen += 1;
         }
         seen
@@ -333,38 +371,30 @@ impl RadianceField {
         })
     }
 
-    /// Per-object aggregates, by object id (every object of the mesh appears).
+    /// Per-object aggregates, by object id (every object of the mesh appears). Kept up to
+    /// date by [`Self::add_frame`]: the cost is per object, not per element.
     pub fn objects(&self) -> BTreeMap<u32, ObjectRadiance> {
-        let el = &self.elements;
-        let mut acc: BTreeMap<u32, (ObjectRadiance, DVec3)> = BTreeMap::new();
-        for e in 0..el.len() as u32 {
-            let a = el.area(e) as f64;
-            let (o, sum) = acc.entry(el.object(e)).or_insert((
-                ObjectRadiance {
-                    elements: 0,
-                    observed_elements: 0,
-                    area: 0.0,
-                    observed_area: 0.0,
-                    mean: None,
-                },
-                DVec3::ZERO,
-            ));
-            o.elements += 1;
-            o.area += a;
-            if let Some(m) = self.mean(e) {
-                o.observed_elements += 1;
-                o.observed_area += a;
-                *sum += m.as_dvec3() * a;
-            }
-        }
-        acc.into_iter()
-            .map(|(id, (mut o, sum))| {
-                if o.observed_area > 0.0 {
-                    o.mean = Some((sum / o.observed_area).as_vec3());
-                }
-                (id, o)
+        self.objects
+            .iter()
+            .map(|(&id, a)| {
+                let mean = (a.observed_area > 0.0).then(|| (a.sum / a.observed_area).as_vec3());
+                (
+                    id,
+                    ObjectRadiance {
+                        elements: a.elements,
+                        observed_elements: a.observed_elements,
+                        area: a.area,
+                        observed_area: a.observed_area,
+                        mean,
+                    },
+                )
             })
             .collect()
+    }
+
+    /// The observed elements in the order they were first seen.
+    pub fn first_seen(&self) -> &[u32] {
+        &self.first_seen
     }
 }
 
