@@ -361,10 +361,11 @@ impl IrradianceOperator {
         // One shared empty cache for every element (copied on first write): a Replica-scale
         // mesh allocates nothing per element until it is sampled.
         let empty = Arc::new(ElementLights::default());
+        let no_hits: Arc<Vec<u32>> = Arc::new(Vec::new());
         IrradianceOperator {
             elements,
             opts,
-            hits: vec![Arc::new(Vec::new()); n],
+            hits: vec![no_hits; n],
             lights: vec![empty; n],
             light_geometry: BTreeMap::new(),
             active_lights: Vec::new(),
