@@ -121,19 +121,7 @@ fn main() {
     println!("checksum of hit distances: ours {s_ours:.3}, obvhs {s_raw:.3} (should agree closely)");
 
     let reps = 7;
-    let mut t_ours = Vec::new();
-    let mut t_raw = Vec::new();
-    for _ in 0..reps {
-        let t = Instant::now();
-        std::hint::black_box(ours());
-        t_ours.push(t.elapsed().as_secs_f64());
-        let t = Instant::now();
-        std::hint::black_box(raw());
-        t_raw.push(t.elapsed().as_secs_f64());
-    }
-    t_ours.sort_by(f64::total_cmp);
-    t_raw.sort_by(f64::total_cmp);
-    let (mo, mr) = (t_ours[reps / 2], t_raw[reps / 2]);
+    let (mo, mr) = interleaved_medians(reps, &ours, &raw);
     println!(
         "closest hit, {} rays, {} threads: matfusion {:.2} M rays/s, raw obvhs {:.2} M rays/s, ratio matfusion/raw = {:.3}",
         n_rays,
@@ -220,18 +208,7 @@ fn flat_room(reps: usize) {
         "flat room: {nt} triangles, BVH built in {t_padded:.2} s padded, {t_unpadded:.2} s unpadded; \
          checksum of hit distances {a:.3} / {b:.3} (must agree)"
     );
-    let (mut tp, mut tu) = (Vec::new(), Vec::new());
-    for _ in 0..reps.min(5) {
-        let t = Instant::now();
-        std::hint::black_box(run(&padded));
-        tp.push(t.elapsed().as_secs_f64());
-        let t = Instant::now();
-        std::hint::black_box(run(&unpadded));
-        tu.push(t.elapsed().as_secs_f64());
-    }
-    tp.sort_by(f64::total_cmp);
-    tu.sort_by(f64::total_cmp);
-    let (mp, mu) = (tp[tp.len() / 2], tu[tu.len() / 2]);
+    let (mp, mu) = interleaved_medians(reps.min(5), &|| run(&padded), &|| run(&unpadded));
     println!(
         "flat room closest hit, {} rays, {} threads: padded {:.2} M rays/s, unpadded {:.2} M rays/s, ratio padded/unpadded = {:.1}",
         n_rays,
@@ -240,4 +217,21 @@ fn flat_room(reps: usize) {
         n_rays as f64 / mu / 1e6,
         mu / mp
     );
+}
+
+/// Median wall times (seconds) of `a` and `b` over `reps` repetitions run alternately, so
+/// that both see the same state of a shared machine.
+fn interleaved_medians(reps: usize, a: &dyn Fn() -> f64, b: &dyn Fn() -> f64) -> (f64, f64) {
+    let (mut ta, mut tb) = (Vec::new(), Vec::new());
+    for _ in 0..reps.max(1) {
+        let t = Instant::now();
+        std::hint::black_box(a());
+        ta.push(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        std::hint::black_box(b());
+        tb.push(t.elapsed().as_secs_f64());
+    }
+    ta.sort_by(f64::total_cmp);
+    tb.sort_by(f64::total_cmp);
+    (ta[ta.len() / 2], tb[tb.len() / 2])
 }
