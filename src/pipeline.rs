@@ -1520,8 +1520,9 @@ impl<'a> Accumulator<'a> {
     }
 
     /// This frame's irradiance work: initial samples of newly observed elements within
-    /// [`ReplayOptions::new_element_rays_per_frame`] (in element order; what does not fit
-    /// waits for the next frames), then within [`ReplayOptions::irradiance_rays_per_frame`]
+    /// [`ReplayOptions::new_element_rays_per_frame`] (in the order they were first seen;
+    /// what does not fit waits for the next frames), then within
+    /// [`ReplayOptions::irradiance_rays_per_frame`]
     /// the radiosity rays of unobserved elements and refinement where `E` is most uncertain.
     fn refine_irradiance(&mut self) {
         let (new_rays, pending) = self.est.irradiance.add_new_elements_within(
