@@ -52,6 +52,15 @@ fn unlit_scene_gives_no_confident_albedo() {
 /// One frame: objects seen from one direction. Bounded; objects the frame did not see are
 /// not observed (fraction 0, confidence 0); the seen ones have positive confidence; a lobe,
 /// where one is reported, comes with its uncertainty.
+///
+/// **Open:** frame 0 sees neither lamp (asserted), and five of the walls it sees are
+/// flagged emitters: lit from directions no frame observed, they send out more than the
+/// observed part of their hemispheres brings (apparent albedo above 1, from 0.2-4 % of
+/// their area). The flag carries no confidence. Tried: flagging only what even unobserved
+/// light as bright as the brightest surface seen could not explain; it cleared the walls,
+/// but their albedos (clamped at 1, confidence 0.4-14 %) then moved by 30 % with the
+/// exposure and by 2.7 % over 1000 repeats of one frame, through the fill of the surfaces
+/// no frame saw; reverted.
 #[test]
 fn one_frame_only() {
     let (r, _dir) = run(MemSequence::plain(sample_frames(1)), sample_mesh(), small());
@@ -89,6 +98,9 @@ fn one_frame_only() {
         }
     }
     assert!(seen >= 3, "frame 0 sees several objects");
+    for lamp in [7, 8] {
+        assert_eq!(object(s, lamp).observations, 0, "frame 0 does not see lamp {lamp}");
+    }
 }
 
 /// The running statistics of an element fed the same frame 1000 times are exactly those of
@@ -126,15 +138,18 @@ fn repeated_frame_leaves_the_radiance_statistics_exact() {
 }
 
 /// The same frame 1000 times through the whole pipeline: bounded, and every albedo within
-/// 2 % of the estimate after 20 repeats, the same objects flagged emitters. Every pixel is
+/// 2 % of the estimate after 200 repeats, the same objects flagged emitters. Every pixel is
 /// observed in every frame (no redundant-frame thinning, whose keyed pixel grid would add
 /// genuinely new observations), so more repeats add irradiance rays and BRDF offers only.
 ///
-/// **Open (ignored until resolved):** the satin ball's (object 11) diffuse-reconstruction
-/// albedo is 0.617 after 20 and 0.618 after 200 repeats but 0.575 after 1000 (-7 %, red);
-/// the radiance statistics are exact (test above), so its irradiance moves late in the run.
+/// Found a defect: the satin ball's (object 11) albedo was 0.618 after 200 repeats and
+/// 0.575 after 1000 (-7 %). The radiance statistics are exact (test above); of the ball's
+/// 744 observed elements 7 reached the albedo's confidence threshold from this one view,
+/// and refining their irradiance moved their Monte Carlo confidence across it, so single
+/// elements with differing ratios entered and left the ratio of sums. Fixed by tapering the
+/// weights from the threshold up (`estimate::albedo`, `AlbedoOptions::confidence_taper`):
+/// now within 2 %, moving only as the irradiance itself converges.
 #[test]
-#[ignore = "open: object 11 apparent albedo drops 7 % between 200 and 1000 repeats"]
 fn same_frame_a_thousand_times_does_not_drift() {
     let opts = || {
         let mut o = small();
@@ -178,8 +193,8 @@ fn same_frame_a_thousand_times_does_not_drift() {
             }
         }
         eprintln!(
-            "object {}: albedo {:?} (200: {:?}), diffuse_only {} (200: {}), roughness {} (200: {})",
-            a.id, a.albedo, b.albedo, a.diffuse_only, b.diffuse_only, a.roughness, b.roughness
+            "object {}: albedo {:?} (200: {:?}), apparent {:?} (200: {:?}), emitter {}, confidence {}, diffuse_only {} (200: {}), roughness {} (200: {})",
+            a.id, a.albedo, b.albedo, a.apparent_albedo, b.apparent_albedo, a.emitter, a.uncertainty.albedo_confidence, a.diffuse_only, b.diffuse_only, a.roughness, b.roughness
         );
     }
 }

@@ -7,11 +7,23 @@
 //! about the squared relative error of `E` (Jensen's inequality).
 //!
 //! **Per object** the albedo is a ratio of sums, not a mean of ratios:
-//! `rho_obj = pi sum_e w_e L_e / sum_e w_e E_e` with `w_e = area_e * confidence_e` over the
-//! observed elements whose confidence is at least [`AlbedoOptions::min_confidence`]. For an
-//! object of one albedo this is exact whatever the weights (`sum w L = rho / pi sum w E`),
-//! and its noise bias falls with the number of elements instead of staying at each
-//! element's level.
+//! `rho_obj = pi sum_e w_e L_e / sum_e w_e E_e` with `w_e = area_e * c_e * taper(c_e)` over
+//! the observed elements, `c_e` the element's confidence and
+//! `taper(c) = clamp((c - c_min) / t, 0, 1)` with `c_min` = [`AlbedoOptions::min_confidence`]
+//! and `t` = [`AlbedoOptions::confidence_taper`]: elements below `c_min` are left out, and
+//! an element's weight rises continuously from 0 at `c_min`. For an object of one albedo
+//! this is exact whatever the weights (`sum w L = rho / pi sum w E`), and its noise bias
+//! falls with the number of elements instead of staying at each element's level.
+//!
+//! **Why a taper, not a cut.** `c_e` is itself a Monte Carlo estimate (the fraction of the
+//! element's samples that reached observed surfaces), so an element near `c_min` crosses it
+//! back and forth as its irradiance is refined. Where few elements qualify (an object seen
+//! in one view, most of its hemisphere unobserved) and their ratios differ (a glossy object's
+//! view-dependent radiance), a hard cut made the object's albedo jump whenever one element
+//! crossed: the stress case of the same frame repeated 1000 times moved the satin ball's
+//! albedo by 7 % (7 of its 744 observed elements qualified). With the taper, the estimate
+//! moves only as much as the elements' confidences and irradiances do, which shrinks as
+//! their samples grow.
 //!
 //! **Emitters.** Reflection cannot send out more than arrives: an apparent albedo above 1
 //! (any channel) marks an emitter candidate. The clamped albedo is reported in `[0, 1]`,
@@ -31,11 +43,18 @@ pub struct AlbedoOptions {
     /// Elements whose irradiance confidence (observed hemisphere fraction) is below this are
     /// left out of the per-object albedo. Default 0.5.
     pub min_confidence: f32,
+    /// Width of the confidence range over which an element's weight rises from 0 (at
+    /// `min_confidence`) to its full `area * confidence` (module docs). Default 0.2; 0 is a
+    /// hard cut.
+    pub confidence_taper: f32,
 }
 
 impl Default for AlbedoOptions {
     fn default() -> Self {
-        AlbedoOptions { min_confidence: 0.5 }
+        AlbedoOptions {
+            min_confidence: 0.5,
+            confidence_taper: 0.2,
+        }
     }
 }
 
@@ -63,7 +82,7 @@ pub struct ObjectAlbedo {
     pub apparent: Option<Rgb>,
     /// True when some channel of `apparent` exceeds 1.
     pub emitter_candidate: bool,
-    /// `sum (area * confidence)` over the elements used, divided by the object's area:
+    /// `sum (area * confidence * taper)` over the elements used, divided by the object's area:
     /// 1 when the whole object is observed and all its elements' light comes from observed
     /// surfaces.
     pub confidence: f32,
@@ -80,6 +99,19 @@ pub struct AlbedoReport {
     pub elements: Vec<Option<ElementAlbedo>>,
     /// Per object id (every object of the mesh appears).
     pub objects: BTreeMap<u32, ObjectAlbedo>,
+}
+
+/// The taper of an element of confidence `conf` (module docs): 0 below
+/// [`AlbedoOptions::min_confidence`], rising linearly to 1 over
+/// [`AlbedoOptions::confidence_taper`].
+pub fn confidence_taper(conf: f32, opts: &AlbedoOptions) -> f64 {
+    if conf.is_nan() || conf < opts.min_confidence {
+        return 0.0;
+    }
+    if opts.confidence_taper <= 0.0 {
+        return 1.0;
+    }
+    (((conf - opts.min_confidence) / opts.confidence_taper) as f64).clamp(0.0, 1.0)
 }
 
 /// Estimates albedo from a radiance field and the irradiance gathered against it
@@ -129,8 +161,9 @@ pub fn estimate_albedo(
             emitter_candidate: apparent.max_element() > 1.0,
             confidence: conf,
         }));
-        if conf >= opts.min_confidence {
-            let w = a * conf as f64;
+        let taper = confidence_taper(conf, opts);
+        if taper > 0.0 {
+            let w = a * conf as f64 * taper;
             slot.0 += l.as_dvec3() * w;
             slot.1 += g.irradiance.as_dvec3() * w;
             slot.2 += w;
@@ -140,18 +173,16 @@ pub fn estimate_albedo(
     let objects = acc
         .into_iter()
         .map(|(id, (wl, we, w, used, count, area))| {
-            let apparent = (used > 0).then(|| {
-                let f = |l: f64, e: f64| {
-                    if e > 0.0 {
-                        (std::f64::consts::PI * l / e) as f32
-                    } else if l > 0.0 {
-                        f32::INFINITY
-                    } else {
-                        0.0
-                    }
-                };
-                Rgb::new(f(wl.x, we.x), f(wl.y, we.y), f(wl.z, we.z))
-            });
+            let f = |l: f64, e: f64| {
+                if e > 0.0 {
+                    (std::f64::consts::PI * l / e) as f32
+                } else if l > 0.0 {
+                    f32::INFINITY
+                } else {
+                    0.0
+                }
+            };
+            let apparent = (used > 0).then(|| Rgb::new(f(wl.x, we.x), f(wl.y, we.y), f(wl.z, we.z)));
             (
                 id,
                 ObjectAlbedo {

@@ -27,7 +27,7 @@ pub mod observe;
 pub mod radiance;
 pub mod unobserved;
 
-pub use albedo::{estimate_albedo, AlbedoOptions, AlbedoReport, ElementAlbedo, ObjectAlbedo};
+pub use albedo::{confidence_taper, estimate_albedo, AlbedoOptions, AlbedoReport, ElementAlbedo, ObjectAlbedo};
 pub use element::{ElementOptions, SurfaceElements};
 pub use irradiance::{ElementIrradiance, Fill, FilledGather, IrradianceOperator, IrradianceOptions};
 pub use observe::{

@@ -44,7 +44,7 @@ use std::collections::BTreeMap;
 
 use glam::DVec3;
 
-use super::albedo::{estimate_albedo, AlbedoOptions, AlbedoReport};
+use super::albedo::{confidence_taper, estimate_albedo, AlbedoOptions, AlbedoReport};
 use super::irradiance::{ElementIrradiance, Fill, IrradianceOperator};
 use super::radiance::{ObjectRadiance, RadianceField};
 use crate::Rgb;
@@ -202,10 +202,11 @@ fn reflectance(
         let (Some(l), Some(Some(g))) = (field.mean(e), irradiance.get(e as usize)) else {
             continue;
         };
-        if g.observed_fraction < opts.min_confidence {
+        let taper = confidence_taper(g.observed_fraction, opts);
+        if taper <= 0.0 {
             continue;
         }
-        let w = el.area(e) as f64 * g.observed_fraction as f64;
+        let w = el.area(e) as f64 * g.observed_fraction as f64 * taper;
         let s = acc.entry(el.object(e)).or_default();
         s.0 += l.as_dvec3() * w;
         s.1 += g.irradiance.as_dvec3() * w;
@@ -263,7 +264,10 @@ mod tests {
         );
         op.add_unobserved_elements(&caster, &field, 256);
         // Half of every hemisphere is observed: keep those elements in the albedo.
-        let albedo_opts = AlbedoOptions { min_confidence: 0.3 };
+        let albedo_opts = AlbedoOptions {
+            min_confidence: 0.3,
+            ..Default::default()
+        };
         let opts = UnobservedOptions {
             bounces: 10,
             ..Default::default()
