@@ -113,6 +113,14 @@ impl Pose {
         self.cam_to_world.inverse()
     }
 
+    /// The pose in a world moved by `offset` (the camera centre moved, the rotation kept):
+    /// what the pose is in coordinates whose origin is at `-offset`.
+    pub fn translated(&self, offset: Vec3) -> Pose {
+        let mut m = self.cam_to_world;
+        m.translation += Vec3A::from(offset);
+        Pose { cam_to_world: m }
+    }
+
     /// The camera centre in world coordinates.
     pub fn centre(&self) -> Vec3 {
         self.cam_to_world.translation.into()

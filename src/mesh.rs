@@ -141,6 +141,35 @@ impl Mesh {
             |(lo, hi), p| (lo.min(*p), hi.max(*p)),
         )
     }
+
+    /// The origin of working coordinates for this mesh: the centre of its bounds rounded to
+    /// whole metres when the centre lies farther from the world origin than the bounds'
+    /// diagonal (a scan in georeferenced or drifted SLAM coordinates), zero otherwise (a
+    /// room around its own origin, left as it is). Ray offsets and hit precision scale with
+    /// the largest coordinate (`RayCaster::ray_epsilon`); working relative to this origin
+    /// keeps them at the scene's own size. Whole metres (exact in `f32` up to 2^24 m) make
+    /// `p - origin` exact for every vertex within a factor of two of it.
+    pub fn working_origin(&self) -> Vec3 {
+        let (lo, hi) = self.bounds();
+        if !(lo.is_finite() && hi.is_finite()) {
+            return Vec3::ZERO;
+        }
+        let centre = 0.5 * (lo + hi);
+        if centre.length() <= (hi - lo).length() {
+            return Vec3::ZERO;
+        }
+        centre.round()
+    }
+
+    /// The mesh moved by `offset` (positions only; normals, faces and ids unchanged).
+    pub fn translated(&self, offset: Vec3) -> Mesh {
+        Mesh {
+            positions: self.positions.iter().map(|p| *p + offset).collect(),
+            normals: self.normals.clone(),
+            triangles: self.triangles.clone(),
+            face_object: self.face_object.clone(),
+        }
+    }
 }
 
 /// One object id per connected component of faces that share a vertex, numbered 0.. in
@@ -185,6 +214,31 @@ pub fn connected_component_ids(num_vertices: usize, triangles: &[[u32; 3]]) -> V
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn triangle_at(o: Vec3) -> Mesh {
+        let p = vec![o, o + Vec3::new(4.0, 0.0, 0.0), o + Vec3::new(0.0, 3.0, 0.5)];
+        Mesh::new(p, None, vec![[0, 1, 2]], Some(vec![7])).unwrap()
+    }
+
+    /// A room around its own origin keeps its coordinates; one far from it gets an origin
+    /// of whole metres near its centre, and moving the mesh by minus it is exact there.
+    #[test]
+    fn working_origin_only_for_scenes_far_from_the_origin() {
+        assert_eq!(triangle_at(Vec3::new(-2.0, -1.0, 0.0)).working_origin(), Vec3::ZERO);
+        assert_eq!(triangle_at(Vec3::new(3.0, 0.0, 1.0)).working_origin(), Vec3::ZERO);
+        let far = triangle_at(Vec3::new(1e4, -1e4, 1e4) + Vec3::new(0.3, 0.7, 0.1));
+        let o = far.working_origin();
+        assert_eq!(o, Vec3::new(10002.0, -9998.0, 10000.0));
+        let local = far.translated(-o);
+        for (a, b) in far.positions.iter().zip(&local.positions) {
+            assert_eq!(*b + o, *a, "the round trip is exact");
+            assert!(b.abs().max_element() < 3.0);
+        }
+        assert_eq!(
+            (local.triangles.clone(), local.face_object.clone()),
+            (far.triangles, far.face_object)
+        );
+    }
 
     #[test]
     fn components_label_in_first_face_order() {

@@ -78,6 +78,14 @@
 //! accumulate (before its irradiance work and any hand-over). Each stage also measures its
 //! own time per frame.
 //!
+//! **Working coordinates.** A mesh far from the world origin (georeferenced, or a SLAM map
+//! that drifted: [`Mesh::working_origin`] is non-zero) is estimated in coordinates moved
+//! to its own centre: associate moves each frame's pose by the same offset before casting
+//! its pixels, and mask boxes move with them. Ray offsets and the hit precision then follow
+//! the scene's size, not its distance from the origin (measured at 1e4 m: every albedo 1.1 %
+//! low before, tests/stress_geometry.rs). Snapshots and every output carry the mesh as it
+//! was given, in world coordinates.
+//!
 //! **Per-vertex albedo** (for `albedo.ply`): for each triangle and each of its corners, the
 //! element of the triangle touching that corner contributes its albedo weighted by its area;
 //! a vertex's albedo is the weighted mean over its triangles. Vertices with no estimated
@@ -90,7 +98,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{bounded, unbounded, Receiver, Sender, TrySendError};
-use glam::DVec3;
+use glam::{DVec3, Vec3};
 use serde::Serialize;
 
 use crate::estimate::brdf_fit::{BrdfFitOptions, ObjectBrdfFit, SpecularObservation};
@@ -710,6 +718,20 @@ impl Replay {
             .build()
             .map_err(|e| Error::Invalid(format!("rayon pool: {e}")))?;
         let threads = pool.current_num_threads();
+        // Working coordinates (module docs): the estimate runs on the mesh and poses moved by
+        // `-origin`; snapshots carry the mesh as given.
+        let origin = mesh.working_origin();
+        let world_mesh = mesh;
+        let (mesh, opts) = if origin == Vec3::ZERO {
+            (world_mesh.clone(), opts)
+        } else {
+            let mut o = opts;
+            for b in &mut o.mask_boxes {
+                b.min -= origin;
+                b.max -= origin;
+            }
+            (Arc::new(world_mesh.translated(-origin)), o)
+        };
         let caster = pool.install(|| RayCaster::new(&mesh));
         let elements = Arc::new(SurfaceElements::new(&mesh, &opts.elements));
         let mut publisher = Publisher::new(&out, subscribers)?;
@@ -766,7 +788,7 @@ impl Replay {
             let associate = std::thread::Builder::new()
                 .name("associate".into())
                 .spawn_scoped(s, move || {
-                    associate_stage(mesh_a, caster_a, pool_a, o, frame_rx, obs_tx)
+                    associate_stage(mesh_a, caster_a, pool_a, o, origin, frame_rx, obs_tx)
                 })
                 .expect("spawn associate");
             let state = Accumulator::new(mesh.clone(), &caster, elements.clone(), o, verdict_rx);
@@ -775,7 +797,7 @@ impl Replay {
                 .name("accumulate".into())
                 .spawn_scoped(s, move || state.run(pool_b, obs_rx, state_tx, progress))
                 .expect("spawn accumulate");
-            let solver = Solver::new(mesh.clone(), elements.clone(), o);
+            let solver = Solver::new(world_mesh.clone(), elements.clone(), o);
             let pool_c = solve_pool.as_ref().unwrap_or(&pool);
             let solve = std::thread::Builder::new()
                 .name("solve".into())
@@ -1156,11 +1178,12 @@ fn associate_stage(
     caster: &RayCaster,
     pool: &rayon::ThreadPool,
     opts: &ReplayOptions,
+    origin: Vec3,
     rx: Receiver<Work<Decoded>>,
     tx: Sender<Work<Associated>>,
 ) {
     for w in rx {
-        let d = match w {
+        let mut d = match w {
             Work::Frame(d) => d,
             Work::Flush => {
                 if tx.send(Work::Flush).is_err() {
@@ -1170,6 +1193,9 @@ fn associate_stage(
             }
         };
         let t = Instant::now();
+        if origin != Vec3::ZERO {
+            d.frame.pose = d.frame.pose.translated(-origin);
+        }
         let mut obs = pool.install(|| observe_planned(&d.frame, mesh, caster, &d.plan, opts.observe.reject_edges));
         if !opts.ignore_objects.is_empty() {
             obs.observations

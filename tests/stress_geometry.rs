@@ -20,7 +20,8 @@
 //! - **an object never observed** (a box hidden inside the cabinet): observed fraction 0,
 //!   no observations, confidence below 0.5, finite, not an emitter;
 //! - **far from the origin**: mesh and poses moved by (1e4, -1e4, 1e4) m: the estimate
-//!   within a stated tolerance of the untranslated one (the precision of ray offsets);
+//!   within a stated tolerance of the untranslated one (the precision of ray offsets; the
+//!   pipeline works in coordinates centred on the mesh);
 //! - **a camera inside a closed box**: every pixel of that frame back-facing (counted
 //!   exactly), nothing panics, the estimate bounded, the box unobserved.
 
@@ -324,14 +325,19 @@ fn frames_seeing_lights(n: usize) -> Vec<Frame> {
     out
 }
 
-/// Mesh and poses moved by (1e4, -1e4, 1e4) m, on frames that see the lights. Pixel rays,
-/// hits and barycentrics lose about 1e-3 m of precision there (the f32 ulp at 1e4) and ray
-/// offsets grow to 3 cm (`RayCaster::ray_epsilon`, 3e-6 of the largest coordinate), so the
-/// estimate is not bit-identical; it must be close: the same emitters, observed pixels
-/// within 1 %, every object's diffuse-reconstruction (apparent) albedo within 3 % of the
+/// Mesh and poses moved by (1e4, -1e4, 1e4) m, on frames that see the lights. There the
+/// input itself is quantised to f32's ulp (about 1e-3 m: vertices and camera centres), so
+/// the estimate is not bit-identical; it must be close: the same emitters, observed pixels
+/// within 1 %, every object's diffuse-reconstruction (apparent) albedo within 1.5 % of the
 /// untranslated one. (The BRDF verdicts of these four frames' low-confidence lobes are not
-/// compared: they flip on any perturbation.) Measured: 0.02 % at 1e2 m, 0.3 % at 1e3 m,
-/// 1.1 % at 1e4 m, every albedo lower (a bias growing with the offset, not noise); another
+/// compared: they flip on any perturbation.)
+///
+/// Found a defect: ray offsets scaled with the largest coordinate (3 cm at 1e4 m) and pixel
+/// rays started 1e4 m from the origin, so every albedo came out lower, by a bias growing
+/// with the offset (0.02 % at 1e2 m, 0.3 % at 1e3 m, 1.1 % at 1e4 m). Fixed by estimating
+/// in working coordinates (`Mesh::working_origin`, applied by the pipeline to the mesh,
+/// the poses and the mask boxes): now 0.02 %, 0.12 %, 0.54 % (the satin ball; the other
+/// objects within 0.25 %), what remains being the quantisation of the input. Another
 /// offset with `STRESS_FAR_OFFSET=D` (all three axes).
 #[test]
 fn scene_far_from_the_origin() {
@@ -344,8 +350,13 @@ fn scene_far_from_the_origin() {
     let mut far_mesh = mesh.clone();
     far_mesh.positions.iter_mut().for_each(|p| *p += offset);
     let plan = (0..N).map(|i| (i, 1.0)).collect();
-    let (far, _d1) = run(MemSequence::new(frames, plan, offset), far_mesh, small());
+    let given = far_mesh.positions.clone();
+    let (far, d1) = run(MemSequence::new(frames, plan, offset), far_mesh, small());
     assert_bounded(&far.snapshot);
+    // Working coordinates stay inside: the snapshot and albedo.ply carry the mesh as given.
+    assert_eq!(far.snapshot.mesh.positions, given, "snapshot mesh in world coordinates");
+    let written = matfusion::io::ply::read_ply(&d1.path().join("albedo.ply")).unwrap();
+    assert_eq!(written.positions, given, "albedo.ply in world coordinates");
     let (pf, pn) = (&far.metrics.pixels, &near.metrics.pixels);
     eprintln!("far: pixels {pf:?}\nnear: pixels {pn:?}");
     assert!((pf.observed as f64 - pn.observed as f64).abs() < 0.01 * pn.observed as f64);
@@ -384,7 +395,7 @@ fn scene_far_from_the_origin() {
         100.0 * worst.0,
         worst.1
     );
-    assert!(worst.0 < 0.03, "object {}: {:.2} %", worst.1, 100.0 * worst.0);
+    assert!(worst.0 < 0.015, "object {}: {:.2} %", worst.1, 100.0 * worst.0);
 }
 
 /// Frame 0's camera inside a closed 0.2 m box (object 44, faces outwards): every pixel of
