@@ -143,7 +143,7 @@ pub fn settings(base: &ReplayOptions, frame_pixels: usize) -> Vec<Setting> {
         opts: base.clone(),
     }];
     let plan: [(&'static str, &[f64]); 6] = [
-        ("all", &[0.125, 0.25, 0.5, 2.0]),
+        ("all", &[0.125, 0.25, 0.375, 0.5, 0.75, 2.0]),
         ("pixels", &[0.0625, 0.25]),
         ("element_samples", &[0.25, 4.0]),
         ("observation_samples", &[0.25, 0.5, 2.0]),
@@ -195,6 +195,113 @@ pub struct SweepRow {
     pub specular: f64,
     /// Mean HDR-FLIP of the held-out views rendered with the estimate (NaN without views).
     pub hdr_flip: f64,
+    /// The four errors in one number ([`fill_combined`]): the mean over them of the ratio to
+    /// the sequence's median of that error over the sweep's settings (1: a typical setting).
+    pub combined: f64,
+    /// The same of albedo and HDR-FLIP only: the errors that do not hinge on whether a
+    /// glossy object's lobe was found.
+    pub combined_af: f64,
+}
+
+/// The errors the combined scores are made of (albedo, roughness, specular, HDR-FLIP), and
+/// which of them [`SweepRow::combined_af`] takes.
+const COMBINED_OF: [RowValue; 4] = [|r| r.albedo_rel, |r| r.roughness, |r| r.specular, |r| r.hdr_flip];
+const COMBINED_AF: [bool; 4] = [true, false, false, true];
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
+}
+
+/// Fills [`SweepRow::combined`] and [`SweepRow::combined_af`]: per sequence, each error's reference is its median over the
+/// settings (each setting's mean over seeds), a value the default does not set; a row's
+/// score is the mean over the errors of `error / reference` (errors without a finite,
+/// positive reference, such as roughness in a scene without glossy objects, are left out).
+/// Each error so counts alike whatever its unit, and a setting twice as accurate in
+/// everything scores half.
+pub fn fill_combined(rows: &mut [SweepRow]) {
+    let means = mean_rows(rows);
+    let seqs: Vec<String> = by_sequence(&means).into_iter().map(|v| v[0].sequence.clone()).collect();
+    for seq in seqs {
+        let mine: Vec<&SweepRow> = means.iter().filter(|r| r.sequence == seq).collect();
+        let refs: Vec<Option<f64>> = COMBINED_OF
+            .iter()
+            .map(|f| median(mine.iter().map(|r| f(r)).collect()).filter(|m| *m > 0.0))
+            .collect();
+        for r in rows.iter_mut().filter(|r| r.sequence == seq) {
+            let score = |only_af: bool| {
+                let (mut sum, mut n) = (0.0, 0.0);
+                for ((f, m), af) in COMBINED_OF.iter().zip(&refs).zip(COMBINED_AF) {
+                    let v = f(r);
+                    if let (Some(m), true, true) = (m, v.is_finite(), af || !only_af) {
+                        sum += v / m;
+                        n += 1.0;
+                    }
+                }
+                if n > 0.0 {
+                    sum / n
+                } else {
+                    f64::NAN
+                }
+            };
+            (r.combined, r.combined_af) = (score(false), score(true));
+        }
+    }
+}
+
+/// The sequence name of [`overall`]'s rows.
+pub const ALL_SEQUENCES: &str = "all sequences";
+
+/// One row per setting over every sequence (sequence [`ALL_SEQUENCES`]): wall time summed
+/// over the sequences (each the mean over seeds), per-frame work and the combined score
+/// averaged; the single errors are not comparable across scenes and left NaN. Only settings
+/// measured on every sequence appear.
+pub fn overall(rows: &[SweepRow]) -> Vec<SweepRow> {
+    let means = mean_rows(rows);
+    let seqs = by_sequence(&means);
+    let Some(first) = seqs.first() else {
+        return Vec::new();
+    };
+    first
+        .iter()
+        .filter_map(|r| {
+            let same: Vec<&SweepRow> = seqs
+                .iter()
+                .filter_map(|v| v.iter().find(|x| x.setting == r.setting))
+                .collect();
+            if same.len() != seqs.len() {
+                return None;
+            }
+            let n = same.len() as f64;
+            let mean = |f: fn(&SweepRow) -> f64| same.iter().map(|x| f(x)).sum::<f64>() / n;
+            Some(SweepRow {
+                sequence: ALL_SEQUENCES.to_string(),
+                setting: r.setting.clone(),
+                knob: r.knob.clone(),
+                factor: r.factor,
+                seed: 0,
+                wall_s: same.iter().map(|x| x.wall_s).sum(),
+                frame_ms_p50: mean(|x| x.frame_ms_p50),
+                frame_ms_p99: mean(|x| x.frame_ms_p99),
+                mrays: same.iter().map(|x| x.mrays).sum(),
+                albedo_rel: f64::NAN,
+                roughness: f64::NAN,
+                specular: f64::NAN,
+                hdr_flip: f64::NAN,
+                combined: mean(|x| x.combined),
+                combined_af: mean(|x| x.combined_af),
+            })
+        })
+        .collect()
 }
 
 /// Settings of [`sweep`].
@@ -337,14 +444,93 @@ pub fn sweep(o: &SweepOptions, progress: &mut dyn FnMut(usize, usize, &SweepRow)
                 roughness: e.roughness,
                 specular: e.specular,
                 hdr_flip: flip,
+                combined: f64::NAN,
+                combined_af: f64::NAN,
             };
             rows.push(row);
             progress(rows.len(), total, rows.last().expect("row"));
         }
     }
+    fill_combined(&mut rows);
     write_csv(&o.out.join("sweep.csv"), &rows)?;
     draw_sweep(&o.out.join("sweep.png"), &rows)?;
     Ok(rows)
+}
+
+/// Reads the rows of a `sweep.csv` that [`sweep`] wrote (the combined score recomputed).
+pub fn read_sweep_csv(path: &Path) -> Result<Vec<SweepRow>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let bad = |line: usize, what: String| Error::Invalid(format!("{}: line {line}: {what}", path.display()));
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .ok_or_else(|| bad(1, format!("no column `{name}`")))
+    };
+    let names = ["sequence", "setting", "knob"];
+    let numbers = [
+        "factor",
+        "seed",
+        "wall_s",
+        "frame_ms_p50",
+        "frame_ms_p99",
+        "mrays",
+        "albedo_rel",
+        "roughness",
+        "specular",
+        "hdr_flip",
+    ];
+    let name_cols = names.map(col);
+    let number_cols = numbers.map(col);
+    let mut rows = Vec::new();
+    for (i, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let cells: Vec<&str> = line.split(',').collect();
+        if cells.len() != header.len() {
+            return Err(bad(
+                i + 2,
+                format!("{} fields, the header has {}", cells.len(), header.len()),
+            ));
+        }
+        let mut text = [String::new(), String::new(), String::new()];
+        for (t, c) in text.iter_mut().zip(&name_cols) {
+            *t = cells[*c.as_ref().map_err(|e| bad(1, e.to_string()))?].to_string();
+        }
+        let mut v = [0.0f64; 10];
+        for ((x, c), name) in v.iter_mut().zip(&number_cols).zip(numbers) {
+            let cell = cells[*c.as_ref().map_err(|e| bad(1, e.to_string()))?];
+            *x = cell
+                .parse::<f64>()
+                .map_err(|_| bad(i + 2, format!("`{name}` is `{cell}`, not a number")))?;
+        }
+        let [sequence, setting, knob] = text;
+        rows.push(SweepRow {
+            sequence,
+            setting,
+            knob,
+            factor: v[0],
+            seed: v[1] as u64,
+            wall_s: v[2],
+            frame_ms_p50: v[3],
+            frame_ms_p99: v[4],
+            mrays: v[5],
+            albedo_rel: v[6],
+            roughness: v[7],
+            specular: v[8],
+            hdr_flip: v[9],
+            combined: f64::NAN,
+            combined_af: f64::NAN,
+        });
+    }
+    fill_combined(&mut rows);
+    Ok(rows)
+}
+
+/// Writes `sweep.png` for `rows` (as [`sweep`] does) into `out`.
+pub fn plot_sweep(out: &Path, rows: &[SweepRow]) -> Result<()> {
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    draw_sweep(&out.join("sweep.png"), rows)
 }
 
 fn write_csv<T: serde::Serialize>(path: &Path, rows: &[T]) -> Result<()> {
@@ -395,6 +581,8 @@ fn mean_rows(rows: &[SweepRow]) -> Vec<SweepRow> {
                 mix(&mut m.roughness, r.roughness);
                 mix(&mut m.specular, r.specular);
                 mix(&mut m.hdr_flip, r.hdr_flip);
+                mix(&mut m.combined, r.combined);
+                mix(&mut m.combined_af, r.combined_af);
             }
             None => out.push((r.clone(), 1.0)),
         }
@@ -444,17 +632,47 @@ pub fn knee(points: &[(f64, f64)], front: &[usize]) -> Option<usize> {
     })
 }
 
-/// Where the default sits on each panel's front: `(panel, on_front, knee_setting)`.
-pub fn default_position(rows: &[SweepRow]) -> Vec<(String, bool, String)> {
+/// The knee of diminishing returns of a front (indices into `points`, by ascending cost):
+/// the cheapest front point from which no dearer front point lowers the error by more than
+/// `gain` (relative) per doubling of the cost, i.e. `e_p / e_q - 1 < gain log2(c_q / c_p)`
+/// for every dearer `q`. Unlike the chord rule it does not depend on how far the sweep
+/// reaches below the knee (a collapsed cheapest setting moves the chord, not this).
+pub fn returns_knee(points: &[(f64, f64)], front: &[usize], gain: f64) -> Option<usize> {
+    front.iter().enumerate().find_map(|(i, &p)| {
+        let (cp, ep) = points[p];
+        front[i + 1..]
+            .iter()
+            .all(|&q| {
+                let (cq, eq) = points[q];
+                eq <= 0.0 || ep / eq - 1.0 < gain * (cq / cp).log2()
+            })
+            .then_some(p)
+    })
+}
+
+/// The gain per doubling of cost below which [`default_position`] calls a front flat
+/// ([`returns_knee`]): 5 %.
+pub const RETURNS_GAIN: f64 = 0.05;
+
+/// Where the default sits on each panel's front: `(panel, on_front, chord knee, returns
+/// knee)` ([`knee`], [`returns_knee`] at [`RETURNS_GAIN`]).
+pub fn default_position(rows: &[SweepRow]) -> Vec<(String, bool, String, String)> {
     let mut out = Vec::new();
-    for seq_rows in by_sequence(&mean_rows(rows)) {
+    let mut all = mean_rows(rows);
+    all.extend(overall(rows));
+    for seq_rows in by_sequence(&all) {
         for (cost_name, cost) in COSTS {
             for (err_name, err) in ERRORS {
+                if !seq_rows.iter().any(|r| err(r).is_finite()) {
+                    continue;
+                }
                 let pts: Vec<(f64, f64)> = seq_rows.iter().map(|r| (cost(r), err(r))).collect();
                 let front = pareto_front(&pts);
                 let on = front.iter().any(|&i| seq_rows[i].setting == "default");
-                let k = knee(&pts, &front).map_or("-".to_string(), |i| seq_rows[i].setting.clone());
-                out.push((format!("{}: {err_name} vs {cost_name}", seq_rows[0].sequence), on, k));
+                let name = |k: Option<usize>| k.map_or("-".to_string(), |i| seq_rows[i].setting.clone());
+                let k = name(knee(&pts, &front));
+                let r = name(returns_knee(&pts, &front, RETURNS_GAIN));
+                out.push((format!("{}: {err_name} vs {cost_name}", seq_rows[0].sequence), on, k, r));
             }
         }
     }
@@ -486,11 +704,13 @@ const COSTS: [(&str, RowValue); 2] = [
     ("wall time (s)", |r| r.wall_s),
     ("per-frame work p99 (ms)", |r| r.frame_ms_p99),
 ];
-const ERRORS: [(&str, RowValue); 4] = [
+const ERRORS: [(&str, RowValue); 6] = [
     ("albedo rel. error", |r| r.albedo_rel),
     ("roughness error", |r| r.roughness),
     ("specular error", |r| r.specular),
     ("held-out HDR-FLIP", |r| r.hdr_flip),
+    ("combined (all four)", |r| r.combined),
+    ("combined (albedo, FLIP)", |r| r.combined_af),
 ];
 
 const KNOB_COLOURS: [(&str, (u8, u8, u8)); 7] = [
@@ -503,33 +723,57 @@ const KNOB_COLOURS: [(&str, (u8, u8, u8)); 7] = [
     ("brdf_rays", (23, 190, 207)),
 ];
 
-/// `sweep.png`: per sequence, 2 rows (wall time, per-frame work p99) x 4 columns (the
-/// errors); points coloured by knob, the Pareto front as a line, the default as a ring.
+/// `sweep.png`: per sequence, 2 rows (wall time, per-frame work p99) x 6 columns (the four
+/// errors and the two combined scores), then for all sequences together the combined
+/// scores against both costs ([`overall`]); points coloured by knob, the Pareto front as a line, the
+/// default as a ring; points above a panel's range are left out.
 fn draw_sweep(path: &Path, rows: &[SweepRow]) -> Result<()> {
     use plotters::prelude::*;
     crate::evaluate::register_font()?;
-    let seqs = by_sequence(&mean_rows(rows));
-    let (pw, ph) = (420u32, 330u32);
-    let (w, h) = (pw * 4, ph * 2 * seqs.len().max(1) as u32);
+    let mut seqs = by_sequence(&mean_rows(rows));
+    // One row more for all sequences together (their four panels fit in one).
+    let extra = usize::from(seqs.len() > 1);
+    if extra == 1 {
+        seqs.push(overall(rows));
+    }
+    let panel_rows = (2 * (seqs.len() - extra) + extra).max(1);
+    let (pw, ph) = (380u32, 320u32);
+    let (w, h) = (pw * ERRORS.len() as u32, ph * panel_rows as u32);
     let mut buf = vec![255u8; 3 * w as usize * h as usize];
     let pe = |e: &dyn std::fmt::Display| crate::evaluate::plot_err(path, e);
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| pe(&e))?;
-        let panels = root.split_evenly((2 * seqs.len().max(1), 4));
+        let panels = root.split_evenly((panel_rows, ERRORS.len()));
         let mut k = 0;
-        for seq_rows in &seqs {
+        for seq_rows in seqs.iter().filter(|v| !v.is_empty()) {
+            let all = seq_rows[0].sequence == ALL_SEQUENCES;
             for (cost_name, cost) in COSTS {
                 for (err_name, err) in ERRORS {
+                    // Over all sequences only the combined scores exist: their four
+                    // panels side by side on the first row of the pair.
+                    if all && !err_name.starts_with("combined") {
+                        continue;
+                    }
                     let area = &panels[k];
                     k += 1;
                     let pts: Vec<Point> = seq_rows.iter().map(|r| (cost(r), err(r), r.knob.clone())).collect();
                     let xy: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.1)).collect();
                     let finite = || xy.iter().filter(|p| p.0.is_finite() && p.1.is_finite());
+                    if finite().next().is_none() {
+                        continue;
+                    }
                     let xmin = finite().map(|p| p.0).fold(f64::INFINITY, f64::min).max(1e-6);
                     let xmax = finite().map(|p| p.0).fold(0.0, f64::max).max(xmin * 1.01);
                     let ymax = finite().map(|p| p.1).fold(0.0, f64::max);
                     let ymax = if ymax > 0.0 { ymax * 1.1 } else { 1.0 };
+                    // The combined score of a collapsed setting (tens of times the median)
+                    // would flatten the rest: the axis stops at 4, such points are left out.
+                    let ymax = if err_name.starts_with("combined") {
+                        ymax.min(4.0)
+                    } else {
+                        ymax
+                    };
                     let mut chart = ChartBuilder::on(area)
                         .caption(format!("{}: {err_name}", seq_rows[0].sequence), ("sans-serif", 15))
                         .margin(8)
@@ -550,7 +794,7 @@ fn draw_sweep(path: &Path, rows: &[SweepRow]) -> Result<()> {
                     let front = pareto_front(&xy);
                     chart
                         .draw_series(LineSeries::new(
-                            front.iter().map(|&i| xy[i]),
+                            front.iter().map(|&i| xy[i]).filter(|p| p.1 <= ymax),
                             BLACK.mix(0.5).stroke_width(1),
                         ))
                         .map_err(|e| pe(&e))?;
@@ -558,7 +802,7 @@ fn draw_sweep(path: &Path, rows: &[SweepRow]) -> Result<()> {
                         let colour = RGBColor(r, g, b);
                         let mine: Vec<(f64, f64)> = pts
                             .iter()
-                            .filter(|p| p.2 == knob && p.0.is_finite() && p.1.is_finite())
+                            .filter(|p| p.2 == knob && p.0.is_finite() && p.1.is_finite() && p.1 <= ymax)
                             .map(|p| (p.0, p.1))
                             .collect();
                         let series = chart
@@ -943,6 +1187,94 @@ mod tests {
         ];
         assert_eq!(pareto_front(&p), vec![0, 1, 2, 5]);
         assert_eq!(knee(&p, &pareto_front(&p)), Some(1));
+        // Returns: from 1 (2.0, 0.3), doubling to 2 buys 50 % (> 5 %): not flat; from 2
+        // (4.0, 0.2), 8.0 buys 11 % for one doubling: flat at 20 %, not at 5 %.
+        let f = pareto_front(&p);
+        assert_eq!(returns_knee(&p, &f, 0.2), Some(2));
+        assert_eq!(returns_knee(&p, &f, 0.05), Some(5));
+        assert_eq!(returns_knee(&p, &f, 1.0), Some(1), "0.3 / 0.2 - 1 = 0.5 < 1");
+        // A collapsed cheapest point moves the chord knee, not the returns knee.
+        let mut q = p.to_vec();
+        q[0] = (0.1, 50.0);
+        let g = pareto_front(&q);
+        assert_eq!(returns_knee(&q, &g, 0.2), Some(2));
+    }
+
+    fn row(seq: &str, setting: &str, seed: u64, wall: f64, errors: [f64; 4]) -> SweepRow {
+        SweepRow {
+            sequence: seq.into(),
+            setting: setting.into(),
+            knob: setting.into(),
+            factor: 1.0,
+            seed,
+            wall_s: wall,
+            frame_ms_p50: wall,
+            frame_ms_p99: 2.0 * wall,
+            mrays: wall,
+            albedo_rel: errors[0],
+            roughness: errors[1],
+            specular: errors[2],
+            hdr_flip: errors[3],
+            combined: f64::NAN,
+            combined_af: f64::NAN,
+        }
+    }
+
+    /// The combined score: each error over its median across the settings (seeds averaged
+    /// first), averaged over the errors a sequence has; across sequences, wall times add up
+    /// and scores average. A CSV written and read back gives the same rows.
+    #[test]
+    fn combined_score_and_overall() {
+        let nan = f64::NAN;
+        let mut rows = vec![
+            // Sequence a: medians over the settings' means (0.2, 0.4, 0.1, 1.0).
+            row("a", "cheap", 1, 1.0, [0.4, 0.8, 0.2, 2.0]),
+            row("a", "cheap", 2, 3.0, [0.4, 0.8, 0.2, 2.0]),
+            row("a", "default", 1, 4.0, [0.2, 0.4, 0.1, 1.0]),
+            row("a", "dear", 1, 8.0, [0.1, 0.4, 0.1, 0.5]),
+            // Sequence b: no glossy objects (roughness and specular NaN), medians 0.3, 0.6.
+            row("b", "cheap", 1, 1.0, [0.6, nan, nan, 0.9]),
+            row("b", "default", 1, 2.0, [0.3, nan, nan, 0.6]),
+            row("b", "dear", 1, 4.0, [0.15, nan, nan, 0.3]),
+        ];
+        fill_combined(&mut rows);
+        let c: Vec<f64> = rows.iter().map(|r| r.combined).collect();
+        let close = |x: f64, y: f64| (x - y).abs() < 1e-12;
+        assert!(close(c[0], 2.0) && close(c[1], 2.0), "{c:?}");
+        assert!(close(c[2], 1.0));
+        assert!(close(c[3], (0.5 + 1.0 + 1.0 + 0.5) / 4.0));
+        assert!(close(c[4], (2.0 + 1.5) / 2.0) && close(c[5], 1.0) && close(c[6], 0.5));
+        // Albedo and HDR-FLIP only: "dear" on a is 0.5 in both.
+        assert!(close(rows[3].combined_af, 0.5) && close(rows[0].combined_af, 2.0));
+        let all = overall(&rows);
+        assert_eq!(all.len(), 3);
+        let cheap = all.iter().find(|r| r.setting == "cheap").unwrap();
+        assert_eq!(cheap.sequence, ALL_SEQUENCES);
+        assert!(close(cheap.wall_s, 2.0 + 1.0), "seed mean 2 on a, plus 1 on b");
+        assert!(close(cheap.combined, (2.0 + 1.75) / 2.0));
+        assert!(cheap.albedo_rel.is_nan());
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sweep.csv");
+        write_csv(&path, &rows).unwrap();
+        let back = read_sweep_csv(&path).unwrap();
+        assert_eq!(back.len(), rows.len());
+        for (a, b) in rows.iter().zip(&back) {
+            assert_eq!((&a.sequence, &a.setting, a.seed), (&b.sequence, &b.setting, b.seed));
+            assert!(close(a.combined, b.combined));
+            assert_eq!(a.roughness.is_nan(), b.roughness.is_nan());
+        }
+        let pos = default_position(&rows);
+        assert!(pos
+            .iter()
+            .any(|(p, ..)| p.starts_with("all sequences: combined (all four)")));
+        assert!(
+            !pos.iter().any(|(p, ..)| p.starts_with("b: roughness")),
+            "no finite roughness on b"
+        );
+        // A malformed CSV names the file and the line.
+        std::fs::write(&path, "sequence,setting\nx\n").unwrap();
+        let err = read_sweep_csv(&path).unwrap_err().to_string();
+        assert!(err.contains("sweep.csv") && err.contains("line 2"), "{err}");
     }
 
     #[test]

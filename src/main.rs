@@ -159,6 +159,21 @@ enum Command {
     },
 }
 
+/// Prints, per panel of a sweep, whether the default is on the Pareto front and the knee.
+fn print_default_position(rows: &[matfusion::bench::SweepRow]) {
+    println!(
+        "where the default sits (Pareto front of each panel; its knee by the chord rule, and where \
+         doubling the cost stops buying {:.0} % lower error):",
+        100.0 * matfusion::bench::RETURNS_GAIN
+    );
+    for (panel, on, knee, returns) in matfusion::bench::default_position(rows) {
+        println!(
+            "  {panel}: default {} the front; knee: {knee} (chord), {returns} (returns)",
+            if on { "on" } else { "OFF" }
+        );
+    }
+}
+
 /// `matfusion bench` sub-commands.
 #[derive(Subcommand)]
 enum BenchCommand {
@@ -167,12 +182,18 @@ enum BenchCommand {
     /// ground-truth sequences (`truth/materials.json` as `matfusion synth` writes it; the
     /// held-out views of `holdout/`, or else every 4th frame left out of the replays). Per setting: replay wall time, per-frame work, rays,
     /// albedo / roughness / specular errors against the truth, HDR-FLIP of the held-out views
-    /// rendered with the estimate. Writes OUT/sweep.csv and OUT/sweep.png (Pareto front per
-    /// panel, the default ringed) and prints where the default sits.
+    /// rendered with the estimate, and the combined error (each error over its median across
+    /// the settings, averaged). Writes OUT/sweep.csv and OUT/sweep.png (Pareto front per
+    /// panel, the default ringed; over all sequences together when there are several) and
+    /// prints where the default sits. With --from, no replay: a sweep.csv written before is
+    /// analysed and plotted again.
     Sweep {
         /// Ground-truth sequence folders.
-        #[arg(required = true)]
+        #[arg(required_unless_present = "from")]
         seq: Vec<PathBuf>,
+        /// Analyse and plot this sweep.csv instead of running the sweep.
+        #[arg(long)]
+        from: Option<PathBuf>,
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
@@ -1066,11 +1087,19 @@ fn cmd_bench(b: BenchCommand, threads: Option<usize>) -> Result<()> {
     match b {
         BenchCommand::Sweep {
             seq,
+            from,
             out,
             seeds,
             spp,
             knobs,
         } => {
+            if let Some(csv) = from {
+                let rows = matfusion::bench::read_sweep_csv(&csv)?;
+                matfusion::bench::plot_sweep(&out, &rows)?;
+                print_default_position(&rows);
+                println!("wrote {}", out.join("sweep.png").display());
+                return Ok(());
+            }
             for s in &seq {
                 if !matfusion::bench::is_ground_truth(s) {
                     bail!(
@@ -1125,13 +1154,7 @@ fn cmd_bench(b: BenchCommand, threads: Option<usize>) -> Result<()> {
                 }
             })?;
             pb.finish_and_clear();
-            println!("where the default sits (Pareto front of each panel, and the front's knee):");
-            for (panel, on, knee) in matfusion::bench::default_position(&rows) {
-                println!(
-                    "  {panel}: default {} the front; knee: {knee}",
-                    if on { "on" } else { "OFF" }
-                );
-            }
+            print_default_position(&rows);
             println!(
                 "wrote {} and {}",
                 out.join("sweep.csv").display(),
