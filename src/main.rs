@@ -78,8 +78,20 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Export a published estimate (a replay's or live run's output folder: its
+    /// `materials.json` and `albedo.ply`) for other renderers: `materials.glb`, glTF 2.0 with
+    /// the per-vertex albedo as COLOR_0 and one material per object (metallic 0, roughness,
+    /// KHR_materials_specular / _ior so that F0 = 0.08 specular, emitters with
+    /// KHR_materials_emissive_strength). Every published snapshot writes it too.
+    Export {
+        /// The output folder of a run.
+        dir: PathBuf,
+        /// Where to write (default: DIR).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Replay a sequence through the estimation pipeline and publish the materials:
-    /// `materials.json`, `albedo.ply` (per-vertex albedo) and `metrics.json` in OUT.
+    /// `materials.json`, `albedo.ply` (per-vertex albedo), `materials.glb` and `metrics.json` in OUT.
     /// Bad frames (missing or corrupt files, bad poses, wrong sizes) are skipped and counted.
     Replay {
         /// The sequence folder (any supported layout).
@@ -360,6 +372,7 @@ fn main() -> Result<()> {
             out,
         } => cmd_render_scene(&scene, camera, spp, seed, max_depth, &out),
         Command::ExportScene { scene, out } => cmd_export_scene(&scene, &out),
+        Command::Export { dir, out } => cmd_export(&dir, out.as_deref()),
         Command::Render(args) => cmd_render(&args),
         Command::Replay {
             seq,
@@ -820,6 +833,32 @@ fn cmd_evaluate(a: &EvaluateArgs, threads: Option<usize>) -> Result<()> {
         top: 3,
     };
     matfusion::evaluate::run(&args).context("eval")?;
+    Ok(())
+}
+
+fn cmd_export(dir: &Path, out: Option<&Path>) -> Result<()> {
+    let ply = dir.join("albedo.ply");
+    let mesh = matfusion::io::ply::read_ply(&ply)?;
+    let published = matfusion::publish::read_published(dir, &mesh)?;
+    if published.vertex_albedo.len() != mesh.positions.len() {
+        bail!(
+            "{}: {} albedo values for {} vertices",
+            ply.display(),
+            published.vertex_albedo.len(),
+            mesh.positions.len()
+        );
+    }
+    let out = out.unwrap_or(dir);
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let path = out.join("materials.glb");
+    matfusion::io::gltf::write_glb(&path, &mesh, &published.vertex_albedo, &published.objects)?;
+    println!(
+        "wrote {} ({} objects, {} triangles, snapshot {})",
+        path.display(),
+        published.objects.len(),
+        mesh.num_triangles(),
+        published.version
+    );
     Ok(())
 }
 

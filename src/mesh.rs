@@ -225,7 +225,12 @@ mod tests {
     #[test]
     fn working_origin_only_for_scenes_far_from_the_origin() {
         assert_eq!(triangle_at(Vec3::new(-2.0, -1.0, 0.0)).working_origin(), Vec3::ZERO);
-        assert_eq!(triangle_at(Vec3::new(3.0, 0.0, 1.0)).working_origin(), Vec3::ZERO);
+        assert_eq!(triangle_at(Vec3::new(1.0, 0.0, 0.5)).working_origin(), Vec3::ZERO);
+        // Beside the origin by more than its own size: rebased (harmless, whole metres).
+        assert_eq!(
+            triangle_at(Vec3::new(3.0, 0.0, 1.0)).working_origin(),
+            Vec3::new(5.0, 2.0, 1.0)
+        );
         let far = triangle_at(Vec3::new(1e4, -1e4, 1e4) + Vec3::new(0.3, 0.7, 0.1));
         let o = far.working_origin();
         assert_eq!(o, Vec3::new(10002.0, -9998.0, 10000.0));

@@ -236,8 +236,9 @@ pub enum Budget {
     /// What keeps a 1200x680 30 fps stream in real time on a 2-core machine with decoding
     /// (measured by `cargo bench --bench realtime`): 3000 pixels in bands of rows (so that
     /// decode skips about 6/7 of a PIZ frame's blocks, [`BandOptions`]), 6000 + 3000
-    /// irradiance rays and 8000 BRDF rays per frame, a snapshot every 30 frames (one a
-    /// second). A 30 fps stream
+    /// irradiance rays and 8000 BRDF rays per frame of 8 directions per lobe (half the
+    /// offline default: twice the observations within the same rays), a snapshot every 30
+    /// frames (one a second). A 30 fps stream
     /// has ten times the frames of a sparse recording, so the estimate gathers similar
     /// totals.
     Realtime,
@@ -255,6 +256,7 @@ impl ReplayOptions {
                 self.new_element_rays_per_frame = d.new_element_rays_per_frame;
                 self.brdf_rays_per_frame = d.brdf_rays_per_frame;
                 self.brdf_offers_per_object_per_frame = d.brdf_offers_per_object_per_frame;
+                self.brdf.samples_per_lobe = d.brdf.samples_per_lobe;
                 self.publish_every = d.publish_every;
             }
             Budget::Realtime => {
@@ -264,6 +266,7 @@ impl ReplayOptions {
                 self.irradiance_rays_per_frame = 3_000;
                 self.brdf_rays_per_frame = 8_000;
                 self.brdf_offers_per_object_per_frame = 32;
+                self.brdf.samples_per_lobe = 8;
                 self.publish_every = 30;
             }
         }

@@ -117,7 +117,8 @@ impl MaterialSnapshot {
         serde_json::to_string_pretty(&doc).expect("materials serialise") + "\n"
     }
 
-    /// Writes `materials.json` and `albedo.ply` into `dir` (atomically, each file on its own).
+    /// Writes `materials.json`, `albedo.ply` and `materials.glb` ([`crate::io::gltf`]) into
+    /// `dir` (atomically, each file on its own).
     pub fn write(&self, dir: &Path) -> Result<()> {
         write_atomic(&dir.join("materials.json"), self.to_json().as_bytes())?;
         let r: Vec<f32> = self.vertex_albedo.iter().map(|a| a.x).collect();
@@ -151,7 +152,13 @@ impl MaterialSnapshot {
                 values: &sb,
             },
         ];
-        write_ply(&dir.join("albedo.ply"), &self.mesh, &props, true)
+        write_ply(&dir.join("albedo.ply"), &self.mesh, &props, true)?;
+        crate::io::gltf::write_glb(
+            &dir.join("materials.glb"),
+            &self.mesh,
+            &self.vertex_albedo,
+            &self.objects,
+        )
     }
 }
 
