@@ -38,9 +38,9 @@ fn main() {
         );
     })
     .expect("sweep");
-    for (panel, on, knee) in matfusion::bench::default_position(&rows) {
+    for (panel, on, knee, returns) in matfusion::bench::default_position(&rows) {
         println!(
-            "{panel}: default {} the front; knee {knee}",
+            "{panel}: default {} the front; knee {knee} (chord), {returns} (returns)",
             if on { "on" } else { "OFF" }
         );
     }
