@@ -90,7 +90,8 @@
 //! element of the triangle touching that corner contributes its albedo weighted by its area;
 //! a vertex's albedo is the weighted mean over its triangles. Vertices with no estimated
 //! element around them take their object's albedo; emitters' vertices are 0 (emitters have
-//! no albedo).
+//! no albedo). The per-vertex confidence is the same weighted mean of the elements' albedo
+//! confidence (0 where no element around the vertex was estimated, and on emitters).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -1813,6 +1814,7 @@ impl<'a> Solver<'a> {
             .collect();
         let nv = mesh.positions.len();
         let mut sum = vec![DVec3::ZERO; nv];
+        let mut conf = vec![0.0f64; nv];
         let mut w = vec![0.0f64; nv];
         let corner_bary = [(1e-4, 1e-4), (1.0 - 2e-4, 1e-4), (1e-4, 1.0 - 2e-4)];
         for (t, tri) in mesh.triangles.iter().enumerate() {
@@ -1826,6 +1828,7 @@ impl<'a> Solver<'a> {
                     let area = el.area(e) as f64;
                     let s = scale.get(&mesh.face_object[t]).copied().unwrap_or(Rgb::ONE);
                     sum[v as usize] += (a.albedo * s).min(Rgb::ONE).as_dvec3() * area;
+                    conf[v as usize] += a.confidence as f64 * area;
                     w[v as usize] += area;
                 }
             }
@@ -1847,12 +1850,16 @@ impl<'a> Solver<'a> {
                 }
             })
             .collect();
+        let vertex_confidence = (0..nv)
+            .map(|v| if w[v] > 0.0 { (conf[v] / w[v]) as f32 } else { 0.0 })
+            .collect();
         Arc::new(MaterialSnapshot {
             version: self.version,
             frames_seen: st.frames_seen,
             frames_used: st.frames_used,
             objects: out,
             vertex_albedo,
+            vertex_confidence,
             mesh: self.mesh.clone(),
         })
     }

@@ -93,6 +93,9 @@ pub struct MaterialSnapshot {
     pub objects: Vec<ObjectMaterial>,
     /// Linear albedo per mesh vertex (see [`crate::pipeline`] for how it is averaged).
     pub vertex_albedo: Vec<Rgb>,
+    /// Confidence of the albedo per mesh vertex in `[0, 1]`: the elements' observed
+    /// irradiance fraction, averaged as the albedo is (0 where nothing was estimated).
+    pub vertex_confidence: Vec<f32>,
     /// The mesh the estimate is defined on (shared, never copied).
     pub mesh: Arc<Mesh>,
 }
@@ -117,8 +120,9 @@ impl MaterialSnapshot {
         serde_json::to_string_pretty(&doc).expect("materials serialise") + "\n"
     }
 
-    /// Writes `materials.json`, `albedo.ply` and `materials.glb` ([`crate::io::gltf`]) into
-    /// `dir` (atomically, each file on its own).
+    /// Writes `materials.json`, `albedo.ply` (per vertex: linear albedo, sRGB preview,
+    /// confidence; object id per face) and `materials.glb` ([`crate::io::gltf`]) into `dir`
+    /// (atomically, each file on its own).
     pub fn write(&self, dir: &Path) -> Result<()> {
         write_atomic(&dir.join("materials.json"), self.to_json().as_bytes())?;
         let r: Vec<f32> = self.vertex_albedo.iter().map(|a| a.x).collect();
@@ -150,6 +154,10 @@ impl MaterialSnapshot {
             VertexProperty::Uchar {
                 name: "blue",
                 values: &sb,
+            },
+            VertexProperty::Float {
+                name: "confidence",
+                values: &self.vertex_confidence,
             },
         ];
         write_ply(&dir.join("albedo.ply"), &self.mesh, &props, true)?;

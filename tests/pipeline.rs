@@ -127,10 +127,42 @@ fn replay_writes_the_three_files_with_their_fields() {
         "uchar red",
         "uchar green",
         "uchar blue",
+        "float confidence",
         "int object_id",
     ] {
         assert!(head.contains(p), "{p} not in header:\n{head}");
     }
+    // Per-vertex confidence: in [0, 1], 0 on emitters, and where a vertex's confidence is
+    // positive it was estimated (its object observed).
+    let s = &report.snapshot;
+    assert_eq!(s.vertex_confidence.len(), ply.positions.len());
+    let mesh = &s.mesh;
+    let mut positive = 0;
+    for (t, tri) in mesh.triangles.iter().enumerate() {
+        let o = s.objects.iter().find(|o| o.id == mesh.face_object[t]).unwrap();
+        for &v in tri {
+            let c = s.vertex_confidence[v as usize];
+            assert!((0.0..=1.0).contains(&c), "vertex {v}: {c}");
+            if o.emitter {
+                assert_eq!(c, 0.0, "emitter {} vertex {v}", o.id);
+            }
+            if c > 0.0 {
+                positive += 1;
+                assert!(o.uncertainty.observed_fraction > 0.0, "object {} unobserved", o.id);
+            }
+        }
+    }
+    assert!(positive > 0, "some vertex has confidence");
+    // The glTF export of the same snapshot: one material per object, named as the objects.
+    let glb = std::fs::read(out.path().join("materials.glb")).unwrap();
+    let (doc, bin) = matfusion::io::gltf::parse_glb(&glb).unwrap();
+    assert_eq!(doc["materials"].as_array().unwrap().len(), 11);
+    assert_eq!(doc["materials"][0]["name"], "floor");
+    assert_eq!(
+        doc["accessors"][0]["count"].as_u64().unwrap() as usize,
+        ply.positions.len()
+    );
+    assert_eq!(doc["buffers"][0]["byteLength"].as_u64().unwrap() as usize, bin.len());
     assert!(!out.path().join("materials.json.tmp").exists());
 }
 
