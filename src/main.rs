@@ -82,7 +82,10 @@ enum Command {
     /// `materials.json` and `albedo.ply`) for other renderers: `materials.glb`, glTF 2.0 with
     /// the per-vertex albedo as COLOR_0 and one material per object (metallic 0, roughness,
     /// KHR_materials_specular / _ior so that F0 = 0.08 specular, emitters with
-    /// KHR_materials_emissive_strength). Every published snapshot writes it too.
+    /// KHR_materials_emissive_strength), and `mitsuba/`, a Mitsuba 3 scene (`scene.xml`,
+    /// one PLY per object with the albedo as the `vertex_color` attribute, `diffuse` or
+    /// `principled` BSDFs, area emitters, the last frame's camera as the default sensor).
+    /// Every published snapshot writes both too.
     Export {
         /// The output folder of a run.
         dir: PathBuf,
@@ -91,7 +94,8 @@ enum Command {
         out: Option<PathBuf>,
     },
     /// Replay a sequence through the estimation pipeline and publish the materials:
-    /// `materials.json`, `albedo.ply` (per-vertex albedo), `materials.glb` and `metrics.json` in OUT.
+    /// `materials.json`, `albedo.ply` (per-vertex albedo), `materials.glb`, `mitsuba/` and `metrics.json`
+    /// in OUT.
     /// Bad frames (missing or corrupt files, bad poses, wrong sizes) are skipped and counted.
     Replay {
         /// The sequence folder (any supported layout).
@@ -852,9 +856,18 @@ fn cmd_export(dir: &Path, out: Option<&Path>) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let path = out.join("materials.glb");
     matfusion::io::gltf::write_glb(&path, &mesh, &published.vertex_albedo, &published.objects)?;
+    let scene_dir = out.join("mitsuba");
+    matfusion::io::mitsuba::write_scene(
+        &scene_dir,
+        &mesh,
+        &published.vertex_albedo,
+        &published.objects,
+        published.view.as_ref(),
+    )?;
     println!(
-        "wrote {} ({} objects, {} triangles, snapshot {})",
+        "wrote {} and {} ({} objects, {} triangles, snapshot {})",
         path.display(),
+        scene_dir.join(matfusion::io::mitsuba::SCENE_FILE).display(),
         published.objects.len(),
         mesh.num_triangles(),
         published.version

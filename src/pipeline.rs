@@ -111,7 +111,7 @@ use crate::estimate::{
 use crate::frame::Frame;
 use crate::io::sequence::{FrameInfo, SequenceReader};
 use crate::mesh::Mesh;
-use crate::publish::{write_atomic, MaterialSnapshot, MaterialUncertainty, ObjectMaterial, Publisher};
+use crate::publish::{write_atomic, CameraView, MaterialSnapshot, MaterialUncertainty, ObjectMaterial, Publisher};
 use crate::raycast::RayCaster;
 use crate::rng::Pcg32;
 use crate::{Error, Result, Rgb};
@@ -968,6 +968,8 @@ struct Decoded {
 /// A frame's observations on their way to accumulate.
 struct Associated {
     obs: FrameObservations,
+    /// The frame's camera, world coordinates (published as the snapshot's view).
+    view: CameraView,
     /// Observed with the reduced budget of [`ReplayOptions::redundant`].
     redundant: bool,
     decoded_at: Instant,
@@ -1197,6 +1199,11 @@ fn associate_stage(
             }
         };
         let t = Instant::now();
+        let view = CameraView {
+            frame: d.frame.index,
+            pose: d.frame.pose,
+            intrinsics: d.frame.intrinsics,
+        };
         if origin != Vec3::ZERO {
             d.frame.pose = d.frame.pose.translated(-origin);
         }
@@ -1208,6 +1215,7 @@ fn associate_stage(
         obs.drop_masked(mesh, &opts.mask_boxes);
         let msg = Associated {
             obs,
+            view,
             redundant: d.redundant,
             decoded_at: d.decoded_at,
             decode_time: d.decode_time,
@@ -1318,6 +1326,8 @@ struct EstimatorState {
     observations: BTreeMap<u32, u64>,
     frames_seen: u64,
     frames_used: u64,
+    /// The camera of the last frame integrated.
+    last_view: Option<CameraView>,
 }
 
 /// A state for solve, with the arrival times of the frames integrated since the previous
@@ -1377,6 +1387,7 @@ impl<'a> Accumulator<'a> {
                 observations: BTreeMap::new(),
                 frames_seen: 0,
                 frames_used: 0,
+                last_view: None,
             },
             caster,
             elements,
@@ -1447,6 +1458,7 @@ impl<'a> Accumulator<'a> {
             }
             let offer = !a.redundant || self.opts.redundant.is_some_and(|r| r.offer_brdf);
             pool.install(|| self.integrate(&a.obs, offer));
+            self.est.last_view = Some(a.view);
             if !self.opts.extra_delay_per_frame.is_zero() {
                 std::thread::sleep(self.opts.extra_delay_per_frame);
             }
@@ -1860,6 +1872,7 @@ impl<'a> Solver<'a> {
             objects: out,
             vertex_albedo,
             vertex_confidence,
+            view: st.last_view,
             mesh: self.mesh.clone(),
         })
     }

@@ -20,6 +20,7 @@ use std::sync::Arc;
 use crossbeam_channel::{Receiver, Sender};
 use serde::{Deserialize, Serialize};
 
+use crate::camera::{Intrinsics, Pose};
 use crate::io::ply::{write_ply, VertexProperty};
 use crate::mesh::Mesh;
 use crate::{Error, Result, Rgb};
@@ -79,6 +80,51 @@ pub struct ObjectMaterial {
     pub uncertainty: MaterialUncertainty,
 }
 
+/// A camera of the capture: the frame the estimate last integrated, where it was seen from.
+/// Exports use it as the default view (a Mitsuba scene's sensor). In `materials.json` as
+/// `"view": {"frame", "camera_to_world" (16 numbers, row-major, OpenCV axes, world
+/// coordinates of the mesh as given), "intrinsics"}`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "ViewDoc", into = "ViewDoc")]
+pub struct CameraView {
+    /// Index of the frame in its sequence.
+    pub frame: u64,
+    /// Camera-to-world pose, OpenCV axes, world coordinates.
+    pub pose: Pose,
+    /// The frame's intrinsics.
+    pub intrinsics: Intrinsics,
+}
+
+/// [`CameraView`] as written.
+#[derive(Clone, Copy, Serialize, Deserialize)]
+struct ViewDoc {
+    frame: u64,
+    camera_to_world: [f64; 16],
+    intrinsics: Intrinsics,
+}
+
+impl From<CameraView> for ViewDoc {
+    fn from(v: CameraView) -> Self {
+        ViewDoc {
+            frame: v.frame,
+            camera_to_world: v.pose.to_row_major(),
+            intrinsics: v.intrinsics,
+        }
+    }
+}
+
+impl TryFrom<ViewDoc> for CameraView {
+    type Error = String;
+    fn try_from(d: ViewDoc) -> std::result::Result<Self, String> {
+        d.intrinsics.validate().map_err(|e| format!("view intrinsics: {e}"))?;
+        Ok(CameraView {
+            frame: d.frame,
+            pose: Pose::from_row_major(&d.camera_to_world).map_err(|e| format!("view camera_to_world: {e}"))?,
+            intrinsics: d.intrinsics,
+        })
+    }
+}
+
 /// An immutable, versioned estimate of the scene's materials.
 #[derive(Clone, Debug)]
 pub struct MaterialSnapshot {
@@ -96,6 +142,8 @@ pub struct MaterialSnapshot {
     /// Confidence of the albedo per mesh vertex in `[0, 1]`: the elements' observed
     /// irradiance fraction, averaged as the albedo is (0 where nothing was estimated).
     pub vertex_confidence: Vec<f32>,
+    /// The camera of the last frame integrated (`None` before the first).
+    pub view: Option<CameraView>,
     /// The mesh the estimate is defined on (shared, never copied).
     pub mesh: Arc<Mesh>,
 }
@@ -105,6 +153,8 @@ struct MaterialsDoc<'a> {
     version: u64,
     frames_seen: u64,
     frames_used: u64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    view: Option<CameraView>,
     objects: &'a [ObjectMaterial],
 }
 
@@ -115,14 +165,16 @@ impl MaterialSnapshot {
             version: self.version,
             frames_seen: self.frames_seen,
             frames_used: self.frames_used,
+            view: self.view,
             objects: &self.objects,
         };
         serde_json::to_string_pretty(&doc).expect("materials serialise") + "\n"
     }
 
     /// Writes `materials.json`, `albedo.ply` (per vertex: linear albedo, sRGB preview,
-    /// confidence; object id per face) and `materials.glb` ([`crate::io::gltf`]) into `dir`
-    /// (atomically, each file on its own).
+    /// confidence; object id per face), `materials.glb` ([`crate::io::gltf`]) and the
+    /// Mitsuba 3 scene `mitsuba/` ([`crate::io::mitsuba`]) into `dir` (atomically, each
+    /// file on its own; the scene's XML after its meshes).
     pub fn write(&self, dir: &Path) -> Result<()> {
         write_atomic(&dir.join("materials.json"), self.to_json().as_bytes())?;
         let r: Vec<f32> = self.vertex_albedo.iter().map(|a| a.x).collect();
@@ -166,6 +218,13 @@ impl MaterialSnapshot {
             &self.mesh,
             &self.vertex_albedo,
             &self.objects,
+        )?;
+        crate::io::mitsuba::write_scene(
+            &dir.join("mitsuba"),
+            &self.mesh,
+            &self.vertex_albedo,
+            &self.objects,
+            self.view.as_ref(),
         )
     }
 }
@@ -182,6 +241,8 @@ pub struct PublishedMaterials {
     pub objects: Vec<ObjectMaterial>,
     /// Linear albedo per mesh vertex.
     pub vertex_albedo: Vec<Rgb>,
+    /// The camera of the last frame integrated, when the file has one.
+    pub view: Option<CameraView>,
 }
 
 #[derive(Deserialize)]
@@ -190,6 +251,8 @@ struct MaterialsIn {
     version: u64,
     #[serde(default)]
     frames_used: u64,
+    #[serde(default)]
+    view: Option<CameraView>,
     objects: Vec<ObjectMaterial>,
 }
 
@@ -222,6 +285,7 @@ pub fn read_published(dir: &Path, mesh: &Mesh) -> Result<PublishedMaterials> {
         frames_used: doc.frames_used,
         objects: doc.objects,
         vertex_albedo,
+        view: doc.view,
     })
 }
 

@@ -163,6 +163,16 @@ fn replay_writes_the_three_files_with_their_fields() {
         ply.positions.len()
     );
     assert_eq!(doc["buffers"][0]["byteLength"].as_u64().unwrap() as usize, bin.len());
+    // The Mitsuba scene: one shape per object, the default view the last frame integrated.
+    let xml = std::fs::read_to_string(out.path().join("mitsuba/scene.xml")).unwrap();
+    assert_eq!(xml.matches("<shape type=\"ply\"").count(), 11);
+    let emitters = s.objects.iter().filter(|o| o.emitter).count();
+    assert!(emitters > 0);
+    assert_eq!(xml.matches("<emitter type=\"area\">").count(), emitters);
+    let view = s.view.expect("a view");
+    assert_eq!(view.frame, 5, "the last of the 6 frames");
+    assert!(xml.contains(&format!("frame {} of the capture", view.frame)));
+    assert!(out.path().join("mitsuba/meshes/object_11.ply").exists());
     assert!(!out.path().join("materials.json.tmp").exists());
 }
 

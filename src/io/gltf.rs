@@ -198,10 +198,10 @@ pub fn glb_bytes(mesh: &Mesh, vertex_albedo: &[Rgb], objects: &[ObjectMaterial])
 /// chunk padded with zeros to 4 bytes.
 fn assemble_glb(doc: &Value, mut bin: Vec<u8>) -> Vec<u8> {
     let mut text = serde_json::to_vec(doc).expect("glTF JSON serialises");
-    while text.len() % 4 != 0 {
+    while !text.len().is_multiple_of(4) {
         text.push(b' ');
     }
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     let total = 12 + 8 + text.len() + 8 + bin.len();

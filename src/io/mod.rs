@@ -3,6 +3,7 @@
 
 pub mod gltf;
 pub mod image;
+pub mod mitsuba;
 pub mod ply;
 pub mod sequence;
 pub mod wire;
