@@ -22,6 +22,8 @@ pub mod evaluate;
 pub mod frame;
 pub mod io;
 pub mod live;
+#[cfg(feature = "rerun")]
+pub mod liveview;
 pub mod mesh;
 pub mod pipeline;
 pub mod publish;

@@ -134,6 +134,14 @@ enum Command {
         /// JSON map of object names, {"<id>": "<name>", ...}, reported in materials.json.
         #[arg(long)]
         names: Option<PathBuf>,
+        /// Live view in Rerun: save it to TARGET when it ends in `.rrd`, otherwise stream
+        /// it to the viewer at the gRPC URL TARGET (`rerun+http://127.0.0.1:9876/proxy` is
+        /// where `rerun` listens). Shows frames, camera path, the mesh coloured by albedo
+        /// and by coverage (red unobserved, amber uncertain, green confident), each
+        /// object's roughness and specular with their uncertainty, per-frame latency.
+        /// Needs a build with `--features rerun`.
+        #[arg(long, value_name = "TARGET")]
+        rerun: Option<String>,
     },
     /// Take frames live over TCP from a SLAM system (or `matfusion send`), in the wire
     /// format of docs/wire.md, and run the replay pipeline on them: snapshots are published
@@ -390,6 +398,7 @@ fn main() -> Result<()> {
             publish_every,
             frames,
             names,
+            rerun,
         } => {
             let budget = match budget.unwrap_or(if realtime { BudgetArg::Realtime } else { BudgetArg::Full }) {
                 BudgetArg::Full => Budget::Full,
@@ -410,7 +419,7 @@ fn main() -> Result<()> {
             if let Some(n) = publish_every {
                 opts.publish_every = n;
             }
-            cmd_replay(&seq, &out, mesh.as_deref(), names.as_deref(), opts)
+            cmd_replay(&seq, &out, mesh.as_deref(), names.as_deref(), opts, rerun.as_deref())
         }
         Command::Inspect { seq } => cmd_inspect(&seq),
         Command::Live(args) => cmd_live(&args, cli.threads),
@@ -771,7 +780,7 @@ fn cmd_evaluate(a: &EvaluateArgs, threads: Option<usize>) -> Result<()> {
         threads,
         ..Default::default()
     };
-    cmd_replay(&a.seq, &estimate, a.mesh.as_deref(), None, opts)?;
+    cmd_replay(&a.seq, &estimate, a.mesh.as_deref(), None, opts, None)?;
 
     println!("== 2/4 targets from {}", target_seq.display());
     let seq = open_sequence(&target_seq)?;
@@ -953,7 +962,12 @@ fn cmd_replay(
     mesh: Option<&Path>,
     names: Option<&Path>,
     mut opts: ReplayOptions,
+    rerun: Option<&str>,
 ) -> Result<()> {
+    #[cfg(not(feature = "rerun"))]
+    if let Some(t) = rerun {
+        bail!("--rerun {t}: this matfusion was built without the Rerun live view (build it with `cargo build --release --features rerun`)");
+    }
     let reader = matfusion::io::sequence::open_sequence(seq_path)?;
     let mesh_path = mesh.map_or_else(|| seq_path.join("mesh.ply"), Path::to_path_buf);
     let (mesh, warning) = load_mesh(&mesh_path)?;
@@ -967,11 +981,29 @@ fn cmd_replay(
     let pb = progress_bar(total, "replay");
     let mut replay = Replay::new(reader, mesh, out, opts);
     let progress = replay.progress();
+    #[cfg(feature = "rerun")]
+    let view = match rerun {
+        Some(t) => Some((
+            matfusion::liveview::RerunView::open(t, Default::default())?,
+            replay.progress(),
+            replay.subscribe(),
+            matfusion::io::sequence::open_sequence(seq_path)?,
+        )),
+        None => None,
+    };
+    #[cfg(not(feature = "rerun"))]
+    let _ = rerun;
     let report = std::thread::scope(|s| {
         let run = s.spawn(move || replay.run());
+        #[cfg(feature = "rerun")]
+        let logger = view.map(|v| s.spawn(move || log_to_rerun(v)));
         for p in progress {
             pb.set_position(p.frames_seen);
             pb.set_message(format!("{} used", p.frames_used));
+        }
+        #[cfg(feature = "rerun")]
+        if let Some(l) = logger {
+            let _ = l.join();
         }
         run.join()
     });
@@ -982,6 +1014,43 @@ fn cmd_replay(
     };
     print_summary(&format!("replay {} -> {}", seq_path.display(), out.display()), &report);
     Ok(())
+}
+
+/// The Rerun logger of a replay: frames (with an image every few, read again from the
+/// sequence on this thread) and snapshots, until the run closes both channels.
+#[cfg(feature = "rerun")]
+fn log_to_rerun(
+    (mut view, progress, snapshots, reader): (
+        matfusion::liveview::RerunView,
+        crossbeam_channel::Receiver<matfusion::pipeline::Progress>,
+        crossbeam_channel::Receiver<std::sync::Arc<matfusion::publish::MaterialSnapshot>>,
+        Box<dyn matfusion::io::sequence::SequenceReader>,
+    ),
+) {
+    let (mut progress_open, mut snapshots_open) = (true, true);
+    let (no_progress, no_snapshots) = (crossbeam_channel::never(), crossbeam_channel::never());
+    while progress_open || snapshots_open {
+        crossbeam_channel::select! {
+            recv(if progress_open { &progress } else { &no_progress }) -> p => match p {
+                Ok(p) => {
+                    view.frame(&p);
+                    if view.wants_image(p.frames_used) {
+                        if let Ok(f) = reader.read_frame(p.view.frame as usize) {
+                            view.image(p.view.frame, &f.image);
+                        }
+                    }
+                }
+                Err(_) => progress_open = false,
+            },
+            recv(if snapshots_open { &snapshots } else { &no_snapshots }) -> s => match s {
+                Ok(s) => view.snapshot(&s),
+                Err(_) => snapshots_open = false,
+            },
+        }
+    }
+    if let Err(e) = view.flush() {
+        log::warn!("{e}");
+    }
 }
 
 /// The one-screen summary of a run (replay or live).

@@ -567,13 +567,20 @@ pub struct PixelMetrics {
     pub edge: u64,
 }
 
-/// Progress of a run, sent by accumulate after each integrated frame.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Progress of a run, sent by accumulate after each integrated frame (for progress bars
+/// and live views; nothing in it feeds back into the estimate).
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Progress {
     /// Frames of the sequence gone past (last integrated index + 1).
     pub frames_seen: u64,
     /// Frames integrated so far.
     pub frames_used: u64,
+    /// The integrated frame's camera (world coordinates).
+    pub view: CameraView,
+    /// The frame's latency: from its pixels in memory to its observations integrated.
+    pub latency: Duration,
+    /// Pixel observations the frame contributed.
+    pub observations: u64,
 }
 
 /// The outcome of [`Replay::run`].
@@ -1476,6 +1483,9 @@ impl<'a> Accumulator<'a> {
                 let _ = p.send(Progress {
                     frames_seen: self.est.frames_seen,
                     frames_used: s.used,
+                    view: a.view,
+                    latency: done - a.decoded_at,
+                    observations: a.obs.observations.len() as u64,
                 });
             }
             if every > 0 && s.used.is_multiple_of(every) {
