@@ -125,6 +125,35 @@ impl TryFrom<ViewDoc> for CameraView {
     }
 }
 
+#[cfg(test)]
+impl ObjectMaterial {
+    /// A material for the exporters' unit tests: apparent albedo = albedo, observed once,
+    /// default uncertainty, diffuse-only when `specular` is 0, an emitter when `emission`
+    /// is given.
+    pub(crate) fn for_test(
+        id: u32,
+        name: Option<&str>,
+        albedo: Option<[f32; 3]>,
+        roughness: f32,
+        specular: f32,
+        emission: Option<[f32; 3]>,
+    ) -> Self {
+        ObjectMaterial {
+            id,
+            name: name.map(String::from),
+            albedo,
+            apparent_albedo: albedo,
+            roughness,
+            specular,
+            diffuse_only: specular == 0.0,
+            emitter: emission.is_some(),
+            emission,
+            observations: 1,
+            uncertainty: MaterialUncertainty::default(),
+        }
+    }
+}
+
 /// An immutable, versioned estimate of the scene's materials.
 #[derive(Clone, Debug)]
 pub struct MaterialSnapshot {

@@ -34,7 +34,6 @@ import math
 import os
 import re
 import shutil
-import subprocess
 import sys
 import time
 
@@ -43,25 +42,12 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 from mf_env import setup_variant  # noqa: E402
+from cross_check import log, run  # noqa: E402
 
 # Held in CI. Measured 2026-12-17 on the shipped sample (README, "Mitsuba 3 export"):
 # excess 0.0074 at 1024 spp over 5 views, 0.0035 at 256 spp over 2; the satin ball's albedo
 # halved in the Mitsuba scene only (--perturb 11): 0.0325.
 DEFAULT_MAX_EXCESS = 0.012
-
-
-def log(*a):
-    print(*a, flush=True)
-
-
-def run(cmd):
-    log("  $ " + " ".join(cmd))
-    t = time.time()
-    r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    if r.returncode != 0:
-        log(r.stdout)
-        raise SystemExit(f"command failed with exit code {r.returncode}: {' '.join(cmd)}")
-    return time.time() - t
 
 
 def read_views(seq, k):

@@ -44,7 +44,7 @@ use crate::{Error, Result, Rgb};
 /// The index of refraction whose normal-incidence reflectance is matfusion's `F0` of a
 /// specular amount of 1: `((ior - 1) / (ior + 1))^2 = 0.08`, `ior = (1 + sqrt 0.08) /
 /// (1 - sqrt 0.08)`.
-pub const SPECULAR_IOR: f64 = 1.788_854_381_999_831_8;
+pub const SPECULAR_IOR: f64 = 1.788_788_505_379_606_4;
 
 const ARRAY_BUFFER: u32 = 34962;
 const ELEMENT_ARRAY_BUFFER: u32 = 34963;
@@ -266,23 +266,11 @@ pub fn parse_glb(bytes: &[u8]) -> std::result::Result<(Value, Vec<u8>), String> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::publish::MaterialUncertainty;
     use glam::Vec3;
 
     fn object(id: u32, roughness: f32, specular: f32, emission: Option<[f32; 3]>) -> ObjectMaterial {
-        ObjectMaterial {
-            id,
-            name: (id == 2).then(|| "ball".to_string()),
-            albedo: emission.is_none().then_some([0.5, 0.4, 0.3]),
-            apparent_albedo: None,
-            roughness,
-            specular,
-            diffuse_only: specular == 0.0,
-            emitter: emission.is_some(),
-            emission,
-            observations: 1,
-            uncertainty: MaterialUncertainty::default(),
-        }
+        let albedo = emission.is_none().then_some([0.5, 0.4, 0.3]);
+        ObjectMaterial::for_test(id, (id == 2).then_some("ball"), albedo, roughness, specular, emission)
     }
 
     /// Two quads of objects 1 and 2 and a triangle of object 3 (an emitter): the GLB's

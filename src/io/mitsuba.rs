@@ -295,7 +295,6 @@ pub fn write_scene(
 mod tests {
     use super::*;
     use crate::camera::{Intrinsics, Pose};
-    use crate::publish::MaterialUncertainty;
 
     fn object(
         id: u32,
@@ -304,19 +303,7 @@ mod tests {
         specular: f32,
         emission: Option<[f32; 3]>,
     ) -> ObjectMaterial {
-        ObjectMaterial {
-            id,
-            name: Some(format!("o{id}")),
-            albedo,
-            apparent_albedo: albedo,
-            roughness,
-            specular,
-            diffuse_only: specular == 0.0,
-            emitter: emission.is_some(),
-            emission,
-            observations: 1,
-            uncertainty: MaterialUncertainty::default(),
-        }
+        ObjectMaterial::for_test(id, Some(&format!("o{id}")), albedo, roughness, specular, emission)
     }
 
     #[test]
