@@ -237,8 +237,8 @@ pub enum Budget {
     /// What keeps a 1200x680 30 fps stream in real time on a 2-core machine with decoding
     /// (measured by `cargo bench --bench realtime`): 3000 pixels in bands of rows (so that
     /// decode skips about 6/7 of a PIZ frame's blocks, [`BandOptions`]), 6000 + 3000
-    /// irradiance rays and 8000 BRDF rays per frame of 8 directions per lobe (half the
-    /// offline default: twice the observations within the same rays), a snapshot every 30
+    /// irradiance rays and 8000 BRDF rays per frame of 8 directions per lobe (as offline),
+    /// a snapshot every 30
     /// frames (one a second). A 30 fps stream
     /// has ten times the frames of a sparse recording, so the estimate gathers similar
     /// totals.
