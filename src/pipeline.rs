@@ -102,7 +102,7 @@ use crossbeam_channel::{bounded, unbounded, Receiver, Sender, TrySendError};
 use glam::{DVec3, Vec3};
 use serde::Serialize;
 
-use crate::estimate::brdf_fit::{BrdfFitOptions, ObjectBrdfFit, SpecularObservation};
+use crate::estimate::brdf_fit::{BrdfFitOptions, ObjectBrdfFit, PixelFootprint, SpecularObservation};
 use crate::estimate::{
     observe_planned, solve_unobserved, AlbedoOptions, BandOptions, ElementOptions, FrameObservations,
     IrradianceOperator, IrradianceOptions, MaskBox, ObserveCounts, ObserveOptions, PixelPlan, RadianceField,
@@ -1537,6 +1537,7 @@ impl<'a> Accumulator<'a> {
         let seed = self.opts.seed;
         let caster = self.caster;
         let element_of = |h: &crate::raycast::Hit| el.element_of(h.triangle, h.b1, h.b2);
+        let normal_of = |h: &crate::raycast::Hit| mesh.face_normal(h.triangle as usize);
         let rays: Vec<u64> = self
             .est
             .fits
@@ -1562,8 +1563,9 @@ impl<'a> Accumulator<'a> {
                         normal: mesh.face_normal(o.triangle as usize),
                         wo: o.wo,
                         radiance: o.radiance,
+                        footprint: obs.camera.map(|camera| PixelFootprint { camera, pixel: o.pixel }),
                     };
-                    rays += fit.offer(&so, caster, &element_of);
+                    rays += fit.offer(&so, caster, &element_of, &normal_of);
                 }
                 rays
             })
@@ -1808,6 +1810,7 @@ impl<'a> Solver<'a> {
                     albedo_confidence: alb.map_or(0.0, |a| a.confidence),
                     roughness_sigma: fit.as_ref().map(|f| f.roughness_sigma),
                     specular_sigma: fit.as_ref().map(|f| f.specular_sigma),
+                    roughness_range: fit.as_ref().filter(|_| !diffuse).map(|f| f.roughness_range),
                     brdf_observations: fitter.kept(),
                     observed_fraction: rad.map_or(0.0, |r| {
                         if r.area > 0.0 {

@@ -36,6 +36,12 @@ pub struct MaterialUncertainty {
     pub roughness_sigma: Option<f32>,
     /// One-sigma uncertainty of the specular amount; `None` without a BRDF fit.
     pub specular_sigma: Option<f32>,
+    /// The roughness values the BRDF fit cannot tell apart from its best within the noise
+    /// of its residual curve (`[lo, hi]`, perceptual; see
+    /// [`crate::estimate::brdf_fit::BrdfFit::roughness_range`]); `None` without a fit or for
+    /// an object reported diffuse.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub roughness_range: Option<[f32; 2]>,
     /// Fraction of the object's area observed by at least one frame.
     pub observed_fraction: f32,
     /// Observations in the object's BRDF reservoir (what the roughness and specular rest

@@ -5,7 +5,7 @@
 use std::collections::HashMap;
 
 use glam::Vec3;
-use matfusion::estimate::brdf_fit::{BrdfFitOptions, ObjectBrdfFit, SpecularObservation};
+use matfusion::estimate::brdf_fit::{BrdfFitOptions, ObjectBrdfFit, PixelFootprint, SpecularObservation};
 use matfusion::frame::Frame;
 use matfusion::io::sequence::open_sequence;
 use matfusion::mesh::Mesh;
@@ -18,6 +18,7 @@ struct Pix {
     wo: Vec3,
     n: Vec3,
     l: Vec3,
+    fp: PixelFootprint,
 }
 
 fn pixels(f: &Frame, mesh: &Mesh, caster: &RayCaster) -> Vec<Pix> {
@@ -46,6 +47,10 @@ fn pixels(f: &Frame, mesh: &Mesh, caster: &RayCaster) -> Vec<Pix> {
                 wo: -d,
                 n,
                 l: f.image.get(x, y),
+                fp: PixelFootprint {
+                    camera: cam,
+                    pixel: [x as f32, y as f32],
+                },
             });
         }
     }
@@ -101,9 +106,11 @@ fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
                     normal: p.n,
                     wo: p.wo,
                     radiance: p.l,
+                    footprint: Some(p.fp),
                 },
                 &caster,
                 &|h| h.triangle,
+                &|h| mesh.face_normal(h.triangle as usize),
             );
         }
         let r = fit.fit(&radiance_of).expect("a fit");
@@ -159,8 +166,9 @@ fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
                         normal: p.n,
                         wo: p.wo,
                         radiance: p.l,
+                        footprint: Some(p.fp),
                     };
-                    fit.offer(&o, &caster, &|h| h.triangle);
+                    fit.offer(&o, &caster, &|h| h.triangle, &|h| mesh.face_normal(h.triangle as usize));
                 }
                 fit.fit(&radiance_of).expect("a fit")
             })

@@ -98,6 +98,23 @@ fn replay_writes_the_three_files_with_their_fields() {
                 (Some(1.0), Some(0.0))
             );
         }
+        // A glossy object's roughness lies in its published confidence set; a diffuse one
+        // has none.
+        match o["uncertainty"].get("roughness_range") {
+            Some(r) => {
+                assert!(!o["diffuse_only"].as_bool().unwrap(), "range on a diffuse object: {o}");
+                let (lo, hi) = (r[0].as_f64().unwrap(), r[1].as_f64().unwrap());
+                let x = o["roughness"].as_f64().unwrap();
+                assert!(
+                    0.0 <= lo && lo <= x && x <= hi && hi <= 1.0,
+                    "roughness_range {r} vs {x}"
+                );
+            }
+            None => assert!(
+                o["diffuse_only"].as_bool().unwrap() || o["emitter"].as_bool().unwrap(),
+                "glossy object without roughness_range: {o}"
+            ),
+        }
     }
     // Six frames see too little of the room for the irradiance, so emitter flags are not
     // asserted here (tests/estimate_albedo.rs checks the estimate on all 40 frames).

@@ -26,6 +26,25 @@
 //! directions per grid value the Monte Carlo noise of each value differed, and the best
 //! roughness and its specular amount jumped between neighbouring grid values.
 //!
+//! **The pixel's footprint.** A pixel's value is the radiance averaged over its footprint
+//! (renderers and sensors box-filter). On a finely tessellated glossy object a footprint
+//! spans several facets whose mirror directions differ by more than a sharp lobe is wide
+//! (a 0.45 m icosphere of 5 120 faces at 2 m in a 128-pixel frame: about 8 degrees between
+//! neighbouring facets' reflections, a lobe of roughness 0.15 about 3 degrees wide), so the
+//! centre hit's normal alone predicts a highlight the pixel does not show, or misses one it
+//! does. With a [`PixelFootprint`], an observation casts one sub-pixel ray into each cell of
+//! a jittered 2 x 2 grid over its pixel, and its directions are drawn at those points in turn
+//! (each with its own normal and view direction): `A` and `B` then estimate the footprint's
+//! average, as the pixel measured it. Four extra rays per observation.
+//!
+//! **Stratified directions.** Within each half (even and odd samples, kept independent), the
+//! lobe choice of each grid roughness's directions is stratified (as many cosine as GGX
+//! directions) and the two direction uniforms of each lobe run along one randomly shifted R2
+//! low-discrepancy sequence (Roberts' generalised golden ratio) over the whole half. Each
+//! direction still has its grid density's distribution, so the estimate stays unbiased; the
+//! footprint points are taken in turn from a random start per grid value and half, so every
+//! point draws from each lobe equally often in expectation.
+//!
 //! **Uncertainty.** The elements are split into 16 groups (by a hash of the element index)
 //! and the whole selection (grid minimum, parabola, specular amount interpolated at the
 //! refined roughness) is repeated without each group; the delete-a-group jackknife variance
@@ -46,12 +65,20 @@ use std::collections::HashMap;
 use glam::Vec3;
 
 use crate::brdf::{alpha_from_roughness, mixture_pdf, non_diffuse_parts, sample_mixture_dir};
-use crate::raycast::RayCaster;
+use crate::camera::Camera;
+use crate::raycast::{Hit, RayCaster};
 use crate::rng::Pcg32;
 use crate::Rgb;
 
 /// Marker of a cached sample whose ray left the scene (no incident radiance).
 pub const MISS: u32 = u32::MAX;
+
+/// Generators of the R2 low-discrepancy sequence (Roberts 2018: `1 / g`, `1 / g^2` with `g`
+/// the plastic number's 2-D generalisation, the real root of `x^3 = x + 1`).
+const R2: [f32; 2] = [0.754_877_7, 0.569_840_3];
+
+/// The largest `f32` below 1.
+const ONE_MINUS_EPS: f32 = 1.0 - f32::EPSILON / 2.0;
 
 /// Largest normal-incidence reflectance of the model (specular amount 1).
 pub const F0_MAX: f32 = 0.08;
@@ -69,7 +96,24 @@ pub struct SpecularObservation {
     pub wo: Vec3,
     /// Observed linear radiance.
     pub radiance: Rgb,
+    /// The pixel the radiance was measured through, when known: the fit then models the
+    /// pixel's footprint (module docs, "The pixel's footprint").
+    pub footprint: Option<PixelFootprint>,
 }
+
+/// The camera and pixel of an observation: a pixel's value is the radiance averaged over its
+/// footprint (a box filter), which on a finely faceted glossy surface spans facets whose
+/// mirror directions differ by more than a sharp lobe is wide.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PixelFootprint {
+    /// The camera the pixel belongs to.
+    pub camera: Camera,
+    /// The pixel's centre (column, row; centres at integer coordinates).
+    pub pixel: [f32; 2],
+}
+
+/// Sub-pixel points per observation over its footprint (a jittered 2 x 2 grid).
+pub const FOOTPRINT_POINTS: usize = 4;
 
 /// Settings of the fit.
 #[derive(Clone, Debug, PartialEq)]
@@ -96,8 +140,22 @@ pub struct BrdfFitOptions {
     /// Below this specular amount an object is reported as diffuse.
     pub diffuse_specular: f32,
     /// Below this fraction of view-dependent variance explained by the lobe, an object is
-    /// reported as diffuse (its view dependence is noise, not a lobe).
+    /// reported as diffuse (its view dependence is noise, not a lobe), unless the lobe is
+    /// significant ([`Self::significant_explained`]).
     pub diffuse_explained: f32,
+    /// A lobe that explains less than [`Self::diffuse_explained`] but at least this fraction
+    /// is kept when its specular amount is at least [`Self::significant_sigmas`] jackknife
+    /// sigmas: a broad lobe seen through noisy frames explains little of the centred
+    /// variance (most of it is the frames' noise) and is still well determined. Default
+    /// 0.15: on the synthetic scenes (8 seeds each) diffuse objects explained at most 0.11,
+    /// with specular amounts up to 30 sigmas from 0 (a floor's systematic view dependence);
+    /// the studio's satin ball (roughness 0.6) 0.20-0.42 at 3.5-10 sigmas.
+    pub significant_explained: f32,
+    /// Sigmas of the specular amount that make a weakly explaining lobe significant.
+    pub significant_sigmas: f32,
+    /// Standard errors of a cost difference within which a grid roughness belongs to the
+    /// fit's confidence set ([`BrdfFit::roughness_range`]).
+    pub curve_sigmas: f32,
 }
 
 impl Default for BrdfFitOptions {
@@ -109,6 +167,9 @@ impl Default for BrdfFitOptions {
             seed: 1,
             diffuse_specular: 0.05,
             diffuse_explained: 0.3,
+            significant_explained: 0.15,
+            significant_sigmas: 3.0,
+            curve_sigmas: 1.0,
         }
     }
 }
@@ -121,14 +182,16 @@ struct CachedSample {
     wi: Vec3,
     /// `cos / p` with `p` the average of the grid's mixture densities.
     w: f32,
+    /// The footprint point the direction was drawn at (index into [`Stored::points`]).
+    point: u8,
 }
 
 #[derive(Clone, Debug)]
 struct Stored {
     element: u32,
     radiance: Rgb,
-    normal: Vec3,
-    wo: Vec3,
+    /// Per footprint point: (unit normal, unit direction to the camera).
+    points: [(Vec3, Vec3); FOOTPRINT_POINTS],
     /// `K x N` samples, grid-major (even and odd positions are the two halves). Shared, so
     /// that cloning a fit (a snapshot of the estimator state) copies no samples.
     samples: std::sync::Arc<[CachedSample]>,
@@ -214,6 +277,10 @@ pub struct BrdfFit {
     pub roughness_sigma: f32,
     /// One-sigma uncertainty of the specular amount (the same jackknife).
     pub specular_sigma: f32,
+    /// The confidence set of the roughness: the range of grid values (and the fitted value)
+    /// whose residual exceeds the least by less than [`BrdfFitOptions::curve_sigmas`]
+    /// jackknife standard errors of the difference.
+    pub roughness_range: [f32; 2],
     /// True when the view-dependent signal does not call for a specular lobe.
     pub diffuse_only: bool,
     /// Fraction of the centred (view-dependent) variance that the fitted lobe explains.
@@ -251,9 +318,10 @@ impl ObjectBrdfFit {
         self.offered
     }
 
-    /// Rays a kept observation casts (grid roughness values x samples per lobe).
+    /// Rays a kept observation casts at most (grid roughness values x samples per lobe, plus
+    /// the [`FOOTPRINT_POINTS`] sub-pixel rays of an observation with a footprint).
     pub fn rays_per_observation(&self) -> u64 {
-        self.opts.roughness_grid.len() as u64 * self.samples_per_lobe() as u64
+        self.opts.roughness_grid.len() as u64 * self.samples_per_lobe() as u64 + FOOTPRINT_POINTS as u64
     }
 
     /// Observations kept in the reservoir.
@@ -261,14 +329,17 @@ impl ObjectBrdfFit {
         self.stored.len()
     }
 
-    /// Offers an observation; a kept one casts its rays now (`K x N`) and caches the element
-    /// each ray hits (`element_of` maps a hit to its surface element: a triangle, or a cell of
-    /// one). Returns the number of rays cast. Deterministic for a fixed order of offers.
+    /// Offers an observation; a kept one casts its rays now (`K x N`, plus
+    /// [`FOOTPRINT_POINTS`] sub-pixel rays with a footprint) and caches the element each ray
+    /// hits (`element_of` maps a hit to its surface element: a triangle, or a cell of one;
+    /// `normal_of` to the unit front normal there). Returns the number of rays cast.
+    /// Deterministic for a fixed order of offers.
     pub fn offer(
         &mut self,
         obs: &SpecularObservation,
         caster: &RayCaster,
-        element_of: &dyn Fn(&crate::raycast::Hit) -> u32,
+        element_of: &dyn Fn(&Hit) -> u32,
+        normal_of: &dyn Fn(&Hit) -> Vec3,
     ) -> u64 {
         let i = self.offered;
         self.offered += 1;
@@ -285,13 +356,13 @@ impl ObjectBrdfFit {
             }
             Some(j as usize)
         };
-        let samples = self.cast(obs, caster, element_of, &mut rng);
-        let rays = samples.len() as u64;
+        let (points, positions, point_rays) = self.footprint_points(obs, caster, normal_of, &mut rng);
+        let samples = self.cast(&points, &positions, caster, element_of, &mut rng);
+        let rays = samples.len() as u64 + point_rays;
         let s = Stored {
             element: obs.element,
             radiance: obs.radiance,
-            normal: obs.normal,
-            wo: obs.wo,
+            points,
             samples,
         };
         match slot {
@@ -305,11 +376,48 @@ impl ObjectBrdfFit {
         (self.opts.samples_per_lobe.max(1) as usize).div_ceil(2) * 2
     }
 
-    fn cast(
+    /// The observation's footprint points: (normal, direction to the camera) and position of
+    /// each, and the rays cast to find them. One sub-pixel ray per cell of a jittered 2 x 2
+    /// grid over the pixel; a point whose ray misses the object (or sees a back face) and
+    /// every point of an observation without a footprint is the centre hit.
+    #[allow(clippy::type_complexity)]
+    fn footprint_points(
         &self,
         obs: &SpecularObservation,
         caster: &RayCaster,
-        element_of: &dyn Fn(&crate::raycast::Hit) -> u32,
+        normal_of: &dyn Fn(&Hit) -> Vec3,
+        rng: &mut Pcg32,
+    ) -> ([(Vec3, Vec3); FOOTPRINT_POINTS], [Vec3; FOOTPRINT_POINTS], u64) {
+        let mut points = [(obs.normal, obs.wo); FOOTPRINT_POINTS];
+        let mut positions = [obs.position; FOOTPRINT_POINTS];
+        let Some(fp) = obs.footprint else {
+            return (points, positions, 0);
+        };
+        for (i, (pt, pos)) in points.iter_mut().zip(&mut positions).enumerate() {
+            let sx = ((i % 2) as f32 + rng.next_f32()) * 0.5 - 0.5;
+            let sy = ((i / 2) as f32 + rng.next_f32()) * 0.5 - 0.5;
+            let (o, d) = fp.camera.ray(fp.pixel[0] + sx, fp.pixel[1] + sy);
+            let Some(h) = caster.closest_hit(o, d, 0.0, f32::INFINITY) else {
+                continue;
+            };
+            let n = normal_of(&h);
+            // A back face, or a degenerate triangle's zero or NaN normal: the centre instead.
+            let facing = n.dot(-d) > 0.0;
+            if h.object != self.object || !facing {
+                continue;
+            }
+            *pt = (n, -d);
+            *pos = o + d * h.t;
+        }
+        (points, positions, FOOTPRINT_POINTS as u64)
+    }
+
+    fn cast(
+        &self,
+        points: &[(Vec3, Vec3); FOOTPRINT_POINTS],
+        positions: &[Vec3; FOOTPRINT_POINTS],
+        caster: &RayCaster,
+        element_of: &dyn Fn(&Hit) -> u32,
         rng: &mut Pcg32,
     ) -> std::sync::Arc<[CachedSample]> {
         let n = self.samples_per_lobe();
@@ -321,27 +429,58 @@ impl ObjectBrdfFit {
             .collect();
         let k = grid.len().max(1) as f32;
         let mut out = Vec::with_capacity(grid.len() * n);
+        // Stratified uniforms, per half (even / odd samples, kept independent of each other):
+        // the lobe choice stratified within each grid value's half (as many cosine as GGX
+        // directions), the two direction uniforms of each lobe a randomly shifted R2
+        // low-discrepancy sequence running over the whole half.
+        let shifts: [[f32; 2]; 4] = std::array::from_fn(|_| [rng.next_f32(), rng.next_f32()]);
+        let mut counters = [0u32; 4];
+        let m = (n / 2) as f32;
         for &alpha in &grid {
-            for _ in 0..n {
-                let u = [rng.next_f32(), rng.next_f32(), rng.next_f32()];
-                let wi = sample_mixture_dir(obs.normal, obs.wo, alpha, u);
-                let cos = obs.normal.dot(wi);
-                // The density of the whole sample set: the average over the grid.
-                let pdf = grid
-                    .iter()
-                    .map(|&a| mixture_pdf(obs.normal, obs.wo, wi, a))
-                    .sum::<f32>()
-                    / k;
+            let choice: [f32; 2] = [rng.next_f32(), rng.next_f32()];
+            // Footprint points in turn, from a random start per half: every point gets each
+            // lobe equally often in expectation, whatever the stratified lobe choice.
+            let start: [usize; 2] = [
+                rng.below(FOOTPRINT_POINTS as u32) as usize,
+                rng.below(FOOTPRINT_POINTS as u32) as usize,
+            ];
+            for i in 0..n {
+                let p = (i / 2 + start[i % 2]) % FOOTPRINT_POINTS;
+                let ((normal, wo), position) = (points[p], positions[p]);
+                let u = {
+                    let half = i % 2;
+                    let u0 = ((i / 2) as f32 + choice[half]) / m;
+                    let set = half * 2 + usize::from(u0 >= 0.5);
+                    let t = counters[set] as f32;
+                    counters[set] += 1;
+                    let u1 = (shifts[set][0] + t * R2[0]).fract();
+                    let u2 = (shifts[set][1] + t * R2[1]).fract();
+                    [u0.min(ONE_MINUS_EPS), u1.min(ONE_MINUS_EPS), u2.min(ONE_MINUS_EPS)]
+                };
+                let wi = sample_mixture_dir(normal, wo, alpha, u);
+                let cos = normal.dot(wi);
+                // The density of the whole sample set at this point: the average over the grid.
+                let pdf = grid.iter().map(|&a| mixture_pdf(normal, wo, wi, a)).sum::<f32>() / k;
                 // Below the surface (or failed): zero contribution, still counted in N.
                 if !(cos > 0.0 && pdf > 0.0 && pdf.is_finite()) {
-                    out.push(CachedSample { hit: MISS, wi, w: 0.0 });
+                    out.push(CachedSample {
+                        hit: MISS,
+                        wi,
+                        w: 0.0,
+                        point: p as u8,
+                    });
                     continue;
                 }
-                let o = caster.offset_origin(obs.position, obs.normal, wi);
+                let o = caster.offset_origin(position, normal, wi);
                 let hit = caster
                     .closest_hit(o, wi, 0.0, f32::INFINITY)
                     .map_or(MISS, |h| element_of(&h));
-                out.push(CachedSample { hit, wi, w: cos / pdf });
+                out.push(CachedSample {
+                    hit,
+                    wi,
+                    w: cos / pdf,
+                    point: p as u8,
+                });
             }
         }
         out.into()
@@ -358,7 +497,8 @@ impl ObjectBrdfFit {
                 let mut h = [(Rgb::ZERO, Rgb::ZERO); 2];
                 for (j, c) in s.samples.iter().enumerate() {
                     if c.hit != MISS {
-                        let (a, b) = non_diffuse_parts(s.normal, s.wo, c.wi, alpha);
+                        let (normal, wo) = s.points[c.point as usize];
+                        let (a, b) = non_diffuse_parts(normal, wo, c.wi, alpha);
                         let l = radiance_of(c.hit) * c.w;
                         h[j % 2].0 += l * a;
                         h[j % 2].1 += l * b;
@@ -493,6 +633,30 @@ impl ObjectBrdfFit {
             let m = reps.iter().map(f).sum::<f64>() / n;
             ((n - 1.0) / n * reps.iter().map(|r| (f(r) - m).powi(2)).sum::<f64>()).sqrt() as f32
         };
+        // The confidence set of the cost curve: every grid roughness whose cost exceeds the
+        // minimum's by less than `curve_sigmas` jackknife standard errors of that difference.
+        // Where the curve is flat within its noise (a small, sharp-lobed object with few
+        // highlights), the argmin wanders between seeds; the set says which roughness values
+        // the data cannot tell apart, where the sigma only says how far the argmin moves.
+        let without: Vec<[f64; JACKKNIFE_GROUPS]> = solved
+            .iter()
+            .map(|r| {
+                std::array::from_fn(|g| {
+                    f0_and_cost([r.sal - r.groups[g][0], r.saa - r.groups[g][1], r.sll - r.groups[g][2]]).1
+                })
+            })
+            .collect();
+        let (mut lo, mut hi) = (phi, phi);
+        let n = JACKKNIFE_GROUPS as f64;
+        for (k, r) in solved.iter().enumerate() {
+            let d: [f64; JACKKNIFE_GROUPS] = std::array::from_fn(|g| without[k][g] - without[kbest][g]);
+            let m = d.iter().sum::<f64>() / n;
+            let se = ((n - 1.0) / n * d.iter().map(|x| (x - m).powi(2)).sum::<f64>()).sqrt();
+            if r.cost - solved[kbest].cost <= self.opts.curve_sigmas as f64 * se {
+                lo = lo.min(grid[k]);
+                hi = hi.max(grid[k]);
+            }
+        }
         let phi_sigma = jack(|r| r.0);
         let psi_sigma = jack(|r| r.1);
         let best = refined.unwrap_or(solved[kbest]);
@@ -506,7 +670,11 @@ impl ObjectBrdfFit {
             specular: psi.clamp(0.0, 1.0),
             roughness_sigma: phi_sigma,
             specular_sigma: psi_sigma,
-            diffuse_only: psi < self.opts.diffuse_specular || explained < self.opts.diffuse_explained,
+            roughness_range: [lo, hi],
+            diffuse_only: psi < self.opts.diffuse_specular
+                || (explained < self.opts.diffuse_explained
+                    && !(explained >= self.opts.significant_explained
+                        && psi >= self.opts.significant_sigmas * psi_sigma)),
             explained,
             curve,
             observations: self.stored.len(),

@@ -1165,12 +1165,14 @@ pub(super) mod tests {
                     radiance: Rgb::ONE,
                     wo: el.normal(e),
                     cos_o: 1.0,
+                    pixel: [0.0, 0.0],
                 }
             })
             .collect();
         field.add_frame(&FrameObservations {
             frame_index: 0,
             camera_centre: Vec3::ONE,
+            camera: None,
             observations,
             counts: Default::default(),
         });
@@ -1264,11 +1266,13 @@ pub(super) mod tests {
                 radiance,
                 wo: el.normal(e),
                 cos_o: 1.0,
+                pixel: [0.0, 0.0],
             })
             .collect();
         field.add_frame(&FrameObservations {
             frame_index: 0,
             camera_centre: Vec3::ZERO,
+            camera: None,
             observations,
             counts: Default::default(),
         });

@@ -206,6 +206,9 @@ pub struct Observation {
     pub wo: Vec3,
     /// Cosine between `wo` and the triangle's front normal, in `(0, 1]`.
     pub cos_o: f32,
+    /// The pixel (column, row; centres at integer coordinates) whose centre ray this is:
+    /// with [`FrameObservations::camera`], the footprint the pixel's value averages over.
+    pub pixel: [f32; 2],
 }
 
 /// How many of a frame's selected pixels became observations, and why the others did not.
@@ -250,6 +253,9 @@ pub struct FrameObservations {
     pub frame_index: u64,
     /// Camera centre, world space.
     pub camera_centre: Vec3,
+    /// The camera the observations were taken with (`None` for observations made up
+    /// without one): sub-pixel rays through an observation's footprint.
+    pub camera: Option<Camera>,
     /// Observations in pixel order (row-major over the selected pixels).
     pub observations: Vec<Observation>,
     /// What happened to each selected pixel.
@@ -359,6 +365,7 @@ pub fn observe_planned(
     let mut out = FrameObservations {
         frame_index: frame.index,
         camera_centre: frame.pose.centre(),
+        camera: Some(camera),
         observations: Vec::new(),
         counts: ObserveCounts::default(),
     };
@@ -435,6 +442,7 @@ fn observe_pixel(
         radiance,
         wo: -dir,
         cos_o: cos_o.min(1.0),
+        pixel: [x as f32, y as f32],
     })
 }
 

@@ -451,6 +451,7 @@ mod tests {
         FrameObservations {
             frame_index: index,
             camera_centre: Vec3::Z,
+            camera: None,
             observations: pixels
                 .iter()
                 .map(|&(radiance, cos_o)| Observation {
@@ -459,6 +460,7 @@ mod tests {
                     radiance,
                     wo: Vec3::Z,
                     cos_o,
+                    pixel: [0.0, 0.0],
                 })
                 .collect(),
             counts: Default::default(),
