@@ -62,7 +62,7 @@ fn studio_recovers_its_true_materials() {
 }
 
 #[test]
-#[ignore = "known failure (issue 3 note): Lambertian objects pass (worst 2.9 %), emitters found; the sharp lobe (truth 0.15 / 0.8) scatters over seeds 1-5: 0.129/0.705, 1.0/0.0, 0.117/0.419, 0.05/0.703, 0.25/1.0 (about 1400 BRDF observations in 20 frames)"]
+#[ignore = "known failure (issue 3 note, README \"Glossy objects\"): Lambertian objects pass, emitters found; the sharp lobe (truth 0.15 / 0.8) scatters over seeds 1-5: 0.11/0.51, 0.05/0.97, 0.05/0.42, 0.05/0.39, 0.22/0.74 (Monte Carlo noise of the lobe integrals at 8 directions per lobe: 64 recover it)"]
 fn loft_recovers_its_true_materials() {
     check_scene("loft.json");
 }
