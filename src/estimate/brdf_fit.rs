@@ -219,6 +219,22 @@ struct Solve {
 /// the fit's uncertainty.
 const JACKKNIFE_GROUPS: usize = 16;
 
+/// The delete-a-group jackknife standard deviation of a statistic from its `n` repeats
+/// without each group: `sqrt((n - 1) / n * sum (x - mean)^2)`.
+fn jackknife_sd(repeats: &[f64]) -> f64 {
+    let n = repeats.len() as f64;
+    let m = repeats.iter().sum::<f64>() / n;
+    ((n - 1.0) / n * repeats.iter().map(|x| (x - m).powi(2)).sum::<f64>()).sqrt()
+}
+
+impl Solve {
+    /// `(F0, cost)` with jackknife group `g` left out.
+    fn without(&self, g: usize) -> (f64, f64) {
+        let d = &self.groups[g];
+        f0_and_cost([self.sal - d[0], self.saa - d[1], self.sll - d[2]])
+    }
+}
+
 /// `(F0, cost)` from the sums `(S_al, S_aa, S_ll)`.
 fn f0_and_cost([sal, saa, sll]: [f64; 3]) -> (f64, f64) {
     let f0 = if saa > 0.0 {
@@ -611,47 +627,31 @@ impl ObjectBrdfFit {
         }
         // Delete-a-group jackknife: the selection repeated without each group of elements,
         // the specular amount interpolated between grid values at each repeat's roughness.
+        // Per grid value and group: (F0, cost) without that group.
+        let without: Vec<[(f64, f64); JACKKNIFE_GROUPS]> =
+            solved.iter().map(|r| std::array::from_fn(|g| r.without(g))).collect();
         let mut reps: Vec<(f64, f64)> = Vec::with_capacity(JACKKNIFE_GROUPS);
         for g in 0..JACKKNIFE_GROUPS {
-            let (f0s, cs): (Vec<f64>, Vec<f64>) = solved
-                .iter()
-                .map(|r| {
-                    let t = [r.sal, r.saa, r.sll];
-                    let without = [t[0] - r.groups[g][0], t[1] - r.groups[g][1], t[2] - r.groups[g][2]];
-                    f0_and_cost(without)
-                })
-                .unzip();
+            let (f0s, cs): (Vec<f64>, Vec<f64>) = without.iter().map(|w| w[g]).unzip();
             if let Some((_, phi_g)) = refine_minimum(grid, &cs) {
                 reps.push((phi_g as f64, interpolate(grid, &f0s, phi_g) / F0_MAX as f64));
             }
         }
         let jack = |f: fn(&(f64, f64)) -> f64| -> f32 {
-            let n = reps.len() as f64;
-            if n < 2.0 {
+            if reps.len() < 2 {
                 return f32::INFINITY;
             }
-            let m = reps.iter().map(f).sum::<f64>() / n;
-            ((n - 1.0) / n * reps.iter().map(|r| (f(r) - m).powi(2)).sum::<f64>()).sqrt() as f32
+            jackknife_sd(&reps.iter().map(f).collect::<Vec<_>>()) as f32
         };
         // The confidence set of the cost curve: every grid roughness whose cost exceeds the
         // minimum's by less than `curve_sigmas` jackknife standard errors of that difference.
         // Where the curve is flat within its noise (a small, sharp-lobed object with few
         // highlights), the argmin wanders between seeds; the set says which roughness values
         // the data cannot tell apart, where the sigma only says how far the argmin moves.
-        let without: Vec<[f64; JACKKNIFE_GROUPS]> = solved
-            .iter()
-            .map(|r| {
-                std::array::from_fn(|g| {
-                    f0_and_cost([r.sal - r.groups[g][0], r.saa - r.groups[g][1], r.sll - r.groups[g][2]]).1
-                })
-            })
-            .collect();
         let (mut lo, mut hi) = (phi, phi);
-        let n = JACKKNIFE_GROUPS as f64;
         for (k, r) in solved.iter().enumerate() {
-            let d: [f64; JACKKNIFE_GROUPS] = std::array::from_fn(|g| without[k][g] - without[kbest][g]);
-            let m = d.iter().sum::<f64>() / n;
-            let se = ((n - 1.0) / n * d.iter().map(|x| (x - m).powi(2)).sum::<f64>()).sqrt();
+            let d: [f64; JACKKNIFE_GROUPS] = std::array::from_fn(|g| without[k][g].1 - without[kbest][g].1);
+            let se = jackknife_sd(&d);
             if r.cost - solved[kbest].cost <= self.opts.curve_sigmas as f64 * se {
                 lo = lo.min(grid[k]);
                 hi = hi.max(grid[k]);
