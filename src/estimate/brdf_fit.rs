@@ -186,12 +186,23 @@ struct CachedSample {
     point: u8,
 }
 
+/// One point of an observation's footprint, where its directions are drawn.
+#[derive(Clone, Copy, Debug)]
+struct FootprintPoint {
+    /// The surface point.
+    position: Vec3,
+    /// Unit front normal there.
+    normal: Vec3,
+    /// Unit direction from the point towards the camera.
+    wo: Vec3,
+}
+
 #[derive(Clone, Debug)]
 struct Stored {
     element: u32,
     radiance: Rgb,
-    /// Per footprint point: (unit normal, unit direction to the camera).
-    points: [(Vec3, Vec3); FOOTPRINT_POINTS],
+    /// The footprint points the samples were drawn at.
+    points: [FootprintPoint; FOOTPRINT_POINTS],
     /// `K x N` samples, grid-major (even and odd positions are the two halves). Shared, so
     /// that cloning a fit (a snapshot of the estimator state) copies no samples.
     samples: std::sync::Arc<[CachedSample]>,
@@ -372,8 +383,8 @@ impl ObjectBrdfFit {
             }
             Some(j as usize)
         };
-        let (points, positions, point_rays) = self.footprint_points(obs, caster, normal_of, &mut rng);
-        let samples = self.cast(&points, &positions, caster, element_of, &mut rng);
+        let (points, point_rays) = self.footprint_points(obs, caster, normal_of, &mut rng);
+        let samples = self.cast(&points, caster, element_of, &mut rng);
         let rays = samples.len() as u64 + point_rays;
         let s = Stored {
             element: obs.element,
@@ -392,24 +403,27 @@ impl ObjectBrdfFit {
         (self.opts.samples_per_lobe.max(1) as usize).div_ceil(2) * 2
     }
 
-    /// The observation's footprint points: (normal, direction to the camera) and position of
-    /// each, and the rays cast to find them. One sub-pixel ray per cell of a jittered 2 x 2
-    /// grid over the pixel; a point whose ray misses the object (or sees a back face) and
-    /// every point of an observation without a footprint is the centre hit.
-    #[allow(clippy::type_complexity)]
+    /// The observation's footprint points and the rays cast to find them. One sub-pixel ray
+    /// per cell of a jittered 2 x 2 grid over the pixel; a point whose ray misses the object
+    /// (or sees a back face) and every point of an observation without a footprint is the
+    /// centre hit.
     fn footprint_points(
         &self,
         obs: &SpecularObservation,
         caster: &RayCaster,
         normal_of: &dyn Fn(&Hit) -> Vec3,
         rng: &mut Pcg32,
-    ) -> ([(Vec3, Vec3); FOOTPRINT_POINTS], [Vec3; FOOTPRINT_POINTS], u64) {
-        let mut points = [(obs.normal, obs.wo); FOOTPRINT_POINTS];
-        let mut positions = [obs.position; FOOTPRINT_POINTS];
-        let Some(fp) = obs.footprint else {
-            return (points, positions, 0);
+    ) -> ([FootprintPoint; FOOTPRINT_POINTS], u64) {
+        let centre = FootprintPoint {
+            position: obs.position,
+            normal: obs.normal,
+            wo: obs.wo,
         };
-        for (i, (pt, pos)) in points.iter_mut().zip(&mut positions).enumerate() {
+        let mut points = [centre; FOOTPRINT_POINTS];
+        let Some(fp) = obs.footprint else {
+            return (points, 0);
+        };
+        for (i, pt) in points.iter_mut().enumerate() {
             let sx = ((i % 2) as f32 + rng.next_f32()) * 0.5 - 0.5;
             let sy = ((i / 2) as f32 + rng.next_f32()) * 0.5 - 0.5;
             let (o, d) = fp.camera.ray(fp.pixel[0] + sx, fp.pixel[1] + sy);
@@ -422,16 +436,18 @@ impl ObjectBrdfFit {
             if h.object != self.object || !facing {
                 continue;
             }
-            *pt = (n, -d);
-            *pos = o + d * h.t;
+            *pt = FootprintPoint {
+                position: o + d * h.t,
+                normal: n,
+                wo: -d,
+            };
         }
-        (points, positions, FOOTPRINT_POINTS as u64)
+        (points, FOOTPRINT_POINTS as u64)
     }
 
     fn cast(
         &self,
-        points: &[(Vec3, Vec3); FOOTPRINT_POINTS],
-        positions: &[Vec3; FOOTPRINT_POINTS],
+        points: &[FootprintPoint; FOOTPRINT_POINTS],
         caster: &RayCaster,
         element_of: &dyn Fn(&Hit) -> u32,
         rng: &mut Pcg32,
@@ -462,7 +478,7 @@ impl ObjectBrdfFit {
             ];
             for i in 0..n {
                 let p = (i / 2 + start[i % 2]) % FOOTPRINT_POINTS;
-                let ((normal, wo), position) = (points[p], positions[p]);
+                let FootprintPoint { position, normal, wo } = points[p];
                 let u = {
                     let half = i % 2;
                     let u0 = ((i / 2) as f32 + choice[half]) / m;
@@ -513,8 +529,8 @@ impl ObjectBrdfFit {
                 let mut h = [(Rgb::ZERO, Rgb::ZERO); 2];
                 for (j, c) in s.samples.iter().enumerate() {
                     if c.hit != MISS {
-                        let (normal, wo) = s.points[c.point as usize];
-                        let (a, b) = non_diffuse_parts(normal, wo, c.wi, alpha);
+                        let pt = &s.points[c.point as usize];
+                        let (a, b) = non_diffuse_parts(pt.normal, pt.wo, c.wi, alpha);
                         let l = radiance_of(c.hit) * c.w;
                         h[j % 2].0 += l * a;
                         h[j % 2].1 += l * b;
