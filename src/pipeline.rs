@@ -31,7 +31,11 @@
 //! irradiance of newly seen elements (what does not fit waits for later frames) and
 //! [`ReplayOptions::irradiance_rays_per_frame`] more (radiosity rays of unobserved elements,
 //! refinement where the irradiance is most uncertain), and
-//! [`ReplayOptions::brdf_rays_per_frame`] BRDF rays.
+//! [`ReplayOptions::brdf_rays_per_frame`] BRDF rays, shared equally by the objects in the
+//! frame whose fits still take offers; what an object's offers leave of its share tops up
+//! the directions of its stored observations when the last applied verdict found it glossy
+//! ([`ObjectBrdfFit::top_up`]), and at the end of the stream every glossy object's stored
+//! observations are topped up to [`BrdfFitOptions::max_samples_per_lobe`].
 //! The snapshot's own work (gathering, albedo, BRDF fits, per-vertex albedo) runs on the
 //! solve stage, off the per-frame path: accumulate hands it a clone of its state every
 //! [`ReplayOptions::publish_every`] frames (cheap: the BRDF reservoirs share their cached
@@ -43,7 +47,8 @@
 //! [`FrameCounts::redundant`]); what it observes is still offered to the BRDF fits of
 //! objects not found diffuse (a highlight moves with the smallest camera motion). An object a snapshot
 //! found diffuse on enough observations is no longer offered to its BRDF fit
-//! ([`ReplayOptions::skip_diffuse_after`], listed in [`Metrics::diffuse_objects_frozen`]).
+//! ([`ReplayOptions::skip_diffuse_after`], listed in [`Metrics::diffuse_objects_frozen`]),
+//! takes no share of the BRDF rays, and gets no top-ups: only objects found glossy do.
 //! Elements whose irradiance reached its target error get no more rays.
 //!
 //! **Drop policy (real-time mode).** The source releases frame `i` at its capture time
@@ -1316,9 +1321,11 @@ struct AccumulateStats {
 }
 
 /// A snapshot's verdicts for accumulate: the objects whose fit may stop
-/// ([`ReplayOptions::skip_diffuse_after`]).
+/// ([`ReplayOptions::skip_diffuse_after`]), and those it found glossy (whose fits take
+/// top-up directions, [`ObjectBrdfFit::top_up`]).
 struct Verdict {
     diffuse: BTreeSet<u32>,
+    glossy: BTreeSet<u32>,
 }
 
 /// The estimator state after some frame, owned by accumulate and handed to solve as a
@@ -1357,6 +1364,8 @@ struct Accumulator<'a> {
     verdicts: Receiver<Verdict>,
     states_sent: u64,
     verdicts_applied: u64,
+    /// The objects the last applied verdict found glossy.
+    glossy: BTreeSet<u32>,
     /// Arrival times of the frames integrated since the last hand-over.
     arrivals: Vec<Instant>,
 }
@@ -1417,6 +1426,7 @@ impl<'a> Accumulator<'a> {
             verdicts,
             states_sent: 0,
             verdicts_applied: 0,
+            glossy: BTreeSet::new(),
             arrivals: Vec::new(),
         }
     }
@@ -1426,6 +1436,7 @@ impl<'a> Accumulator<'a> {
         for id in v.diffuse {
             self.stats.frozen.entry(id).or_insert(self.est.frames_seen);
         }
+        self.glossy = v.glossy;
     }
 
     fn run(
@@ -1444,9 +1455,10 @@ impl<'a> Accumulator<'a> {
                 Work::Flush => {
                     // A live stream ended: what it brought is published now (with the
                     // deferred irradiance work done), not at the next frame of another one.
-                    let flushed = pool.install(|| self.complete_irradiance());
+                    self.await_verdicts(0);
+                    let flushed = pool.install(|| self.complete_irradiance() + self.complete_brdf());
                     if dirty || flushed > 0 {
-                        let state = pool.install(|| self.handoff());
+                        let state = self.handoff();
                         dirty = false;
                         sent = true;
                         let _ = tx.send(state);
@@ -1489,7 +1501,7 @@ impl<'a> Accumulator<'a> {
                 });
             }
             if every > 0 && s.used.is_multiple_of(every) {
-                let state = pool.install(|| self.handoff());
+                let state = self.handoff();
                 dirty = false;
                 sent = true;
                 let _ = tx.send(state);
@@ -1497,9 +1509,10 @@ impl<'a> Accumulator<'a> {
         }
         // The last state must cover every surface: flush what the budgets deferred, and
         // hand over again if that cast rays (or frames came since the last hand-over).
-        let flushed = pool.install(|| self.complete_irradiance());
+        self.await_verdicts(0);
+        let flushed = pool.install(|| self.complete_irradiance() + self.complete_brdf());
         if dirty || !sent || flushed > 0 {
-            let state = pool.install(|| self.handoff());
+            let state = self.handoff();
             let _ = tx.send(state);
         }
         self.stats.cached_samples = self.est.irradiance.cached_samples();
@@ -1533,7 +1546,10 @@ impl<'a> Accumulator<'a> {
         }
         let frozen = &self.stats.frozen;
         let cap = self.opts.brdf_offers_per_object_per_frame;
-        let share = self.opts.brdf_rays_per_frame / by_object.len().max(1) as u64;
+        // Objects whose fits stopped take no share.
+        let fitted = by_object.keys().filter(|id| !frozen.contains_key(id)).count();
+        let share = self.opts.brdf_rays_per_frame / fitted.max(1) as u64;
+        let glossy = &self.glossy;
         let seed = self.opts.seed;
         let caster = self.caster;
         let element_of = |h: &crate::raycast::Hit| el.element_of(h.triangle, h.b1, h.b2);
@@ -1566,6 +1582,11 @@ impl<'a> Accumulator<'a> {
                         footprint: obs.camera.map(|camera| PixelFootprint { camera, pixel: o.pixel }),
                     };
                     rays += fit.offer(&so, caster, &element_of, &normal_of);
+                }
+                // What the offers left of the share: more directions for the stored
+                // observations of an object the last snapshot found glossy.
+                if glossy.contains(id) {
+                    rays += fit.top_up(share.saturating_sub(rays), caster, &element_of);
                 }
                 rays
             })
@@ -1617,17 +1638,71 @@ impl<'a> Accumulator<'a> {
         rays
     }
 
+    /// At the end of a stream: every glossy object's stored observations topped up to
+    /// [`BrdfFitOptions::max_samples_per_lobe`] directions per lobe (the rays the per-frame
+    /// shares could not give them), glossy as found by the verdicts of every state handed
+    /// over so far (offline, waited for: the result does not depend on thread timing; in
+    /// real time those that have arrived), or, when no snapshot has been made yet, by the
+    /// fits themselves. Returns the rays cast.
+    fn complete_brdf(&mut self) -> u64 {
+        use rayon::prelude::*;
+        if self.verdicts_applied == 0 {
+            // No snapshot has judged the objects yet (one snapshot at the end only): the
+            // fits judge themselves against the observed radiance field (unobserved
+            // elements dark), only to choose where the rays go.
+            let field = &self.est.field;
+            let radiance_of = |e: u32| field.mean(e).unwrap_or(Rgb::ZERO);
+            self.glossy = self
+                .est
+                .fits
+                .par_iter()
+                .filter(|(id, fit)| fit.kept() > 0 && !self.stats.frozen.contains_key(id))
+                .filter(|(_, fit)| fit.fit(&radiance_of).is_some_and(|f| !f.diffuse_only))
+                .map(|(id, _)| *id)
+                .collect();
+        }
+        let caster = self.caster;
+        let el = &*self.elements;
+        let element_of = |h: &crate::raycast::Hit| el.element_of(h.triangle, h.b1, h.b2);
+        let glossy = &self.glossy;
+        let frozen = &self.stats.frozen;
+        let rays: u64 = self
+            .est
+            .fits
+            .par_iter_mut()
+            .filter(|(id, _)| glossy.contains(id) && !frozen.contains_key(id))
+            .map(|(_, fit)| fit.top_up(u64::MAX, caster, &element_of))
+            .sum();
+        self.stats.brdf_rays += rays;
+        rays
+    }
+
+    /// Applies the snapshots' verdicts: offline, waits until all but the last `lag` states
+    /// handed over have theirs (so that what accumulate does next does not depend on thread
+    /// timing); in real time, applies those that have arrived. Never called inside the
+    /// thread pool: a pool thread blocked here could hold, lower on its stack, the work of
+    /// the very snapshot it waits for (rayon steals jobs while joining).
+    fn await_verdicts(&mut self, lag: u64) {
+        if self.opts.realtime {
+            while let Ok(v) = self.verdicts.try_recv() {
+                self.apply(v);
+            }
+            return;
+        }
+        while self.verdicts_applied + lag < self.states_sent {
+            match self.verdicts.recv() {
+                Ok(v) => self.apply(v),
+                Err(_) => break,
+            }
+        }
+    }
+
     /// The state to solve a snapshot from.
     fn handoff(&mut self) -> HandOff {
         let t = Instant::now();
         // Offline: the verdict of the state before last, waited for (module docs).
         if !self.opts.realtime {
-            while self.verdicts_applied + 1 < self.states_sent {
-                match self.verdicts.recv() {
-                    Ok(v) => self.apply(v),
-                    Err(_) => break,
-                }
-            }
+            self.await_verdicts(1);
         }
         self.states_sent += 1;
         self.est.frames_used = self.stats.used;
@@ -1709,7 +1784,13 @@ impl<'a> Solver<'a> {
                     .map(|o| o.id)
                     .collect()
             };
-            let _ = verdicts.send(Verdict { diffuse });
+            let glossy = snap
+                .objects
+                .iter()
+                .filter(|o| !o.diffuse_only && !o.emitter)
+                .map(|o| o.id)
+                .collect();
+            let _ = verdicts.send(Verdict { diffuse, glossy });
             if tx.send((snap, arrivals)).is_err() {
                 break;
             }

@@ -192,3 +192,108 @@ fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
         assert!(sig_r < 0.25 && sig_s < 0.25, "{name}: sigma uninformative");
     }
 }
+
+/// Top-ups ([`ObjectBrdfFit::top_up`]) add directions to stored observations within the ray
+/// budget given, one batch per observation in turn, up to the configured maximum; the
+/// result is deterministic, and the extra directions pay: starting from 2 directions per
+/// lobe, the sample's glossy balls are recovered within the replay tests' tolerances with
+/// top-ups to 16, and the reported sigmas shrink.
+#[test]
+fn top_ups_add_directions_within_the_budget_and_sharpen_the_fit() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room");
+    let seq = open_sequence(&root).unwrap();
+    let mesh = matfusion::io::ply::read_ply(&root.join("mesh.ply")).unwrap();
+    let caster = RayCaster::new(&mesh);
+    let truth: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(root.join("truth/materials.json")).unwrap()).unwrap();
+    let frames: Vec<Vec<Pix>> = (0..seq.len())
+        .map(|i| pixels(&seq.read_frame(i).unwrap(), &mesh, &caster))
+        .collect();
+    let mut sum: HashMap<u32, (Vec3, u32)> = HashMap::new();
+    for p in frames.iter().flatten() {
+        let e = sum.entry(p.tri).or_default();
+        e.0 += p.l;
+        e.1 += 1;
+    }
+    let field: Vec<Vec3> = (0..mesh.num_triangles() as u32)
+        .map(|t| sum.get(&t).map_or(Vec3::ZERO, |(s, c)| *s / *c as f32))
+        .collect();
+    let radiance_of = |t: u32| field[t as usize];
+    for obj in truth["objects"].as_array().unwrap() {
+        if obj["emitter"].as_bool().unwrap() || obj["specular"].as_f64().unwrap() == 0.0 {
+            continue;
+        }
+        let id = obj["id"].as_u64().unwrap() as u32;
+        let name = obj["name"].as_str().unwrap();
+        let (tr, ts) = (
+            obj["roughness"].as_f64().unwrap() as f32,
+            obj["specular"].as_f64().unwrap() as f32,
+        );
+        let make = || {
+            let mut fit = ObjectBrdfFit::new(
+                id,
+                BrdfFitOptions {
+                    samples_per_lobe: 2,
+                    max_samples_per_lobe: 16,
+                    reservoir: 1500,
+                    ..BrdfFitOptions::default()
+                },
+            );
+            for p in frames.iter().flatten().filter(|p| p.obj == id) {
+                let o = SpecularObservation {
+                    element: p.tri,
+                    position: p.pos,
+                    normal: p.n,
+                    wo: p.wo,
+                    radiance: p.l,
+                    footprint: Some(p.fp),
+                };
+                fit.offer(&o, &caster, &|h| h.triangle, &|h| mesh.face_normal(h.triangle as usize));
+            }
+            fit
+        };
+        let mut fit = make();
+        let before = fit.fit(&radiance_of).expect("a fit");
+        assert!(fit.wants_top_up());
+        let per = fit.rays_per_top_up();
+        // A budget that is not a multiple of a batch: whole batches only, never over it.
+        let budget = 10 * per + per / 2;
+        let rays = fit.top_up(budget, &caster, &|h| h.triangle);
+        assert_eq!(rays, 10 * per, "{name}: rays of a bounded top-up");
+        let mut total = rays;
+        loop {
+            let r = fit.top_up(u64::MAX, &caster, &|h| h.triangle);
+            total += r;
+            if r == 0 {
+                break;
+            }
+        }
+        // 2 -> 16 directions per lobe: 7 further batches for every stored observation.
+        assert_eq!(total, 7 * per * fit.kept() as u64, "{name}: rays to the maximum");
+        assert!(!fit.wants_top_up());
+        let after = fit.fit(&radiance_of).expect("a fit");
+        // Deterministic: the same offers and top-ups (in other budget slices) give the same fit.
+        let mut again = make();
+        while again.top_up(3 * per, &caster, &|h| h.triangle) > 0 {}
+        assert_eq!(again.fit(&radiance_of).unwrap(), after, "{name}: not deterministic");
+        println!(
+            "{name:>14}: 2 directions per lobe {:.3}/{:.3} (sigma {:.3}/{:.3}); topped up to 16 {:.3}/{:.3} (sigma {:.3}/{:.3}); truth {tr}/{ts}",
+            before.roughness,
+            before.specular,
+            before.roughness_sigma,
+            before.specular_sigma,
+            after.roughness,
+            after.specular,
+            after.roughness_sigma,
+            after.specular_sigma
+        );
+        assert!(
+            !after.diffuse_only && (after.roughness - tr).abs() <= 0.05 && (after.specular - ts).abs() <= 0.15,
+            "{name}: topped-up fit off the truth"
+        );
+        assert!(
+            after.roughness_sigma < before.roughness_sigma && after.specular_sigma < before.specular_sigma,
+            "{name}: top-ups did not sharpen the fit"
+        );
+    }
+}

@@ -59,6 +59,18 @@
 //! re-gathers the incident radiance from the current radiance field (no new rays), so early
 //! observations benefit from light observed later. Memory is bounded whatever the sequence
 //! length.
+//!
+//! **Top-ups.** What limits the fit of a small, sharp-lobed object is the Monte Carlo noise
+//! of `A` and `B`, not the number of observations: on the loft's ball (roughness 0.15) 8
+//! directions per lobe left the roughness a lottery over seeds (0 of 8 within 0.05), 64
+//! recovered it from the same observations. [`ObjectBrdfFit::top_up`] casts further batches
+//! of directions for stored observations (drawn exactly as the first, each batch with its own
+//! keyed stream, so the estimate stays unbiased), up to
+//! [`BrdfFitOptions::max_samples_per_lobe`]; the pipeline spends on it what the offers leave
+//! of an object's per-frame ray share (late in a capture, when the reservoir is full, most
+//! offers are not kept and cost nothing) and, at the end of a stream, what the shares could
+//! not give, for the objects a snapshot found glossy. 8 -> 32 directions on the loft's ball:
+//! mean errors 0.086 / 0.312 -> 0.033 / 0.129 over seeds 1-4.
 
 use std::collections::HashMap;
 
@@ -131,8 +143,18 @@ pub struct BrdfFitOptions {
     /// where 8 passes: single fits of small glossy objects are a lottery over seeds
     /// (README, "Run time against error"), and the default stays where the held tests pass.
     /// (Earlier, on the sample: the satin ball's specular scattered by 0.12 over 5 seeds with
-    /// 4, by 0.03 with 8.)
+    /// 4, by 0.03 with 8.) These are the directions an offer casts; top-ups add more later
+    /// ([`Self::max_samples_per_lobe`]).
     pub samples_per_lobe: u32,
+    /// Directions per lobe a stored observation may reach by top-ups ([`ObjectBrdfFit::top_up`]):
+    /// further batches of `samples_per_lobe` directions each, drawn like the first. 0 or a
+    /// value at most `samples_per_lobe`: no top-ups. Default 32: over seeds 1-4 of the sample,
+    /// studio and loft, 32 roughly halved the glossy objects' errors against 8 (loft ball
+    /// 0.086 / 0.312 -> 0.033 / 0.129, studio glossy ball 0.020 / 0.091 -> 0.007 / 0.029),
+    /// for 1.0-1.1x the replay time; 64 gained little more (loft 0.041 / 0.110) for 1.3-1.6x.
+    /// Memory: up to `reservoir x grid x max_samples_per_lobe` cached samples (24 bytes each)
+    /// per glossy object, 27.6 MB at the defaults.
+    pub max_samples_per_lobe: u32,
     /// Observations kept per object (reservoir size).
     pub reservoir: usize,
     /// Seed of the keyed random streams.
@@ -163,6 +185,7 @@ impl Default for BrdfFitOptions {
         BrdfFitOptions {
             roughness_grid: vec![0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.6, 0.7, 0.85, 1.0],
             samples_per_lobe: 8,
+            max_samples_per_lobe: 32,
             reservoir: 3000,
             seed: 1,
             diffuse_specular: 0.05,
@@ -199,6 +222,10 @@ struct FootprintPoint {
 
 #[derive(Clone, Debug)]
 struct Stored {
+    /// The offer's index (keys its random streams).
+    offer: u64,
+    /// Batches of `K x N` samples drawn so far (1 + top-ups).
+    batches: u32,
     element: u32,
     radiance: Rgb,
     /// The footprint points the samples were drawn at.
@@ -327,6 +354,8 @@ pub struct ObjectBrdfFit {
     opts: BrdfFitOptions,
     offered: u64,
     stored: Vec<Stored>,
+    /// The stored observation the next top-up goes to (round robin).
+    cursor: usize,
 }
 
 impl ObjectBrdfFit {
@@ -337,6 +366,7 @@ impl ObjectBrdfFit {
             opts,
             offered: 0,
             stored: Vec::new(),
+            cursor: 0,
         }
     }
 
@@ -387,6 +417,8 @@ impl ObjectBrdfFit {
         let samples = self.cast(&points, caster, element_of, &mut rng);
         let rays = samples.len() as u64 + point_rays;
         let s = Stored {
+            offer: i,
+            batches: 1,
             element: obs.element,
             radiance: obs.radiance,
             points,
@@ -395,6 +427,55 @@ impl ObjectBrdfFit {
         match slot {
             None => self.stored.push(s),
             Some(j) => self.stored[j] = s,
+        }
+        rays
+    }
+
+    /// Rays one top-up batch casts (grid roughness values x samples per lobe).
+    pub fn rays_per_top_up(&self) -> u64 {
+        self.opts.roughness_grid.len() as u64 * self.samples_per_lobe() as u64
+    }
+
+    /// Whether some stored observation can take a top-up batch.
+    pub fn wants_top_up(&self) -> bool {
+        let max = self.max_batches();
+        self.stored.iter().any(|s| s.batches < max)
+    }
+
+    fn max_batches(&self) -> u32 {
+        (self.opts.max_samples_per_lobe as usize / self.samples_per_lobe()).max(1) as u32
+    }
+
+    /// Casts further batches of directions for stored observations, one batch per
+    /// observation in turn (round robin, so every observation gains a batch before any gains
+    /// two), within `budget` rays, until each has
+    /// [`BrdfFitOptions::max_samples_per_lobe`] directions per lobe. A batch is drawn exactly
+    /// like the offer's own directions (same densities, footprint points, stratification, its
+    /// own keyed stream), so the estimates `A`, `B` stay unbiased and their Monte Carlo
+    /// noise falls with every batch: the fit's accuracy on small sharp-lobed objects is
+    /// limited by that noise, not by the number of observations (module docs). Deterministic
+    /// for a fixed sequence of offers and top-ups. Returns the rays cast.
+    pub fn top_up(&mut self, budget: u64, caster: &RayCaster, element_of: &dyn Fn(&Hit) -> u32) -> u64 {
+        let per_batch = self.rays_per_top_up();
+        let max = self.max_batches();
+        let n = self.stored.len();
+        let mut rays = 0;
+        let mut idle = 0;
+        while idle < n && rays + per_batch <= budget {
+            let j = self.cursor % n;
+            self.cursor = (j + 1) % n;
+            let s = &self.stored[j];
+            if s.batches >= max {
+                idle += 1;
+                continue;
+            }
+            idle = 0;
+            let mut rng = Pcg32::keyed(self.opts.seed, &[0xB7E0, self.object as u64, s.offer, s.batches as u64]);
+            let more = self.cast(&s.points, caster, element_of, &mut rng);
+            rays += more.len() as u64;
+            let s = &mut self.stored[j];
+            s.samples = s.samples.iter().chain(more.iter()).copied().collect();
+            s.batches += 1;
         }
         rays
     }
