@@ -123,6 +123,9 @@ fn apply(o: &mut ReplayOptions, knob: &str, factor: f64, frame_pixels: usize) {
     if all || knob == "observation_samples" {
         // Even and at least 2 (the split halves of the estimator).
         let s = (o.brdf.samples_per_lobe as f64 * factor / 2.0).round().max(1.0) as u32 * 2;
+        // The top-ups' ceiling scales with the offers' directions (batches of `s`).
+        let ratio = o.brdf.max_samples_per_lobe as f64 / o.brdf.samples_per_lobe.max(1) as f64;
+        o.brdf.max_samples_per_lobe = (s as f64 * ratio).round() as u32;
         o.brdf.samples_per_lobe = s;
     }
     if all || knob == "refinement" {
@@ -1198,6 +1201,20 @@ mod tests {
         q[0] = (0.1, 50.0);
         let g = pareto_front(&q);
         assert_eq!(returns_knee(&q, &g, 0.2), Some(2));
+    }
+
+    /// The directions per observation scale the offers' directions and the top-ups'
+    /// ceiling together (8 and 32 by default).
+    #[test]
+    fn observation_samples_scale_the_top_ups_too() {
+        let base = ReplayOptions::default();
+        let (n, max) = (base.brdf.samples_per_lobe, base.brdf.max_samples_per_lobe);
+        for (f, want) in [(0.25, (2, 8)), (0.5, (4, 16)), (2.0, (16, 64))] {
+            let mut o = base.clone();
+            apply(&mut o, "observation_samples", f, 1000);
+            assert_eq!((o.brdf.samples_per_lobe, o.brdf.max_samples_per_lobe), want, "x{f}");
+            assert_eq!(o.brdf.max_samples_per_lobe * n, o.brdf.samples_per_lobe * max);
+        }
     }
 
     fn row(seq: &str, setting: &str, seed: u64, wall: f64, errors: [f64; 4]) -> SweepRow {
