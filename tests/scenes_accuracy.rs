@@ -90,11 +90,12 @@ fn check_scene(file: &str, biased: &[&str]) {
     assert!(failures.is_empty(), "failed: {failures:?}\n{}", lines.join("\n"));
 }
 
-/// The satin ball (roughness 0.6, specular 1, 15 % of its surface observed) reads specular
-/// 0.55-0.76 and roughness 0.52-0.58 at seeds 1-4 (0.75-0.84 / 0.56-0.58 from 280-spp
-/// frames): a bias of the broad lobe, open in issue 3, that the Monte Carlo noise of 8
-/// directions per lobe used to hide (it scattered 0.38-0.99 and passed at this seed by
-/// chance). Held to its published uncertainty here, to the tolerances in
+/// The satin ball (roughness 0.6, specular 1, 15 % of its surface observed) reads
+/// roughness / specular 0.52-0.62 / 0.55-1.00 at seeds 1-8 from these 28-spp frames, 3 of 8
+/// within the tolerances (this seed, 1, is not: 0.52 / 0.58); from 280-spp frames 3 of 4
+/// seeds are. A bias that follows the frames' noise, open in issue 3, that the Monte Carlo
+/// noise of 8 directions per lobe used to hide (it scattered 0.38-0.99 and passed at this
+/// seed by chance). Held to its published uncertainty here, to the tolerances in
 /// [`studio_satin_ball_within_the_tolerances`].
 #[test]
 fn studio_recovers_its_true_materials() {
@@ -102,16 +103,16 @@ fn studio_recovers_its_true_materials() {
 }
 
 #[test]
-#[ignore = "known failure (issue 3): the studio's satin ball reads specular 0.55-0.76 for 1.0 at seeds 1-4 (see studio_recovers_its_true_materials)"]
+#[ignore = "known failure (issue 3): the studio's satin ball reads 0.52 / 0.58 for 0.6 / 1.0 at this seed, 3 of 8 seeds within the tolerances (see studio_recovers_its_true_materials)"]
 fn studio_satin_ball_within_the_tolerances() {
     check_scene("studio.json", &[]);
 }
 
 /// The loft's small sharp-lobed ball (roughness 0.15, specular 0.8) was a lottery at 8
 /// directions per lobe (0 of 8 seeds within the tolerances); with the stored observations
-/// topped up to 32 it reads 0.19/0.73, 0.09/0.66, 0.16/0.69, 0.12/0.61 at seeds 1-4 (mean
-/// errors 0.033 / 0.129): within the tolerances on average, at this seed, not at every
-/// seed (README, "Glossy objects").
+/// topped up to 32 it reads 0.19/0.74, 0.07/0.71, 0.13/0.64, 0.12/0.59 at seeds 1-4 (mean
+/// errors over seeds 1-8 0.049 / 0.127): within the tolerances on average and at this
+/// seed, at 1 seed of 8 with the albedo's too (README, "Glossy objects").
 #[test]
 fn loft_recovers_its_true_materials() {
     check_scene("loft.json", &[]);

@@ -12,8 +12,12 @@
 //! view of that element. Subtracting each element's mean over its observations removes it:
 //! `(L - mean L) - (B - mean B) = F0 (A - mean A)`. The specular amount is then a closed-form
 //! least-squares solution over all centred observations of the object, per grid roughness,
-//! and the roughness is the grid value (refined by a parabola through its neighbours) of least
-//! residual. Errors of the irradiance `E` do not enter the fit at all; only the view-dependent
+//! and the roughness is the one of least residual: the grid's best, its bracket bisected
+//! three times ([`BrdfFitOptions::refine_steps`]), then a parabola through the best point and
+//! its neighbours. The residual has a kink where the specular amount reaches its bound, and a
+//! parabola through coarse grid points across it put the minimum well off (the studio's satin
+//! ball, truth 0.6 / 1.0 from 280-spp frames: 0.56-0.58 / 0.75-0.84 with the parabola alone,
+//! 0.56-0.62 / 0.76-0.98 with the bisections). Errors of the irradiance `E` do not enter the fit at all; only the view-dependent
 //! variation does, which is what the lobe explains.
 //!
 //! **One sample set for every roughness.** An observation draws `N` directions from the
@@ -178,6 +182,9 @@ pub struct BrdfFitOptions {
     /// Standard errors of a cost difference within which a grid roughness belongs to the
     /// fit's confidence set ([`BrdfFit::roughness_range`]).
     pub curve_sigmas: f32,
+    /// Bisections of the bracket around the grid minimum before the parabola (two solves
+    /// each). Default 3: the bracket shrinks 8-fold.
+    pub refine_steps: u32,
 }
 
 impl Default for BrdfFitOptions {
@@ -193,6 +200,7 @@ impl Default for BrdfFitOptions {
             significant_explained: 0.15,
             significant_sigmas: 3.0,
             curve_sigmas: 1.0,
+            refine_steps: 3,
         }
     }
 }
@@ -339,7 +347,8 @@ pub struct BrdfFit {
     pub diffuse_only: bool,
     /// Fraction of the centred (view-dependent) variance that the fitted lobe explains.
     pub explained: f32,
-    /// Per grid roughness: (roughness, best specular amount, residual sum of squares).
+    /// Per evaluated roughness (the grid and the refinement's points, ascending):
+    /// (roughness, best specular amount, residual sum of squares).
     pub curve: Vec<(f32, f32, f64)>,
     /// Observations in the reservoir.
     pub observations: usize,
@@ -697,25 +706,52 @@ impl ObjectBrdfFit {
         if multi == 0 {
             return None;
         }
-        let solved: Vec<Solve> = self
-            .opts
-            .roughness_grid
+        let grid = &self.opts.roughness_grid;
+        let solved: Vec<Solve> = grid
             .iter()
             .map(|&phi| self.solve(phi, &counts, &slot, radiance_of))
             .collect();
-        let curve: Vec<(f32, f32, f64)> = self
-            .opts
-            .roughness_grid
+        let mut points: Vec<(f32, Solve)> = grid.iter().copied().zip(solved.iter().copied()).collect();
+        // Local refinement before the parabola: midpoints between the best point and its
+        // neighbours, `refine_steps` times (each halves the bracket). The cost as a function
+        // of the roughness has a kink where the specular amount reaches its bound (beyond
+        // it the bound holds F0 and the cost rises steeply): a parabola through grid points
+        // that straddle the kink put the minimum of the studio's satin ball (truth 0.6 /
+        // 1.0, grid minimum 0.6 at specular 0.99) at 0.53-0.57, and the specular amount,
+        // which falls steeply with the roughness there, at 0.55-0.84.
+        for _ in 0..self.opts.refine_steps {
+            let Some(k) = (0..points.len()).min_by(|&a, &b| points[a].1.cost.total_cmp(&points[b].1.cost)) else {
+                break;
+            };
+            let mut mids = Vec::new();
+            if k > 0 {
+                mids.push(0.5 * (points[k - 1].0 + points[k].0));
+            }
+            if k + 1 < points.len() {
+                mids.push(0.5 * (points[k].0 + points[k + 1].0));
+            }
+            for phi in mids {
+                let r = self.solve(phi, &counts, &slot, radiance_of);
+                let at = points.partition_point(|p| p.0 < phi);
+                points.insert(at, (phi, r));
+            }
+        }
+        let fine: Vec<f32> = points.iter().map(|p| p.0).collect();
+        let curve: Vec<(f32, f32, f64)> = points
             .iter()
-            .zip(&solved)
-            .map(|(&phi, r)| (phi, (r.f0 / F0_MAX as f64) as f32, r.cost))
+            .map(|(phi, r)| (*phi, (r.f0 / F0_MAX as f64) as f32, r.cost))
             .collect();
-        let grid = &self.opts.roughness_grid;
+        let fine_costs: Vec<f64> = points.iter().map(|p| p.1.cost).collect();
+        let (kfine, phi_refined) = refine_minimum(&fine, &fine_costs)?;
+        let (mut phi, mut psi) = (curve[kfine].0, curve[kfine].1);
+        let mut refined: Option<Solve> = Some(points[kfine].1);
+        // The grid alone for the jackknife and the confidence set (as validated: the sigmas
+        // cover the errors over seeds; with the refined points every repeat resolved the
+        // curve's flat bottom and the sigmas of noisy fits doubled, turning weak but real
+        // lobes diffuse).
         let costs: Vec<f64> = solved.iter().map(|r| r.cost).collect();
-        let (kbest, phi_refined) = refine_minimum(grid, &costs)?;
-        let (mut phi, mut psi) = (curve[kbest].0, curve[kbest].1);
-        let mut refined: Option<Solve> = None;
-        if phi_refined != grid[kbest] {
+        let kbest = (0..costs.len()).min_by(|&a, &b| costs[a].total_cmp(&costs[b]))?;
+        if phi_refined != fine[kfine] {
             phi = phi_refined;
             // The same directions serve every roughness: solve again at the refined one.
             let r = self.solve(phi, &counts, &slot, radiance_of);
