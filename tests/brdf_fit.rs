@@ -57,6 +57,21 @@ fn pixels(f: &Frame, mesh: &Mesh, caster: &RayCaster) -> Vec<Pix> {
     out
 }
 
+/// Offers every pixel of object `id` to `fit`, with its footprint.
+fn offer_all(fit: &mut ObjectBrdfFit, frames: &[Vec<Pix>], id: u32, mesh: &Mesh, caster: &RayCaster) {
+    for p in frames.iter().flatten().filter(|p| p.obj == id) {
+        let o = SpecularObservation {
+            element: p.tri,
+            position: p.pos,
+            normal: p.n,
+            wo: p.wo,
+            radiance: p.l,
+            footprint: Some(p.fp),
+        };
+        fit.offer(&o, caster, &|h| h.triangle, &|h| mesh.face_normal(h.triangle as usize));
+    }
+}
+
 #[test]
 fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room");
@@ -98,21 +113,7 @@ fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
             continue;
         }
         let mut fit = ObjectBrdfFit::new(id, BrdfFitOptions::default());
-        for p in frames.iter().flatten().filter(|p| p.obj == id) {
-            fit.offer(
-                &SpecularObservation {
-                    element: p.tri,
-                    position: p.pos,
-                    normal: p.n,
-                    wo: p.wo,
-                    radiance: p.l,
-                    footprint: Some(p.fp),
-                },
-                &caster,
-                &|h| h.triangle,
-                &|h| mesh.face_normal(h.triangle as usize),
-            );
-        }
+        offer_all(&mut fit, &frames, id, &mesh, &caster);
         let r = fit.fit(&radiance_of).expect("a fit");
         let (tr, ts) = (
             obj["roughness"].as_f64().unwrap() as f32,
@@ -159,17 +160,7 @@ fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
                         ..BrdfFitOptions::default()
                     },
                 );
-                for p in frames.iter().flatten().filter(|p| p.obj == id) {
-                    let o = SpecularObservation {
-                        element: p.tri,
-                        position: p.pos,
-                        normal: p.n,
-                        wo: p.wo,
-                        radiance: p.l,
-                        footprint: Some(p.fp),
-                    };
-                    fit.offer(&o, &caster, &|h| h.triangle, &|h| mesh.face_normal(h.triangle as usize));
-                }
+                offer_all(&mut fit, &frames, id, &mesh, &caster);
                 fit.fit(&radiance_of).expect("a fit")
             })
             .collect();
@@ -239,17 +230,7 @@ fn top_ups_add_directions_within_the_budget_and_sharpen_the_fit() {
                     ..BrdfFitOptions::default()
                 },
             );
-            for p in frames.iter().flatten().filter(|p| p.obj == id) {
-                let o = SpecularObservation {
-                    element: p.tri,
-                    position: p.pos,
-                    normal: p.n,
-                    wo: p.wo,
-                    radiance: p.l,
-                    footprint: Some(p.fp),
-                };
-                fit.offer(&o, &caster, &|h| h.triangle, &|h| mesh.face_normal(h.triangle as usize));
-            }
+            offer_all(&mut fit, &frames, id, &mesh, &caster);
             fit
         };
         let mut fit = make();

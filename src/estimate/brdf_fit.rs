@@ -17,8 +17,8 @@
 //! its neighbours. The residual has a kink where the specular amount reaches its bound, and a
 //! parabola through coarse grid points across it put the minimum well off (the studio's satin
 //! ball, truth 0.6 / 1.0 from 280-spp frames: 0.56-0.58 / 0.75-0.84 with the parabola alone,
-//! 0.56-0.62 / 0.76-0.98 with the bisections). Errors of the irradiance `E` do not enter the fit at all; only the view-dependent
-//! variation does, which is what the lobe explains.
+//! 0.56-0.62 / 0.76-0.98 with the bisections). Errors of the irradiance `E` do not enter the
+//! fit at all; only the view-dependent variation does, which is what the lobe explains.
 //!
 //! **One sample set for every roughness.** An observation draws `N` directions from the
 //! mixture density `p_k` of eq. 4 for each of the `K` grid roughness values. All `K x N`
@@ -712,13 +712,10 @@ impl ObjectBrdfFit {
             .map(|&phi| self.solve(phi, &counts, &slot, radiance_of))
             .collect();
         let mut points: Vec<(f32, Solve)> = grid.iter().copied().zip(solved.iter().copied()).collect();
-        // Local refinement before the parabola: midpoints between the best point and its
-        // neighbours, `refine_steps` times (each halves the bracket). The cost as a function
-        // of the roughness has a kink where the specular amount reaches its bound (beyond
-        // it the bound holds F0 and the cost rises steeply): a parabola through grid points
-        // that straddle the kink put the minimum of the studio's satin ball (truth 0.6 /
-        // 1.0, grid minimum 0.6 at specular 0.99) at 0.53-0.57, and the specular amount,
-        // which falls steeply with the roughness there, at 0.55-0.84.
+        // Local refinement before the parabola (module docs): midpoints between the best
+        // point and its neighbours, `refine_steps` times (each halves the bracket), so that
+        // the parabola does not straddle the kink where the specular amount reaches its
+        // bound.
         for _ in 0..self.opts.refine_steps {
             let Some(k) = (0..points.len()).min_by(|&a, &b| points[a].1.cost.total_cmp(&points[b].1.cost)) else {
                 break;
@@ -744,7 +741,7 @@ impl ObjectBrdfFit {
         let fine_costs: Vec<f64> = points.iter().map(|p| p.1.cost).collect();
         let (kfine, phi_refined) = refine_minimum(&fine, &fine_costs)?;
         let (mut phi, mut psi) = (curve[kfine].0, curve[kfine].1);
-        let mut refined: Option<Solve> = Some(points[kfine].1);
+        let mut best = points[kfine].1;
         // The grid alone for the jackknife and the confidence set (as validated: the sigmas
         // cover the errors over seeds; with the refined points every repeat resolved the
         // curve's flat bottom and the sigmas of noisy fits doubled, turning weak but real
@@ -754,9 +751,8 @@ impl ObjectBrdfFit {
         if phi_refined != fine[kfine] {
             phi = phi_refined;
             // The same directions serve every roughness: solve again at the refined one.
-            let r = self.solve(phi, &counts, &slot, radiance_of);
-            psi = (r.f0 / F0_MAX as f64) as f32;
-            refined = Some(r);
+            best = self.solve(phi, &counts, &slot, radiance_of);
+            psi = (best.f0 / F0_MAX as f64) as f32;
         }
         // Delete-a-group jackknife: the selection repeated without each group of elements,
         // the specular amount interpolated between grid values at each repeat's roughness.
@@ -792,7 +788,6 @@ impl ObjectBrdfFit {
         }
         let phi_sigma = jack(|r| r.0);
         let psi_sigma = jack(|r| r.1);
-        let best = refined.unwrap_or(solved[kbest]);
         let explained = if best.sll > 0.0 {
             (1.0 - best.cost / best.sll) as f32
         } else {
