@@ -1468,9 +1468,7 @@ impl<'a> Accumulator<'a> {
             };
             let t = Instant::now();
             if self.opts.realtime {
-                while let Ok(v) = self.verdicts.try_recv() {
-                    self.apply(v);
-                }
+                self.await_verdicts(0);
             }
             if a.redundant {
                 self.stats.redundant += 1;

@@ -57,6 +57,20 @@ fn pixels(f: &Frame, mesh: &Mesh, caster: &RayCaster) -> Vec<Pix> {
     out
 }
 
+/// The shipped sample: its mesh, a ray caster over it, its truth and every frame's pixels.
+fn load_sample() -> (Mesh, RayCaster, serde_json::Value, Vec<Vec<Pix>>) {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room");
+    let seq = open_sequence(&root).unwrap();
+    let mesh = matfusion::io::ply::read_ply(&root.join("mesh.ply")).unwrap();
+    let caster = RayCaster::new(&mesh);
+    let truth: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(root.join("truth/materials.json")).unwrap()).unwrap();
+    let frames: Vec<Vec<Pix>> = (0..seq.len())
+        .map(|i| pixels(&seq.read_frame(i).unwrap(), &mesh, &caster))
+        .collect();
+    (mesh, caster, truth, frames)
+}
+
 /// Offers every pixel of object `id` to `fit`, with its footprint.
 fn offer_all(fit: &mut ObjectBrdfFit, frames: &[Vec<Pix>], id: u32, mesh: &Mesh, caster: &RayCaster) {
     for p in frames.iter().flatten().filter(|p| p.obj == id) {
@@ -74,15 +88,7 @@ fn offer_all(fit: &mut ObjectBrdfFit, frames: &[Vec<Pix>], id: u32, mesh: &Mesh,
 
 #[test]
 fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room");
-    let seq = open_sequence(&root).unwrap();
-    let mesh = matfusion::io::ply::read_ply(&root.join("mesh.ply")).unwrap();
-    let caster = RayCaster::new(&mesh);
-    let truth: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(root.join("truth/materials.json")).unwrap()).unwrap();
-    let frames: Vec<Vec<Pix>> = (0..seq.len())
-        .map(|i| pixels(&seq.read_frame(i).unwrap(), &mesh, &caster))
-        .collect();
+    let (mesh, caster, truth, frames) = load_sample();
     // A plain radiance field: the mean observed radiance per triangle, unobserved triangles
     // filled with their object's mean.
     let mut sum: HashMap<u32, (Vec3, u32)> = HashMap::new();
@@ -191,15 +197,7 @@ fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
 /// top-ups to 16, and the reported sigmas shrink.
 #[test]
 fn top_ups_add_directions_within_the_budget_and_sharpen_the_fit() {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room");
-    let seq = open_sequence(&root).unwrap();
-    let mesh = matfusion::io::ply::read_ply(&root.join("mesh.ply")).unwrap();
-    let caster = RayCaster::new(&mesh);
-    let truth: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(root.join("truth/materials.json")).unwrap()).unwrap();
-    let frames: Vec<Vec<Pix>> = (0..seq.len())
-        .map(|i| pixels(&seq.read_frame(i).unwrap(), &mesh, &caster))
-        .collect();
+    let (mesh, caster, truth, frames) = load_sample();
     let mut sum: HashMap<u32, (Vec3, u32)> = HashMap::new();
     for p in frames.iter().flatten() {
         let e = sum.entry(p.tri).or_default();
