@@ -6,7 +6,8 @@
 //! - diffuse objects: `skip_diffuse_after` 1500 vs 0 (BRDF fits of objects found diffuse
 //!   stop);
 //! - redundant frames: `redundant` default vs `None` (frames within 5 cm / 3 degrees of the
-//!   last full one get 1/16 of the pixels); and their BRDF offers on vs off;
+//!   last full one get 1/16 of the pixels); and their BRDF offers skipped (the default) vs
+//!   made;
 //! - converged elements: the irradiance refinement's target relative error 5 % vs 0 (rays
 //!   keep going to every element);
 //! - invalid pixels: flagged pixels cast no ray (the rays saved are counted by the run);
@@ -68,10 +69,10 @@ fn main() {
                     ..base.clone()
                 },
             ),
-            ("redundant: no BRDF", base.clone(), {
+            ("redundant: no offers", base.clone(), {
                 let mut o = base.clone();
                 if let Some(r) = o.redundant.as_mut() {
-                    r.offer_brdf = false;
+                    r.offer_brdf = true;
                 }
                 o
             }),

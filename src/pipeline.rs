@@ -187,8 +187,9 @@ pub struct ReplayOptions {
     /// Frames that add little: a pose within these bounds of the last frame observed in full
     /// sees the surfaces that frame just observed, from nearly the same directions. Such a
     /// frame is observed with a fraction of the pixel budget (its radiance still counts; its
-    /// few observations are offered to the BRDF fits unless
-    /// [`RedundancyOptions::offer_brdf`] is false). `None`: every frame gets full work.
+    /// BRDF share tops up the stored observations, and its own observations are offered to
+    /// the fits only with [`RedundancyOptions::offer_brdf`]). `None`: every frame gets full
+    /// work.
     pub redundant: Option<RedundancyOptions>,
     /// Stop offering observations to the BRDF fit of an object a snapshot found diffuse
     /// with at least `skip_diffuse_after` observations in its reservoir: it keeps being
@@ -290,8 +291,13 @@ pub struct RedundancyOptions {
     /// Pixel budget of a redundant frame, as a fraction of [`ObserveOptions::pixel_budget`].
     pub pixel_fraction: f32,
     /// Offer a redundant frame's observations to the BRDF fits (of objects not found
-    /// diffuse). Default true: without it the specular error of the 300-frame 1200x680
-    /// walk was 0.034 instead of 0.010 (`cargo bench --bench skips`).
+    /// diffuse). Default false: a redundant frame sees what the last full frame saw from
+    /// nearly the same direction, so its observations add little that the top-ups of the
+    /// stored ones do not (the frame's BRDF share goes to top-ups either way). On the
+    /// 300-frame 1200x680 walk (`cargo bench --bench skips`, 152 redundant frames) the
+    /// offers cost 1.2-1.4x the replay's time for errors equal within the seeds' spread
+    /// (seeds 1-4). Before the top-ups existed they were worth it (specular error 0.010
+    /// with them, 0.034 without).
     pub offer_brdf: bool,
 }
 
@@ -303,7 +309,7 @@ impl Default for RedundancyOptions {
             max_translation_m: 0.05,
             max_rotation_deg: 3.0,
             pixel_fraction: 1.0 / 16.0,
-            offer_brdf: true,
+            offer_brdf: false,
         }
     }
 }
@@ -1519,7 +1525,7 @@ impl<'a> Accumulator<'a> {
 
     /// Integrates one frame: radiance field and BRDF offers (a keyed subsample per object,
     /// in parallel across objects, each object's kept offers within its share of
-    /// [`ReplayOptions::brdf_rays_per_frame`]).
+    /// [`ReplayOptions::brdf_rays_per_frame`]; none with `offer_brdf` false) and top-ups.
     fn integrate(&mut self, obs: &FrameObservations, offer_brdf: bool) {
         use rayon::prelude::*;
         self.est.frames_seen = obs.frame_index + 1;
@@ -1538,9 +1544,6 @@ impl<'a> Accumulator<'a> {
         }
         for (id, v) in &by_object {
             *self.est.observations.entry(*id).or_default() += v.len() as u64;
-        }
-        if !offer_brdf {
-            return;
         }
         let frozen = &self.stats.frozen;
         let cap = self.opts.brdf_offers_per_object_per_frame;
@@ -1561,7 +1564,12 @@ impl<'a> Accumulator<'a> {
                 if cap == 0 || frozen.contains_key(id) {
                     return 0;
                 }
-                let pick = subsample(idx.len(), cap, seed, obs.frame_index, *id);
+                // A frame that offers nothing (redundant) still tops up (below).
+                let pick = if offer_brdf {
+                    subsample(idx.len(), cap, seed, obs.frame_index, *id)
+                } else {
+                    Vec::new()
+                };
                 let per_offer = fit.rays_per_observation();
                 let mut rays = 0;
                 for k in pick {
