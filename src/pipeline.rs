@@ -1819,12 +1819,14 @@ impl<'a> Solver<'a> {
         let objects = field.objects();
         // Incident radiance for the BRDF fits: the field's mean, unobserved elements as solved.
         let radiance: Vec<Rgb> = solved.radiance.iter().map(|r| r.unwrap_or(Rgb::ZERO)).collect();
-        // Emitters as of this snapshot (not sticky: an early snapshot with little of the
-        // room observed under-estimates irradiance and may flag surfaces a later one clears).
+        // Emitters as of this snapshot: candidates that even unobserved light as bright as
+        // the brightest surface seen could not explain (`estimate::albedo`, "Emitters"). Not
+        // sticky: a later snapshot may clear what an early one flagged, or flag what an early
+        // one could not yet tell from a surface lit by something unseen.
         self.emitters = report
             .objects
             .iter()
-            .filter(|(_, o)| o.emitter_candidate)
+            .filter(|(_, o)| o.emitter)
             .map(|(id, _)| *id)
             .collect();
         let emitters = &self.emitters;

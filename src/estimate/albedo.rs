@@ -26,8 +26,26 @@
 //! their samples grow.
 //!
 //! **Emitters.** Reflection cannot send out more than arrives: an apparent albedo above 1
-//! (any channel) marks an emitter candidate. The clamped albedo is reported in `[0, 1]`,
+//! (any channel) marks an emitter *candidate*. The clamped albedo is reported in `[0, 1]`,
 //! the unclamped one beside it.
+//!
+//! A candidate is only an **emitter** ([`ObjectAlbedo::emitter`]) when even light from the
+//! unobserved part of its elements' hemispheres could not explain it: with `c_e` an
+//! element's observed fraction, `E_obs` the part of its irradiance from observed surfaces
+//! ([`ElementIrradiance::observed_irradiance`]: filled light left out, it is a guess) and
+//! `L_max` the brightest radiance observed anywhere (per channel),
+//! `pi sum w L / sum w (E_obs + (1 - c_e) pi L_max) > 1`, i.e. the apparent albedo stays
+//! above 1 even if every unobserved direction brought light as bright as the brightest
+//! surface seen. Early in a capture the lamps are often not seen yet, and the
+//! walls they light send out more than the observed part of their hemispheres brings: on
+//! the sample, replays of its first 1-12 frames flagged the floor, walls, cabinet and
+//! balls as emitters (with albedo confidences of 0-0.2), and 20 frames still the ceiling
+//! (0.43, the ceiling light then seen at radiance 12). A real emitter passes once its
+//! hemisphere is observed well enough: a lamp `c pi L > E` roughly, a dim emitter beside
+//! a much brighter one only once `1 - c` falls below its radiance over the brighter one's.
+//! Candidates keep their role in the fills of unobserved surfaces
+//! ([`super::unobserved`]: their unseen part shines like the seen part), so this decision
+//! changes what is reported, not any other object's estimate.
 
 use std::collections::BTreeMap;
 
@@ -82,6 +100,10 @@ pub struct ObjectAlbedo {
     pub apparent: Option<Rgb>,
     /// True when some channel of `apparent` exceeds 1.
     pub emitter_candidate: bool,
+    /// True when some channel of the apparent albedo exceeds 1 even with every unobserved
+    /// direction of the elements' hemispheres as bright as the brightest surface observed
+    /// (module docs, "Emitters"): what is reported as an emitter.
+    pub emitter: bool,
     /// `sum (area * confidence * taper)` over the elements used, divided by the object's area:
     /// 1 when the whole object is observed and all its elements' light comes from observed
     /// surfaces.
@@ -125,8 +147,19 @@ pub fn estimate_albedo(
     assert_eq!(irradiance.len(), el.len(), "one irradiance slot per element");
     let pi = std::f32::consts::PI;
     let mut elements = Vec::with_capacity(el.len());
-    // Per object: (sum w L, sum w E, sum w, used, count, area).
-    let mut acc: BTreeMap<u32, (DVec3, DVec3, f64, usize, usize, f64)> = BTreeMap::new();
+    // The brightest observed radiance, per channel: the bound of unobserved light that
+    // separates emitters from candidates (module docs).
+    let mut l_max = DVec3::ZERO;
+    for e in 0..el.len() as u32 {
+        if let Some(m) = field.mean(e) {
+            if m.is_finite() {
+                l_max = l_max.max(m.as_dvec3());
+            }
+        }
+    }
+    // Per object: (sum w L, sum w E, sum w, used, count, area, sum w (1 - c), sum w E_obs).
+    type Sums = (DVec3, DVec3, f64, usize, usize, f64, f64, DVec3);
+    let mut acc: BTreeMap<u32, Sums> = BTreeMap::new();
     for e in 0..el.len() as u32 {
         let a = el.area(e) as f64;
         let slot = acc.entry(el.object(e)).or_default();
@@ -168,11 +201,13 @@ pub fn estimate_albedo(
             slot.1 += g.irradiance.as_dvec3() * w;
             slot.2 += w;
             slot.3 += 1;
+            slot.6 += w * (1.0 - conf.clamp(0.0, 1.0) as f64);
+            slot.7 += g.observed_irradiance.as_dvec3() * w;
         }
     }
     let objects = acc
         .into_iter()
-        .map(|(id, (wl, we, w, used, count, area))| {
+        .map(|(id, (wl, we, w, used, count, area, wu, weo))| {
             let f = |l: f64, e: f64| {
                 if e > 0.0 {
                     (std::f64::consts::PI * l / e) as f32
@@ -183,12 +218,18 @@ pub fn estimate_albedo(
                 }
             };
             let apparent = (used > 0).then(|| Rgb::new(f(wl.x, we.x), f(wl.y, we.y), f(wl.z, we.z)));
+            let bound = weo + std::f64::consts::PI * wu * l_max;
+            let emitter = used > 0
+                && [(wl.x, bound.x), (wl.y, bound.y), (wl.z, bound.z)]
+                    .iter()
+                    .any(|&(l, b)| f(l, b) > 1.0);
             (
                 id,
                 ObjectAlbedo {
                     albedo: apparent.map(|a| a.clamp(Rgb::ZERO, Rgb::ONE)),
                     apparent,
                     emitter_candidate: apparent.is_some_and(|a| a.max_element() > 1.0),
+                    emitter,
                     confidence: if area > 0.0 { (w / area) as f32 } else { 0.0 },
                     elements_used: used,
                     elements: count,

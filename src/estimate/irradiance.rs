@@ -158,6 +158,9 @@ pub struct ElementIrradiance {
     pub irradiance: Rgb,
     /// Samples (cached rays) behind it.
     pub samples: u32,
+    /// The part of `irradiance` that came from observed element fronts (filled light and
+    /// unknown directions left out), per channel.
+    pub observed_irradiance: Rgb,
     /// Fraction of samples that reached observed element fronts: the confidence.
     pub observed_fraction: f32,
     /// Fraction that reached unobserved fronts filled with their object's mean.
@@ -902,18 +905,19 @@ impl IrradianceOperator {
         let pi = std::f64::consts::PI;
         // Cosine strategy: sum of `w L` (times `pi / n` at the end), luminance moments.
         let mut sum = DVec3::ZERO;
+        let mut sum_observed = DVec3::ZERO;
         let (mut y1, mut y2) = (0.0f64, 0.0f64);
         let (mut obs, mut fill) = (0u32, 0u32);
         let mut next = 0usize;
         for (j, &t) in h.iter().enumerate() {
-            let l = match source.source(t) {
+            let (l, observed) = match source.source(t) {
                 Some(Source::Observed(m)) => {
                     obs += 1;
-                    m
+                    (m, true)
                 }
                 Some(Source::Filled(m)) => {
                     fill += 1;
-                    m
+                    (m, false)
                 }
                 Some(Source::Unknown) | None => continue,
             };
@@ -932,6 +936,9 @@ impl IrradianceOperator {
             }
             let v = l.as_dvec3() * w;
             sum += v;
+            if observed {
+                sum_observed += v;
+            }
             let y = luminance(v.as_vec3()) as f64;
             y1 += y;
             y2 += y * y;
@@ -943,6 +950,7 @@ impl IrradianceOperator {
             0.0
         };
         let mut irradiance = sum * (pi / n);
+        let mut observed_irradiance = sum_observed * (pi / n);
         // In units of `E`: the cosine strategy's variance of the mean, then each light's.
         let mut mean_y = mean_c * pi;
         let mut var_y = var_c * pi * pi / n;
@@ -951,24 +959,29 @@ impl IrradianceOperator {
             if samples.is_empty() {
                 continue;
             }
-            let (mut s, mut z1, mut z2) = (DVec3::ZERO, 0.0f64, 0.0f64);
+            let (mut s, mut s_observed, mut z1, mut z2) = (DVec3::ZERO, DVec3::ZERO, 0.0f64, 0.0f64);
             for smp in samples {
                 if smp.hit == HIT_MISS {
                     continue;
                 }
-                let l = match source.source(smp.hit) {
-                    Some(Source::Observed(m)) | Some(Source::Filled(m)) => m,
+                let (l, observed) = match source.source(smp.hit) {
+                    Some(Source::Observed(m)) => (m, true),
+                    Some(Source::Filled(m)) => (m, false),
                     Some(Source::Unknown) | None => continue,
                 };
                 let pc = smp.cos as f64 / pi;
                 // Per sample `L cos / pl * w_L` with `w_L = nl pl / (n pc + nl pl)`.
                 let v = l.as_dvec3() * (smp.cos as f64 * nl / (n * pc + nl * smp.pdf as f64));
                 s += v;
+                if observed {
+                    s_observed += v;
+                }
                 let y = luminance(v.as_vec3()) as f64;
                 z1 += y;
                 z2 += y * y;
             }
             irradiance += s / nl;
+            observed_irradiance += s_observed / nl;
             let m = z1 / nl;
             mean_y += m;
             if samples.len() > 1 {
@@ -982,6 +995,7 @@ impl IrradianceOperator {
         };
         ElementIrradiance {
             irradiance: irradiance.as_vec3(),
+            observed_irradiance: observed_irradiance.as_vec3(),
             samples: h.len() as u32,
             observed_fraction: (obs as f64 / n) as f32,
             filled_fraction: (fill as f64 / n) as f32,
@@ -1199,6 +1213,12 @@ pub(super) mod tests {
             // in 17k rays: a point 2e-5 m from the corner); such a sample reads zero.
             let expect = std::f32::consts::PI * (1.0 - g.unknown_fraction);
             assert!((g.irradiance - Rgb::splat(expect)).abs().max_element() < 1e-4, "{g:?}");
+            // Unit radiance everywhere: the observed part is pi times the observed fraction.
+            let observed = std::f32::consts::PI * g.observed_fraction;
+            assert!(
+                (g.observed_irradiance - Rgb::splat(observed)).abs().max_element() < 1e-4,
+                "{g:?}"
+            );
             assert!((g.observed_fraction + g.filled_fraction + g.unknown_fraction - 1.0).abs() < 1e-6);
             assert!(g.unknown_fraction < 0.02, "{g:?}");
             unknown += g.unknown_fraction as f64 * g.samples as f64;
