@@ -183,8 +183,12 @@ fn replay_writes_the_three_files_with_their_fields() {
     // The Mitsuba scene: one shape per object, the default view the last frame integrated.
     let xml = std::fs::read_to_string(out.path().join("mitsuba/scene.xml")).unwrap();
     assert_eq!(xml.matches("<shape type=\"ply\"").count(), 11);
+    // Frames 0-5 see neither the ceiling light nor the window, so nothing is an emitter yet
+    // (the walls they light are not flagged: `estimate::albedo`, "Emitters"; this test once
+    // counted on such false emitters), and the scene has as many area emitters as the
+    // snapshot (the writer's emitter branch is tested in `io::mitsuba`).
     let emitters = s.objects.iter().filter(|o| o.emitter).count();
-    assert!(emitters > 0);
+    assert_eq!(emitters, 0, "no lamp in frames 0-5");
     assert_eq!(xml.matches("<emitter type=\"area\">").count(), emitters);
     let view = s.view.expect("a view");
     assert_eq!(view.frame, 5, "the last of the 6 frames");
