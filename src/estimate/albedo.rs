@@ -41,7 +41,7 @@
 //! the sample, replays of its first 1-12 frames flagged the floor, walls, cabinet and
 //! balls as emitters (with albedo confidences of 0-0.2), and 20 frames still the ceiling
 //! (0.43, the ceiling light then seen at radiance 12). A real emitter passes once its
-//! hemisphere is observed well enough: a lamp `c pi L > E` roughly, a dim emitter beside
+//! hemisphere is observed well enough: a lamp once `c pi L > E_obs`, a dim emitter beside
 //! a much brighter one only once `1 - c` falls below its radiance over the brighter one's.
 //! Candidates keep their role in the fills of unobserved surfaces
 //! ([`super::unobserved`]: their unseen part shines like the seen part), so this decision
