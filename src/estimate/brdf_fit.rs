@@ -291,10 +291,15 @@ fn f0_and_cost([sal, saa, sll]: [f64; 3]) -> (f64, f64) {
     (f0, (sll - 2.0 * f0 * sal + f0 * f0 * saa).max(0.0))
 }
 
+/// The index in `0..n` of least `cost` (the first of equal ones); `None` when `n` is 0.
+fn argmin(n: usize, cost: impl Fn(usize) -> f64) -> Option<usize> {
+    (0..n).min_by(|&a, &b| cost(a).total_cmp(&cost(b)))
+}
+
 /// The grid index of least cost and the parabola-refined roughness (clamped to the
 /// neighbours' interval; the grid value itself at the ends or without curvature).
 fn refine_minimum(grid: &[f32], cost: &[f64]) -> Option<(usize, f32)> {
-    let k = (0..cost.len()).min_by(|&a, &b| cost[a].total_cmp(&cost[b]))?;
+    let k = argmin(cost.len(), |i| cost[i])?;
     if k == 0 || k + 1 >= cost.len() {
         return Some((k, grid[k]));
     }
@@ -717,7 +722,7 @@ impl ObjectBrdfFit {
         // the parabola does not straddle the kink where the specular amount reaches its
         // bound.
         for _ in 0..self.opts.refine_steps {
-            let Some(k) = (0..points.len()).min_by(|&a, &b| points[a].1.cost.total_cmp(&points[b].1.cost)) else {
+            let Some(k) = argmin(points.len(), |i| points[i].1.cost) else {
                 break;
             };
             let mut mids = Vec::new();
@@ -747,7 +752,7 @@ impl ObjectBrdfFit {
         // curve's flat bottom and the sigmas of noisy fits doubled, turning weak but real
         // lobes diffuse).
         let costs: Vec<f64> = solved.iter().map(|r| r.cost).collect();
-        let kbest = (0..costs.len()).min_by(|&a, &b| costs[a].total_cmp(&costs[b]))?;
+        let kbest = argmin(costs.len(), |i| costs[i])?;
         if phi_refined != fine[kfine] {
             phi = phi_refined;
             // The same directions serve every roughness: solve again at the refined one.
