@@ -45,6 +45,7 @@ fn main() {
                         center: c,
                         radius: 0.6,
                         subdivisions: subdiv,
+                        smooth: false,
                     },
                     1 + i * 4 + j,
                 )

@@ -110,6 +110,24 @@ impl Mesh {
         self.face_cross(t).normalize_or_zero()
     }
 
+    /// Unit shading normal of triangle `t` at barycentric weights `(b1, b2)` of its second
+    /// and third vertices: the per-vertex normals interpolated and normalised where the mesh
+    /// has them (smooth shading, as renderers shade a mesh with vertex normals), the face
+    /// normal where it has none, where they interpolate to zero (a vertex normal of zero
+    /// marks a flat-shaded part) or where they point away from the face normal. The path
+    /// tracer shades with it and the BRDF fit predicts with it, so the two agree.
+    pub fn shading_normal(&self, t: usize, b1: f32, b2: f32) -> Vec3 {
+        let ng = self.face_normal(t);
+        let Some(n) = &self.normals else { return ng };
+        let [i, j, k] = self.triangles[t];
+        let v = (n[i as usize] * (1.0 - b1 - b2) + n[j as usize] * b1 + n[k as usize] * b2).normalize_or_zero();
+        if v.dot(ng) > 0.0 {
+            v
+        } else {
+            ng
+        }
+    }
+
     /// The sorted, distinct object ids present in the mesh.
     pub fn object_ids(&self) -> Vec<u32> {
         let mut ids = self.face_object.clone();
@@ -124,8 +142,12 @@ impl Mesh {
         match (&mut self.normals, &other.normals) {
             (Some(a), Some(b)) => a.extend_from_slice(b),
             (Some(a), None) => a.extend(other.positions.iter().map(|_| Vec3::ZERO)),
-            (None, Some(b)) if self.positions.is_empty() => self.normals = Some(b.clone()),
-            (None, Some(_)) => {}
+            (None, Some(b)) => {
+                // Zero normals for the parts without: they stay flat-shaded.
+                let mut a = vec![Vec3::ZERO; self.positions.len()];
+                a.extend_from_slice(b);
+                self.normals = Some(a);
+            }
             (None, None) => {}
         }
         self.positions.extend_from_slice(&other.positions);

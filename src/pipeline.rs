@@ -1554,7 +1554,10 @@ impl<'a> Accumulator<'a> {
         let seed = self.opts.seed;
         let caster = self.caster;
         let element_of = |h: &crate::raycast::Hit| el.element_of(h.triangle, h.b1, h.b2);
-        let normal_of = |h: &crate::raycast::Hit| mesh.face_normal(h.triangle as usize);
+        let normal_of = |h: &crate::raycast::Hit| {
+            let t = h.triangle as usize;
+            (mesh.shading_normal(t, h.b1, h.b2), mesh.face_normal(t))
+        };
         let rays: Vec<u64> = self
             .est
             .fits
@@ -1579,10 +1582,15 @@ impl<'a> Accumulator<'a> {
                     let o = &obs.observations[idx[k]];
                     let [p0, p1, p2] = mesh.corners(o.triangle as usize);
                     let [b1, b2] = o.bary;
+                    let ng = mesh.face_normal(o.triangle as usize);
+                    // The shading normal, or the face's where it turns away from the viewer
+                    // (as the path tracer shades).
+                    let ns = mesh.shading_normal(o.triangle as usize, b1, b2);
                     let so = SpecularObservation {
                         element: el.element_of(o.triangle, b1, b2),
                         position: p0 * (1.0 - b1 - b2) + p1 * b1 + p2 * b2,
-                        normal: mesh.face_normal(o.triangle as usize),
+                        normal: if ns.dot(o.wo) > 0.0 { ns } else { ng },
+                        geometric_normal: ng,
                         wo: o.wo,
                         radiance: o.radiance,
                         footprint: obs.camera.map(|camera| PixelFootprint { camera, pixel: o.pixel }),

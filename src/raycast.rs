@@ -412,6 +412,7 @@ mod tests {
                 center: [0.2, -0.1, 0.3],
                 radius: 1.3,
                 subdivisions: 3,
+                smooth: false,
             },
             1,
         )

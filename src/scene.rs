@@ -28,7 +28,11 @@
 //! - Shapes: a `quad` has front normal `normalize(edge_u x edge_v)` and triangles
 //!   (o, o+u, o+u+v), (o, o+u+v, o+v); a `box` has outward normals, inward with
 //!   `"inward": true` (a room seen from inside); a `sphere` is an icosphere with that many
-//!   subdivisions (default 3); a `mesh` is a PLY file, relative paths from the scene file.
+//!   subdivisions (default 3), shaded flat unless `"smooth": true` (radial vertex normals,
+//!   interpolated); a `mesh` is a PLY file (with its vertex normals if it has them), relative
+//!   paths from the scene file. Once any part has vertex normals, the parts without get
+//!   them where their faces agree (planar parts: the face normal) and zero elsewhere, which
+//!   marks them flat ([`crate::mesh::Mesh::shading_normal`]).
 //! - Materials: `albedo` (default `[0.5,0.5,0.5]`, or `[0,0,0]` for emitters), perceptual
 //!   `roughness` (default 1, GGX alpha = roughness^2), `specular` (default 0; F0 = 0.08 x
 //!   specular), optional `emission` (radiance, front side only). Materials are two-sided.
@@ -165,6 +169,11 @@ pub enum ShapeDesc {
         /// Subdivisions of the icosahedron (0..=6).
         #[serde(default = "three")]
         subdivisions: u32,
+        /// Smooth shading: the vertices carry the sphere's radial normals, which renderers
+        /// (and matfusion's path tracer and BRDF fit) interpolate over each face, as for a
+        /// captured mesh with vertex normals. Default false: flat facets.
+        #[serde(default)]
+        smooth: bool,
     },
     /// A PLY file (path relative to the scene file).
     Mesh {
@@ -417,7 +426,8 @@ impl SceneDesc {
             return Err("the scene has no geometry".to_string().into());
         }
         materials.sort_by_key(|m| m.id);
-        let mesh = Mesh::new(mesh.positions, mesh.normals, mesh.triangles, Some(mesh.face_object))
+        let normals = mesh.normals.as_ref().map(|_| flat_part_normals(&mesh));
+        let mesh = Mesh::new(mesh.positions, normals, mesh.triangles, Some(mesh.face_object))
             .map_err(|e| format!("geometry: {e}"))?;
         let trajectory = cameras(&self.trajectory, intrinsics).map_err(|e| format!("trajectory: {e}"))?;
         let holdout = match &self.holdout {
@@ -517,6 +527,7 @@ fn grid_quad(p: &mut Vec<Vec3>, t: &mut Vec<[u32; 3]>, o: Vec3, u: Vec3, v: Vec3
 /// at most `max_edge` metres on a side when given (a captured mesh is fine-grained, and the
 /// estimator's surface elements are triangles). Every face gets object id `id`.
 pub fn shape_mesh_tessellated(shape: &ShapeDesc, id: u32, max_edge: Option<f32>) -> Result<Mesh, String> {
+    let mut normals = None;
     let (positions, triangles) = match shape {
         ShapeDesc::Quad { origin, edge_u, edge_v } => {
             let (o, u, v) = (v3(*origin), v3(*edge_u), v3(*edge_v));
@@ -538,16 +549,21 @@ pub fn shape_mesh_tessellated(shape: &ShapeDesc, id: u32, max_edge: Option<f32>)
             center,
             radius,
             subdivisions,
+            smooth,
         } => {
             if radius.is_nan() || *radius <= 0.0 || *subdivisions > 6 {
                 return Err("sphere needs radius > 0 and subdivisions <= 6".into());
             }
-            icosphere(v3(*center), *radius, *subdivisions)
+            let (p, t) = icosphere(v3(*center), *radius, *subdivisions);
+            if *smooth {
+                normals = Some(p.iter().map(|&q| (q - v3(*center)).normalize()).collect());
+            }
+            (p, t)
         }
         ShapeDesc::Mesh { .. } => return Err("mesh shapes are loaded from files".into()),
     };
     let n = triangles.len();
-    Mesh::new(positions, None, triangles, Some(vec![id; n]))
+    Mesh::new(positions, normals, triangles, Some(vec![id; n]))
 }
 
 fn box_mesh(lo: Vec3, hi: Vec3, inward: bool, max_edge: Option<f32>) -> (Vec<Vec3>, Vec<[u32; 3]>) {
@@ -609,6 +625,35 @@ fn box_mesh(lo: Vec3, hi: Vec3, inward: bool, max_edge: Option<f32>) -> (Vec<Vec
         }
     }
     (p, t)
+}
+
+/// The mesh's vertex normals with the zero ones (parts without normals) replaced by their
+/// faces' common normal where every face around the vertex has it (planar parts), so that a
+/// renderer reading the PLY shades them as they are; zero (flat, see
+/// [`Mesh::shading_normal`]) where the faces disagree (a faceted sphere).
+fn flat_part_normals(mesh: &Mesh) -> Vec<Vec3> {
+    let given = mesh.normals.clone().unwrap_or_default();
+    let mut common: Vec<Option<Vec3>> = vec![None; mesh.positions.len()];
+    let mut agree = vec![true; mesh.positions.len()];
+    for (t, tri) in mesh.triangles.iter().enumerate() {
+        let ng = mesh.face_normal(t);
+        for &v in tri {
+            let v = v as usize;
+            match common[v] {
+                None => common[v] = Some(ng),
+                Some(c) if c.dot(ng) < 0.999_99 => agree[v] = false,
+                Some(_) => {}
+            }
+        }
+    }
+    given
+        .iter()
+        .enumerate()
+        .map(|(v, &n)| match (n == Vec3::ZERO, common[v]) {
+            (true, Some(c)) if agree[v] => c,
+            _ => n,
+        })
+        .collect()
 }
 
 fn icosphere(center: Vec3, radius: f32, subdivisions: u32) -> (Vec<Vec3>, Vec<[u32; 3]>) {
@@ -716,6 +761,7 @@ mod tests {
                 center: [1.0, 2.0, 3.0],
                 radius: 0.5,
                 subdivisions: 2,
+                smooth: false,
             },
             7,
         )

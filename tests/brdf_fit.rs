@@ -78,11 +78,15 @@ fn offer_all(fit: &mut ObjectBrdfFit, frames: &[Vec<Pix>], id: u32, mesh: &Mesh,
             element: p.tri,
             position: p.pos,
             normal: p.n,
+            geometric_normal: p.n,
             wo: p.wo,
             radiance: p.l,
             footprint: Some(p.fp),
         };
-        fit.offer(&o, caster, &|h| h.triangle, &|h| mesh.face_normal(h.triangle as usize));
+        fit.offer(&o, caster, &|h| h.triangle, &|h| {
+            let n = mesh.face_normal(h.triangle as usize);
+            (n, n)
+        });
     }
 }
 

@@ -106,8 +106,12 @@ pub struct SpecularObservation {
     pub element: u32,
     /// World position of the observed point.
     pub position: Vec3,
-    /// Unit shading normal, on the side of `wo`.
+    /// Unit shading normal, on the side of `wo` ([`crate::mesh::Mesh::shading_normal`]: the
+    /// interpolated vertex normal of a smooth-shaded mesh, else the face normal).
     pub normal: Vec3,
+    /// Unit geometric (face) normal, on the side of `wo`: directions below it leave into the
+    /// surface and carry no light, whatever the shading normal says.
+    pub geometric_normal: Vec3,
     /// Unit direction from the point towards the camera.
     pub wo: Vec3,
     /// Observed linear radiance.
@@ -192,7 +196,10 @@ impl Default for BrdfFitOptions {
         BrdfFitOptions {
             roughness_grid: vec![0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.6, 0.7, 0.85, 1.0],
             samples_per_lobe: 8,
-            max_samples_per_lobe: 32,
+            max_samples_per_lobe: std::env::var("MFDBG_MAXS")
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(32),
             reservoir: 3000,
             seed: 1,
             diffuse_specular: 0.05,
@@ -222,8 +229,10 @@ struct CachedSample {
 struct FootprintPoint {
     /// The surface point.
     position: Vec3,
-    /// Unit front normal there.
+    /// Unit front shading normal there.
     normal: Vec3,
+    /// Unit front geometric normal there.
+    geometric: Vec3,
     /// Unit direction from the point towards the camera.
     wo: Vec3,
 }
@@ -403,18 +412,24 @@ impl ObjectBrdfFit {
     /// Offers an observation; a kept one casts its rays now (`K x N`, plus
     /// [`FOOTPRINT_POINTS`] sub-pixel rays with a footprint) and caches the element each ray
     /// hits (`element_of` maps a hit to its surface element: a triangle, or a cell of one;
-    /// `normal_of` to the unit front normal there). Returns the number of rays cast.
+    /// `normal_of` to the unit front shading and geometric normals there,
+    /// `(shading, geometric)`). Returns the number of rays cast.
     /// Deterministic for a fixed order of offers.
     pub fn offer(
         &mut self,
         obs: &SpecularObservation,
         caster: &RayCaster,
         element_of: &dyn Fn(&Hit) -> u32,
-        normal_of: &dyn Fn(&Hit) -> Vec3,
+        normal_of: &dyn Fn(&Hit) -> (Vec3, Vec3),
     ) -> u64 {
         let i = self.offered;
         self.offered += 1;
-        if !obs.radiance.is_finite() || !obs.normal.is_finite() || obs.normal.dot(obs.wo) <= 0.0 {
+        if !obs.radiance.is_finite()
+            || !obs.normal.is_finite()
+            || obs.normal.dot(obs.wo) <= 0.0
+            || !obs.geometric_normal.is_finite()
+            || obs.geometric_normal.dot(obs.wo) <= 0.0
+        {
             return 0;
         }
         let mut rng = Pcg32::keyed(self.opts.seed, &[0xB7DF, self.object as u64, i]);
@@ -506,12 +521,13 @@ impl ObjectBrdfFit {
         &self,
         obs: &SpecularObservation,
         caster: &RayCaster,
-        normal_of: &dyn Fn(&Hit) -> Vec3,
+        normal_of: &dyn Fn(&Hit) -> (Vec3, Vec3),
         rng: &mut Pcg32,
     ) -> ([FootprintPoint; FOOTPRINT_POINTS], u64) {
         let centre = FootprintPoint {
             position: obs.position,
             normal: obs.normal,
+            geometric: obs.geometric_normal,
             wo: obs.wo,
         };
         let mut points = [centre; FOOTPRINT_POINTS];
@@ -525,15 +541,18 @@ impl ObjectBrdfFit {
             let Some(h) = caster.closest_hit(o, d, 0.0, f32::INFINITY) else {
                 continue;
             };
-            let n = normal_of(&h);
+            let (ns, ng) = normal_of(&h);
             // A back face, or a degenerate triangle's zero or NaN normal: the centre instead.
-            let facing = n.dot(-d) > 0.0;
+            let facing = ng.dot(-d) > 0.0;
             if h.object != self.object || !facing {
                 continue;
             }
+            // A shading normal turned away from the viewer: the face's (as the path tracer).
+            let ns = if ns.dot(-d) > 0.0 { ns } else { ng };
             *pt = FootprintPoint {
                 position: o + d * h.t,
-                normal: n,
+                normal: ns,
+                geometric: ng,
                 wo: -d,
             };
         }
@@ -573,7 +592,12 @@ impl ObjectBrdfFit {
             ];
             for i in 0..n {
                 let p = (i / 2 + start[i % 2]) % FOOTPRINT_POINTS;
-                let FootprintPoint { position, normal, wo } = points[p];
+                let FootprintPoint {
+                    position,
+                    normal,
+                    geometric,
+                    wo,
+                } = points[p];
                 let u = {
                     let half = i % 2;
                     let u0 = ((i / 2) as f32 + choice[half]) / m;
@@ -588,8 +612,9 @@ impl ObjectBrdfFit {
                 let cos = normal.dot(wi);
                 // The density of the whole sample set at this point: the average over the grid.
                 let pdf = grid.iter().map(|&a| mixture_pdf(normal, wo, wi, a)).sum::<f32>() / k;
-                // Below the surface (or failed): zero contribution, still counted in N.
-                if !(cos > 0.0 && pdf > 0.0 && pdf.is_finite()) {
+                // Below the surface (shading or geometric; or failed): zero contribution, still
+                // counted in N.
+                if !(cos > 0.0 && geometric.dot(wi) > 0.0 && pdf > 0.0 && pdf.is_finite()) {
                     out.push(CachedSample {
                         hit: MISS,
                         wi,
@@ -598,7 +623,7 @@ impl ObjectBrdfFit {
                     });
                     continue;
                 }
-                let o = caster.offset_origin(position, normal, wi);
+                let o = caster.offset_origin(position, geometric, wi);
                 let hit = caster
                     .closest_hit(o, wi, 0.0, f32::INFINITY)
                     .map_or(MISS, |h| element_of(&h));

@@ -1243,6 +1243,7 @@ pub(super) mod tests {
                 center: [0.0; 3],
                 radius: 1.0,
                 subdivisions: 3,
+                smooth: false,
             },
             0,
         )

@@ -5,7 +5,9 @@
 //! # The mapping
 //! - **Geometry**: one `ply` shape per object (`meshes/object_<id>.ply`, binary, the mesh's
 //!   own world coordinates in metres) with `face_normals` set: the estimate is defined per
-//!   face, shaded flat, as matfusion's path tracer shades it.
+//!   face, shaded flat, as matfusion's path tracer shades it; an object whose vertices all
+//!   carry normals in the mesh (a smooth-shaded one) keeps them and is shaded smooth, as
+//!   matfusion's path tracer and BRDF fit shade it ([`crate::mesh::Mesh::shading_normal`]).
 //! - **Albedo**: each object's PLY carries the per-vertex linear albedo as `float r g b`,
 //!   which Mitsuba's PLY loader exposes as the mesh attribute `vertex_color`; the BSDFs read
 //!   it through a `mesh_attribute` texture (interpolated over the triangle, as matfusion's
@@ -206,6 +208,7 @@ pub fn write_scene(
         // The object's own vertices, compacted, with their albedo.
         let mut remap = std::collections::HashMap::new();
         let mut positions = Vec::new();
+        let mut normals = Vec::new();
         let (mut r, mut g, mut b) = (Vec::new(), Vec::new(), Vec::new());
         let mut triangles = Vec::with_capacity(tris.len());
         for &t in tris {
@@ -215,6 +218,9 @@ pub fn write_scene(
                 out[c] = *remap.entry(v).or_insert_with(|| {
                     let a = est.vertex_albedo[v as usize];
                     positions.push(mesh.positions[v as usize]);
+                    if let Some(ns) = &mesh.normals {
+                        normals.push(ns[v as usize]);
+                    }
                     r.push(a.x);
                     g.push(a.y);
                     b.push(a.z);
@@ -224,7 +230,10 @@ pub fn write_scene(
             triangles.push(out);
         }
         let n = triangles.len();
-        let part = Mesh::new(positions, None, triangles, Some(vec![id; n]))
+        // Smooth shading where the mesh gives the object vertex normals (none of them zero,
+        // the mark of a flat part; see `Mesh::shading_normal`), flat otherwise.
+        let smooth = !normals.is_empty() && normals.iter().all(|v| *v != glam::Vec3::ZERO);
+        let part = Mesh::new(positions, smooth.then_some(normals), triangles, Some(vec![id; n]))
             .map_err(|e| Error::Invalid(format!("Mitsuba export, object {id}: {e}")))?;
         let rel = format!("meshes/object_{id}.ply");
         let props = [
@@ -243,7 +252,9 @@ pub fn write_scene(
         let _ = writeln!(x, "    <!-- {} -->", comment_text(&label));
         let _ = writeln!(x, "    <shape type=\"ply\" id=\"object_{id}\">");
         let _ = writeln!(x, "        <string name=\"filename\" value=\"{rel}\"/>");
-        let _ = writeln!(x, "        <boolean name=\"face_normals\" value=\"true\"/>");
+        if !smooth {
+            let _ = writeln!(x, "        <boolean name=\"face_normals\" value=\"true\"/>");
+        }
         let e = m.emission;
         let attr =
             "<texture type=\"mesh_attribute\" name=\"{}\"><string name=\"name\" value=\"vertex_color\"/></texture>";

@@ -215,19 +215,7 @@ impl<'s, 'a> PathTracer<'s, 'a> {
         let [a, b, c] = mesh.corners(tri as usize);
         let p = a * (1.0 - b1 - b2) + b * b1 + c * b2;
         let ng = mesh.face_normal(tri as usize);
-        let ns = match &mesh.normals {
-            Some(n) => {
-                let [i, j, k] = mesh.triangles[tri as usize];
-                let v = n[i as usize] * (1.0 - b1 - b2) + n[j as usize] * b1 + n[k as usize] * b2;
-                let v = v.normalize_or_zero();
-                if v.dot(ng) > 0.0 {
-                    v
-                } else {
-                    ng
-                }
-            }
-            None => ng,
-        };
+        let ns = mesh.shading_normal(tri as usize, b1, b2);
         SurfacePoint { p, ng, ns }
     }
 
