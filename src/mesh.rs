@@ -242,6 +242,35 @@ mod tests {
         Mesh::new(p, None, vec![[0, 1, 2]], Some(vec![7])).unwrap()
     }
 
+    /// The shading normal interpolates the vertex normals (normalised), falls back to the
+    /// face normal without normals, where they are zero (a flat part) or where they turn
+    /// away from the face; appending a part with normals to one without keeps them, the
+    /// earlier part flat.
+    #[test]
+    fn shading_normal_interpolates_and_falls_back_to_the_face() {
+        let flat = triangle_at(Vec3::ZERO);
+        let ng = flat.face_normal(0);
+        assert_eq!(flat.shading_normal(0, 0.3, 0.3), ng);
+        let (x, z) = (Vec3::X, Vec3::Z);
+        let p = vec![Vec3::ZERO, Vec3::X, Vec3::Y];
+        let smooth = Mesh::new(p.clone(), Some(vec![z, z, (x + z).normalize()]), vec![[0, 1, 2]], None).unwrap();
+        let n = smooth.shading_normal(0, 0.0, 0.5);
+        let want = (z * 0.5 + (x + z).normalize() * 0.5).normalize();
+        assert!((n - want).length() < 1e-6, "{n} vs {want}");
+        assert!((smooth.shading_normal(0, 0.0, 0.0) - z).length() < 1e-6);
+        let zero = Mesh::new(p.clone(), Some(vec![Vec3::ZERO; 3]), vec![[0, 1, 2]], None).unwrap();
+        assert_eq!(zero.shading_normal(0, 0.2, 0.2), Vec3::Z);
+        let away = Mesh::new(p, Some(vec![-z; 3]), vec![[0, 1, 2]], None).unwrap();
+        assert_eq!(away.shading_normal(0, 0.2, 0.2), Vec3::Z);
+        let mut both = flat.clone();
+        both.append(&smooth);
+        let ns = both.normals.as_ref().expect("normals kept");
+        assert_eq!(ns.len(), both.positions.len());
+        assert!(ns[..3].iter().all(|v| *v == Vec3::ZERO));
+        assert_eq!(both.shading_normal(0, 0.3, 0.3), ng);
+        assert!((both.shading_normal(1, 0.0, 0.5) - want).length() < 1e-6);
+    }
+
     /// A room around its own origin keeps its coordinates; one far from it gets an origin
     /// of whole metres near its centre, and moving the mesh by minus it is exact there.
     #[test]

@@ -754,6 +754,39 @@ mod tests {
         }
     }
 
+    /// A smooth sphere carries radial vertex normals; in the scene's mesh the planar parts
+    /// then get their face normal per vertex, a faceted sphere zero (flat).
+    #[test]
+    fn smooth_spheres_carry_radial_normals_and_planar_parts_their_faces() {
+        let c = [1.0, 2.0, 3.0];
+        let sphere = |smooth| ShapeDesc::Sphere {
+            center: c,
+            radius: 0.5,
+            subdivisions: 1,
+            smooth,
+        };
+        let m = shape_mesh(&sphere(true), 3).unwrap();
+        let ns = m.normals.as_ref().unwrap();
+        for (p, n) in m.positions.iter().zip(ns) {
+            assert!((*n - (*p - Vec3::from(c)).normalize()).length() < 1e-5);
+        }
+        assert!(shape_mesh(&sphere(false), 3).unwrap().normals.is_none());
+        let quad = ShapeDesc::Quad {
+            origin: [0.0; 3],
+            edge_u: [1.0, 0.0, 0.0],
+            edge_v: [0.0, 1.0, 0.0],
+        };
+        let mut all = shape_mesh(&quad, 1).unwrap();
+        let faceted = shape_mesh(&sphere(false), 2).unwrap();
+        let (nq, nf) = (all.positions.len(), faceted.positions.len());
+        all.append(&faceted);
+        all.append(&m);
+        let filled = flat_part_normals(&all);
+        assert!(filled[..nq].iter().all(|n| *n == Vec3::Z));
+        assert!(filled[nq..nq + nf].iter().all(|n| *n == Vec3::ZERO));
+        assert_eq!(&filled[nq + nf..], &ns[..]);
+    }
+
     #[test]
     fn icosphere_is_outward_and_on_the_sphere() {
         let m = shape_mesh(
