@@ -343,6 +343,9 @@ enum BudgetArg {
     Full,
     /// Real time at 1200x680, 30 fps, 2 cores.
     Realtime,
+    /// `full`, with every observation offered to the BRDF fits and twice their reservoir:
+    /// for short recordings of glossy objects (3-4x the replay time of `full`).
+    Thorough,
 }
 
 fn progress_bar(len: u64, what: &str) -> ProgressBar {
@@ -403,6 +406,7 @@ fn main() -> Result<()> {
             let budget = match budget.unwrap_or(if realtime { BudgetArg::Realtime } else { BudgetArg::Full }) {
                 BudgetArg::Full => Budget::Full,
                 BudgetArg::Realtime => Budget::Realtime,
+                BudgetArg::Thorough => Budget::Thorough,
             };
             let mut opts = ReplayOptions {
                 realtime,
@@ -1148,6 +1152,7 @@ fn cmd_live(a: &LiveArgs, threads: Option<usize>) -> Result<()> {
     let budget = match a.budget {
         BudgetArg::Full => Budget::Full,
         BudgetArg::Realtime => Budget::Realtime,
+        BudgetArg::Thorough => Budget::Thorough,
     };
     let mut opts = ReplayOptions {
         realtime: !a.deterministic,

@@ -249,7 +249,21 @@ pub enum Budget {
     /// has ten times the frames of a sparse recording, so the estimate gathers similar
     /// totals.
     Realtime,
+    /// [`Budget::Full`] with every observation of every frame offered to the BRDF fits
+    /// (no per-frame cap on offers or BRDF rays) and reservoirs of
+    /// [`THOROUGH_RESERVOIR`] observations. What limits the fit of a small sharp-lobed
+    /// object in a short recording is the number of its observations the fit keeps, not
+    /// their directions: `full` keeps about 70 per object and frame. On the loft test scene
+    /// (20 frames of 128x96; ball roughness 0.15, specular 0.8), seeds 1-8: `full` keeps
+    /// 1 357 observations of the ball and 2 of 8 fits are within roughness 0.05 and specular
+    /// 0.15 (0.07-0.24 / 0.59-1.00); `thorough` keeps 6 000 and 8 of 8 are (0.11-0.18 /
+    /// 0.70-0.86), in 3-4x the replay time. Memory: up to 6 000 x 12 x 32 cached samples
+    /// (55 MB) per glossy object.
+    Thorough,
 }
+
+/// Observations kept per object by [`Budget::Thorough`] (twice the default reservoir).
+pub const THOROUGH_RESERVOIR: usize = 6000;
 
 impl ReplayOptions {
     /// These options with the per-frame budgets of `budget`.
@@ -275,6 +289,12 @@ impl ReplayOptions {
                 self.brdf_offers_per_object_per_frame = 32;
                 self.brdf.samples_per_lobe = 8;
                 self.publish_every = 30;
+            }
+            Budget::Thorough => {
+                self = self.with_budget(Budget::Full);
+                self.brdf_rays_per_frame = u64::MAX;
+                self.brdf_offers_per_object_per_frame = usize::MAX;
+                self.brdf.reservoir = THOROUGH_RESERVOIR;
             }
         }
         self

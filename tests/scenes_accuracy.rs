@@ -7,7 +7,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use matfusion::io::sequence::open_sequence;
-use matfusion::pipeline::{load_mesh, Replay, ReplayOptions};
+use matfusion::pipeline::{load_mesh, Budget, Replay, ReplayOptions};
 use matfusion::scene::Scene;
 use matfusion::synth::{synthesize, SynthOptions};
 
@@ -17,7 +17,7 @@ mod common;
 /// fit that is known and open, issue 3) are not held to the tolerances; for them the test
 /// asserts what the estimate does claim: a lobe, the true roughness inside the published
 /// `roughness_range`, the true specular amount within 3 published sigmas.
-fn check_scene(file: &str, biased: &[&str]) {
+fn check_scene(file: &str, biased: &[&str], budget: Budget) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scenes").join(file);
     let scene = Scene::load(&path).unwrap();
     let seq = tempfile::tempdir().unwrap();
@@ -39,7 +39,7 @@ fn check_scene(file: &str, biased: &[&str]) {
     let (mesh, _) = load_mesh(&seq.path().join("mesh.ply")).unwrap();
     let opts = ReplayOptions {
         publish_every: 0,
-        ..Default::default()
+        ..ReplayOptions::default().with_budget(budget)
     };
     Replay::new(open_sequence(seq.path()).unwrap(), mesh, out.path(), opts)
         .run()
@@ -99,13 +99,13 @@ fn check_scene(file: &str, biased: &[&str]) {
 /// [`studio_satin_ball_within_the_tolerances`].
 #[test]
 fn studio_recovers_its_true_materials() {
-    check_scene("studio.json", &["satin_ball"]);
+    check_scene("studio.json", &["satin_ball"], Budget::Full);
 }
 
 #[test]
 #[ignore = "known failure (issue 3): the studio's satin ball reads 0.52 / 0.58 for 0.6 / 1.0 at this seed, 3 of 8 seeds within the tolerances (see studio_recovers_its_true_materials)"]
 fn studio_satin_ball_within_the_tolerances() {
-    check_scene("studio.json", &[]);
+    check_scene("studio.json", &[], Budget::Full);
 }
 
 /// The loft's small sharp-lobed ball (roughness 0.15, specular 0.8) was a lottery at 8
@@ -115,5 +115,14 @@ fn studio_satin_ball_within_the_tolerances() {
 /// seed, at 1 seed of 8 with the albedo's too (README, "Glossy objects").
 #[test]
 fn loft_recovers_its_true_materials() {
-    check_scene("loft.json", &[]);
+    check_scene("loft.json", &[], Budget::Full);
+}
+
+/// What limits the loft ball under `full` is how many of its observations the fit keeps
+/// (1 357): offered every observation with twice the reservoir ([`Budget::Thorough`],
+/// 6 000 kept) it reads 0.150-0.194 / 0.79-0.91 at seeds 1-8, its albedo within 9 % per
+/// channel, 8 of 8 within the tolerances (`full`: 2 of 8).
+#[test]
+fn loft_recovers_its_true_materials_with_the_thorough_budget() {
+    check_scene("loft.json", &[], Budget::Thorough);
 }
