@@ -9,7 +9,6 @@ use std::time::Instant;
 use matfusion::io::sequence::open_sequence;
 use matfusion::pipeline::{load_mesh, Budget, Replay, ReplayOptions};
 use matfusion::scene::Scene;
-use matfusion::synth::{synthesize, SynthOptions};
 
 mod common;
 
@@ -22,16 +21,7 @@ fn check_scene(file: &str, biased: &[&str], budget: Budget) {
     let scene = Scene::load(&path).unwrap();
     let seq = tempfile::tempdir().unwrap();
     let t0 = Instant::now();
-    synthesize(
-        &scene,
-        seq.path(),
-        &SynthOptions {
-            spp: None,
-            max_frames: None,
-        },
-        &mut |_, _| {},
-    )
-    .unwrap();
+    common::synthesize_into(&scene, seq.path());
     let t_synth = t0.elapsed();
 
     let out = tempfile::tempdir().unwrap();

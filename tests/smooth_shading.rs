@@ -13,7 +13,6 @@ use std::path::Path;
 use matfusion::io::sequence::open_sequence;
 use matfusion::pipeline::{load_mesh, Replay, ReplayOptions};
 use matfusion::scene::Scene;
-use matfusion::synth::{synthesize, SynthOptions};
 
 mod common;
 
@@ -40,16 +39,7 @@ fn render() -> tempfile::TempDir {
     let scene_file = seq.path().join("scene.json");
     std::fs::write(&scene_file, serde_json::to_string(&desc).unwrap()).unwrap();
     let scene = Scene::load(&scene_file).unwrap();
-    synthesize(
-        &scene,
-        seq.path(),
-        &SynthOptions {
-            spp: None,
-            max_frames: None,
-        },
-        &mut |_, _| {},
-    )
-    .unwrap();
+    common::synthesize_into(&scene, seq.path());
     seq
 }
 
@@ -76,9 +66,14 @@ fn replay(seq: &Path, normals: bool) -> serde_json::Value {
 
 /// The object of `m` (an estimate or the truth) that the truth calls `name`.
 fn object<'a>(m: &'a serde_json::Value, truth: &serde_json::Value, name: &str) -> &'a serde_json::Value {
-    let objects = |v: &serde_json::Value| v["objects"].as_array().unwrap().clone();
-    let id = objects(truth).iter().find(|o| o["name"] == name).unwrap()["id"].clone();
-    m["objects"].as_array().unwrap().iter().find(|o| o["id"] == id).unwrap()
+    let objects = |v: &'a serde_json::Value| v["objects"].as_array().unwrap();
+    let id = &truth["objects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["name"] == name)
+        .unwrap()["id"];
+    objects(m).iter().find(|o| o["id"] == *id).unwrap()
 }
 
 #[test]

@@ -11,6 +11,16 @@ pub fn rel(a: &serde_json::Value, b: &serde_json::Value) -> [f64; 3] {
     [0, 1, 2].map(|i| (f(a, i) - f(b, i)).abs() / f(b, i).max(1e-3))
 }
 
+/// Renders every frame of `scene` into the sequence folder `dir` with the scene's own
+/// settings (`matfusion synth` without options).
+pub fn synthesize_into(scene: &matfusion::scene::Scene, dir: &Path) {
+    let opts = matfusion::synth::SynthOptions {
+        spp: None,
+        max_frames: None,
+    };
+    matfusion::synth::synthesize(scene, dir, &opts, &mut |_, _| {}).unwrap();
+}
+
 /// Reads a JSON file.
 pub fn json(path: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
