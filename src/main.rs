@@ -344,7 +344,7 @@ enum BudgetArg {
     /// Real time at 1200x680, 30 fps, 2 cores.
     Realtime,
     /// `full`, with every observation offered to the BRDF fits and twice their reservoir:
-    /// for short recordings of glossy objects (3-4x the replay time of `full`).
+    /// for short recordings of glossy objects (2-4x the replay time of `full`).
     Thorough,
 }
 
