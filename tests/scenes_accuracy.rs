@@ -83,10 +83,11 @@ fn check_scene(file: &str, biased: &[&str], budget: Budget) {
 /// The satin ball (roughness 0.6, specular 1, 15 % of its surface observed) reads
 /// roughness / specular 0.52-0.62 / 0.55-1.00 at seeds 1-8 from these 28-spp frames, 3 of 8
 /// within the tolerances (this seed, 1, is not: 0.52 / 0.58); from 280-spp frames 3 of 4
-/// seeds are. A bias that follows the frames' noise, open in issue 3, that the Monte Carlo
-/// noise of 8 directions per lobe used to hide (it scattered 0.38-0.99 and passed at this
-/// seed by chance). Held to its published uncertainty here, to the tolerances in
-/// [`studio_satin_ball_within_the_tolerances`].
+/// seeds are. A bias that follows the frames' noise and their resolution, open in issue 3,
+/// that the Monte Carlo noise of 8 directions per lobe used to hide (it scattered 0.38-0.99
+/// and passed at this seed by chance): the same scene rendered at 128x96 reads 0.57-0.60 /
+/// 0.85-1.00 at seeds 1-8, all within the tolerances. Held to its published uncertainty
+/// here, to the tolerances in [`studio_satin_ball_within_the_tolerances`].
 #[test]
 fn studio_recovers_its_true_materials() {
     check_scene("studio.json", &["satin_ball"], Budget::Full);
