@@ -1602,15 +1602,11 @@ impl<'a> Accumulator<'a> {
                     let o = &obs.observations[idx[k]];
                     let [p0, p1, p2] = mesh.corners(o.triangle as usize);
                     let [b1, b2] = o.bary;
-                    let ng = mesh.face_normal(o.triangle as usize);
-                    // The shading normal, or the face's where it turns away from the viewer
-                    // (as the path tracer shades).
-                    let ns = mesh.shading_normal(o.triangle as usize, b1, b2);
                     let so = SpecularObservation {
                         element: el.element_of(o.triangle, b1, b2),
                         position: p0 * (1.0 - b1 - b2) + p1 * b1 + p2 * b2,
-                        normal: if ns.dot(o.wo) > 0.0 { ns } else { ng },
-                        geometric_normal: ng,
+                        normal: mesh.shading_normal(o.triangle as usize, b1, b2),
+                        geometric_normal: mesh.face_normal(o.triangle as usize),
                         wo: o.wo,
                         radiance: o.radiance,
                         footprint: obs.camera.map(|camera| PixelFootprint { camera, pixel: o.pixel }),

@@ -106,8 +106,9 @@ pub struct SpecularObservation {
     pub element: u32,
     /// World position of the observed point.
     pub position: Vec3,
-    /// Unit shading normal, on the side of `wo` ([`crate::mesh::Mesh::shading_normal`]: the
-    /// interpolated vertex normal of a smooth-shaded mesh, else the face normal).
+    /// Unit shading normal ([`crate::mesh::Mesh::shading_normal`]: the interpolated vertex
+    /// normal of a smooth-shaded mesh, else the face normal); where it turns away from `wo`
+    /// the fit uses the geometric normal instead, as the path tracer shades.
     pub normal: Vec3,
     /// Unit geometric (face) normal, on the side of `wo`: directions below it leave into the
     /// surface and carry no light, whatever the shading normal says.
@@ -196,10 +197,7 @@ impl Default for BrdfFitOptions {
         BrdfFitOptions {
             roughness_grid: vec![0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.6, 0.7, 0.85, 1.0],
             samples_per_lobe: 8,
-            max_samples_per_lobe: std::env::var("MFDBG_MAXS")
-                .ok()
-                .and_then(|v| v.parse().ok())
-                .unwrap_or(32),
+            max_samples_per_lobe: 32,
             reservoir: 3000,
             seed: 1,
             diffuse_specular: 0.05,
@@ -298,6 +296,16 @@ fn f0_and_cost([sal, saa, sll]: [f64; 3]) -> (f64, f64) {
         0.0
     };
     (f0, (sll - 2.0 * f0 * sal + f0 * f0 * saa).max(0.0))
+}
+
+/// The shading normal `ns`, or the geometric normal `ng` where `ns` turns away from the
+/// viewer direction `wo` (as the path tracer shades).
+fn facing_shading_normal(ns: Vec3, ng: Vec3, wo: Vec3) -> Vec3 {
+    if ns.dot(wo) > 0.0 {
+        ns
+    } else {
+        ng
+    }
 }
 
 /// The index in `0..n` of least `cost` (the first of equal ones); `None` when `n` is 0.
@@ -426,7 +434,6 @@ impl ObjectBrdfFit {
         self.offered += 1;
         if !obs.radiance.is_finite()
             || !obs.normal.is_finite()
-            || obs.normal.dot(obs.wo) <= 0.0
             || !obs.geometric_normal.is_finite()
             || obs.geometric_normal.dot(obs.wo) <= 0.0
         {
@@ -526,7 +533,7 @@ impl ObjectBrdfFit {
     ) -> ([FootprintPoint; FOOTPRINT_POINTS], u64) {
         let centre = FootprintPoint {
             position: obs.position,
-            normal: obs.normal,
+            normal: facing_shading_normal(obs.normal, obs.geometric_normal, obs.wo),
             geometric: obs.geometric_normal,
             wo: obs.wo,
         };
@@ -547,11 +554,9 @@ impl ObjectBrdfFit {
             if h.object != self.object || !facing {
                 continue;
             }
-            // A shading normal turned away from the viewer: the face's (as the path tracer).
-            let ns = if ns.dot(-d) > 0.0 { ns } else { ng };
             *pt = FootprintPoint {
                 position: o + d * h.t,
-                normal: ns,
+                normal: facing_shading_normal(ns, ng, -d),
                 geometric: ng,
                 wo: -d,
             };
