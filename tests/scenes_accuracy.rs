@@ -17,7 +17,31 @@ mod common;
 /// asserts what the estimate does claim: a lobe, the true roughness inside the published
 /// `roughness_range`, the true specular amount within 3 published sigmas.
 fn check_scene(file: &str, biased: &[&str], budget: Budget) {
+    check_scene_at(file, None, biased, budget)
+}
+
+/// [`check_scene`] with the scene's camera resolution replaced by `resolution` (width,
+/// height), the field of view kept.
+fn check_scene_at(file: &str, resolution: Option<(u32, u32)>, biased: &[&str], budget: Budget) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scenes").join(file);
+    let resized = tempfile::tempdir().unwrap();
+    let path = match resolution {
+        None => path,
+        Some((w, h)) => {
+            // The same scene file with another camera size (the field of view kept).
+            let mut desc = common::json(&path);
+            let camera = &mut desc["camera"];
+            assert!(
+                camera.get("fov_x_deg").is_some() && camera.get("fx").is_none(),
+                "{file}: a field of view"
+            );
+            camera["width"] = w.into();
+            camera["height"] = h.into();
+            let p = resized.path().join(file);
+            std::fs::write(&p, serde_json::to_string(&desc).unwrap()).unwrap();
+            p
+        }
+    };
     let scene = Scene::load(&path).unwrap();
     let seq = tempfile::tempdir().unwrap();
     let t0 = Instant::now();
@@ -94,9 +118,18 @@ fn studio_recovers_its_true_materials() {
 }
 
 #[test]
-#[ignore = "known failure (issue 3): the studio's satin ball reads 0.52 / 0.58 for 0.6 / 1.0 at this seed, 3 of 8 seeds within the tolerances (see studio_recovers_its_true_materials)"]
+#[ignore = "known limit (issue 3): in 64x48 frames the studio's satin ball reads 0.52 / 0.58 for 0.6 / 1.0 at this seed, 3 of 8 seeds within the tolerances (see studio_recovers_its_true_materials; at 128x96 every object is held to them, studio_at_128x96_recovers_its_true_materials)"]
 fn studio_satin_ball_within_the_tolerances() {
     check_scene("studio.json", &[], Budget::Full);
+}
+
+/// The studio rendered at 128x96 (the sample's and the loft's resolution; the same walk,
+/// field of view and render settings): every object within the tolerances, the satin ball
+/// included (0.570-0.600 / 0.85-1.00 at seeds 1-8 under `full`, 8 of 8; the glossy ball
+/// 0.296-0.316 / 0.57-0.61, 8 of 8).
+#[test]
+fn studio_at_128x96_recovers_its_true_materials() {
+    check_scene_at("studio.json", Some((128, 96)), &[], Budget::Full);
 }
 
 /// The loft's small sharp-lobed ball (roughness 0.15, specular 0.8) was a lottery at 8
