@@ -2,8 +2,8 @@
 //! in tests/fixtures/flip were written by scripts/flip/gen_fixtures.py from the reference's
 //! own output. Plus properties that need no reference.
 //!
-//! Agreement reached (the table printed by `cargo test --release --test flip_reference --
-//! --nocapture`): the maps are bit-identical on x86-64 Linux except for the fixture that
+//! Agreement reached (the table printed by `cargo test --release --test integration
+//! flip_reference:: -- --nocapture`): the maps are bit-identical on x86-64 Linux except for the fixture that
 //! goes through the sRGB round trip (max 5e-6); means differ by < 4e-7 (the reference sums
 //! in f32). The asserted tolerances leave room for another libm's last-bit differences:
 //! mean within 1e-5 (the brief asked for 2e-3); per pixel, mean absolute difference

@@ -50,7 +50,7 @@ use matfusion::estimate::irradiance::IrradianceOptions;
 use matfusion::io::sequence::open_sequence;
 use matfusion::pipeline::{load_mesh, Replay, ReplayOptions};
 
-mod common;
+use crate::common;
 use common::rel;
 
 fn sample() -> std::path::PathBuf {

@@ -9,7 +9,7 @@ use matfusion::estimate::MaskBox;
 use matfusion::io::sequence::open_sequence;
 use matfusion::pipeline::{load_mesh, Replay, ReplayOptions};
 
-mod common;
+use crate::common;
 use common::rel;
 
 /// The replay of all the sample's frames, shared by the tests of this file (run once).

@@ -10,7 +10,7 @@ use matfusion::io::sequence::open_sequence;
 use matfusion::pipeline::{load_mesh, Budget, Replay, ReplayOptions};
 use matfusion::scene::Scene;
 
-mod common;
+use crate::common;
 
 /// Replays the scene and compares with its truth. Objects named in `biased` (a bias of the
 /// fit that is known and open, issue 3) are not held to the tolerances; for them the test

@@ -2,7 +2,7 @@
 //! (`tests/fixtures/`), plus the bad-input cases on corrupted temporary copies.
 //!
 //! The fixture images were written once by `generate_fixtures` (ignored; run with
-//! `cargo test --test sequences -- --ignored generate_fixtures` to rewrite them).
+//! `cargo test --test integration sequences::generate_fixtures -- --ignored` to rewrite them).
 
 use std::path::{Path, PathBuf};
 
@@ -614,7 +614,7 @@ fn generate_fixtures() {
 }
 
 /// Timing note (not a benchmark harness): decode a 1200x680 half-float PIZ frame 20 times.
-/// Run with `cargo test --release --test sequences -- --ignored time_read_exr --nocapture`.
+/// Run with `cargo test --release --test integration sequences::time_read_exr -- --ignored --nocapture`.
 #[test]
 #[ignore = "timing note, run by hand in release"]
 fn time_read_exr() {

@@ -14,7 +14,7 @@ use matfusion::io::sequence::open_sequence;
 use matfusion::pipeline::{load_mesh, Replay, ReplayOptions};
 use matfusion::scene::Scene;
 
-mod common;
+use crate::common;
 
 /// Renders the sample room's description with coarse smooth balls into a temporary folder.
 fn render() -> tempfile::TempDir {

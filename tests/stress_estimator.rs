@@ -18,7 +18,7 @@
 //!
 //! Each case asserts the estimate, not only that nothing panicked.
 
-mod stress_support;
+use crate::stress_support;
 
 use std::sync::Arc;
 

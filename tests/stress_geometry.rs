@@ -25,7 +25,7 @@
 //! - **a camera inside a closed box**: every pixel of that frame back-facing (counted
 //!   exactly), nothing panics, the estimate bounded, the box unobserved.
 
-mod stress_support;
+use crate::stress_support;
 
 use glam::Vec3;
 use matfusion::frame::Frame;

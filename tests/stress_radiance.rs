@@ -26,7 +26,7 @@
 //!   they darken the estimate but keep it bounded); fully saturated (clipped) frames are all
 //!   flagged and leave the estimate of the other frames unchanged.
 
-mod stress_support;
+use crate::stress_support;
 
 use std::path::Path;
 
