@@ -136,6 +136,28 @@ pub fn confidence_taper(conf: f32, opts: &AlbedoOptions) -> f64 {
     (((conf - opts.min_confidence) / opts.confidence_taper) as f64).clamp(0.0, 1.0)
 }
 
+/// One object's sums over its elements in [`estimate_albedo`]; `w` is an element's weight
+/// (area x confidence x taper).
+#[derive(Clone, Copy, Debug, Default)]
+struct ObjectSums {
+    /// `sum w L` (diffuse radiance).
+    radiance: DVec3,
+    /// `sum w E` (irradiance).
+    irradiance: DVec3,
+    /// `sum w`.
+    weight: f64,
+    /// Elements with a weight.
+    used: usize,
+    /// Elements of the object.
+    count: usize,
+    /// The object's area, m^2.
+    area: f64,
+    /// `sum w (1 - c)`, `c` the element's confidence: the weight of unobserved light.
+    unobserved_weight: f64,
+    /// `sum w E_obs` (the irradiance from observed directions).
+    observed_irradiance: DVec3,
+}
+
 /// Estimates albedo from a radiance field and the irradiance gathered against it
 /// (`irradiance[e]`, as [`super::IrradianceOperator::gather`] returns it).
 pub fn estimate_albedo(
@@ -157,14 +179,12 @@ pub fn estimate_albedo(
             }
         }
     }
-    // Per object: (sum w L, sum w E, sum w, used, count, area, sum w (1 - c), sum w E_obs).
-    type Sums = (DVec3, DVec3, f64, usize, usize, f64, f64, DVec3);
-    let mut acc: BTreeMap<u32, Sums> = BTreeMap::new();
+    let mut acc: BTreeMap<u32, ObjectSums> = BTreeMap::new();
     for e in 0..el.len() as u32 {
         let a = el.area(e) as f64;
         let slot = acc.entry(el.object(e)).or_default();
-        slot.4 += 1;
-        slot.5 += a;
+        slot.count += 1;
+        slot.area += a;
         let (Some(d), Some(g)) = (field.diffuse(e), irradiance[e as usize]) else {
             elements.push(None);
             continue;
@@ -197,17 +217,27 @@ pub fn estimate_albedo(
         let taper = confidence_taper(conf, opts);
         if taper > 0.0 {
             let w = a * conf as f64 * taper;
-            slot.0 += l.as_dvec3() * w;
-            slot.1 += g.irradiance.as_dvec3() * w;
-            slot.2 += w;
-            slot.3 += 1;
-            slot.6 += w * (1.0 - conf.clamp(0.0, 1.0) as f64);
-            slot.7 += g.observed_irradiance.as_dvec3() * w;
+            slot.radiance += l.as_dvec3() * w;
+            slot.irradiance += g.irradiance.as_dvec3() * w;
+            slot.weight += w;
+            slot.used += 1;
+            slot.unobserved_weight += w * (1.0 - conf.clamp(0.0, 1.0) as f64);
+            slot.observed_irradiance += g.observed_irradiance.as_dvec3() * w;
         }
     }
     let objects = acc
         .into_iter()
-        .map(|(id, (wl, we, w, used, count, area, wu, weo))| {
+        .map(|(id, sums)| {
+            let ObjectSums {
+                radiance: wl,
+                irradiance: we,
+                weight: w,
+                used,
+                count,
+                area,
+                unobserved_weight: wu,
+                observed_irradiance: weo,
+            } = sums;
             let f = |l: f64, e: f64| {
                 if e > 0.0 {
                     (std::f64::consts::PI * l / e) as f32
