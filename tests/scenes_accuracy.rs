@@ -12,8 +12,8 @@ use matfusion::scene::Scene;
 
 use crate::common;
 
-/// Replays the scene and compares with its truth. Objects named in `biased` (a bias of the
-/// fit that is known and open, issue 3) are not held to the tolerances; for them the test
+/// Replays the scene and compares with its truth. Objects named in `biased` (a known limit
+/// of the fit, measured over seeds) are not held to the tolerances; for them the test
 /// asserts what the estimate does claim: a lobe, the true roughness inside the published
 /// `roughness_range`, the true specular amount within 3 published sigmas.
 fn check_scene(file: &str, biased: &[&str], budget: Budget) {
@@ -104,14 +104,15 @@ fn check_scene_at(file: &str, resolution: Option<(u32, u32)>, biased: &[&str], b
     assert!(failures.is_empty(), "failed: {failures:?}\n{}", lines.join("\n"));
 }
 
-/// The satin ball (roughness 0.6, specular 1, 15 % of its surface observed) reads
-/// roughness / specular 0.52-0.62 / 0.55-1.00 at seeds 1-8 from these 28-spp frames, 3 of 8
+/// In these 64x48 frames the satin ball (roughness 0.6, specular 1, 15 % of its surface
+/// observed) reads roughness / specular 0.52-0.62 / 0.55-1.00 at seeds 1-8 (28 spp), 3 of 8
 /// within the tolerances (this seed, 1, is not: 0.52 / 0.58); from 280-spp frames 3 of 4
-/// seeds are. A bias that follows the frames' noise and their resolution, open in issue 3,
-/// that the Monte Carlo noise of 8 directions per lobe used to hide (it scattered 0.38-0.99
+/// seeds are. A bias that follows the frames' noise and their resolution, that the Monte
+/// Carlo noise of 8 directions per lobe used to hide (it scattered 0.38-0.99
 /// and passed at this seed by chance): the same scene rendered at 128x96 reads 0.57-0.60 /
-/// 0.85-1.00 at seeds 1-8, all within the tolerances. Held to its published uncertainty
-/// here, to the tolerances in [`studio_satin_ball_within_the_tolerances`].
+/// 0.85-1.00 at seeds 1-8, all within the tolerances
+/// ([`studio_at_128x96_recovers_its_true_materials`]). Held to its published uncertainty
+/// here, to the tolerances in the ignored [`studio_satin_ball_within_the_tolerances`].
 #[test]
 fn studio_recovers_its_true_materials() {
     check_scene("studio.json", &["satin_ball"], Budget::Full);
