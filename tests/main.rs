@@ -1,6 +1,7 @@
 //! The integration tests, one test binary (each file a module): every integration test
 //! binary is linked with the release profile's thin LTO, some 35 s each on this 2-core
-//! machine, so 22 binaries took 13 minutes of CI to link (`Cargo.toml`: `autotests = false`).
+//! machine, so 22 of them (and the binary's empty unit-test harness, now off) took about 13
+//! minutes of CI to build (`Cargo.toml`: `autotests = false`).
 //! Run one file's tests with `cargo test --release --test integration FILE::`.
 
 mod common;

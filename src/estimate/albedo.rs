@@ -227,17 +227,7 @@ pub fn estimate_albedo(
     }
     let objects = acc
         .into_iter()
-        .map(|(id, sums)| {
-            let ObjectSums {
-                radiance: wl,
-                irradiance: we,
-                weight: w,
-                used,
-                count,
-                area,
-                unobserved_weight: wu,
-                observed_irradiance: weo,
-            } = sums;
+        .map(|(id, s)| {
             let f = |l: f64, e: f64| {
                 if e > 0.0 {
                     (std::f64::consts::PI * l / e) as f32
@@ -247,9 +237,10 @@ pub fn estimate_albedo(
                     0.0
                 }
             };
-            let apparent = (used > 0).then(|| Rgb::new(f(wl.x, we.x), f(wl.y, we.y), f(wl.z, we.z)));
-            let bound = weo + std::f64::consts::PI * wu * l_max;
-            let emitter = used > 0
+            let (wl, we) = (s.radiance, s.irradiance);
+            let apparent = (s.used > 0).then(|| Rgb::new(f(wl.x, we.x), f(wl.y, we.y), f(wl.z, we.z)));
+            let bound = s.observed_irradiance + std::f64::consts::PI * s.unobserved_weight * l_max;
+            let emitter = s.used > 0
                 && [(wl.x, bound.x), (wl.y, bound.y), (wl.z, bound.z)]
                     .iter()
                     .any(|&(l, b)| f(l, b) > 1.0);
@@ -260,9 +251,9 @@ pub fn estimate_albedo(
                     apparent,
                     emitter_candidate: apparent.is_some_and(|a| a.max_element() > 1.0),
                     emitter,
-                    confidence: if area > 0.0 { (w / area) as f32 } else { 0.0 },
-                    elements_used: used,
-                    elements: count,
+                    confidence: if s.area > 0.0 { (s.weight / s.area) as f32 } else { 0.0 },
+                    elements_used: s.used,
+                    elements: s.count,
                 },
             )
         })
