@@ -55,6 +55,35 @@ pub enum Error {
         /// What was wrong.
         reason: String,
     },
+    /// A frame whose image size differs from the size its sequence's intrinsics give.
+    #[error("image {path}: frame {frame} is {width}x{height}, the sequence's intrinsics say {expected_width}x{expected_height}")]
+    FrameSize {
+        /// The frame's image file.
+        path: PathBuf,
+        /// The frame's index in its sequence.
+        frame: usize,
+        /// The image's width.
+        width: u32,
+        /// The image's height.
+        height: u32,
+        /// The width the intrinsics give.
+        expected_width: u32,
+        /// The height the intrinsics give.
+        expected_height: u32,
+    },
+    /// A stage thread of the pipeline panicked (a bug, never bad input): the run's outputs
+    /// are those already written.
+    #[error("pipeline stage {stage} panicked")]
+    StagePanicked {
+        /// The stage.
+        stage: &'static str,
+    },
+    /// A thread pool could not be created.
+    #[error("thread pool: {0}")]
+    ThreadPool(String),
+    /// A run ended without publishing a snapshot.
+    #[error("no snapshot was published")]
+    NoSnapshot,
     /// Invalid arguments to a core routine (for example a non-rigid pose).
     #[error("invalid input: {0}")]
     Invalid(String),

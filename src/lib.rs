@@ -12,26 +12,28 @@
 //!   (x right, y down, z forward); pixel centres sit at integer coordinates;
 //! - roughness is perceptual: the GGX width is `alpha = roughness^2`.
 
-pub mod bench;
+pub mod app;
 pub mod brdf;
 pub mod camera;
+pub mod color;
 pub mod error;
 pub mod estimate;
 pub mod eval;
-pub mod evaluate;
+pub mod export;
 pub mod frame;
 pub mod io;
 pub mod live;
 #[cfg(feature = "rerun")]
-pub mod liveview;
+pub mod viewer;
 pub mod mesh;
 pub mod pipeline;
-pub mod publish;
 pub mod raycast;
 pub mod render;
 pub mod rng;
 pub mod sampling;
 pub mod scene;
+pub mod snapshot;
+pub mod stats;
 pub mod synth;
 
 pub use error::{Error, Result};

@@ -37,7 +37,7 @@
 //! the number past the largest index of earlier streams, so that a second producer that
 //! starts again from 0 neither repeats keys of the random streams nor goes backwards. For the
 //! first stream it is the producer's index itself: the same frames sent with the same seed
-//! (losslessly, to a server with [`crate::pipeline::ReplayOptions::realtime`] false) give the
+//! (losslessly, to a server with [`crate::pipeline::PipelineOptions::realtime`] false) give the
 //! materials of an offline replay, bit for bit.
 
 use std::io::{ErrorKind, Read, Write};
@@ -56,7 +56,7 @@ use crate::io::wire::{
 };
 use crate::mesh::Mesh;
 use crate::pipeline::{
-    IngestMetrics, LiveInput, LiveMessage, ReceivedFrame, Replay, ReplayOptions, ReplayReport, SkipReason,
+    IngestMetrics, LiveInput, LiveMessage, ReceivedFrame, Pacer, Pipeline, PipelineOptions, RunReport, SkipReason,
 };
 use crate::{Error, Result};
 
@@ -173,12 +173,12 @@ impl LiveServer {
         self,
         mesh: Mesh,
         out: &Path,
-        opts: ReplayOptions,
-        configure: impl FnOnce(&mut Replay),
-    ) -> Result<ReplayReport> {
+        opts: PipelineOptions,
+        configure: impl FnOnce(&mut Pipeline),
+    ) -> Result<RunReport> {
         let ingest = Arc::new(Mutex::new(IngestMetrics::default()));
         let (tx, rx) = bounded::<LiveMessage>(opts.channel_capacity.max(1));
-        let mut replay = Replay::live(
+        let mut replay = Pipeline::live(
             LiveInput {
                 messages: rx,
                 ingest: ingest.clone(),
@@ -816,16 +816,12 @@ pub fn send_sequence(seq: &dyn SequenceReader, addr: &str, opts: &SendOptions) -
     let mut not_sent = 0u64;
     let mut bytes = hello.len() as u64;
     let start = Instant::now();
-    let t0 = seq.frame_info(0).map_or(0.0, |f| f.timestamp);
+    let pacer = Pacer::start(seq.frame_info(0).map_or(0.0, |f| f.timestamp));
     let mut write_err = None;
     for i in 0..n {
         if opts.realtime {
             if let Some(info) = seq.frame_info(i) {
-                let due = start + Duration::from_secs_f64((info.timestamp - t0).max(0.0));
-                let now = Instant::now();
-                if due > now {
-                    std::thread::sleep(due - now);
-                }
+                pacer.wait_for(info.timestamp);
             }
         }
         let frame = if opts.preload {

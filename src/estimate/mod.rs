@@ -25,6 +25,7 @@ pub mod element;
 pub mod irradiance;
 pub mod observe;
 pub mod radiance;
+pub mod snapshot;
 pub mod unobserved;
 
 pub use albedo::{confidence_taper, estimate_albedo, AlbedoOptions, AlbedoReport, ElementAlbedo, ObjectAlbedo};

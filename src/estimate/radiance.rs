@@ -53,7 +53,7 @@ use glam::{DVec3, Vec3};
 
 use super::element::SurfaceElements;
 use super::observe::FrameObservations;
-use crate::render::pathtracer::luminance;
+use crate::color::luminance;
 use crate::rng::Pcg32;
 use crate::Rgb;
 

@@ -4,18 +4,13 @@
 //! Part of the numerical core: pixel buffers in, pixel buffers out; no IO. Buffers are
 //! interleaved 8-bit sRGB, 3 bytes a pixel, row-major from the top-left.
 
+pub use crate::color::{linear_to_srgb, luminance};
 use crate::frame::HdrImage;
 
 use super::metrics::percentile;
 
 /// The percentile of the reference's luminance that display tone mapping maps to white.
 pub const DISPLAY_WHITE_PERCENTILE: f64 = 99.0;
-
-/// BT.709 luminance of linear RGB: `0.2126 R + 0.7152 G + 0.0722 B`.
-#[inline]
-pub fn luminance(c: crate::Rgb) -> f32 {
-    0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z
-}
 
 /// The exposure scale that maps the [`DISPLAY_WHITE_PERCENTILE`]-th percentile of an
 /// image's BT.709 luminance (`0.2126 R + 0.7152 G + 0.0722 B`) to 1 (white). Falls back to
@@ -32,17 +27,6 @@ pub fn display_scale(reference: &HdrImage) -> f32 {
         1.0 / max
     } else {
         1.0
-    }
-}
-
-/// The sRGB OETF (IEC 61966-2-1) of a linear value in [0, 1]: `12.92 c` for
-/// `c <= 0.0031308`, else `1.055 c^(1/2.4) - 0.055`.
-#[inline]
-pub fn linear_to_srgb(c: f32) -> f32 {
-    if c <= 0.003_130_8 {
-        12.92 * c
-    } else {
-        1.055 * c.powf(1.0 / 2.4) - 0.055
     }
 }
 

@@ -28,6 +28,7 @@
 //! Non-finite input (NaN, +-inf) is rejected with [`EvalError::NonFinite`]: the reference
 //! would propagate NaN through the filters into whole neighbourhoods of the map.
 
+use crate::color::luminance;
 use glam::{Vec3, Vec4};
 use rayon::prelude::*;
 
@@ -326,12 +327,6 @@ const GAUSS_CZ2: (f32, f32) = (13.5, 0.025);
 const D65: Vec3 = Vec3::new(0.950_428_545, 1.0, 1.088_900_371);
 #[allow(clippy::excessive_precision)]
 const INV_D65: Vec3 = Vec3::new(1.052_156_925, 1.0, 0.918_357_670);
-
-/// BT.709 luminance of linear RGB.
-#[inline]
-fn luminance(c: Vec3) -> f32 {
-    0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z
-}
 
 #[inline]
 fn linear_rgb_to_xyz(c: Vec3) -> Vec3 {

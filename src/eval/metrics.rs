@@ -100,57 +100,7 @@ pub fn frame_metrics(reference: &HdrImage, test: &HdrImage, options: &FlipOption
     })
 }
 
-/// Summary statistics of a metric over frames.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Stats {
-    /// Number of values.
-    pub count: usize,
-    /// Arithmetic mean (0 for no values).
-    pub mean: f64,
-    /// Median: the middle value, or the mean of the two middle values for an even count
-    /// (0 for no values).
-    pub median: f64,
-    /// Smallest value (0 for no values).
-    pub min: f64,
-    /// Largest value (0 for no values).
-    pub max: f64,
-}
-
-/// [`Stats`] of `values` (NaN sorts last, as `f64::total_cmp` orders it).
-pub fn stats(values: &[f64]) -> Stats {
-    if values.is_empty() {
-        return Stats::default();
-    }
-    let mut sorted = values.to_vec();
-    sorted.sort_by(f64::total_cmp);
-    let n = sorted.len();
-    let median = if n % 2 == 1 {
-        sorted[n / 2]
-    } else {
-        0.5 * (sorted[n / 2 - 1] + sorted[n / 2])
-    };
-    Stats {
-        count: n,
-        mean: values.iter().sum::<f64>() / n as f64,
-        median,
-        min: sorted[0],
-        max: sorted[n - 1],
-    }
-}
-
-/// The value of rank `ceil(p / 100 * n) - 1` (nearest rank, 0-based, clamped to
-/// `[0, n - 1]`) of the finite values of `values`; `None` when none is finite.
-/// `p` is in percent (99 for the 99th percentile).
-pub fn percentile(values: &[f32], p: f64) -> Option<f32> {
-    let mut v: Vec<f32> = values.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return None;
-    }
-    let n = v.len();
-    let rank = ((p / 100.0 * n as f64).ceil() as usize).clamp(1, n) - 1;
-    let (_, x, _) = v.select_nth_unstable_by(rank, f32::total_cmp);
-    Some(*x)
-}
+pub use crate::stats::{percentile, stats, Stats};
 
 /// One frame of a comparison: the two errors and the improvement.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

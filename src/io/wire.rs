@@ -577,13 +577,13 @@ pub fn encode_payload(img: &HdrImage, pixel_format: PixelFormat, depth: Option<&
     out
 }
 
+/// The sRGB code value of a linear value on the wire's 8-bit path: NaN is 0, values above 1
+/// clip to 1.
 fn linear_to_srgb(c: f32) -> f32 {
     if c.is_nan() {
         0.0
-    } else if c <= 0.003_130_8 {
-        12.92 * c
     } else {
-        1.055 * c.min(1.0).powf(1.0 / 2.4) - 0.055
+        crate::color::linear_to_srgb(c.min(1.0))
     }
 }
 

@@ -7,7 +7,7 @@
 
 use crate::brdf::DisneyBrdf;
 use crate::mesh::Mesh;
-use crate::publish::ObjectMaterial;
+use crate::snapshot::ObjectEstimate;
 use crate::render::SurfaceMaterial;
 use crate::Rgb;
 
@@ -21,7 +21,7 @@ pub enum Reconstruction {
     /// The estimate: per-vertex albedo and each object's roughness and specular lobe.
     Full,
     /// The diffuse-only baseline: no lobe anywhere, every object's albedo scaled to its
-    /// [`ObjectMaterial::apparent_albedo`] (the lobe's mean left in, as a diffuse-only
+    /// [`ObjectEstimate::apparent_albedo`] (the lobe's mean left in, as a diffuse-only
     /// estimator would report it).
     DiffuseOnly,
 }
@@ -39,7 +39,7 @@ impl EstimatedMaterials {
     /// `vertex_albedo` must have one entry per mesh vertex (else `Err` with both counts).
     pub fn new(
         mesh: &Mesh,
-        objects: &[ObjectMaterial],
+        objects: &[ObjectEstimate],
         vertex_albedo: &[Rgb],
         which: Reconstruction,
     ) -> Result<Self, String> {
@@ -50,7 +50,7 @@ impl EstimatedMaterials {
                 mesh.positions.len()
             ));
         }
-        let by_id: std::collections::HashMap<u32, &ObjectMaterial> = objects.iter().map(|o| (o.id, o)).collect();
+        let by_id: std::collections::HashMap<u32, &ObjectEstimate> = objects.iter().map(|o| (o.id, o)).collect();
         let rgb = |a: Option<[f32; 3]>| a.map(Rgb::from_array);
         let materials: Vec<(u32, SurfaceMaterial)> = mesh
             .object_ids()

@@ -254,12 +254,13 @@ impl IndexedSequence {
         let image = read_frame_image_rows(&info.image_path, rows)?;
         let k = self.intrinsics;
         if (image.width, image.height) != (k.width, k.height) {
-            return Err(Error::Image {
+            return Err(Error::FrameSize {
                 path: info.image_path.clone(),
-                reason: format!(
-                    "frame {i} is {}x{}, the sequence's intrinsics say {}x{}",
-                    image.width, image.height, k.width, k.height
-                ),
+                frame: i,
+                width: image.width,
+                height: image.height,
+                expected_width: k.width,
+                expected_height: k.height,
             });
         }
         let depth = match &info.depth_path {

@@ -35,7 +35,8 @@ use std::path::Path;
 use crate::camera::Intrinsics;
 use crate::mesh::Mesh;
 use crate::pipeline::Progress;
-use crate::publish::{linear_to_srgb8, CameraView, MaterialSnapshot};
+use crate::color::linear_to_srgb8;
+use crate::snapshot::{CameraView, MaterialSnapshot};
 use crate::{Error, Result};
 
 /// What the live view shows and how often.
@@ -309,6 +310,57 @@ impl RerunView {
     /// Flushes what is buffered (blocking until it is written or sent).
     pub fn flush(&self) -> Result<()> {
         self.rec.flush_blocking().map_err(|e| rr_err("flush", e))
+    }
+}
+
+/// A replay followed in Rerun: frames as they are integrated (with an image every few,
+/// read again from the sequence on the follower's thread) and snapshots as they are
+/// published, until the run closes both channels.
+pub struct Follow {
+    /// Where the view goes.
+    pub view: RerunView,
+    /// The run's progress messages ([`crate::pipeline::Pipeline::progress`]).
+    pub progress: crossbeam_channel::Receiver<Progress>,
+    /// The run's snapshots ([`crate::pipeline::Pipeline::subscribe`]).
+    pub snapshots: crossbeam_channel::Receiver<std::sync::Arc<MaterialSnapshot>>,
+    /// The sequence, for the frames' images.
+    pub reader: Box<dyn crate::io::sequence::SequenceReader>,
+}
+
+impl Follow {
+    /// Logs until the run ends, then flushes the view (a failure is logged, not returned:
+    /// the run's outputs do not depend on the view).
+    pub fn run(self) {
+        let Follow {
+            mut view,
+            progress,
+            snapshots,
+            reader,
+        } = self;
+        let (mut progress_open, mut snapshots_open) = (true, true);
+        let (no_progress, no_snapshots) = (crossbeam_channel::never(), crossbeam_channel::never());
+        while progress_open || snapshots_open {
+            crossbeam_channel::select! {
+                recv(if progress_open { &progress } else { &no_progress }) -> p => match p {
+                    Ok(p) => {
+                        view.frame(&p);
+                        if view.wants_image(p.frames_used) {
+                            if let Ok(f) = reader.read_frame(p.view.frame as usize) {
+                                view.image(p.view.frame, &f.image);
+                            }
+                        }
+                    }
+                    Err(_) => progress_open = false,
+                },
+                recv(if snapshots_open { &snapshots } else { &no_snapshots }) -> s => match s {
+                    Ok(s) => view.snapshot(&s),
+                    Err(_) => snapshots_open = false,
+                },
+            }
+        }
+        if let Err(e) = view.flush() {
+            log::warn!("{e}");
+        }
     }
 }
 

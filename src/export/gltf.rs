@@ -38,7 +38,8 @@ use std::path::Path;
 use serde_json::{json, Value};
 
 use crate::mesh::Mesh;
-use crate::publish::{write_atomic, ObjectMaterial};
+use crate::io::atomic::write_atomic;
+use crate::snapshot::ObjectEstimate;
 use crate::{Error, Result, Rgb};
 
 /// The index of refraction whose normal-incidence reflectance is matfusion's `F0` of a
@@ -53,7 +54,7 @@ const UNSIGNED_INT: u32 = 5125;
 const TRIANGLES: u32 = 4;
 
 /// The glTF material of one object (module docs).
-fn material(o: &ObjectMaterial) -> Value {
+fn material(o: &ObjectEstimate) -> Value {
     let name = o.name.clone().unwrap_or_else(|| format!("object {}", o.id));
     if o.emitter {
         let e = o
@@ -101,7 +102,7 @@ fn material(o: &ObjectMaterial) -> Value {
 /// The `.glb` bytes of `mesh` with per-vertex albedo `vertex_albedo` and the materials of
 /// `objects` (module docs). Faces of an object missing from `objects` get a grey diffuse
 /// material. Errors when the albedo does not have one value per vertex.
-pub fn glb_bytes(mesh: &Mesh, vertex_albedo: &[Rgb], objects: &[ObjectMaterial]) -> Result<Vec<u8>> {
+pub fn glb_bytes(mesh: &Mesh, vertex_albedo: &[Rgb], objects: &[ObjectEstimate]) -> Result<Vec<u8>> {
     if vertex_albedo.len() != mesh.positions.len() {
         return Err(Error::Invalid(format!(
             "glTF export: {} albedo values for {} vertices",
@@ -219,7 +220,7 @@ fn assemble_glb(doc: &Value, mut bin: Vec<u8>) -> Vec<u8> {
 }
 
 /// Writes [`glb_bytes`] to `path` atomically.
-pub fn write_glb(path: &Path, mesh: &Mesh, vertex_albedo: &[Rgb], objects: &[ObjectMaterial]) -> Result<()> {
+pub fn write_glb(path: &Path, mesh: &Mesh, vertex_albedo: &[Rgb], objects: &[ObjectEstimate]) -> Result<()> {
     let bytes = glb_bytes(mesh, vertex_albedo, objects)?;
     if bytes.len() > u32::MAX as usize {
         return Err(Error::Invalid(format!(
@@ -268,9 +269,9 @@ mod tests {
     use super::*;
     use glam::Vec3;
 
-    fn object(id: u32, roughness: f32, specular: f32, emission: Option<[f32; 3]>) -> ObjectMaterial {
+    fn object(id: u32, roughness: f32, specular: f32, emission: Option<[f32; 3]>) -> ObjectEstimate {
         let albedo = emission.is_none().then_some([0.5, 0.4, 0.3]);
-        ObjectMaterial::for_test(id, (id == 2).then_some("ball"), albedo, roughness, specular, emission)
+        ObjectEstimate::for_test(id, (id == 2).then_some("ball"), albedo, roughness, specular, emission)
     }
 
     /// Two quads of objects 1 and 2 and a triangle of object 3 (an emitter): the GLB's

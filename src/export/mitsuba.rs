@@ -53,7 +53,8 @@ use glam::{DMat4, Vec3};
 
 use crate::io::ply::{write_ply, VertexProperty};
 use crate::mesh::Mesh;
-use crate::publish::{write_atomic, CameraView, ObjectMaterial};
+use crate::io::atomic::write_atomic;
+use crate::snapshot::{CameraView, ObjectEstimate};
 use crate::render::estimated::{EstimatedMaterials, Reconstruction};
 use crate::{Error, Result, Rgb};
 
@@ -109,7 +110,7 @@ fn fallback_view(mesh: &Mesh) -> CameraView {
 
 /// Writes the Mitsuba 3 scene of an estimate into `dir` (created): `meshes/object_<id>.ply`
 /// for every object of `mesh`, then `scene.xml` (each file atomically). `vertex_albedo` and
-/// `objects` as published ([`crate::publish::MaterialSnapshot`]); `view` is the default
+/// `objects` as published ([`crate::snapshot::MaterialSnapshot`]); `view` is the default
 /// camera (module docs).
 ///
 /// Errors: a `vertex_albedo` whose length is not the vertex count, and IO errors (naming
@@ -118,7 +119,7 @@ pub fn write_scene(
     dir: &Path,
     mesh: &Mesh,
     vertex_albedo: &[Rgb],
-    objects: &[ObjectMaterial],
+    objects: &[ObjectEstimate],
     view: Option<&CameraView>,
 ) -> Result<()> {
     let est = EstimatedMaterials::new(mesh, objects, vertex_albedo, Reconstruction::Full)
@@ -202,7 +203,7 @@ pub fn write_scene(
 "#,
     );
 
-    let by_id: std::collections::HashMap<u32, &ObjectMaterial> = objects.iter().map(|o| (o.id, o)).collect();
+    let by_id: std::collections::HashMap<u32, &ObjectEstimate> = objects.iter().map(|o| (o.id, o)).collect();
     for (&id, tris) in &by_object {
         let Some(m) = est.material(id) else { continue };
         // The object's own vertices, compacted, with their albedo.
@@ -313,8 +314,8 @@ mod tests {
         roughness: f32,
         specular: f32,
         emission: Option<[f32; 3]>,
-    ) -> ObjectMaterial {
-        ObjectMaterial::for_test(id, Some(&format!("o{id}")), albedo, roughness, specular, emission)
+    ) -> ObjectEstimate {
+        ObjectEstimate::for_test(id, Some(&format!("o{id}")), albedo, roughness, specular, emission)
     }
 
     #[test]

@@ -1,0 +1,219 @@
+//! `replay` and `live`: a run of the pipeline with a progress bar (and, with `--rerun`, the
+//! Rerun live view), then its one-screen summary.
+
+use anyhow::{bail, Context, Result};
+use matfusion::app::replay::{open_replay, read_names};
+use matfusion::io::load_mesh;
+use matfusion::pipeline::{Budget, Pipeline, PipelineOptions, RunReport};
+
+use super::args::{LiveArgs, ReplayArgs};
+use super::progress_bar;
+
+/// `matfusion replay`.
+pub fn replay(a: &ReplayArgs, threads: Option<usize>) -> Result<()> {
+    #[cfg(not(feature = "rerun"))]
+    if let Some(t) = &a.rerun {
+        bail!("--rerun {t}: this matfusion was built without the Rerun live view (build it with `cargo build --release --features rerun`)");
+    }
+    let budget = a.budget.map_or(if a.realtime { Budget::Realtime } else { Budget::Full }, Budget::from);
+    let mut opts = PipelineOptions {
+        realtime: a.realtime,
+        seed: a.seed,
+        holdout_every: a.holdout_every,
+        max_frames: a.frames,
+        threads,
+        ..PipelineOptions::preset(budget)
+    };
+    if let Some(p) = a.pixel_budget {
+        opts.budget.pixels = p;
+    }
+    if let Some(n) = a.publish_every {
+        opts.budget.publish_every = n;
+    }
+    if let Some(n) = &a.names {
+        opts.names = Some(read_names(n)?);
+    }
+    let inputs = open_replay(&a.seq, a.mesh.as_deref())?;
+    if let Some(w) = &inputs.mesh_warning {
+        log::warn!("{w}");
+    }
+    let total = opts.max_frames.map_or(inputs.reader.len(), |m| m.min(inputs.reader.len())) as u64;
+    let pb = progress_bar(total, "replay");
+    let mut run = Pipeline::replay(inputs.reader, inputs.mesh, &a.out, opts);
+    let progress = run.progress();
+    #[cfg(feature = "rerun")]
+    let view = match &a.rerun {
+        Some(t) => Some(matfusion::viewer::Follow {
+            view: matfusion::viewer::RerunView::open(t, Default::default())?,
+            progress: run.progress(),
+            snapshots: run.subscribe(),
+            reader: matfusion::io::sequence::open_sequence(&a.seq)?,
+        }),
+        None => None,
+    };
+    let report = std::thread::scope(|s| {
+        let handle = s.spawn(move || run.run());
+        #[cfg(feature = "rerun")]
+        let logger = view.map(|v| s.spawn(move || v.run()));
+        for p in progress {
+            pb.set_position(p.frames_seen);
+            pb.set_message(format!("{} used", p.frames_used));
+        }
+        #[cfg(feature = "rerun")]
+        if let Some(l) = logger {
+            let _ = l.join();
+        }
+        handle.join()
+    });
+    pb.finish_and_clear();
+    let report = match report {
+        Ok(r) => r?,
+        Err(_) => bail!("the replay panicked"),
+    };
+    print_summary(&format!("replay {} -> {}", a.seq.display(), a.out.display()), &report);
+    Ok(())
+}
+
+/// `matfusion live`.
+pub fn live(a: &LiveArgs, threads: Option<usize>) -> Result<()> {
+    let mut opts = PipelineOptions {
+        realtime: !a.deterministic,
+        seed: a.seed,
+        threads,
+        ..PipelineOptions::preset(a.budget.into())
+    };
+    if let Some(p) = a.pixel_budget {
+        opts.budget.pixels = p;
+    }
+    if let Some(n) = a.publish_every {
+        opts.budget.publish_every = n;
+    }
+    if let Some(n) = &a.names {
+        opts.names = Some(read_names(n)?);
+    }
+    if !(a.idle_timeout.is_finite() && a.idle_timeout > 0.0) {
+        bail!("--idle-timeout must be a positive number of seconds");
+    }
+    let (mesh, warning) = load_mesh(&a.mesh)?;
+    if let Some(w) = warning {
+        log::warn!("{w}");
+    }
+    let live = matfusion::live::LiveOptions {
+        limits: matfusion::io::wire::Limits {
+            max_pixels: a.max_pixels,
+        },
+        idle_timeout: std::time::Duration::from_secs_f64(a.idle_timeout),
+        max_streams: a.max_streams,
+    };
+    let server = matfusion::live::LiveServer::bind(&a.listen, live)?;
+    let stop = server.shutdown_handle();
+    let mut signals = signal_hook::iterator::Signals::new([signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM])
+        .context("installing the SIGINT/SIGTERM handler")?;
+    let signal_handle = signals.handle();
+    let watcher = std::thread::spawn(move || {
+        if let Some(sig) = signals.forever().next() {
+            eprintln!("matfusion live: signal {sig}: ending the stream and writing the final snapshot");
+            stop.shutdown();
+        }
+    });
+    eprintln!(
+        "matfusion live: listening on {} (wire v{}), publishing into {}",
+        server.local_addr(),
+        matfusion::io::wire::VERSION,
+        a.out.display()
+    );
+    let report = server.run(mesh, &a.out, opts, |_| {});
+    signal_handle.close();
+    let _ = watcher.join();
+    let report = report?;
+    print_summary(&format!("live {} -> {}", a.listen, a.out.display()), &report);
+    Ok(())
+}
+
+/// The one-screen summary of a run (replay or live).
+pub fn print_summary(title: &str, report: &RunReport) {
+    let m = &report.metrics;
+    let f = &m.frames;
+    let reasons: Vec<String> = f
+        .skipped_by_reason
+        .iter()
+        .map(|(r, n)| format!("{n} {}", r.name()))
+        .collect();
+    println!(
+        "{title}: {} frames in, {} used, {} skipped{}, {} dropped",
+        f.frames_in,
+        f.used,
+        f.skipped,
+        if reasons.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", reasons.join(", "))
+        },
+        f.dropped
+    );
+    print_objects(report);
+    let l = &m.latency_ms;
+    println!(
+        "latency p50 {:.1} ms p99 {:.1} ms (decode p50 {:.1} ms, associate {:.1} ms, accumulate {:.1} ms, snapshot {:.1} ms); \
+         {} snapshots; {:.2} M rays; wall {:.2} s ({:.1} frames/s, {} threads)",
+        l.overall.p50,
+        l.overall.p99,
+        l.decode.p50,
+        l.associate.p50,
+        l.accumulate.p50,
+        l.snapshot.p50,
+        m.snapshots,
+        m.rays.total as f64 / 1e6,
+        m.wall_time_s,
+        m.frames_per_second,
+        m.threads
+    );
+    println!(
+        "work skipped: {} redundant frames observed lightly; BRDF fits stopped (found diffuse) for objects {:?}; \
+         {} flagged pixels cast no ray; {} snapshot states superseded",
+        f.redundant,
+        m.diffuse_objects_frozen.keys().collect::<Vec<_>>(),
+        m.pixels.flagged,
+        m.states_superseded
+    );
+    if let Some(g) = &m.ingest {
+        println!(
+            "live: {} connections, {} streams ({} refused, {} protocol errors, {} disconnects), {:.1} MB in; \
+             arrival to published snapshot p50 {:.0} ms p99 {:.0} ms",
+            g.connections,
+            g.streams,
+            g.refused_connections,
+            g.protocol_errors,
+            g.disconnects,
+            g.bytes_in as f64 / 1e6,
+            m.latency_ms.to_snapshot.p50,
+            m.latency_ms.to_snapshot.p99
+        );
+    }
+}
+
+/// The table of objects of a run's final snapshot.
+fn print_objects(report: &RunReport) {
+    println!(
+        "{:>4} {:<14} {:>20} {:>6} {:>6} {:>5} {:>8} {:>9}",
+        "id", "name", "albedo", "rough", "spec", "emit", "conf", "obs"
+    );
+    for o in &report.snapshot.objects {
+        let albedo = match (o.albedo, o.emission) {
+            (_, Some(e)) => format!("L {:.2} {:.2} {:.2}", e[0], e[1], e[2]),
+            (Some(a), _) => format!("{:.3} {:.3} {:.3}", a[0], a[1], a[2]),
+            _ => "-".into(),
+        };
+        println!(
+            "{:>4} {:<14} {:>20} {:>6.3} {:>6.3} {:>5} {:>8.2} {:>9}",
+            o.id,
+            o.name.as_deref().unwrap_or("-"),
+            albedo,
+            o.roughness,
+            o.specular,
+            if o.emitter { "yes" } else { "" },
+            o.uncertainty.albedo_confidence,
+            o.observations
+        );
+    }
+}

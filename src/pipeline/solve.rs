@@ -1,0 +1,155 @@
+//! Solve: snapshots from estimator states, off the per-frame path. It owns what carries
+//! from one snapshot to the next (the version counter, the emitters of the last snapshot),
+//! sends accumulate its verdicts (objects found diffuse, objects found glossy) and the
+//! snapshots on to publish.
+
+use std::collections::BTreeSet;
+use std::sync::Arc;
+use std::time::Instant;
+
+use crossbeam_channel::{Receiver, Sender};
+
+use super::accumulate::{EstimatorState, HandOff, Verdict};
+use super::metrics::Timings;
+use super::options::PipelineOptions;
+use crate::estimate::{snapshot, solve_unobserved, SurfaceElements, UnobservedOptions};
+use crate::mesh::Mesh;
+use crate::snapshot::MaterialSnapshot;
+use crate::Rgb;
+
+pub(super) struct SolveStats {
+    pub(super) snapshot: Timings,
+    pub(super) superseded: u64,
+}
+
+/// The owner of what carries from one snapshot to the next: the version counter and the
+/// emitters of the last snapshot.
+pub(super) struct Solver<'a> {
+    mesh: Arc<Mesh>,
+    elements: Arc<SurfaceElements>,
+    opts: &'a PipelineOptions,
+    emitters: BTreeSet<u32>,
+    version: u64,
+}
+
+impl<'a> Solver<'a> {
+    pub(super) fn new(mesh: Arc<Mesh>, elements: Arc<SurfaceElements>, opts: &'a PipelineOptions) -> Self {
+        Solver {
+            mesh,
+            elements,
+            opts,
+            emitters: BTreeSet::new(),
+            version: 0,
+        }
+    }
+
+    /// Solves every state in order (offline), or in real time the newest one waiting
+    /// (states that a newer one overtook in the queue are superseded and counted; the
+    /// last state is always solved).
+    pub(super) fn run(
+        mut self,
+        pool: &rayon::ThreadPool,
+        rx: Receiver<HandOff>,
+        tx: Sender<(Arc<MaterialSnapshot>, Vec<Instant>)>,
+        verdicts: Sender<Verdict>,
+    ) -> SolveStats {
+        let mut st = SolveStats {
+            snapshot: Timings::default(),
+            superseded: 0,
+        };
+        while let Ok(HandOff {
+            mut state,
+            mut arrivals,
+        }) = rx.recv()
+        {
+            if self.opts.realtime {
+                while let Ok(newer) = rx.try_recv() {
+                    state = newer.state;
+                    arrivals.extend(newer.arrivals);
+                    st.superseded += 1;
+                }
+            }
+            let t = Instant::now();
+            let snap = pool.install(|| self.snapshot(&state));
+            st.snapshot.push(t.elapsed());
+            drop(state);
+            let min = self.opts.skip_diffuse_after;
+            let diffuse = if min == 0 {
+                BTreeSet::new()
+            } else {
+                snap.objects
+                    .iter()
+                    .filter(|o| o.diffuse_only && !o.emitter && o.uncertainty.brdf_observations >= min)
+                    .map(|o| o.id)
+                    .collect()
+            };
+            let glossy = snap
+                .objects
+                .iter()
+                .filter(|o| !o.diffuse_only && !o.emitter)
+                .map(|o| o.id)
+                .collect();
+            let _ = verdicts.send(Verdict { diffuse, glossy });
+            if tx.send((snap, arrivals)).is_err() {
+                break;
+            }
+        }
+        st
+    }
+
+    /// Computes a snapshot of `st`: the radiosity fixed point of `estimate::unobserved`
+    /// (irradiance with the unobserved surfaces' light solved for, and albedo; deterministic
+    /// within the snapshot), the BRDF fits, and what is published per object and per vertex
+    /// ([`crate::estimate::snapshot`]).
+    fn snapshot(&mut self, st: &EstimatorState) -> Arc<MaterialSnapshot> {
+        use rayon::prelude::*;
+        self.version += 1;
+        let solved = solve_unobserved(&st.irradiance, &st.field, &self.opts.albedo, &UnobservedOptions::default());
+        // Incident radiance for the BRDF fits: the field's mean, unobserved elements as solved.
+        let radiance: Vec<Rgb> = solved.radiance.iter().map(|r| r.unwrap_or(Rgb::ZERO)).collect();
+        self.emitters = snapshot::emitters(&solved.albedo);
+        let emitters = &self.emitters;
+        let fits: Vec<_> = st
+            .fits
+            .par_iter()
+            .map(|(id, fit)| {
+                if emitters.contains(id) || fit.kept() == 0 {
+                    None
+                } else {
+                    fit.fit(&|e| radiance[e as usize])
+                }
+            })
+            .collect();
+        let corrected = snapshot::lobe_corrected_albedo(&st.fits, &fits, &radiance, &solved.irradiance);
+        let objects = snapshot::object_estimates(
+            &st.fits,
+            &fits,
+            &snapshot::SnapshotInputs {
+                report: &solved.albedo,
+                field: &st.field,
+                emitters,
+                corrected: &corrected,
+                observations: &st.observations,
+                names: self.opts.names.as_ref(),
+            },
+        );
+        let (vertex_albedo, vertex_confidence) = snapshot::vertex_albedo(
+            &self.mesh,
+            &self.elements,
+            &solved.albedo,
+            &objects,
+            &corrected,
+            emitters,
+        );
+        Arc::new(MaterialSnapshot {
+            version: self.version,
+            frames_seen: st.frames_seen,
+            frames_used: st.frames_used,
+            objects,
+            vertex_albedo,
+            vertex_confidence,
+            view: st.last_view,
+            mesh: self.mesh.clone(),
+        })
+    }
+}

@@ -1,0 +1,198 @@
+//! The estimate as the rest of the program sees it: a [`MaterialSnapshot`], immutable and
+//! versioned, made by the pipeline's solve stage and shared as an `Arc` by the publisher,
+//! subscribers, exporters and live views. Per object an [`ObjectEstimate`] (albedo,
+//! roughness, specular, emission and how sure each is); per mesh vertex the albedo and its
+//! confidence; the camera last integrated. `materials.json` is its serialisation
+//! ([`MaterialSnapshot::to_json`]; it holds no timing, so two runs over the same input with
+//! the same seed give the same bytes). Plain data: no IO, no threads.
+
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+
+use crate::camera::{Intrinsics, Pose};
+use crate::mesh::Mesh;
+use crate::Rgb;
+
+/// How sure the estimate of one object is.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MaterialUncertainty {
+    /// The albedo's confidence in `[0, 1]`: area-weighted fraction of the object's
+    /// irradiance that comes from observed surfaces, over the elements used (see
+    /// [`crate::estimate::ObjectAlbedo::confidence`]).
+    pub albedo_confidence: f32,
+    /// One-sigma uncertainty of the roughness; `None` without a BRDF fit.
+    pub roughness_sigma: Option<f32>,
+    /// One-sigma uncertainty of the specular amount; `None` without a BRDF fit.
+    pub specular_sigma: Option<f32>,
+    /// The roughness values the BRDF fit cannot tell apart from its best within the noise
+    /// of its residual curve (`[lo, hi]`, perceptual; see
+    /// [`crate::estimate::brdf_fit::BrdfFit::roughness_range`]); `None` without a fit or for
+    /// an object reported diffuse.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub roughness_range: Option<[f32; 2]>,
+    /// Fraction of the object's area observed by at least one frame.
+    pub observed_fraction: f32,
+    /// Observations in the object's BRDF reservoir (what the roughness and specular rest
+    /// on).
+    pub brdf_observations: usize,
+}
+
+/// The estimated material of one object.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ObjectEstimate {
+    /// Object id (the mesh's per-face id).
+    pub id: u32,
+    /// Name, when the caller gave a names map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// Linear diffuse albedo (the estimator's area- and confidence-weighted ratio of sums,
+    /// clamped to `[0, 1]`); `None` for emitters and for objects with no usable element.
+    pub albedo: Option<[f32; 3]>,
+    /// The albedo a diffuse-only reconstruction of the same run reports: the lobe's mean
+    /// over the views left in (`albedo` takes the fitted lobe out of every observation of a
+    /// glossy object). Equal to `albedo` for diffuse objects; `None` where `albedo` is.
+    /// `render --diffuse-only` (the source paper's baseline) uses it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub apparent_albedo: Option<[f32; 3]>,
+    /// Perceptual roughness (1 for diffuse objects).
+    pub roughness: f32,
+    /// Specular amount, `F0 = 0.08 specular` (0 for diffuse objects).
+    pub specular: f32,
+    /// True when no specular lobe is reported (fit refused, or its signal too weak).
+    #[serde(default)]
+    pub diffuse_only: bool,
+    /// True when the object sends out more light than it receives (apparent albedo > 1).
+    pub emitter: bool,
+    /// Emitters only: the area-weighted mean observed radiance, linear.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub emission: Option<[f32; 3]>,
+    /// Pixel observations of the object integrated so far.
+    #[serde(default)]
+    pub observations: u64,
+    /// How sure the estimate is.
+    #[serde(default)]
+    pub uncertainty: MaterialUncertainty,
+}
+
+/// A camera of the capture: the frame the estimate last integrated, where it was seen from.
+/// Exports use it as the default view (a Mitsuba scene's sensor). In `materials.json` as
+/// `"view": {"frame", "camera_to_world" (16 numbers, row-major, OpenCV axes, world
+/// coordinates of the mesh as given), "intrinsics"}`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "ViewDoc", into = "ViewDoc")]
+pub struct CameraView {
+    /// Index of the frame in its sequence.
+    pub frame: u64,
+    /// Camera-to-world pose, OpenCV axes, world coordinates.
+    pub pose: Pose,
+    /// The frame's intrinsics.
+    pub intrinsics: Intrinsics,
+}
+
+/// [`CameraView`] as written.
+#[derive(Clone, Copy, Serialize, Deserialize)]
+struct ViewDoc {
+    frame: u64,
+    camera_to_world: [f64; 16],
+    intrinsics: Intrinsics,
+}
+
+impl From<CameraView> for ViewDoc {
+    fn from(v: CameraView) -> Self {
+        ViewDoc {
+            frame: v.frame,
+            camera_to_world: v.pose.to_row_major(),
+            intrinsics: v.intrinsics,
+        }
+    }
+}
+
+impl TryFrom<ViewDoc> for CameraView {
+    type Error = String;
+    fn try_from(d: ViewDoc) -> std::result::Result<Self, String> {
+        d.intrinsics.validate().map_err(|e| format!("view intrinsics: {e}"))?;
+        Ok(CameraView {
+            frame: d.frame,
+            pose: Pose::from_row_major(&d.camera_to_world).map_err(|e| format!("view camera_to_world: {e}"))?,
+            intrinsics: d.intrinsics,
+        })
+    }
+}
+
+#[cfg(test)]
+impl ObjectEstimate {
+    /// A material for the exporters' unit tests: apparent albedo = albedo, observed once,
+    /// default uncertainty, diffuse-only when `specular` is 0, an emitter when `emission`
+    /// is given.
+    pub(crate) fn for_test(
+        id: u32,
+        name: Option<&str>,
+        albedo: Option<[f32; 3]>,
+        roughness: f32,
+        specular: f32,
+        emission: Option<[f32; 3]>,
+    ) -> Self {
+        ObjectEstimate {
+            id,
+            name: name.map(String::from),
+            albedo,
+            apparent_albedo: albedo,
+            roughness,
+            specular,
+            diffuse_only: specular == 0.0,
+            emitter: emission.is_some(),
+            emission,
+            observations: 1,
+            uncertainty: MaterialUncertainty::default(),
+        }
+    }
+}
+
+/// An immutable, versioned estimate of the scene's materials.
+#[derive(Clone, Debug)]
+pub struct MaterialSnapshot {
+    /// 1 for the first snapshot of a run, then +1 for each.
+    pub version: u64,
+    /// Frames of the sequence the estimate has gone past: index of the last integrated frame
+    /// plus one (used, skipped and dropped frames alike).
+    pub frames_seen: u64,
+    /// Frames integrated into the estimate.
+    pub frames_used: u64,
+    /// Per object, by ascending id.
+    pub objects: Vec<ObjectEstimate>,
+    /// Linear albedo per mesh vertex (see [`crate::estimate::snapshot`] for how it is averaged).
+    pub vertex_albedo: Vec<Rgb>,
+    /// Confidence of the albedo per mesh vertex in `[0, 1]`: the elements' observed
+    /// irradiance fraction, averaged as the albedo is (0 where nothing was estimated).
+    pub vertex_confidence: Vec<f32>,
+    /// The camera of the last frame integrated (`None` before the first).
+    pub view: Option<CameraView>,
+    /// The mesh the estimate is defined on (shared, never copied).
+    pub mesh: Arc<Mesh>,
+}
+
+#[derive(Serialize)]
+struct MaterialsDoc<'a> {
+    version: u64,
+    frames_seen: u64,
+    frames_used: u64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    view: Option<CameraView>,
+    objects: &'a [ObjectEstimate],
+}
+
+impl MaterialSnapshot {
+    /// The `materials.json` text (pretty-printed, newline-terminated). Holds no timing.
+    pub fn to_json(&self) -> String {
+        let doc = MaterialsDoc {
+            version: self.version,
+            frames_seen: self.frames_seen,
+            frames_used: self.frames_used,
+            view: self.view,
+            objects: &self.objects,
+        };
+        serde_json::to_string_pretty(&doc).expect("materials serialise") + "\n"
+    }
+}
+
