@@ -11,9 +11,10 @@
 
 use std::time::Instant;
 
+use matfusion::io::load_mesh;
 use matfusion::io::sequence::open_sequence;
 use matfusion::live::{send_sequence, LiveOptions, LiveServer, SendOptions};
-use matfusion::pipeline::{load_mesh, Budget, ReplayOptions};
+use matfusion::pipeline::{Budget, PipelineOptions};
 
 mod common;
 use common::capture::{ensure_sequence, HEIGHT, WIDTH};
@@ -55,11 +56,10 @@ fn main() {
             )
             .expect("bind");
             let addr = server.local_addr().to_string();
-            let opts = ReplayOptions {
+            let opts = PipelineOptions {
                 realtime: true,
-                ..ReplayOptions::default()
-            }
-            .with_budget(Budget::Realtime);
+                ..PipelineOptions::preset(Budget::Realtime)
+            };
             let m = mesh.clone();
             let dir = out.path().to_path_buf();
             let run = std::thread::spawn(move || server.run(m, &dir, opts, |_| {}));

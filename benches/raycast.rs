@@ -168,7 +168,7 @@ fn flat_room(reps: usize) {
         0,
     )
     .unwrap();
-    let mesh = matfusion::bench::subdivide(&room, faces).unwrap();
+    let mesh = matfusion::app::bench::subdivide(&room, faces).unwrap();
     let t0 = Instant::now();
     let padded = RayCaster::new(&mesh);
     let t_padded = t0.elapsed().as_secs_f64();

@@ -12,8 +12,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use matfusion::estimate::{ObserveOptions, PixelPlan};
+use matfusion::io::load_mesh;
 use matfusion::io::sequence::open_sequence;
-use matfusion::pipeline::{load_mesh, Budget, Replay, ReplayOptions, ReplayReport};
+use matfusion::pipeline::{Budget, Pipeline, PipelineOptions, RunReport};
 
 mod common;
 
@@ -58,7 +59,7 @@ fn main() {
         push("decode only: frames/s", decode_fps);
         push("decode only: ms/frame p50", per_frame[per_frame.len() / 2]);
         // (1b) Decode only the rows the real-time budget's pixel plans need (bands).
-        let observe = ReplayOptions::default().with_budget(Budget::Realtime).observe;
+        let observe = PipelineOptions::preset(Budget::Realtime).observe_options();
         let k = reader.intrinsics();
         let t = Instant::now();
         for i in 0..reader.len() {
@@ -115,7 +116,7 @@ fn main() {
 fn decoders(seq: &Path, n: usize) {
     use matfusion::io::image::{read_exr_generic, read_exr_rows, read_exr_with, ExrThreads};
     let files: Vec<PathBuf> = (0..n).map(|i| seq.join(format!("results/frame{i:06}.exr"))).collect();
-    let observe = ReplayOptions::default().with_budget(Budget::Realtime).observe;
+    let observe = PipelineOptions::preset(Budget::Realtime).observe_options();
     let mut t = [Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new()];
     for (i, f) in files.iter().enumerate() {
         let plan = PixelPlan::new(WIDTH, HEIGHT, i as u64, &ObserveOptions { seed: 1, ..observe });
@@ -151,20 +152,19 @@ fn decoders(seq: &Path, n: usize) {
 }
 
 /// Errors of a replay's final materials against the sequence's truth ([`common::errors`]).
-fn errors(seq: &Path, r: &(ReplayReport, serde_json::Value)) -> (f64, f64, f64) {
+fn errors(seq: &Path, r: &(RunReport, serde_json::Value)) -> (f64, f64, f64) {
     let truth: serde_json::Value =
         serde_json::from_slice(&std::fs::read(seq.join("truth/materials.json")).expect("truth")).expect("json");
     common::errors(&r.1, &truth)
 }
 
-fn replay(seq: &Path, mesh: &matfusion::mesh::Mesh, realtime: bool) -> (ReplayReport, serde_json::Value) {
+fn replay(seq: &Path, mesh: &matfusion::mesh::Mesh, realtime: bool) -> (RunReport, serde_json::Value) {
     let out = tempfile::tempdir().expect("tempdir");
-    let opts = ReplayOptions {
+    let opts = PipelineOptions {
         realtime,
-        ..ReplayOptions::default()
-    }
-    .with_budget(Budget::Realtime);
-    let r = Replay::new(open_sequence(seq).expect("sequence"), mesh.clone(), out.path(), opts)
+        ..PipelineOptions::preset(Budget::Realtime)
+    };
+    let r = Pipeline::replay(open_sequence(seq).expect("sequence"), mesh.clone(), out.path(), opts)
         .run()
         .expect("replay");
     let est =

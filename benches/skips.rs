@@ -20,8 +20,9 @@
 
 use std::path::Path;
 
+use matfusion::io::load_mesh;
 use matfusion::io::sequence::open_sequence;
-use matfusion::pipeline::{load_mesh, Budget, Replay, ReplayOptions, ReplayReport};
+use matfusion::pipeline::{Budget, Pipeline, PipelineOptions, RunReport};
 
 mod common;
 
@@ -51,12 +52,12 @@ fn main() {
             "\n== {} ({budget:?} budget), {reps} repetitions, medians",
             seq.display()
         );
-        let base = ReplayOptions::default().with_budget(budget);
-        let cases: Vec<(&str, ReplayOptions, ReplayOptions)> = vec![
+        let base = PipelineOptions::preset(budget);
+        let cases: Vec<(&str, PipelineOptions, PipelineOptions)> = vec![
             (
                 "diffuse objects",
                 base.clone(),
-                ReplayOptions {
+                PipelineOptions {
                     skip_diffuse_after: 0,
                     ..base.clone()
                 },
@@ -64,7 +65,7 @@ fn main() {
             (
                 "redundant frames",
                 base.clone(),
-                ReplayOptions {
+                PipelineOptions {
                     redundant: None,
                     ..base.clone()
                 },
@@ -83,11 +84,11 @@ fn main() {
             }),
         ];
         let mut cases = cases;
-        if base.observe.bands.is_some() {
+        if base.budget.bands.is_some() {
             // Undecoded rows: pixels in bands, decode skips the other blocks, vs the same
             // budget spread over the whole frame (every block decoded).
             let mut off = base.clone();
-            off.observe.bands = None;
+            off.budget.bands = None;
             cases.push(("undecoded rows", base.clone(), off));
         }
         println!(
@@ -151,10 +152,10 @@ fn median(mut v: Vec<Outcome>) -> Outcome {
 }
 
 /// A replay of `seq` into a temporary folder: its report and its `materials.json`.
-fn replay(seq: &Path, opts: ReplayOptions) -> (ReplayReport, serde_json::Value) {
+fn replay(seq: &Path, opts: PipelineOptions) -> (RunReport, serde_json::Value) {
     let out = tempfile::tempdir().expect("tempdir");
     let (mesh, _) = load_mesh(&seq.join("mesh.ply")).expect("mesh");
-    let r = Replay::new(open_sequence(seq).expect("sequence"), mesh, out.path(), opts)
+    let r = Pipeline::replay(open_sequence(seq).expect("sequence"), mesh, out.path(), opts)
         .run()
         .expect("replay");
     let est =
@@ -162,7 +163,7 @@ fn replay(seq: &Path, opts: ReplayOptions) -> (ReplayReport, serde_json::Value) 
     (r, est)
 }
 
-fn run(seq: &Path, opts: ReplayOptions) -> Outcome {
+fn run(seq: &Path, opts: PipelineOptions) -> Outcome {
     let r = replay(seq, opts);
     let truth: serde_json::Value =
         serde_json::from_slice(&std::fs::read(seq.join("truth/materials.json")).expect("truth")).expect("json");

@@ -19,26 +19,32 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(2);
-    let knobs = std::env::var("MATFUSION_SWEEP_KNOBS")
-        .map(|s| s.split(',').map(String::from).collect())
+    // An unknown knob is an error (the bench stops and names it), not silently ignored.
+    let knobs: Vec<matfusion::app::bench::Knob> = std::env::var("MATFUSION_SWEEP_KNOBS")
+        .map(|s| {
+            s.split(',')
+                .filter(|k| !k.is_empty())
+                .map(|k| k.parse().unwrap_or_else(|e| panic!("MATFUSION_SWEEP_KNOBS: {e}")))
+                .collect()
+        })
         .unwrap_or_default();
-    let o = matfusion::bench::SweepOptions {
+    let o = matfusion::app::bench::SweepOptions {
         sequences,
         out: root.join("target/bench-sweep"),
         seeds,
         spp: 32,
-        max_depth: 16,
+        max_depth: matfusion::render::DEFAULT_MAX_DEPTH,
         threads: None,
         knobs,
     };
-    let rows = matfusion::bench::sweep(&o, &mut |done, total, r| {
+    let rows = matfusion::app::bench::sweep(&o, &mut |done, total, r| {
         println!(
             "[{done}/{total}] {} {:<24} seed {} wall {:.2} s frame p99 {:.2} ms albedo {:.4} rough {:.4} spec {:.4} HDR-FLIP {:.4}",
             r.sequence, r.setting, r.seed, r.wall_s, r.frame_ms_p99, r.albedo_rel, r.roughness, r.specular, r.hdr_flip
         );
     })
     .expect("sweep");
-    for (panel, on, knee, returns) in matfusion::bench::default_position(&rows) {
+    for (panel, on, knee, returns) in matfusion::app::bench::default_position(&rows) {
         println!(
             "{panel}: default {} the front; knee {knee} (chord), {returns} (returns)",
             if on { "on" } else { "OFF" }

@@ -1,10 +1,17 @@
 //! matfusion: online estimation of surface materials from HDR frames of a room capture.
 //!
-//! The crate is split into a **numerical core** that does no IO and spawns no
-//! threads ([`camera`], [`mesh`], [`frame`], [`rng`], [`sampling`], [`brdf`],
-//! [`raycast`], [`render`], [`eval`]) and the **edges** that read and write files
-//! ([`io`], [`scene`], [`synth`], [`evaluate`]), with the threaded [`pipeline`] that replays a sequence
-//! through the estimator and [`publish`], which writes its material snapshots. See `ARCHITECTURE.md` for the code map.
+//! The crate is layered; each layer uses only those below it (`ARCHITECTURE.md` has the
+//! code map and the invariants):
+//! - the **numerical core**, no IO and no threads of its own: [`camera`], [`mesh`],
+//!   [`frame`], [`rng`], [`color`], [`stats`], [`sampling`], [`brdf`], [`raycast`],
+//!   [`estimate`] (the estimator), [`snapshot`] (what it publishes), [`render`] (the
+//!   reference path tracer) and [`eval`] (image metrics);
+//! - the **edges** that read and write files: [`io`] (meshes, images, sequences, the live
+//!   wire format, published estimates), [`scene`] and [`synth`] (scene descriptions and
+//!   ground-truth sequences), [`export`] (glTF, Mitsuba);
+//! - the threaded [`pipeline`] that runs a sequence or a live stream through the estimator
+//!   and publishes snapshots, and [`live`], its TCP input;
+//! - [`app`]: the commands as library functions, which the command line calls.
 //!
 //! Conventions (fixed for the whole crate):
 //! - radiance is linear RGB, scene-referred, W sr^-1 m^-2 per channel;
@@ -23,8 +30,6 @@ pub mod export;
 pub mod frame;
 pub mod io;
 pub mod live;
-#[cfg(feature = "rerun")]
-pub mod viewer;
 pub mod mesh;
 pub mod pipeline;
 pub mod raycast;
@@ -35,6 +40,8 @@ pub mod scene;
 pub mod snapshot;
 pub mod stats;
 pub mod synth;
+#[cfg(feature = "rerun")]
+pub mod viewer;
 
 pub use error::{Error, Result};
 

@@ -56,7 +56,7 @@ use crate::io::wire::{
 };
 use crate::mesh::Mesh;
 use crate::pipeline::{
-    IngestMetrics, LiveInput, LiveMessage, ReceivedFrame, Pacer, Pipeline, PipelineOptions, RunReport, SkipReason,
+    IngestMetrics, LiveInput, LiveMessage, Pacer, Pipeline, PipelineOptions, ReceivedFrame, RunReport, SkipReason,
 };
 use crate::{Error, Result};
 

@@ -365,7 +365,7 @@ mod tests {
             0,
         )
         .unwrap();
-        let mesh = crate::bench::subdivide(&floor, 3000).unwrap();
+        let mesh = crate::app::bench::subdivide(&floor, 3000).unwrap();
         let casters = [
             // (Unpadded, obvhs' build loses rays aimed exactly at some vertices of this flat
             // floor: the zero-thickness boxes again; hence no `0.0` here.)

@@ -195,4 +195,3 @@ impl MaterialSnapshot {
         serde_json::to_string_pretty(&doc).expect("materials serialise") + "\n"
     }
 }
-

@@ -33,9 +33,9 @@
 use std::path::Path;
 
 use crate::camera::Intrinsics;
+use crate::color::linear_to_srgb8;
 use crate::mesh::Mesh;
 use crate::pipeline::Progress;
-use crate::color::linear_to_srgb8;
 use crate::snapshot::{CameraView, MaterialSnapshot};
 use crate::{Error, Result};
 

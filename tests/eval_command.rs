@@ -3,8 +3,8 @@
 
 use std::path::Path;
 
+use matfusion::app::report::{evaluate, strip_label_height, EvalConfig, Report, PLOT_SIZE, STRIP_GAP};
 use matfusion::eval::{hdr_flip, l2, ldr_flip, FlipOptions};
-use matfusion::evaluate::{evaluate, strip_label_height, EvalConfig, Report, PLOT_SIZE, STRIP_GAP};
 use matfusion::frame::HdrImage;
 use matfusion::io::image::{read_exr, write_exr, ExrCompression, ExrPrecision};
 use matfusion::rng::Pcg32;
@@ -191,8 +191,8 @@ fn eval_command_end_to_end() {
     let c = parsed.comparison.as_ref().unwrap();
     assert_eq!((c.ours.as_str(), c.baseline.as_str(), c.frames), ("ours", "diffuse", 4));
     let rows = |s: usize, i: u32| parsed.sets[s].frames.iter().find(|r| r.index == i).unwrap();
-    type Pick = fn(&matfusion::evaluate::FrameRow) -> f64;
-    let pairs: [(&matfusion::evaluate::MetricComparison, Pick); 3] = [
+    type Pick = fn(&matfusion::app::report::FrameRow) -> f64;
+    let pairs: [(&matfusion::app::report::MetricComparison, Pick); 3] = [
         (&c.l2, |r| r.l2),
         (&c.ldr_flip, |r| r.ldr_flip),
         (&c.hdr_flip, |r| r.hdr_flip),
@@ -220,7 +220,7 @@ fn eval_command_end_to_end() {
     }
     assert!(out.join("strips/hdr_flip_deterioration_frame000002.png").exists());
 
-    let summary = matfusion::evaluate::summary(&parsed, &out, 1.0);
+    let summary = matfusion::app::report::summary(&parsed, &out, 1.0);
     assert!(
         summary.contains("ours lacks 1 frame(s), skipped: frame000004.exr"),
         "{summary}"

@@ -4,21 +4,36 @@
 //! with the true materials; neither the estimate nor the renders of it saw them.
 
 use std::path::Path;
-use std::process::Command;
+
+use matfusion::app::protocol::{run_protocol, ProtocolRequest, ProtocolStep};
+use matfusion::app::views::ViewSettings;
 
 #[test]
 fn the_estimate_beats_the_diffuse_baseline_on_the_samples_held_out_views() {
     let seq = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room");
     let out = tempfile::tempdir().unwrap();
-    let status = Command::new(env!("CARGO_BIN_EXE_matfusion"))
-        .arg("evaluate")
-        .arg(&seq)
-        .arg("--out")
-        .arg(out.path())
-        .args(["--spp", "48"])
-        .status()
-        .expect("runs matfusion");
-    assert!(status.success());
+    let req = ProtocolRequest {
+        seq: seq.clone(),
+        out: out.path().to_path_buf(),
+        mesh: None,
+        holdout_every: None,
+        frames: None,
+        view: ViewSettings {
+            spp: 48,
+            max_depth: matfusion::render::DEFAULT_MAX_DEPTH,
+            seed: 1,
+            progressive: false,
+        },
+        threads: None,
+    };
+    let mut steps = Vec::new();
+    let done = run_protocol(&req, &mut |s| steps.push(s), &|_, _| {}).expect("the protocol runs");
+    assert_eq!(steps.len(), 4);
+    assert_eq!(steps[1], ProtocolStep::Targets(seq.join("holdout")));
+    assert_eq!(
+        done.replay.metrics.frames.used, 40,
+        "no frame of the sequence is a target"
+    );
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.path().join("report/report.json")).unwrap()).unwrap();
     let sets = report["sets"].as_array().unwrap();

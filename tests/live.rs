@@ -11,26 +11,26 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use matfusion::camera::Intrinsics;
-use matfusion::estimate::ObserveOptions;
 use matfusion::frame::Frame;
+use matfusion::io::load_mesh;
 use matfusion::io::sequence::open_sequence;
 use matfusion::live::{send_sequence, LiveOptions, LiveServer, SendOptions, ShutdownHandle};
-use matfusion::pipeline::{load_mesh, Replay, ReplayOptions, ReplayReport, SkipReason};
+use matfusion::pipeline::{FrameBudget, Pipeline, PipelineOptions, RunReport, SkipReason};
 
 fn sample() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room")
 }
 
-fn small(frames: usize) -> ReplayOptions {
-    ReplayOptions {
+fn small(frames: usize) -> PipelineOptions {
+    PipelineOptions {
         max_frames: Some(frames),
-        publish_every: 4,
-        observe: ObserveOptions {
-            pixel_budget: 3_500,
-            ..Default::default()
+        budget: FrameBudget {
+            publish_every: 4,
+            pixels: 3_500,
+            irradiance_rays: 7_000,
+            brdf_offers_per_object: 24,
+            ..FrameBudget::full()
         },
-        irradiance_rays_per_frame: 7_000,
-        brdf_offers_per_object_per_frame: 24,
         ..Default::default()
     }
 }
@@ -38,10 +38,10 @@ fn small(frames: usize) -> ReplayOptions {
 struct Server {
     addr: String,
     stop: ShutdownHandle,
-    run: JoinHandle<matfusion::Result<ReplayReport>>,
+    run: JoinHandle<matfusion::Result<RunReport>>,
 }
 
-fn start(out: &Path, opts: ReplayOptions, live: LiveOptions) -> Server {
+fn start(out: &Path, opts: PipelineOptions, live: LiveOptions) -> Server {
     let (mesh, _) = load_mesh(&sample().join("mesh.ply")).unwrap();
     let server = LiveServer::bind("127.0.0.1:0", live).unwrap();
     let addr = server.local_addr().to_string();
@@ -182,7 +182,7 @@ fn expect_bye(s: &mut TcpStream, status: u32, reason: &str) -> String {
     text
 }
 
-fn objects_json(r: &ReplayReport) -> String {
+fn objects_json(r: &RunReport) -> String {
     serde_json::to_string(&r.snapshot.objects).unwrap()
 }
 
@@ -192,7 +192,7 @@ fn a_recording_sent_losslessly_gives_the_offline_materials() {
     let opts = small(12);
     let server = start(
         &dir.path().join("live"),
-        ReplayOptions {
+        PipelineOptions {
             max_frames: None,
             ..opts.clone()
         },
@@ -220,7 +220,7 @@ fn a_recording_sent_losslessly_gives_the_offline_materials() {
     assert_eq!((sent.sent, sent.queued, sent.dropped, sent.rejected), (12, 12, 0, 0));
     let live = server.run.join().unwrap().unwrap();
     let (mesh, _) = load_mesh(&sample().join("mesh.ply")).unwrap();
-    let offline = Replay::new(
+    let offline = Pipeline::replay(
         open_sequence(sample()).unwrap(),
         mesh,
         &dir.path().join("offline"),
@@ -471,11 +471,11 @@ fn soak_stream(addr: &str, mode: u32, n: u64, pace: Duration) -> ([u64; 3], Stri
 #[test]
 fn a_soak_of_thousands_of_frames_accounts_for_every_one() {
     let dir = tempfile::tempdir().unwrap();
-    let opts = ReplayOptions {
+    let mut opts = PipelineOptions {
         realtime: true,
-        publish_every: 400,
-        ..ReplayOptions::default().with_budget(matfusion::pipeline::Budget::Realtime)
+        ..PipelineOptions::preset(matfusion::pipeline::Budget::Realtime)
     };
+    opts.budget.publish_every = 400;
     let server = start(
         dir.path(),
         opts,

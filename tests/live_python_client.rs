@@ -8,10 +8,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::thread::JoinHandle;
 
+use matfusion::io::load_mesh;
 use matfusion::io::sequence::open_sequence;
 use matfusion::io::wire::{self, PixelFormat};
 use matfusion::live::{LiveOptions, LiveServer, ShutdownHandle};
-use matfusion::pipeline::{load_mesh, Replay, ReplayOptions, ReplayReport, SkipReason};
+use matfusion::pipeline::{Pipeline, PipelineOptions, RunReport, SkipReason};
 
 const FRAMES: usize = 12;
 
@@ -36,7 +37,7 @@ fn have_python() -> bool {
 }
 
 /// A live server on a free loopback port, serving one stream, running on its own thread.
-fn start_server(out: &Path, opts: ReplayOptions) -> (String, ShutdownHandle, JoinHandle<ReplayReport>) {
+fn start_server(out: &Path, opts: PipelineOptions) -> (String, ShutdownHandle, JoinHandle<RunReport>) {
     let (mesh, warning) = load_mesh(&sample().join("mesh.ply")).unwrap();
     assert!(warning.is_none(), "{warning:?}");
     let server = LiveServer::bind(
@@ -84,8 +85,8 @@ fn run_client(args: &[&str], stop: &ShutdownHandle) -> serde_json::Value {
 }
 
 /// The options of both runs (the defaults: 12 frames of 128x96 take a few seconds).
-fn options() -> ReplayOptions {
-    ReplayOptions {
+fn options() -> PipelineOptions {
+    PipelineOptions {
         realtime: false,
         max_frames: Some(FRAMES),
         ..Default::default()
@@ -144,7 +145,7 @@ fn python_client_streams_a_raw_dump_and_gets_the_offline_materials() {
 
     let offline_out = tempfile::tempdir().unwrap();
     let (mesh, _) = load_mesh(&sample().join("mesh.ply")).unwrap();
-    let offline = Replay::new(open_sequence(sample()).unwrap(), mesh, offline_out.path(), options())
+    let offline = Pipeline::replay(open_sequence(sample()).unwrap(), mesh, offline_out.path(), options())
         .run()
         .unwrap();
     assert_eq!(offline.metrics.frames.used, FRAMES as u64);

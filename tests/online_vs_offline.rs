@@ -19,7 +19,7 @@
 //!
 //! **Seeds.** One replay's errors scatter with its seed (the Monte Carlo directions and
 //! the reservoirs), by about as much as the online-to-converged gap, so the online error is
-//! the mean over seeds 1-4 of [`ReplayOptions::seed`] (5-10 s each) and the converged one
+//! the mean over seeds 1-4 of [`PipelineOptions::seed`] (5-10 s each) and the converged one
 //! that of seed 1 (its scatter is far smaller: seeds 1 / 2 differed by 0.0005 in albedo and
 //! roughness before the BRDF fit doubled its directions; 90-150 s).
 //!
@@ -47,8 +47,9 @@ use std::time::Instant;
 
 use matfusion::estimate::brdf_fit::BrdfFitOptions;
 use matfusion::estimate::irradiance::IrradianceOptions;
+use matfusion::io::load_mesh;
 use matfusion::io::sequence::open_sequence;
-use matfusion::pipeline::{load_mesh, Replay, ReplayOptions};
+use matfusion::pipeline::{FrameBudget, Pipeline, PipelineOptions};
 
 use crate::common;
 use common::rel;
@@ -57,12 +58,12 @@ fn sample() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room")
 }
 
-fn run_with(opts: ReplayOptions) -> (serde_json::Value, f64) {
+fn run_with(opts: PipelineOptions) -> (serde_json::Value, f64) {
     let seq = sample();
     let out = tempfile::tempdir().unwrap();
     let (mesh, _) = load_mesh(&seq.join("mesh.ply")).unwrap();
     let t = Instant::now();
-    Replay::new(open_sequence(&seq).unwrap(), mesh, out.path(), opts)
+    Pipeline::replay(open_sequence(&seq).unwrap(), mesh, out.path(), opts)
         .run()
         .unwrap();
     let secs = t.elapsed().as_secs_f64();
@@ -70,12 +71,17 @@ fn run_with(opts: ReplayOptions) -> (serde_json::Value, f64) {
 }
 
 /// The converged offline run's options, with every budget multiplied by `scale`.
-fn converged(scale: usize) -> ReplayOptions {
-    let d = ReplayOptions::default();
+fn converged(scale: usize) -> PipelineOptions {
+    let d = PipelineOptions::default();
     let s = scale as u32;
-    ReplayOptions {
-        publish_every: 0,
-        brdf_offers_per_object_per_frame: usize::MAX,
+    PipelineOptions {
+        budget: FrameBudget {
+            publish_every: 0,
+            brdf_offers_per_object: usize::MAX,
+            irradiance_rays: d.budget.irradiance_rays * 50 * scale as u64,
+            brdf_rays: u64::MAX,
+            ..d.budget
+        },
         brdf: BrdfFitOptions {
             reservoir: d.brdf.reservoir * 10 * scale,
             samples_per_lobe: d.brdf.samples_per_lobe * 2 * s,
@@ -87,8 +93,6 @@ fn converged(scale: usize) -> ReplayOptions {
             max_samples: d.irradiance.max_samples * 4 * s,
             ..d.irradiance
         },
-        irradiance_rays_per_frame: d.irradiance_rays_per_frame * 50 * scale as u64,
-        brdf_rays_per_frame: u64::MAX,
         unobserved_samples: d.unobserved_samples * 8 * s,
         ..d
     }
@@ -137,9 +141,9 @@ fn online_replay_is_within_ten_percent_of_the_converged_error() {
     let mut eo = [0.0; 3];
     let mut t_on = 0.0;
     for seed in 1..=4 {
-        let (online, t) = run_with(ReplayOptions {
+        let (online, t) = run_with(PipelineOptions {
             seed,
-            ..ReplayOptions::default()
+            ..PipelineOptions::default()
         });
         let e = errors(&online);
         println!("online seed {seed}: {e:.4?} ({t:.1} s)");

@@ -6,32 +6,34 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use matfusion::estimate::ObserveOptions;
+use matfusion::io::load_mesh;
 use matfusion::io::sequence::open_sequence;
-use matfusion::pipeline::{load_mesh, Replay, ReplayOptions, ReplayReport, SkipReason};
+use matfusion::pipeline::{FrameBudget, Pipeline, PipelineOptions, RunReport, SkipReason};
 
 fn sample() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room")
 }
 
-fn small(frames: usize) -> ReplayOptions {
-    ReplayOptions {
+fn small(frames: usize) -> PipelineOptions {
+    PipelineOptions {
         max_frames: Some(frames),
-        publish_every: 3,
-        observe: ObserveOptions {
-            pixel_budget: 3_500,
-            ..Default::default()
+        budget: FrameBudget {
+            publish_every: 3,
+            pixels: 3_500,
+            irradiance_rays: 7_000,
+            brdf_offers_per_object: 24,
+            ..FrameBudget::full()
         },
-        irradiance_rays_per_frame: 7_000,
-        brdf_offers_per_object_per_frame: 24,
         ..Default::default()
     }
 }
 
-fn replay(seq: &Path, out: &Path, opts: ReplayOptions) -> ReplayReport {
+fn replay(seq: &Path, out: &Path, opts: PipelineOptions) -> RunReport {
     let (mesh, warning) = load_mesh(&seq.join("mesh.ply")).unwrap();
     assert!(warning.is_none(), "{warning:?}");
-    Replay::new(open_sequence(seq).unwrap(), mesh, out, opts).run().unwrap()
+    Pipeline::replay(open_sequence(seq).unwrap(), mesh, out, opts)
+        .run()
+        .unwrap()
 }
 
 fn json(path: &Path) -> serde_json::Value {
@@ -44,7 +46,7 @@ fn replay_writes_the_three_files_with_their_fields() {
     let mut opts = small(6);
     opts.names = Some([(1, "floor".to_string())].into());
     let (mesh, _) = load_mesh(&sample().join("mesh.ply")).unwrap();
-    let mut r = Replay::new(open_sequence(sample()).unwrap(), mesh, out.path(), opts);
+    let mut r = Pipeline::replay(open_sequence(sample()).unwrap(), mesh, out.path(), opts);
     let subscriber = r.subscribe();
     let report = r.run().unwrap();
     let versions: Vec<u64> = subscriber.iter().map(|s| s.version).collect();
@@ -172,7 +174,7 @@ fn replay_writes_the_three_files_with_their_fields() {
     assert!(positive > 0, "some vertex has confidence");
     // The glTF export of the same snapshot: one material per object, named as the objects.
     let glb = std::fs::read(out.path().join("materials.glb")).unwrap();
-    let (doc, bin) = matfusion::io::gltf::parse_glb(&glb).unwrap();
+    let (doc, bin) = matfusion::export::gltf::parse_glb(&glb).unwrap();
     assert_eq!(doc["materials"].as_array().unwrap().len(), 11);
     assert_eq!(doc["materials"][0]["name"], "floor");
     assert_eq!(
@@ -224,13 +226,13 @@ fn materials_are_identical_with_one_or_two_threads() {
 fn banded_plans_skip_rows_and_stay_deterministic() {
     use matfusion::estimate::{BandOptions, PixelPlan};
     let mut o1 = small(8);
-    o1.observe.bands = Some(BandOptions::default());
+    o1.budget.bands = Some(BandOptions::default());
     o1.threads = Some(1);
     let mut o2 = o1.clone();
     o2.threads = Some(2);
     // Three 32-row bands in a 96-row frame: one band per frame, so 2/3 of the rows are not
     // decoded.
-    let plan = PixelPlan::new(128, 96, 0, &o1.observe);
+    let plan = PixelPlan::new(128, 96, 0, &o1.observe_options());
     assert!(plan.rows().len() <= 32 && plan.len() <= 3_500, "{}", plan.len());
     let seq = open_sequence(sample()).unwrap();
     let frame = seq.read_frame_rows(0, plan.rows()).unwrap();
@@ -315,7 +317,7 @@ fn realtime_with_a_slow_accumulate_drops_frames_and_counts_them() {
     let mut opts = small(24);
     opts.realtime = true;
     opts.channel_capacity = 1;
-    opts.publish_every = 0;
+    opts.budget.publish_every = 0;
     opts.extra_delay_per_frame = Duration::from_millis(150);
     let r = replay(&sample(), out.path(), opts);
     let f = &r.metrics.frames;

@@ -4,47 +4,54 @@
 //! Monte Carlo error; and `--diffuse-only` drops the lobes.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
+use matfusion::app::render::RenderRequest;
+use matfusion::app::views::ViewSettings;
 use matfusion::io::image::read_exr;
 
 fn sample() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room")
 }
 
-fn render(materials: &Path, out: &Path, seed: u64, extra: &[&str]) {
+/// The request of `matfusion render` for the sample's first held-out view at 32 paths per
+/// pixel and depth 64.
+fn request(materials: &Path, out: &Path, seed: u64) -> RenderRequest {
     let s = sample();
-    let status = Command::new(env!("CARGO_BIN_EXE_matfusion"))
-        .arg("render")
-        .arg(s.join("holdout"))
-        .arg("--mesh")
-        .arg(s.join("mesh.ply"))
-        .arg("--materials")
-        .arg(materials)
-        .arg("--out")
-        .arg(out)
-        .args([
-            "--spp",
-            "32",
-            "--frames",
-            "1",
-            "--max-depth",
-            "64",
-            "--seed",
-            &seed.to_string(),
-        ])
-        .args(extra)
-        .status()
-        .expect("runs matfusion");
-    assert!(status.success(), "render failed");
+    RenderRequest {
+        seq: s.join("holdout"),
+        materials: materials.to_path_buf(),
+        poses: None,
+        cam: None,
+        mesh: Some(s.join("mesh.ply")),
+        out: out.to_path_buf(),
+        diffuse_only: false,
+        holdout_every: None,
+        frames: Some(1),
+        edit: None,
+        view: ViewSettings {
+            spp: 32,
+            max_depth: 64,
+            seed,
+            progressive: false,
+        },
+        preview: false,
+    }
+}
+
+fn render_with(req: RenderRequest) -> matfusion::Result<matfusion::app::render::RenderSummary> {
+    matfusion::app::render::render(&req, &mut |_, _| {})
+}
+
+fn render(materials: &Path, out: &Path, seed: u64) {
+    render_with(request(materials, out, seed)).expect("render");
 }
 
 #[test]
 fn true_materials_reproduce_the_held_out_frame_within_monte_carlo_error() {
     let tmp = tempfile::tempdir().unwrap();
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
-    render(&sample().join("truth"), &a, 1, &[]);
-    render(&sample().join("truth"), &b, 2, &[]);
+    render(&sample().join("truth"), &a, 1);
+    render(&sample().join("truth"), &b, 2);
     let ra = read_exr(a.join("frame000000.exr")).unwrap();
     let rb = read_exr(b.join("frame000000.exr")).unwrap();
     // The reference: rendered by synth at 256 spp with the scene's own materials.
@@ -78,8 +85,12 @@ fn true_materials_reproduce_the_held_out_frame_within_monte_carlo_error() {
 fn diffuse_only_renders_without_the_lobes() {
     let tmp = tempfile::tempdir().unwrap();
     let (full, diffuse) = (tmp.path().join("full"), tmp.path().join("diffuse"));
-    render(&sample().join("truth"), &full, 1, &[]);
-    render(&sample().join("truth"), &diffuse, 1, &["--diffuse-only"]);
+    render(&sample().join("truth"), &full, 1);
+    render_with(RenderRequest {
+        diffuse_only: true,
+        ..request(&sample().join("truth"), &diffuse, 1)
+    })
+    .expect("render");
     let f = read_exr(full.join("frame000000.exr")).unwrap();
     let d = read_exr(diffuse.join("frame000000.exr")).unwrap();
     // The truth has glossy balls: the renders differ; the brightest pixels (highlights) are
@@ -106,7 +117,11 @@ fn relighting_switches_the_estimated_lights_and_adds_virtual_ones() {
     // The room's own emitters off and nothing added: no light anywhere, every pixel black.
     let dark = edit_file(tmp.path(), r#"{"version": 1, "emitter_scale": 0.0}"#);
     let out = tmp.path().join("dark");
-    render(&truth, &out, 1, &["--edit", dark.to_str().unwrap()]);
+    render_with(RenderRequest {
+        edit: Some(dark.clone()),
+        ..request(&truth, &out, 1)
+    })
+    .expect("render");
     let img = read_exr(out.join("frame000000.exr")).unwrap();
     assert!(
         img.pixels.iter().all(|p| *p == glam::Vec3::ZERO),
@@ -121,13 +136,21 @@ fn relighting_switches_the_estimated_lights_and_adds_virtual_ones() {
             "edge_u": [0, 0.8, 0], "edge_v": [0.8, 0, 0]}, "emission": [10, 10, 10]}]}"#,
     );
     let (o1, o2) = (tmp.path().join("one"), tmp.path().join("two"));
-    render(&truth, &o1, 1, &["--edit", one.to_str().unwrap()]);
+    render_with(RenderRequest {
+        edit: Some(one.clone()),
+        ..request(&truth, &o1, 1)
+    })
+    .expect("render");
     let two = edit_file(
         tmp.path(),
         r#"{"emitter_scale": 0.0, "lights": [{"shape": {"type": "quad", "origin": [1.6, 1.35, 2.5],
             "edge_u": [0, 0.8, 0], "edge_v": [0.8, 0, 0]}, "emission": [20, 20, 20]}]}"#,
     );
-    render(&truth, &o2, 1, &["--edit", two.to_str().unwrap()]);
+    render_with(RenderRequest {
+        edit: Some(two.clone()),
+        ..request(&truth, &o2, 1)
+    })
+    .expect("render");
     let (a, b) = (
         read_exr(o1.join("frame000000.exr")).unwrap(),
         read_exr(o2.join("frame000000.exr")).unwrap(),
@@ -145,17 +168,12 @@ fn relighting_switches_the_estimated_lights_and_adds_virtual_ones() {
         tmp.path(),
         r#"{"objects": [{"shape": {"type": "sphere", "center": [2, 2, 0.3], "radius": 0.3}, "specular": 3}]}"#,
     );
-    let o = Command::new(env!("CARGO_BIN_EXE_matfusion"))
-        .args(["render", sample().join("holdout").to_str().unwrap(), "--mesh"])
-        .arg(sample().join("mesh.ply"))
-        .arg("--materials")
-        .arg(&truth)
-        .arg("--out")
-        .arg(tmp.path().join("bad"))
-        .args(["--edit", bad.to_str().unwrap(), "--frames", "1", "--spp", "1"])
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    let msg = String::from_utf8_lossy(&o.stderr);
+    let e = render_with(RenderRequest {
+        edit: Some(bad),
+        frames: Some(1),
+        ..request(&truth, &tmp.path().join("bad"), 1)
+    })
+    .expect_err("a bad edit is refused");
+    let msg = e.to_string();
     assert!(msg.contains("objects[0].specular"), "{msg}");
 }

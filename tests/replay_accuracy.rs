@@ -6,8 +6,9 @@
 use std::path::Path;
 
 use matfusion::estimate::MaskBox;
+use matfusion::io::load_mesh;
 use matfusion::io::sequence::open_sequence;
-use matfusion::pipeline::{load_mesh, Replay, ReplayOptions};
+use matfusion::pipeline::{FrameBudget, Pipeline, PipelineOptions};
 
 use crate::common;
 use common::rel;
@@ -19,18 +20,21 @@ fn full_run() -> &'static serde_json::Value {
 }
 
 fn run(frames: Option<usize>) -> serde_json::Value {
-    run_with(ReplayOptions {
+    run_with(PipelineOptions {
         max_frames: frames,
-        publish_every: 0,
+        budget: FrameBudget {
+            publish_every: 0,
+            ..FrameBudget::full()
+        },
         ..Default::default()
     })
 }
 
-fn run_with(opts: ReplayOptions) -> serde_json::Value {
+fn run_with(opts: PipelineOptions) -> serde_json::Value {
     let seq = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/sample_room");
     let out = tempfile::tempdir().unwrap();
     let (mesh, _) = load_mesh(&seq.join("mesh.ply")).unwrap();
-    Replay::new(open_sequence(&seq).unwrap(), mesh, out.path(), opts)
+    Pipeline::replay(open_sequence(&seq).unwrap(), mesh, out.path(), opts)
         .run()
         .unwrap();
     serde_json::from_slice(&std::fs::read(out.path().join("materials.json")).unwrap()).unwrap()
@@ -83,8 +87,11 @@ fn an_unobserved_ceiling_is_lit_by_the_radiosity_step() {
     // looked up; the lamp in it still is. Its light is solved for (radiosity step).
     let full = lambertian_error(full_run(), &[2]);
     let hole = |samples: u32| {
-        run_with(ReplayOptions {
-            publish_every: 10,
+        run_with(PipelineOptions {
+            budget: FrameBudget {
+                publish_every: 10,
+                ..FrameBudget::full()
+            },
             ignore_objects: vec![2],
             unobserved_samples: samples,
             ..Default::default()
@@ -134,8 +141,11 @@ fn a_mostly_unseen_ceiling_is_solved_from_its_seen_part() {
         min: glam::Vec3::new(0.8, -1.0, 2.595),
         max: glam::Vec3::new(5.0, 5.0, 3.0),
     };
-    let partial = run_with(ReplayOptions {
-        publish_every: 0,
+    let partial = run_with(PipelineOptions {
+        budget: FrameBudget {
+            publish_every: 0,
+            ..FrameBudget::full()
+        },
         mask_boxes: vec![hidden],
         ..Default::default()
     });

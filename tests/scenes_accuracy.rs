@@ -6,8 +6,9 @@
 use std::path::Path;
 use std::time::Instant;
 
+use matfusion::io::load_mesh;
 use matfusion::io::sequence::open_sequence;
-use matfusion::pipeline::{load_mesh, Budget, Replay, ReplayOptions};
+use matfusion::pipeline::{Budget, FrameBudget, Pipeline, PipelineOptions};
 use matfusion::scene::Scene;
 
 use crate::common;
@@ -51,11 +52,14 @@ fn check_scene_at(file: &str, resolution: Option<(u32, u32)>, biased: &[&str], b
     let out = tempfile::tempdir().unwrap();
     let t1 = Instant::now();
     let (mesh, _) = load_mesh(&seq.path().join("mesh.ply")).unwrap();
-    let opts = ReplayOptions {
-        publish_every: 0,
-        ..ReplayOptions::default().with_budget(budget)
+    let opts = PipelineOptions {
+        budget: FrameBudget {
+            publish_every: 0,
+            ..FrameBudget::of(budget)
+        },
+        ..PipelineOptions::preset(budget)
     };
-    Replay::new(open_sequence(seq.path()).unwrap(), mesh, out.path(), opts)
+    Pipeline::replay(open_sequence(seq.path()).unwrap(), mesh, out.path(), opts)
         .run()
         .unwrap();
     let t_replay = t1.elapsed();

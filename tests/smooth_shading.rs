@@ -10,8 +10,9 @@
 
 use std::path::Path;
 
+use matfusion::io::load_mesh;
 use matfusion::io::sequence::open_sequence;
-use matfusion::pipeline::{load_mesh, Replay, ReplayOptions};
+use matfusion::pipeline::{FrameBudget, Pipeline, PipelineOptions};
 use matfusion::scene::Scene;
 
 use crate::common;
@@ -54,11 +55,14 @@ fn replay(seq: &Path, normals: bool) -> serde_json::Value {
         mesh.normals = None;
     }
     let out = tempfile::tempdir().unwrap();
-    let opts = ReplayOptions {
-        publish_every: 0,
+    let opts = PipelineOptions {
+        budget: FrameBudget {
+            publish_every: 0,
+            ..FrameBudget::full()
+        },
         ..Default::default()
     };
-    Replay::new(open_sequence(seq).unwrap(), mesh, out.path(), opts)
+    Pipeline::replay(open_sequence(seq).unwrap(), mesh, out.path(), opts)
         .run()
         .unwrap();
     common::json(&out.path().join("materials.json"))

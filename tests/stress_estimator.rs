@@ -158,9 +158,9 @@ fn same_frame_a_thousand_times_does_not_drift() {
     let opts = || {
         let mut o = small();
         o.redundant = None;
-        o.observe.reject_edges = false;
-        o.irradiance_rays_per_frame = 3_000;
-        o.brdf_rays_per_frame = 6_000;
+        o.reject_edges = false;
+        o.budget.irradiance_rays = 3_000;
+        o.budget.brdf_rays = 6_000;
         o
     };
     let base = sample_frames(1);

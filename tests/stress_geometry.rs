@@ -29,8 +29,9 @@ use crate::stress_support;
 
 use glam::Vec3;
 use matfusion::frame::Frame;
+use matfusion::io::load_mesh;
 use matfusion::mesh::Mesh;
-use matfusion::pipeline::{load_mesh, ReplayReport};
+use matfusion::pipeline::RunReport;
 use stress_support::*;
 
 const N: usize = 4;
@@ -75,7 +76,7 @@ fn closed_box(min: Vec3, max: Vec3) -> (Vec<Vec3>, Vec<[u32; 3]>) {
 
 /// The same estimate for the objects both runs have (the first `a`'s), bit for bit, and the
 /// same vertex albedo on the first `nv` vertices.
-fn assert_same_objects(a: &ReplayReport, b: &ReplayReport, nv: usize, what: &str) {
+fn assert_same_objects(a: &RunReport, b: &RunReport, nv: usize, what: &str) {
     for x in &a.snapshot.objects {
         let y = object(&b.snapshot, x.id);
         assert_eq!(x, y, "{what}: object {}", x.id);

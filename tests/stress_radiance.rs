@@ -35,7 +35,7 @@ use matfusion::camera::Camera;
 use matfusion::frame::{pixel_flags, Frame};
 use matfusion::io::image::{write_exr, ExrCompression, ExrPrecision};
 use matfusion::io::sequence::open_sequence;
-use matfusion::pipeline::ReplayReport;
+use matfusion::pipeline::RunReport;
 use matfusion::raycast::RayCaster;
 use matfusion::Rgb;
 use stress_support::*;
@@ -119,7 +119,7 @@ fn write_layout(dir: &Path, frames: &[Frame]) {
 }
 
 /// The two runs give the same estimate, bit for bit.
-fn assert_same_estimate(a: &ReplayReport, b: &ReplayReport, what: &str) {
+fn assert_same_estimate(a: &RunReport, b: &RunReport, what: &str) {
     assert_eq!(a.snapshot.objects, b.snapshot.objects, "{what}: objects differ");
     assert_eq!(
         a.snapshot.vertex_albedo, b.snapshot.vertex_albedo,

@@ -90,8 +90,16 @@ pub fn export_scene(scene: &Scene, out: &Path) -> Result<(usize, usize)> {
             "emission": if m.is_emitter() { Some(m.emission.to_array()) } else { None },
         }));
     }
-    let trajectory = scene.trajectory.iter().enumerate().map(|(i, c)| (format!("traj_{i:06}"), c));
-    let holdout = scene.holdout.iter().enumerate().map(|(i, c)| (format!("holdout_{i:06}"), c));
+    let trajectory = scene
+        .trajectory
+        .iter()
+        .enumerate()
+        .map(|(i, c)| (format!("traj_{i:06}"), c));
+    let holdout = scene
+        .holdout
+        .iter()
+        .enumerate()
+        .map(|(i, c)| (format!("holdout_{i:06}"), c));
     let cams: Vec<_> = trajectory
         .chain(holdout)
         .map(|(name, c)| {

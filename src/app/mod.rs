@@ -11,7 +11,7 @@
 //! - [`views`]: held-out views and renders of an estimate from them (shared);
 //! - [`export`]: exports from published files (`export`, `export-scene`);
 //! - [`inspect`]: what a sequence folder holds (`inspect`);
-//! - [`bench`]: the budget sweep and the scale runs (`bench`).
+//! - [`bench`](mod@bench): the budget sweep and the scale runs (`bench`).
 
 pub mod bench;
 pub mod export;

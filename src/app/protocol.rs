@@ -99,9 +99,12 @@ pub fn run_protocol(
     let (mesh, _) = load_mesh(&mesh_path)?;
     let published = read_published(&estimate, &mesh)?;
     let total = 2 * poses.len();
-    for (k, (which, dir)) in [(Reconstruction::Full, "ours"), (Reconstruction::DiffuseOnly, "baseline")]
-        .into_iter()
-        .enumerate()
+    for (k, (which, dir)) in [
+        (Reconstruction::Full, "ours"),
+        (Reconstruction::DiffuseOnly, "baseline"),
+    ]
+    .into_iter()
+    .enumerate()
     {
         let est = EstimatedMaterials::new(&mesh, &published.objects, &published.vertex_albedo, which)
             .map_err(|e| Error::Invalid(format!("{}: {e}", estimate.display())))?;

@@ -114,7 +114,16 @@ pub fn render(req: &RenderRequest, progress: &mut dyn FnMut(usize, usize)) -> Re
     if poses.is_empty() {
         return Err(Error::Invalid("no poses to render".into()));
     }
-    render_views(&mesh, &est, intrinsics, &poses, &req.out, &req.view, req.preview, progress)?;
+    render_views(
+        &mesh,
+        &est,
+        intrinsics,
+        &poses,
+        &req.out,
+        &req.view,
+        req.preview,
+        progress,
+    )?;
     Ok(RenderSummary {
         views: poses.len(),
         edit,

@@ -84,7 +84,6 @@ pub enum Command {
     Inspect(InspectArgs),
 }
 
-
 /// Arguments of `matfusion synth`.
 #[derive(clap::Args)]
 pub struct SynthArgs {
@@ -198,8 +197,6 @@ pub struct InspectArgs {
     /// The sequence folder.
     pub seq: PathBuf,
 }
-
-
 
 /// `matfusion bench` sub-commands.
 #[derive(Subcommand)]
@@ -351,7 +348,6 @@ pub enum BudgetArg {
     Thorough,
 }
 
-
 /// Arguments of `matfusion render`.
 #[derive(clap::Args)]
 pub struct RenderArgs {
@@ -410,7 +406,6 @@ pub struct RenderArgs {
     pub edit: Option<PathBuf>,
 }
 
-
 /// Arguments of `matfusion evaluate`.
 #[derive(clap::Args)]
 pub struct EvaluateArgs {
@@ -438,7 +433,6 @@ pub struct EvaluateArgs {
     #[arg(long)]
     pub frames: Option<usize>,
 }
-
 
 /// Arguments of `matfusion eval`.
 #[derive(Clone, Debug, clap::Args)]

@@ -15,7 +15,9 @@ pub fn replay(a: &ReplayArgs, threads: Option<usize>) -> Result<()> {
     if let Some(t) = &a.rerun {
         bail!("--rerun {t}: this matfusion was built without the Rerun live view (build it with `cargo build --release --features rerun`)");
     }
-    let budget = a.budget.map_or(if a.realtime { Budget::Realtime } else { Budget::Full }, Budget::from);
+    let budget = a
+        .budget
+        .map_or(if a.realtime { Budget::Realtime } else { Budget::Full }, Budget::from);
     let mut opts = PipelineOptions {
         realtime: a.realtime,
         seed: a.seed,
@@ -37,7 +39,9 @@ pub fn replay(a: &ReplayArgs, threads: Option<usize>) -> Result<()> {
     if let Some(w) = &inputs.mesh_warning {
         log::warn!("{w}");
     }
-    let total = opts.max_frames.map_or(inputs.reader.len(), |m| m.min(inputs.reader.len())) as u64;
+    let total = opts
+        .max_frames
+        .map_or(inputs.reader.len(), |m| m.min(inputs.reader.len())) as u64;
     let pb = progress_bar(total, "replay");
     let mut run = Pipeline::replay(inputs.reader, inputs.mesh, &a.out, opts);
     let progress = run.progress();

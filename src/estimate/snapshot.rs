@@ -53,7 +53,10 @@ pub fn lobe_corrected_albedo(
         .filter_map(|((id, fitter), fit)| {
             let f = fit.as_ref().filter(|f| !f.diffuse_only)?;
             let a = fitter.diffuse_albedo(f, &|e| radiance[e as usize], &|e| {
-                irradiance.get(e as usize).and_then(|x| x.as_ref()).map(|x| x.irradiance)
+                irradiance
+                    .get(e as usize)
+                    .and_then(|x| x.as_ref())
+                    .map(|x| x.irradiance)
             })?;
             Some((*id, a))
         })

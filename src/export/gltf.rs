@@ -37,8 +37,8 @@ use std::path::Path;
 
 use serde_json::{json, Value};
 
-use crate::mesh::Mesh;
 use crate::io::atomic::write_atomic;
+use crate::mesh::Mesh;
 use crate::snapshot::ObjectEstimate;
 use crate::{Error, Result, Rgb};
 

@@ -51,11 +51,11 @@ use std::path::Path;
 
 use glam::{DMat4, Vec3};
 
+use crate::io::atomic::write_atomic;
 use crate::io::ply::{write_ply, VertexProperty};
 use crate::mesh::Mesh;
-use crate::io::atomic::write_atomic;
-use crate::snapshot::{CameraView, ObjectEstimate};
 use crate::render::estimated::{EstimatedMaterials, Reconstruction};
+use crate::snapshot::{CameraView, ObjectEstimate};
 use crate::{Error, Result, Rgb};
 
 /// The file name of the scene inside the export folder.

@@ -48,4 +48,3 @@ pub struct ReceivedFrame {
     /// When the last payload byte was in memory: the start of the latency window.
     pub received_at: Instant,
 }
-

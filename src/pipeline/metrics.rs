@@ -349,7 +349,16 @@ mod tests {
     #[test]
     fn skip_reason_names_are_the_serialised_ones() {
         use SkipReason::*;
-        for r in [Holdout, BadPose, MissingFile, CorruptFile, WrongSize, UnknownFormat, OutOfOrder, Incomplete] {
+        for r in [
+            Holdout,
+            BadPose,
+            MissingFile,
+            CorruptFile,
+            WrongSize,
+            UnknownFormat,
+            OutOfOrder,
+            Incomplete,
+        ] {
             assert_eq!(serde_json::to_value(r).unwrap(), r.name());
         }
     }

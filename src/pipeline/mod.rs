@@ -114,7 +114,9 @@ pub use metrics::{
     FrameCounts, IngestMetrics, LatencyMetrics, Metrics, Percentiles, PixelMetrics, Progress, RayMetrics, RunReport,
     SkipReason, Timings,
 };
-pub use options::{is_held_out, Budget, FrameBudget, PipelineOptions, RedundancyOptions, StreamSeeds, THOROUGH_RESERVOIR};
+pub use options::{
+    is_held_out, Budget, FrameBudget, PipelineOptions, RedundancyOptions, StreamSeeds, THOROUGH_RESERVOIR,
+};
 pub use publish::{subscription, write_snapshot, Publisher};
 pub use stages::Pacer;
 
@@ -123,8 +125,8 @@ use input::Input;
 use publish::{publish_stage, Published};
 use solve::{SolveStats, Solver};
 use stages::{
-    associate_stage, decode_stage, live_decode_stage, lower_thread_priority, source_stage, Associated, Decoded,
-    DecodeStats, SourceStats, Work,
+    associate_stage, decode_stage, live_decode_stage, lower_thread_priority, source_stage, Associated, DecodeStats,
+    Decoded, SourceStats, Work,
 };
 
 use crate::estimate::SurfaceElements;
@@ -327,7 +329,9 @@ impl Stages<'_> {
             };
             let (mesh, caster, pool, origin) = (&**self.mesh, self.caster, self.pool, self.origin);
             let associate = spawn("associate")
-                .spawn_scoped(s, move || associate_stage(mesh, caster, pool, o, origin, frame_rx, obs_tx))
+                .spawn_scoped(s, move || {
+                    associate_stage(mesh, caster, pool, o, origin, frame_rx, obs_tx)
+                })
                 .expect("spawn associate");
             let state = Accumulator::new(self.mesh.clone(), caster, self.elements.clone(), o, verdict_rx);
             let acc = spawn("accumulate")

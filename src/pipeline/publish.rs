@@ -20,13 +20,7 @@ use crate::{Error, Result};
 /// ([`crate::io::published`]), then `materials.glb` and `mitsuba/` ([`crate::export`]).
 pub fn write_snapshot(dir: &Path, snap: &MaterialSnapshot) -> Result<()> {
     write_materials(dir, snap)?;
-    write_exports(
-        dir,
-        &snap.mesh,
-        &snap.vertex_albedo,
-        &snap.objects,
-        snap.view.as_ref(),
-    )
+    write_exports(dir, &snap.mesh, &snap.vertex_albedo, &snap.objects, snap.view.as_ref())
 }
 
 /// Owner of the output folder and of the subscriber list: writes each snapshot and hands
@@ -78,7 +72,10 @@ pub(super) struct Published {
     pub(super) last: Option<Arc<MaterialSnapshot>>,
 }
 
-pub(super) fn publish_stage(publisher: &mut Publisher, rx: Receiver<(Arc<MaterialSnapshot>, Vec<Instant>)>) -> Result<Published> {
+pub(super) fn publish_stage(
+    publisher: &mut Publisher,
+    rx: Receiver<(Arc<MaterialSnapshot>, Vec<Instant>)>,
+) -> Result<Published> {
     let mut times = Timings::default();
     let mut to_snapshot = Timings::default();
     let mut last = None;
@@ -107,4 +104,3 @@ pub(super) fn publish_stage(publisher: &mut Publisher, rx: Receiver<(Arc<Materia
         }),
     }
 }
-

@@ -104,7 +104,12 @@ impl<'a> Solver<'a> {
     fn snapshot(&mut self, st: &EstimatorState) -> Arc<MaterialSnapshot> {
         use rayon::prelude::*;
         self.version += 1;
-        let solved = solve_unobserved(&st.irradiance, &st.field, &self.opts.albedo, &UnobservedOptions::default());
+        let solved = solve_unobserved(
+            &st.irradiance,
+            &st.field,
+            &self.opts.albedo,
+            &UnobservedOptions::default(),
+        );
         // Incident radiance for the BRDF fits: the field's mean, unobserved elements as solved.
         let radiance: Vec<Rgb> = solved.radiance.iter().map(|r| r.unwrap_or(Rgb::ZERO)).collect();
         self.emitters = snapshot::emitters(&solved.albedo);

@@ -235,7 +235,11 @@ pub(super) fn decode_stage(
 /// Decode for a live run: the frames arrive validated with their payload in memory (the
 /// latency window opens at their arrival); decode plans the pixels and converts the rows
 /// the plan needs. Rejections were counted by the network reader.
-pub(super) fn live_decode_stage(opts: &PipelineOptions, rx: Receiver<LiveMessage>, tx: Sender<Work<Decoded>>) -> DecodeStats {
+pub(super) fn live_decode_stage(
+    opts: &PipelineOptions,
+    rx: Receiver<LiveMessage>,
+    tx: Sender<Work<Decoded>>,
+) -> DecodeStats {
     let mut planner = Planner::new(opts);
     for m in rx {
         let msg = match m {

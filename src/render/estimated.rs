@@ -7,8 +7,8 @@
 
 use crate::brdf::DisneyBrdf;
 use crate::mesh::Mesh;
-use crate::snapshot::ObjectEstimate;
 use crate::render::SurfaceMaterial;
+use crate::snapshot::ObjectEstimate;
 use crate::Rgb;
 
 /// Albedo given to objects the estimate has none for (never observed, not emitters): a

@@ -9,12 +9,12 @@ use std::sync::Arc;
 
 use glam::Vec3;
 use matfusion::camera::{Intrinsics, Pose};
-use matfusion::estimate::ObserveOptions;
 use matfusion::frame::Frame;
+use matfusion::io::load_mesh;
 use matfusion::io::sequence::{open_sequence, FrameInfo, Layout, SequenceDiagnostics, SequenceReader};
 use matfusion::mesh::Mesh;
-use matfusion::pipeline::{load_mesh, Replay, ReplayOptions, ReplayReport};
-use matfusion::publish::MaterialSnapshot;
+use matfusion::pipeline::{FrameBudget, Pipeline, PipelineOptions, RunReport};
+use matfusion::snapshot::MaterialSnapshot;
 
 /// The shipped sample sequence.
 pub fn sample() -> PathBuf {
@@ -127,31 +127,31 @@ impl SequenceReader for MemSequence {
 
 /// Small replay settings (as `tests/pipeline.rs`): every pixel of the 128x96 frames, a
 /// snapshot only at the end, two threads.
-pub fn small() -> ReplayOptions {
-    ReplayOptions {
-        publish_every: 0,
+pub fn small() -> PipelineOptions {
+    PipelineOptions {
         threads: Some(2),
-        observe: ObserveOptions {
-            pixel_budget: 20_000,
-            ..Default::default()
+        budget: FrameBudget {
+            publish_every: 0,
+            pixels: 20_000,
+            irradiance_rays: 7_000,
+            brdf_offers_per_object: 24,
+            ..FrameBudget::full()
         },
-        irradiance_rays_per_frame: 7_000,
-        brdf_offers_per_object_per_frame: 24,
         ..Default::default()
     }
 }
 
 /// Runs `seq` over `mesh` into a temporary folder; returns the report and the folder.
-pub fn run(seq: impl SequenceReader + 'static, mesh: Mesh, opts: ReplayOptions) -> (ReplayReport, tempfile::TempDir) {
+pub fn run(seq: impl SequenceReader + 'static, mesh: Mesh, opts: PipelineOptions) -> (RunReport, tempfile::TempDir) {
     let out = tempfile::tempdir().unwrap();
-    let r = Replay::new(Box::new(seq), mesh, out.path(), opts).run().unwrap();
+    let r = Pipeline::replay(Box::new(seq), mesh, out.path(), opts).run().unwrap();
     (r, out)
 }
 
 /// [`run`] for a reader already boxed (as `open_sequence` returns one).
-pub fn run_boxed(seq: Box<dyn SequenceReader>, mesh: Mesh, opts: ReplayOptions) -> (ReplayReport, tempfile::TempDir) {
+pub fn run_boxed(seq: Box<dyn SequenceReader>, mesh: Mesh, opts: PipelineOptions) -> (RunReport, tempfile::TempDir) {
     let out = tempfile::tempdir().unwrap();
-    let r = Replay::new(seq, mesh, out.path(), opts).run().unwrap();
+    let r = Pipeline::replay(seq, mesh, out.path(), opts).run().unwrap();
     (r, out)
 }
 
@@ -218,6 +218,6 @@ pub fn max_albedo_rel_diff(a: &MaterialSnapshot, b: &MaterialSnapshot) -> (f32, 
 }
 
 /// The object of a snapshot.
-pub fn object(s: &MaterialSnapshot, id: u32) -> &matfusion::publish::ObjectMaterial {
+pub fn object(s: &MaterialSnapshot, id: u32) -> &matfusion::snapshot::ObjectEstimate {
     s.objects.iter().find(|o| o.id == id).unwrap()
 }

@@ -223,3 +223,14 @@ pub(super) fn draw_scale(path: &Path, rows: &[ScaleRow]) -> Result<()> {
     }
     crate::io::image::write_rgb8_png(path, w, h, &buf)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn three_significant_digits() {
+        assert_eq!(sig3(12.345), "12.3");
+        assert_eq!(sig3(0.0123), "0.0123");
+    }
+}

@@ -291,8 +291,6 @@ mod tests {
         assert_eq!(a.pose, b.pose);
         assert!(b.timestamp > a.timestamp);
         assert!(c.read_frame(2 * n + 3).is_err());
-        assert_eq!(sig3(12.345), "12.3");
-        assert_eq!(sig3(0.0123), "0.0123");
     }
 
     #[test]

@@ -343,6 +343,9 @@ fn held_out_flip(report: &RunReport, views: &[HeldOutView], settings: &ViewSetti
     Ok(sum / views.len() as f64)
 }
 
+/// A sequence as the sweep uses it: its folder, mesh, truth and held-out views.
+type Loaded = (PathBuf, Mesh, serde_json::Value, (Vec<HeldOutView>, Holdout));
+
 /// Runs the sweep: every setting on every sequence and seed; writes `sweep.csv` and
 /// `sweep.png` into the output folder and returns the rows. `progress(done, total, row)`
 /// is called after each run.
@@ -364,7 +367,7 @@ pub fn sweep(o: &SweepOptions, progress: &mut dyn FnMut(usize, usize, &SweepRow)
     }
     let total = plan.len() * o.seeds.max(1) as usize;
     let mut rows = Vec::new();
-    let mut cache: Option<(PathBuf, Mesh, serde_json::Value, (Vec<HeldOutView>, Holdout))> = None;
+    let mut cache: Option<Loaded> = None;
     for (seq, setting) in &plan {
         if cache.as_ref().is_none_or(|c| &c.0 != seq) {
             let (mesh, _) = load_mesh(&seq.join("mesh.ply"))?;
@@ -528,6 +531,7 @@ pub(super) fn mean_rows(rows: &[SweepRow]) -> Vec<SweepRow> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::app::bench::default_position;
 
     /// The directions per observation scale the offers' directions and the top-ups'
     /// ceiling together (8 and 32 by default).

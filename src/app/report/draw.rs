@@ -4,7 +4,8 @@
 use std::path::Path;
 
 use super::{
-    folder_name, read_image, stem, ChangeRow, ComparisonReport, EvalConfig, FrameRow, SetReport, StripRow, PLOT_SIZE, STRIP_GAP,
+    folder_name, read_image, stem, ChangeRow, ComparisonReport, EvalConfig, FrameRow, SetReport, StripRow, PLOT_SIZE,
+    STRIP_GAP,
 };
 use crate::app::plot::{plot_err, register_font};
 use crate::eval::display::{compose_strip, display_scale, tone_map_srgb8, Strip, Tile};
