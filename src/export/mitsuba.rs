@@ -46,6 +46,7 @@
 //! The disagreement these make on a rendered view is measured by
 //! `scripts/mitsuba/cross_render.py` (README).
 
+use std::collections::{BTreeMap, HashMap};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -55,6 +56,7 @@ use crate::io::atomic::write_atomic;
 use crate::io::ply::{write_ply, VertexProperty};
 use crate::mesh::Mesh;
 use crate::render::estimated::{EstimatedMaterials, Reconstruction};
+use crate::render::SurfaceMaterial;
 use crate::snapshot::{CameraView, ObjectEstimate};
 use crate::{Error, Result, Rgb};
 
@@ -65,7 +67,7 @@ pub const SCENE_FILE: &str = "scene.xml";
 pub const DEFAULT_SPP: u32 = 256;
 
 /// Default path vertices written into the scene (as `matfusion render`'s default).
-pub const DEFAULT_MAX_DEPTH: u32 = 16;
+pub const DEFAULT_MAX_DEPTH: u32 = crate::render::DEFAULT_MAX_DEPTH;
 
 /// The Mitsuba sensor settings of a camera (module docs): `(to_world, fov_x_deg, ppx, ppy)`.
 pub fn sensor_settings(view: &CameraView) -> ([f64; 16], f64, f64, f64) {
@@ -126,13 +128,6 @@ pub fn write_scene(
         .map_err(|e| Error::Invalid(format!("Mitsuba export to {}: {e}", dir.display())))?;
     let meshes = dir.join("meshes");
     std::fs::create_dir_all(&meshes).map_err(|e| Error::io(&meshes, e))?;
-
-    // Triangles per object, in mesh order.
-    let mut by_object: std::collections::BTreeMap<u32, Vec<usize>> = std::collections::BTreeMap::new();
-    for (t, &id) in mesh.face_object.iter().enumerate() {
-        by_object.entry(id).or_default().push(t);
-    }
-
     let fallback;
     let view = match view {
         Some(v) => v,
@@ -141,9 +136,36 @@ pub fn write_scene(
             &fallback
         }
     };
+    let mut x = scene_header(view, objects);
+    // Triangles per object, in mesh order.
+    let mut by_object: BTreeMap<u32, Vec<usize>> = BTreeMap::new();
+    for (t, &id) in mesh.face_object.iter().enumerate() {
+        by_object.entry(id).or_default().push(t);
+    }
+    let by_id: HashMap<u32, &ObjectEstimate> = objects.iter().map(|o| (o.id, o)).collect();
+    for (&id, tris) in &by_object {
+        let Some(m) = est.material(id) else { continue };
+        let rel = format!("meshes/object_{id}.ply");
+        let smooth = write_object_mesh(&dir.join(&rel), mesh, &est, id, tris)?;
+        let label = match by_id.get(&id) {
+            Some(o) => match &o.name {
+                Some(n) => format!("object {id}: {n}"),
+                None => format!("object {id}"),
+            },
+            None => format!("object {id} (no estimate: grey)"),
+        };
+        let _ = writeln!(x, "    <!-- {} -->", comment_text(&label));
+        write_shape(&mut x, id, &rel, smooth, &m);
+    }
+    x.push_str("</scene>\n");
+    write_atomic(&dir.join(SCENE_FILE), x.as_bytes())
+}
+
+/// The XML up to the shapes: the header comment, the `<default>` parameters of the view,
+/// the integrator and the sensor.
+fn scene_header(view: &CameraView, objects: &[ObjectEstimate]) -> String {
     let (to_world, fov, ppx, ppy) = sensor_settings(view);
     let k = view.intrinsics;
-
     let mut x = String::new();
     let _ = writeln!(x, "<?xml version=\"1.0\" encoding=\"utf-8\"?>");
     let _ = writeln!(
@@ -175,8 +197,12 @@ pub fn write_scene(
     ] {
         let _ = writeln!(x, "    <default name=\"{name}\" value=\"{value}\"/>");
     }
-    x.push_str(
-        r#"    <integrator type="path">
+    x.push_str(SENSOR_XML);
+    x
+}
+
+/// The integrator and the sensor, every setting a `<default>` parameter.
+const SENSOR_XML: &str = r#"    <integrator type="path">
         <integer name="max_depth" value="$max_depth"/>
     </integrator>
     <sensor type="perspective">
@@ -200,107 +226,101 @@ pub fn write_scene(
             <rfilter type="box"/>
         </film>
     </sensor>
-"#,
-    );
+"#;
 
-    let by_id: std::collections::HashMap<u32, &ObjectEstimate> = objects.iter().map(|o| (o.id, o)).collect();
-    for (&id, tris) in &by_object {
-        let Some(m) = est.material(id) else { continue };
-        // The object's own vertices, compacted, with their albedo.
-        let mut remap = std::collections::HashMap::new();
-        let mut positions = Vec::new();
-        let mut normals = Vec::new();
-        let (mut r, mut g, mut b) = (Vec::new(), Vec::new(), Vec::new());
-        let mut triangles = Vec::with_capacity(tris.len());
-        for &t in tris {
-            let tri = mesh.triangles[t];
-            let mut out = [0u32; 3];
-            for (c, &v) in tri.iter().enumerate() {
-                out[c] = *remap.entry(v).or_insert_with(|| {
-                    let a = est.vertex_albedo[v as usize];
-                    positions.push(mesh.positions[v as usize]);
-                    if let Some(ns) = &mesh.normals {
-                        normals.push(ns[v as usize]);
-                    }
-                    r.push(a.x);
-                    g.push(a.y);
-                    b.push(a.z);
-                    positions.len() as u32 - 1
-                });
-            }
-            triangles.push(out);
+/// Writes object `id`'s triangles `tris` of `mesh` as a PLY at `path`: its own vertices,
+/// compacted, with their albedo as `r g b`, and its vertex normals when the object is smooth
+/// (every vertex has a non-zero normal in the mesh, see `Mesh::shading_normal`). Returns
+/// whether it is smooth.
+fn write_object_mesh(path: &Path, mesh: &Mesh, est: &EstimatedMaterials, id: u32, tris: &[usize]) -> Result<bool> {
+    let mut remap = HashMap::new();
+    let mut positions = Vec::new();
+    let mut normals = Vec::new();
+    let (mut r, mut g, mut b) = (Vec::new(), Vec::new(), Vec::new());
+    let mut triangles = Vec::with_capacity(tris.len());
+    for &t in tris {
+        let tri = mesh.triangles[t];
+        let mut out = [0u32; 3];
+        for (c, &v) in tri.iter().enumerate() {
+            out[c] = *remap.entry(v).or_insert_with(|| {
+                let a = est.vertex_albedo[v as usize];
+                positions.push(mesh.positions[v as usize]);
+                if let Some(ns) = &mesh.normals {
+                    normals.push(ns[v as usize]);
+                }
+                r.push(a.x);
+                g.push(a.y);
+                b.push(a.z);
+                positions.len() as u32 - 1
+            });
         }
-        let n = triangles.len();
-        // Smooth shading where the mesh gives the object vertex normals (none of them zero,
-        // the mark of a flat part; see `Mesh::shading_normal`), flat otherwise.
-        let smooth = !normals.is_empty() && normals.iter().all(|v| *v != glam::Vec3::ZERO);
-        let part = Mesh::new(positions, smooth.then_some(normals), triangles, Some(vec![id; n]))
-            .map_err(|e| Error::Invalid(format!("Mitsuba export, object {id}: {e}")))?;
-        let rel = format!("meshes/object_{id}.ply");
-        let props = [
-            VertexProperty::Float { name: "r", values: &r },
-            VertexProperty::Float { name: "g", values: &g },
-            VertexProperty::Float { name: "b", values: &b },
-        ];
-        write_ply(&dir.join(&rel), &part, &props, false)?;
-
-        let name = by_id.get(&id).and_then(|o| o.name.clone());
-        let label = match (&name, by_id.get(&id)) {
-            (Some(n), _) => format!("object {id}: {n}"),
-            (None, Some(_)) => format!("object {id}"),
-            (None, None) => format!("object {id} (no estimate: grey)"),
-        };
-        let _ = writeln!(x, "    <!-- {} -->", comment_text(&label));
-        let _ = writeln!(x, "    <shape type=\"ply\" id=\"object_{id}\">");
-        let _ = writeln!(x, "        <string name=\"filename\" value=\"{rel}\"/>");
-        if !smooth {
-            let _ = writeln!(x, "        <boolean name=\"face_normals\" value=\"true\"/>");
-        }
-        let e = m.emission;
-        let attr =
-            "<texture type=\"mesh_attribute\" name=\"{}\"><string name=\"name\" value=\"vertex_color\"/></texture>";
-        if e.max_element() > 0.0 {
-            let _ = writeln!(x, "        <emitter type=\"area\">");
-            let _ = writeln!(
-                x,
-                "            <rgb name=\"radiance\" value=\"{} {} {}\"/>",
-                e.x, e.y, e.z
-            );
-            let _ = writeln!(x, "        </emitter>");
-            let _ = writeln!(
-                x,
-                "        <bsdf type=\"twosided\"><bsdf type=\"diffuse\"><rgb name=\"reflectance\" value=\"0 0 0\"/></bsdf></bsdf>"
-            );
-        } else if m.brdf.specular > 0.0 {
-            let _ = writeln!(x, "        <bsdf type=\"twosided\">");
-            let _ = writeln!(x, "            <bsdf type=\"principled\">");
-            let _ = writeln!(x, "                {}", attr.replace("{}", "base_color"));
-            let _ = writeln!(
-                x,
-                "                <float name=\"roughness\" value=\"{}\"/>",
-                m.brdf.roughness
-            );
-            let _ = writeln!(
-                x,
-                "                <float name=\"specular\" value=\"{}\"/>",
-                m.brdf.specular
-            );
-            for p in ["metallic", "spec_tint", "sheen", "clearcoat", "spec_trans"] {
-                let _ = writeln!(x, "                <float name=\"{p}\" value=\"0\"/>");
-            }
-            let _ = writeln!(x, "            </bsdf>");
-            let _ = writeln!(x, "        </bsdf>");
-        } else {
-            let _ = writeln!(
-                x,
-                "        <bsdf type=\"twosided\"><bsdf type=\"diffuse\">{}</bsdf></bsdf>",
-                attr.replace("{}", "reflectance")
-            );
-        }
-        let _ = writeln!(x, "    </shape>");
+        triangles.push(out);
     }
-    x.push_str("</scene>\n");
-    write_atomic(&dir.join(SCENE_FILE), x.as_bytes())
+    let n = triangles.len();
+    let smooth = !normals.is_empty() && normals.iter().all(|v| *v != Vec3::ZERO);
+    let part = Mesh::new(positions, smooth.then_some(normals), triangles, Some(vec![id; n]))
+        .map_err(|e| Error::Invalid(format!("Mitsuba export, object {id}: {e}")))?;
+    let props = [
+        VertexProperty::Float { name: "r", values: &r },
+        VertexProperty::Float { name: "g", values: &g },
+        VertexProperty::Float { name: "b", values: &b },
+    ];
+    write_ply(path, &part, &props, false)?;
+    Ok(smooth)
+}
+
+/// Appends object `id`'s `<shape>` (its PLY at `rel`) with the BSDF or emitter of `m`.
+fn write_shape(x: &mut String, id: u32, rel: &str, smooth: bool, m: &SurfaceMaterial) {
+    let _ = writeln!(x, "    <shape type=\"ply\" id=\"object_{id}\">");
+    let _ = writeln!(x, "        <string name=\"filename\" value=\"{rel}\"/>");
+    if !smooth {
+        let _ = writeln!(x, "        <boolean name=\"face_normals\" value=\"true\"/>");
+    }
+    let e = m.emission;
+    let attr = |name: &str| {
+        format!(
+            "<texture type=\"mesh_attribute\" name=\"{name}\"><string name=\"name\" value=\"vertex_color\"/></texture>"
+        )
+    };
+    if e.max_element() > 0.0 {
+        let _ = writeln!(x, "        <emitter type=\"area\">");
+        let _ = writeln!(
+            x,
+            "            <rgb name=\"radiance\" value=\"{} {} {}\"/>",
+            e.x, e.y, e.z
+        );
+        let _ = writeln!(x, "        </emitter>");
+        let _ = writeln!(
+            x,
+            "        <bsdf type=\"twosided\"><bsdf type=\"diffuse\"><rgb name=\"reflectance\" value=\"0 0 0\"/></bsdf></bsdf>"
+        );
+    } else if m.brdf.specular > 0.0 {
+        let _ = writeln!(x, "        <bsdf type=\"twosided\">");
+        let _ = writeln!(x, "            <bsdf type=\"principled\">");
+        let _ = writeln!(x, "                {}", attr("base_color"));
+        let _ = writeln!(
+            x,
+            "                <float name=\"roughness\" value=\"{}\"/>",
+            m.brdf.roughness
+        );
+        let _ = writeln!(
+            x,
+            "                <float name=\"specular\" value=\"{}\"/>",
+            m.brdf.specular
+        );
+        for p in ["metallic", "spec_tint", "sheen", "clearcoat", "spec_trans"] {
+            let _ = writeln!(x, "                <float name=\"{p}\" value=\"0\"/>");
+        }
+        let _ = writeln!(x, "            </bsdf>");
+        let _ = writeln!(x, "        </bsdf>");
+    } else {
+        let _ = writeln!(
+            x,
+            "        <bsdf type=\"twosided\"><bsdf type=\"diffuse\">{}</bsdf></bsdf>",
+            attr("reflectance")
+        );
+    }
+    let _ = writeln!(x, "    </shape>");
 }
 
 #[cfg(test)]
