@@ -364,7 +364,20 @@ fn missing_and_wrong_size_frames() {
     .unwrap();
     let e = seq.read_frame(1).unwrap_err();
     let msg = e.to_string();
-    assert!(matches!(e, Error::Image { .. }), "{msg}");
+    assert!(
+        matches!(
+            e,
+            Error::FrameSize {
+                frame: 1,
+                width: 4,
+                height: 4,
+                expected_width: 8,
+                expected_height: 6,
+                ..
+            }
+        ),
+        "{msg}"
+    );
     assert!(
         msg.contains("frame000001.exr") && msg.contains("frame 1 is 4x4") && msg.contains("8x6"),
         "{msg}"

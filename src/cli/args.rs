@@ -87,7 +87,7 @@ pub enum Command {
 /// Arguments of `matfusion synth`.
 #[derive(clap::Args)]
 pub struct SynthArgs {
-    /// The scene file (see `src/scene.rs` or README for the format).
+    /// The scene file (format: docs/formats.md, "Scene descriptions").
     pub scene: PathBuf,
     /// Output sequence folder.
     #[arg(long)]
@@ -401,7 +401,7 @@ pub struct RenderArgs {
     pub preview: bool,
     /// Relight: a scene-edit file (JSON) placing virtual objects and lights into the
     /// estimated scene and scaling its own emitters; format in the docs of
-    /// `matfusion::render::edit` and in the README.
+    /// `matfusion::render::edit` and in docs/evaluation.md ("Relighting").
     #[arg(long)]
     pub edit: Option<PathBuf>,
 }

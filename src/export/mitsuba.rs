@@ -44,7 +44,7 @@
 //!   `materials.json` and `albedo.ply`).
 //!
 //! The disagreement these make on a rendered view is measured by
-//! `scripts/mitsuba/cross_render.py` (README).
+//! `scripts/mitsuba/cross_render.py` (docs/exports.md).
 
 use std::collections::{BTreeMap, HashMap};
 use std::fmt::Write as _;

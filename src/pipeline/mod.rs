@@ -44,9 +44,9 @@
 //! **Skipped work.** Pixels flagged clipped or invalid, or not finite, cast no ray (counted
 //! in [`PixelMetrics`]). A frame whose pose is within [`PipelineOptions::redundant`]'s bounds
 //! of the last fully observed one is observed with a fraction of the pixels (counted in
-//! [`FrameCounts::redundant`]); what it observes is still offered to the BRDF fits of
-//! objects not found diffuse (a highlight moves with the smallest camera motion). An object a snapshot
-//! found diffuse on enough observations is no longer offered to its BRDF fit
+//! [`FrameCounts::redundant`]); its radiance counts, its BRDF share tops up the stored
+//! observations of glossy objects, and its own observations are offered to the fits only
+//! with [`RedundancyOptions::offer_brdf`]. An object a snapshot found diffuse on enough observations is no longer offered to its BRDF fit
 //! ([`PipelineOptions::skip_diffuse_after`], listed in [`Metrics::diffuse_objects_frozen`]),
 //! takes no share of the BRDF rays, and gets no top-ups: only objects found glossy do.
 //! Elements whose irradiance reached its target error get no more rays.
