@@ -1,0 +1,250 @@
+//! The sparse gather: the irradiance of elements from their cached hits and the radiance
+//! each hit element sends (its observed mean, or a fill), no rays. The cosine samples and
+//! the next-event samples are combined by the balance heuristic (module docs of
+//! [`super`]).
+
+use std::collections::BTreeMap;
+
+use glam::DVec3;
+use rayon::prelude::*;
+
+use super::nee::LightSample;
+use super::{ElementIrradiance, IrradianceOperator, HIT_MISS};
+use crate::estimate::radiance::RadianceField;
+use crate::render::pathtracer::luminance;
+use crate::Rgb;
+
+/// The radiance a ray reaching an element's front finds.
+#[derive(Clone, Copy)]
+pub(super) enum Source {
+    /// The element's observed mean radiance.
+    Observed(Rgb),
+    /// A stand-in for an unobserved element (its object's mean, or a solved radiance).
+    Filled(Rgb),
+    /// Nothing known: contributes zero.
+    Unknown,
+}
+
+/// What a gather reads the radiance reaching a hit from.
+pub(super) trait Sources: Sync {
+    /// The source of element `e`; `None` when out of range.
+    fn source(&self, e: u32) -> Option<Source>;
+}
+
+impl Sources for [Source] {
+    #[inline]
+    fn source(&self, e: u32) -> Option<Source> {
+        self.get(e as usize).copied()
+    }
+}
+
+impl Sources for Vec<Source> {
+    #[inline]
+    fn source(&self, e: u32) -> Option<Source> {
+        self.get(e as usize).copied()
+    }
+}
+
+/// Sources looked up from the field as hits need them (for gathers of a few elements,
+/// where building the table of every element would cost more than the gather).
+pub(super) struct LazySources<'a> {
+    field: &'a RadianceField,
+    object_means: BTreeMap<u32, Option<Rgb>>,
+}
+
+impl<'a> LazySources<'a> {
+    pub(super) fn new(field: &'a RadianceField) -> Self {
+        let object_means = field.objects().into_iter().map(|(id, o)| (id, o.mean)).collect();
+        LazySources { field, object_means }
+    }
+}
+
+impl Sources for LazySources<'_> {
+    #[inline]
+    fn source(&self, e: u32) -> Option<Source> {
+        if e as usize >= self.field.elements().len() {
+            return None;
+        }
+        Some(match self.field.mean(e) {
+            Some(m) => Source::Observed(m),
+            None => match self
+                .object_means
+                .get(&self.field.elements().object(e))
+                .copied()
+                .flatten()
+            {
+                Some(m) => Source::Filled(m),
+                None => Source::Unknown,
+            },
+        })
+    }
+}
+
+impl IrradianceOperator {
+    /// Gathers the irradiance of every element from the cached hits against `field` (the
+    /// sparse mat-vec; no rays). `None` for elements without samples.
+    pub fn gather(&self, field: &RadianceField) -> Vec<Option<ElementIrradiance>> {
+        self.gather_sources(&self.sources(field))
+    }
+
+    /// The source of every element: observed, filled with its object's mean, or unknown.
+    fn sources(&self, field: &RadianceField) -> Vec<Source> {
+        let el = &*self.elements;
+        let objects = field.objects();
+        (0..el.len() as u32)
+            .map(|e| match field.mean(e) {
+                Some(m) => Source::Observed(m),
+                None => match objects.get(&el.object(e)).and_then(|o| o.mean) {
+                    Some(m) => Source::Filled(m),
+                    None => Source::Unknown,
+                },
+            })
+            .collect()
+    }
+
+    pub(super) fn gather_sources(&self, source: &[Source]) -> Vec<Option<ElementIrradiance>> {
+        (0..self.hits.len())
+            .into_par_iter()
+            .map(|e| (!self.hits[e].is_empty()).then(|| self.gather_one(e, source)))
+            .collect()
+    }
+
+    /// Gathers element `e` (which has cached hits) against `source`: its cosine samples,
+    /// and its next-event samples combined with them by the balance heuristic (module docs).
+    pub(super) fn gather_one<S: Sources + ?Sized>(&self, e: usize, source: &S) -> ElementIrradiance {
+        let h = &self.hits[e];
+        let lt = &*self.lights[e];
+        let n = h.len().max(1) as f64;
+        let pi = std::f64::consts::PI;
+        let (cosine, obs, fill) = self.cosine_sums(e, source);
+        let mean_c = cosine.y1 / n;
+        let var_c = if h.len() > 1 {
+            ((cosine.y2 - n * mean_c * mean_c) / (n - 1.0)).max(0.0)
+        } else {
+            0.0
+        };
+        let mut irradiance = cosine.sum * (pi / n);
+        let mut observed_irradiance = cosine.observed * (pi / n);
+        // In units of `E`: the cosine strategy's variance of the mean, then each light's.
+        let mut mean_y = mean_c * pi;
+        let mut var_y = var_c * pi * pi / n;
+        for (_, samples) in &lt.lights {
+            let nl = samples.len() as f64;
+            if samples.is_empty() {
+                continue;
+            }
+            let s = light_sums(samples, n, source);
+            irradiance += s.sum / nl;
+            observed_irradiance += s.observed / nl;
+            let m = s.y1 / nl;
+            mean_y += m;
+            if samples.len() > 1 {
+                var_y += ((s.y2 - nl * m * m) / (nl - 1.0)).max(0.0) / nl;
+            }
+        }
+        let rse = if mean_y > 0.0 {
+            (var_y.sqrt() / mean_y) as f32
+        } else {
+            f32::INFINITY
+        };
+        ElementIrradiance {
+            irradiance: irradiance.as_vec3(),
+            observed_irradiance: observed_irradiance.as_vec3(),
+            samples: h.len() as u32,
+            observed_fraction: (obs as f64 / n) as f32,
+            filled_fraction: (fill as f64 / n) as f32,
+            unknown_fraction: ((h.len() as u32 - obs - fill) as f64 / n) as f32,
+            rel_std_error: rse,
+        }
+    }
+
+    /// The cosine strategy's sums over element `e`'s cached hits (each `w L`, with `w` the
+    /// balance heuristic's weight where the hit is on a light it also has next-event samples
+    /// towards, else 1; times `pi / n` they make `E`), and how many hits found observed and
+    /// filled sources.
+    fn cosine_sums<S: Sources + ?Sized>(&self, e: usize, source: &S) -> (StrategySums, u32, u32) {
+        let el = &*self.elements;
+        let h = &self.hits[e];
+        let lt = &*self.lights[e];
+        let n = h.len().max(1) as f64;
+        let pi = std::f64::consts::PI;
+        let mut sums = StrategySums::default();
+        let (mut obs, mut fill) = (0u32, 0u32);
+        let mut next = 0usize;
+        for (j, &t) in h.iter().enumerate() {
+            let (l, observed) = match source.source(t) {
+                Some(Source::Observed(m)) => {
+                    obs += 1;
+                    (m, true)
+                }
+                Some(Source::Filled(m)) => {
+                    fill += 1;
+                    (m, false)
+                }
+                Some(Source::Unknown) | None => continue,
+            };
+            let mut w = 1.0f64;
+            if !lt.lights.is_empty() {
+                let nl = lt.samples_towards(el.object(t)) as f64;
+                if nl > 0.0 {
+                    while next < lt.cos_hits.len() && (lt.cos_hits[next].0 as usize) < j {
+                        next += 1;
+                    }
+                    if let Some(&(_, c, pl)) = lt.cos_hits.get(next).filter(|c| c.0 as usize == j) {
+                        let pc = c as f64 / pi;
+                        w = n * pc / (n * pc + nl * pl as f64);
+                    }
+                }
+            }
+            sums.add(l.as_dvec3() * w, observed);
+        }
+        (sums, obs, fill)
+    }
+}
+
+/// Running sums of one sampling strategy: of the weighted radiance, of its observed part,
+/// and the first two moments of its luminance.
+#[derive(Default)]
+struct StrategySums {
+    sum: DVec3,
+    observed: DVec3,
+    y1: f64,
+    y2: f64,
+}
+
+impl StrategySums {
+    #[inline]
+    fn add(&mut self, v: DVec3, observed: bool) {
+        self.sum += v;
+        if observed {
+            self.observed += v;
+        }
+        let y = luminance(v.as_vec3()) as f64;
+        self.y1 += y;
+        self.y2 += y * y;
+    }
+}
+
+/// The sums of one light's next-event samples `samples`, with `n` cosine samples beside
+/// them: per sample `L cos / p_L * w_L`, with `w_L = n_L p_L / (n p_C + n_L p_L)`.
+fn light_sums<S: Sources + ?Sized>(samples: &[LightSample], n: f64, source: &S) -> StrategySums {
+    let pi = std::f64::consts::PI;
+    let nl = samples.len() as f64;
+    let mut sums = StrategySums::default();
+    for smp in samples {
+        if smp.hit == HIT_MISS {
+            continue;
+        }
+        let (l, observed) = match source.source(smp.hit) {
+            Some(Source::Observed(m)) => (m, true),
+            Some(Source::Filled(m)) => (m, false),
+            Some(Source::Unknown) | None => continue,
+        };
+        let pc = smp.cos as f64 / pi;
+        sums.add(
+            l.as_dvec3() * (smp.cos as f64 * nl / (n * pc + nl * smp.pdf as f64)),
+            observed,
+        );
+    }
+    sums
+}
