@@ -48,11 +48,10 @@ pub fn invert_cosine_hemisphere_sample(w: Vec3) -> (f32, f32) {
 ///
 /// No `acos`: `sin^2 theta = alpha^2 u2 / (1 + (alpha^2 - 1) u2)` is computed directly,
 /// which stays accurate for tiny `alpha` where `1 - cos^2` would cancel. The denominator is
-/// evaluated as `(1 - u2) + alpha^2 u2` (exact `1 - u2`), not as `1 + (alpha^2 - 1) u2`:
-/// there `alpha^2 - 1` rounds away the `alpha^2` below `2^-24` (roughness below 0.0156),
-/// and for `u2` near 1 the half vector came out with length up to 1.08 (`cos^2` clamped to
-/// 1 plus a non-zero `sin^2`); smooth surfaces near roughness 0.05 were off by up to a few
-/// per cent in that corner too.
+/// evaluated as `(1 - u2) + alpha^2 u2` (exact `1 - u2`), not as `1 + (alpha^2 - 1) u2`,
+/// where `alpha^2 - 1` rounds away the `alpha^2` below `2^-24` (roughness below 0.0156):
+/// for `u2` near 1 that form gives half vectors of length up to 1.08 (`cos^2` clamped to 1
+/// beside a non-zero `sin^2`) and, near roughness 0.05, errors of a few per cent.
 #[inline]
 pub fn sample_ggx_half(alpha: f32, u1: f32, u2: f32) -> Vec3 {
     let a2 = alpha * alpha;
