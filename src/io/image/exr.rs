@@ -1,19 +1,13 @@
-//! Decoding and encoding of frames: OpenEXR (half or float RGB, linear), PNG and JPEG
-//! (sRGB, linearised, clipped pixels flagged), and 16-bit PNG depth maps.
-//!
-//! Every error names the file. Pixel values that are not observations of radiance are
-//! flagged in [`HdrImage::flags`] rather than rejected:
-//! - EXR: NaN, negative or `-inf` samples are [`pixel_flags::INVALID`]; `+inf` (an overflow) is
-//!   [`pixel_flags::CLIPPED`] | [`pixel_flags::INVALID`]; a half-float sample at the largest
-//!   finite half (65504) is [`pixel_flags::CLIPPED`] (a saturated half).
-//! - 8-bit PNG/JPEG: a pixel with any channel at 255 is [`pixel_flags::CLIPPED`]; 16-bit PNG: at
-//!   65535.
+//! OpenEXR frames: reading R, G and B as linear radiance (a fast path over the raw blocks of
+//! the files renderers write, the exr crate's generic pixel reader for anything else),
+//! flagging samples that are not observations, and writing.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use exr::prelude::{ReadChannels, ReadLayers, ReadSpecificChannel};
 
-use crate::frame::{pixel_flags, DepthMap, HdrImage};
+use super::{image_err, tmp_path};
+use crate::frame::{pixel_flags, HdrImage};
 use crate::{Error, Result, Rgb};
 
 /// Compression of written EXR files (re-exported from the `exr` crate): `Uncompressed`,
@@ -32,13 +26,6 @@ pub enum ExrPrecision {
 
 /// The largest finite half float. A half sample at (or above) it has saturated.
 pub(crate) const HALF_MAX: f32 = 65504.0;
-
-fn image_err(path: &Path, reason: impl Into<String>) -> Error {
-    Error::Image {
-        path: path.to_path_buf(),
-        reason: reason.into(),
-    }
-}
 
 /// Pixel storage filled by the exr crate's specific-channel reader.
 struct ExrPixels {
@@ -93,6 +80,8 @@ fn any_row_in(rows: &[u32], y0: usize, y1: usize) -> bool {
     rows.get(i).is_some_and(|&r| (r as usize) < y1)
 }
 
+/// An exr crate error as this crate's: IO errors as [`Error::Io`], the rest as an
+/// [`Error::Image`] naming what a frame needs.
 fn exr_err(path: &Path, e: exr::error::Error) -> Error {
     match e {
         exr::error::Error::Io(io) => Error::io(path, io),
@@ -103,7 +92,6 @@ fn exr_err(path: &Path, e: exr::error::Error) -> Error {
 /// The fast path of [`read_exr_with`]; `Ok(None)` when the file is not of the kind it reads.
 fn read_exr_blocks(path: &Path, threads: ExrThreads, rows: Option<&[u32]>) -> Result<Option<HdrImage>> {
     use exr::block::reader::ChunksReader;
-    use exr::meta::attribute::SampleType;
 
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let reader = std::io::BufReader::with_capacity(1 << 20, file);
@@ -115,25 +103,9 @@ fn read_exr_blocks(path: &Path, threads: ExrThreads, rows: Option<&[u32]>) -> Re
     if header.deep {
         return Ok(None);
     }
-    let chans = &header.channels.list;
-    // Byte offset of each channel within one line of a block, per pixel of the block's width.
-    let mut per_pixel_offset = Vec::with_capacity(chans.len());
-    let mut line_bytes_per_pixel = 0usize;
-    for c in chans {
-        per_pixel_offset.push(line_bytes_per_pixel);
-        line_bytes_per_pixel += c.sample_type.bytes_per_sample();
-    }
-    let mut rgb = [(0usize, false); 3];
-    for (k, name) in ["R", "G", "B"].iter().enumerate() {
-        let Some(i) = chans.iter().position(|c| c.name.eq(name)) else {
-            return Ok(None);
-        };
-        let c = &chans[i];
-        if c.sampling != exr::math::Vec2(1, 1) || c.sample_type == SampleType::U32 {
-            return Ok(None);
-        }
-        rgb[k] = (per_pixel_offset[i], c.sample_type == SampleType::F16);
-    }
+    let Some((rgb, line_bytes_per_pixel)) = rgb_layout(&header.channels.list) else {
+        return Ok(None);
+    };
     let any_half = rgb.iter().any(|c| c.1);
     let (width, height) = (header.layer_size.width(), header.layer_size.height());
     let (Ok(w32), Ok(h32)) = (u32::try_from(width), u32::try_from(height)) else {
@@ -196,17 +168,47 @@ fn read_exr_blocks(path: &Path, threads: ExrThreads, rows: Option<&[u32]>) -> Re
         flags: Vec::new(),
     };
     flag_exr(&mut out, any_half, &decoded);
+    flag_not_decoded(&mut out, &decoded);
+    Ok(Some(out))
+}
+
+/// Where the fast path finds R, G and B in a line of a block: per channel, its byte offset
+/// per pixel of the block's width and whether it is half; and the bytes of all channels per
+/// pixel. `None` when a channel is missing, subsampled or `uint` (the generic reader's).
+fn rgb_layout(chans: &[exr::meta::attribute::ChannelDescription]) -> Option<([(usize, bool); 3], usize)> {
+    use exr::meta::attribute::SampleType;
+    // Byte offset of each channel within one line of a block, per pixel of the block's width.
+    let mut per_pixel_offset = Vec::with_capacity(chans.len());
+    let mut line_bytes_per_pixel = 0usize;
+    for c in chans {
+        per_pixel_offset.push(line_bytes_per_pixel);
+        line_bytes_per_pixel += c.sample_type.bytes_per_sample();
+    }
+    let mut rgb = [(0usize, false); 3];
+    for (k, name) in ["R", "G", "B"].iter().enumerate() {
+        let i = chans.iter().position(|c| c.name.eq(name))?;
+        let c = &chans[i];
+        if c.sampling != exr::math::Vec2(1, 1) || c.sample_type == SampleType::U32 {
+            return None;
+        }
+        rgb[k] = (per_pixel_offset[i], c.sample_type == SampleType::F16);
+    }
+    Some((rgb, line_bytes_per_pixel))
+}
+
+/// Flags [`pixel_flags::NOT_DECODED`] every pixel of the rows `decoded` marks false.
+fn flag_not_decoded(img: &mut HdrImage, decoded: &[bool]) {
+    let width = img.width as usize;
     if decoded.iter().any(|d| !d) {
-        if out.flags.is_empty() {
-            out.flags = vec![0; width * height];
+        if img.flags.is_empty() {
+            img.flags = vec![0; width * img.height as usize];
         }
         for (y, _) in decoded.iter().enumerate().filter(|(_, d)| !**d) {
-            out.flags[y * width..(y + 1) * width]
+            img.flags[y * width..(y + 1) * width]
                 .iter_mut()
                 .for_each(|f| *f |= pixel_flags::NOT_DECODED);
         }
     }
-    Ok(Some(out))
 }
 
 /// The exr crate's generic pixel reader (any sample type, layers, subsampling): the path
@@ -239,10 +241,7 @@ pub fn read_exr_generic(path: &Path) -> Result<HdrImage> {
         .first_valid_layer()
         .all_attributes()
         .from_buffered(reader)
-        .map_err(|e| match e {
-            exr::error::Error::Io(io) => Error::io(path, io),
-            other => image_err(path, format!("cannot decode EXR (need R, G, B channels): {other}")),
-        })?;
+        .map_err(|e| exr_err(path, e))?;
     let size = image.layer_data.size;
     let px = image.layer_data.channel_data.pixels;
     let (width, height) = (u32::try_from(size.width()), u32::try_from(size.height()));
@@ -296,14 +295,6 @@ pub(crate) fn flag_exr(img: &mut HdrImage, half: bool, decoded: &[bool]) {
         }
     }
     img.flags = flags;
-}
-
-/// A sibling path to write to before renaming onto `path`.
-fn tmp_path(path: &Path) -> PathBuf {
-    let mut name = std::ffi::OsString::from(".");
-    name.push(path.file_name().unwrap_or_default());
-    name.push(format!(".tmp{}", std::process::id()));
-    path.with_file_name(name)
 }
 
 /// Writes `img` as an RGB OpenEXR file (scan lines, increasing line order, no time stamps
@@ -370,229 +361,11 @@ pub fn write_exr(
     })
 }
 
-/// The sRGB EOTF (IEC 61966-2-1), piecewise: `c / 12.92` for `c <= 0.04045`, else
-/// `((c + 0.055) / 1.055)^2.4`, for an encoded value `c` in [0, 1].
-#[inline]
-pub fn srgb_to_linear(c: f32) -> f32 {
-    if c <= 0.04045 {
-        c / 12.92
-    } else {
-        ((c + 0.055) / 1.055).powf(2.4)
-    }
-}
-
-/// The 256-entry table of [`srgb_to_linear`] for 8-bit codes (computed in f64, then rounded).
-pub(crate) fn srgb8_table() -> &'static [f32; 256] {
-    static TABLE: std::sync::OnceLock<[f32; 256]> = std::sync::OnceLock::new();
-    TABLE.get_or_init(|| {
-        let mut t = [0.0f32; 256];
-        for (i, v) in t.iter_mut().enumerate() {
-            let c = i as f64 / 255.0;
-            *v = if c <= 0.04045 {
-                c / 12.92
-            } else {
-                ((c + 0.055) / 1.055).powf(2.4)
-            } as f32;
-        }
-        t
-    })
-}
-
-fn decode_image(path: &Path) -> Result<image::DynamicImage> {
-    let reader = image::ImageReader::open(path).map_err(|e| Error::io(path, e))?;
-    let reader = reader.with_guessed_format().map_err(|e| Error::io(path, e))?;
-    reader.decode().map_err(|e| match e {
-        image::ImageError::IoError(io) => Error::io(path, io),
-        other => image_err(path, format!("cannot decode: {other}")),
-    })
-}
-
-/// Reads an 8-bit PNG or JPEG (grey, grey+alpha, RGB or RGBA; alpha ignored) as sRGB and
-/// linearises it exactly with the sRGB EOTF. Pixels with any channel at 255 are flagged
-/// [`pixel_flags::CLIPPED`]. 16-bit PNGs are accepted too (EOTF evaluated per value,
-/// clipped at 65535).
-pub fn read_ldr_srgb(path: impl AsRef<Path>) -> Result<HdrImage> {
-    let path = path.as_ref();
-    let img = decode_image(path)?;
-    let (width, height) = (img.width(), img.height());
-    let n = width as usize * height as usize;
-    let mut pixels = Vec::with_capacity(n);
-    let mut flags = Vec::new();
-    let mark = |i: usize, flags: &mut Vec<u8>| {
-        if flags.is_empty() {
-            *flags = vec![0u8; n];
-        }
-        flags[i] |= pixel_flags::CLIPPED;
-    };
-    use image::DynamicImage as D;
-    match img {
-        D::ImageLuma8(_) | D::ImageLumaA8(_) | D::ImageRgb8(_) | D::ImageRgba8(_) => {
-            let t = srgb8_table();
-            let rgb = img.into_rgb8();
-            for (i, p) in rgb.pixels().enumerate() {
-                let [r, g, b] = p.0;
-                pixels.push(Rgb::new(t[r as usize], t[g as usize], t[b as usize]));
-                if r == 255 || g == 255 || b == 255 {
-                    mark(i, &mut flags);
-                }
-            }
-        }
-        D::ImageLuma16(_) | D::ImageLumaA16(_) | D::ImageRgb16(_) | D::ImageRgba16(_) => {
-            let rgb = img.into_rgb16();
-            let f = |v: u16| srgb_to_linear(v as f32 / 65535.0);
-            for (i, p) in rgb.pixels().enumerate() {
-                let [r, g, b] = p.0;
-                pixels.push(Rgb::new(f(r), f(g), f(b)));
-                if r == u16::MAX || g == u16::MAX || b == u16::MAX {
-                    mark(i, &mut flags);
-                }
-            }
-        }
-        other => {
-            return Err(image_err(
-                path,
-                format!("unsupported LDR colour type {:?}", other.color()),
-            ));
-        }
-    }
-    Ok(HdrImage {
-        width,
-        height,
-        pixels,
-        flags,
-    })
-}
-
-/// Reads a 16-bit single-channel PNG depth map; depth in metres is `value / units_per_metre`
-/// and 0 means missing (kept as 0). Other colour types are an error.
-pub fn read_depth_png(path: impl AsRef<Path>, units_per_metre: f32) -> Result<DepthMap> {
-    let path = path.as_ref();
-    if !(units_per_metre.is_finite() && units_per_metre > 0.0) {
-        return Err(image_err(
-            path,
-            format!("depth units per metre must be positive, got {units_per_metre}"),
-        ));
-    }
-    let img = decode_image(path)?;
-    let image::DynamicImage::ImageLuma16(buf) = img else {
-        return Err(image_err(
-            path,
-            format!("depth map must be a 16-bit grey PNG, found {:?}", img.color()),
-        ));
-    };
-    let inv = 1.0 / units_per_metre;
-    let (width, height) = buf.dimensions();
-    let depth_m = buf.into_raw().into_iter().map(|v| v as f32 * inv).collect();
-    Ok(DepthMap { width, height, depth_m })
-}
-
-/// Reads a frame image by extension (case-insensitive): `.exr` with [`read_exr`]; `.png`,
-/// `.jpg`, `.jpeg` with [`read_ldr_srgb`]. Other extensions are an [`Error::Image`].
-pub fn read_frame_image(path: impl AsRef<Path>) -> Result<HdrImage> {
-    read_frame_image_rows(path, None)
-}
-
-/// [`read_frame_image`] that may skip rows: an EXR decodes only the blocks holding one of
-/// `rows` ([`read_exr_rows`]); other formats are decoded whole.
-pub fn read_frame_image_rows(path: impl AsRef<Path>, rows: Option<&[u32]>) -> Result<HdrImage> {
-    let path = path.as_ref();
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase());
-    match ext.as_deref() {
-        // A few blocks are decoded faster on this thread than on a pool made for them.
-        Some("exr") => {
-            let threads = if rows.is_some() {
-                ExrThreads::Sequential
-            } else {
-                ExrThreads::Parallel
-            };
-            read_exr_rows(path, threads, rows)
-        }
-        Some("png" | "jpg" | "jpeg") => read_ldr_srgb(path),
-        _ => Err(image_err(
-            path,
-            "unknown frame image extension (expected .exr, .png, .jpg or .jpeg)",
-        )),
-    }
-}
-
-/// Writes a per-pixel error map (for example [`crate::eval::FlipResult::map`], values in
-/// [0, 1], row-major) as an 8-bit sRGB PNG in the magma colour map
-/// ([`crate::eval::magma`]). Written to a temporary sibling and renamed onto `path`.
-pub fn write_error_map_png(path: impl AsRef<Path>, width: u32, height: u32, map: &[f32]) -> Result<()> {
-    let path = path.as_ref();
-    if map.len() != width as usize * height as usize {
-        return Err(image_err(
-            path,
-            format!("{width}x{height} error map holds {} values", map.len()),
-        ));
-    }
-    if width == 0 || height == 0 {
-        return Err(image_err(path, "empty error map"));
-    }
-    let rgb = crate::eval::magma::magma_rgb8_image(map);
-    write_rgb8_png(path, width, height, &rgb)
-}
-
-/// Writes interleaved 8-bit RGB (3 bytes a pixel, row-major from the top-left, sRGB
-/// display values) as a PNG. Written to a temporary sibling and renamed onto `path`.
-pub fn write_rgb8_png(path: impl AsRef<Path>, width: u32, height: u32, rgb: &[u8]) -> Result<()> {
-    let path = path.as_ref();
-    if rgb.len() != 3 * width as usize * height as usize {
-        return Err(image_err(
-            path,
-            format!("{width}x{height} RGB image holds {} bytes", rgb.len()),
-        ));
-    }
-    if width == 0 || height == 0 {
-        return Err(image_err(path, "cannot write an empty image"));
-    }
-    let tmp = tmp_path(path);
-    let result = image::save_buffer_with_format(
-        &tmp,
-        rgb,
-        width,
-        height,
-        image::ExtendedColorType::Rgb8,
-        image::ImageFormat::Png,
-    );
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(match e {
-            image::ImageError::IoError(io) => Error::io(path, io),
-            other => image_err(path, format!("cannot encode PNG: {other}")),
-        });
-    }
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::io(path, e)
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn tmpdir() -> tempfile::TempDir {
-        tempfile::tempdir().unwrap()
-    }
-
-    #[test]
-    fn error_map_png_is_magma() {
-        let dir = tmpdir();
-        let p = dir.path().join("err.png");
-        let map = [0.0f32, 0.5, 1.0, 0.25, 0.75, 0.1];
-        write_error_map_png(&p, 3, 2, &map).unwrap();
-        let img = image::open(&p).unwrap().to_rgb8();
-        assert_eq!(img.dimensions(), (3, 2));
-        for (i, px) in img.pixels().enumerate() {
-            assert_eq!(px.0, crate::eval::magma::magma_rgb8(map[i]), "pixel {i}");
-        }
-        assert_eq!(img.get_pixel(2, 0).0, [252, 253, 191]);
-        assert!(write_error_map_png(&p, 4, 2, &map).is_err());
-    }
+    use super::super::tests::tmpdir;
 
     fn test_image() -> HdrImage {
         let mut img = HdrImage::new(5, 3);
@@ -600,20 +373,6 @@ mod tests {
             *p = Rgb::new(i as f32 * 0.25, 1.0 / (i as f32 + 1.0), 3.5);
         }
         img
-    }
-
-    #[test]
-    fn srgb_table_matches_formula() {
-        let t = srgb8_table();
-        assert_eq!(t[0], 0.0);
-        assert_eq!(t[255], 1.0);
-        // 10/255 = 0.0392 < 0.04045: linear segment.
-        assert!((t[10] - (10.0 / 255.0) / 12.92).abs() < 1e-7);
-        // 128/255 -> 0.2158605
-        assert!((t[128] - 0.215_860_5).abs() < 1e-6, "{}", t[128]);
-        for (i, v) in t.iter().enumerate() {
-            assert!((v - srgb_to_linear(i as f32 / 255.0)).abs() < 1e-6);
-        }
     }
 
     #[test]
@@ -639,6 +398,59 @@ mod tests {
         }
     }
 
+    /// A sample value of channel `c` at pixel `(x, y)` of the fast path's test images: NaN,
+    /// +inf, negative values and the half maximum among ordinary ones.
+    fn test_value(x: usize, y: usize, c: usize) -> f32 {
+        match (x * 7 + y * 13 + c * 5) % 97 {
+            0 => f32::NAN,
+            1 => f32::INFINITY,
+            2 => -1.5,
+            3 => 65504.0,
+            k => (k as f32 * 0.37 + c as f32).powf(1.7) * 0.01,
+        }
+    }
+
+    /// Writes a `size` test image of [`test_value`]s with `enc`: `kind` 0 half RGB, 1 float
+    /// RGBA, 2 RGB of mixed half and float channels.
+    fn write_test_exr(p: &Path, size: (usize, usize), enc: exr::prelude::Encoding, kind: u32) {
+        use exr::prelude::*;
+        let size = Vec2(size.0, size.1);
+        let value = test_value;
+        let res = match kind {
+            0 => Image::from_encoded_channels(
+                size,
+                enc,
+                SpecificChannels::rgb(|Vec2(x, y)| {
+                    let v = |c| f16::from_f32(value(x, y, c));
+                    (v(0), v(1), v(2))
+                }),
+            )
+            .write()
+            .to_file(p),
+            1 => Image::from_encoded_channels(
+                size,
+                enc,
+                SpecificChannels::rgba(|Vec2(x, y)| (value(x, y, 0), value(x, y, 1), value(x, y, 2), 0.5f32)),
+            )
+            .write()
+            .to_file(p),
+            _ => Image::from_encoded_channels(
+                size,
+                enc,
+                SpecificChannels::rgb(|Vec2(x, y)| {
+                    (
+                        f16::from_f32(value(x, y, 0)),
+                        value(x, y, 1),
+                        f16::from_f32(value(x, y, 2)),
+                    )
+                }),
+            )
+            .write()
+            .to_file(p),
+        };
+        res.unwrap();
+    }
+
     /// The fast block path against the exr crate's generic pixel reader, bit for bit (NaN,
     /// infinities, the half maximum included), on the layouts renderers write: scan lines and
     /// tiles, every lossless compression, half and float, an alpha channel, mixed types.
@@ -647,15 +459,6 @@ mod tests {
         use exr::prelude::*;
         let dir = tmpdir();
         let (w, h) = (67usize, 45usize);
-        let value = |x: usize, y: usize, c: usize| -> f32 {
-            match (x * 7 + y * 13 + c * 5) % 97 {
-                0 => f32::NAN,
-                1 => f32::INFINITY,
-                2 => -1.5,
-                3 => 65504.0,
-                k => (k as f32 * 0.37 + c as f32).powf(1.7) * 0.01,
-            }
-        };
         let blocks = [Blocks::ScanLines, Blocks::Tiles(Vec2(16, 16))];
         let comps = [
             Compression::Uncompressed,
@@ -674,42 +477,7 @@ mod tests {
                         blocks: block,
                         line_order: LineOrder::Increasing,
                     };
-                    let size = Vec2(w, h);
-                    let res = match kind {
-                        0 => Image::from_encoded_channels(
-                            size,
-                            enc,
-                            SpecificChannels::rgb(|Vec2(x, y)| {
-                                let v = |c| f16::from_f32(value(x, y, c));
-                                (v(0), v(1), v(2))
-                            }),
-                        )
-                        .write()
-                        .to_file(&p),
-                        1 => Image::from_encoded_channels(
-                            size,
-                            enc,
-                            SpecificChannels::rgba(|Vec2(x, y)| {
-                                (value(x, y, 0), value(x, y, 1), value(x, y, 2), 0.5f32)
-                            }),
-                        )
-                        .write()
-                        .to_file(&p),
-                        _ => Image::from_encoded_channels(
-                            size,
-                            enc,
-                            SpecificChannels::rgb(|Vec2(x, y)| {
-                                (
-                                    f16::from_f32(value(x, y, 0)),
-                                    value(x, y, 1),
-                                    f16::from_f32(value(x, y, 2)),
-                                )
-                            }),
-                        )
-                        .write()
-                        .to_file(&p),
-                    };
-                    res.unwrap();
+                    write_test_exr(&p, (w, h), enc, kind);
                     let generic = read_exr_generic(&p).unwrap();
                     for threads in [ExrThreads::Parallel, ExrThreads::Sequential] {
                         let fast = read_exr_blocks(&p, threads, None).unwrap().expect("fast path taken");
@@ -799,43 +567,5 @@ mod tests {
         let back = read_exr(&p).unwrap();
         assert_eq!(back.flags, vec![0, pixel_flags::INVALID, pixel_flags::INVALID, 0, 0]);
         assert_eq!(back.pixels[3].z, 1e6);
-    }
-
-    #[test]
-    fn ldr_and_depth_png() {
-        let dir = tmpdir();
-        let p = dir.path().join("c.png");
-        let buf = image::RgbImage::from_raw(2, 1, vec![128, 10, 0, 255, 20, 30]).unwrap();
-        buf.save(&p).unwrap();
-        let img = read_frame_image(&p).unwrap();
-        assert!((img.get(0, 0).x - 0.215_860_5).abs() < 1e-6);
-        assert_eq!(img.flag(0, 0), 0);
-        assert_eq!(img.flag(1, 0), pixel_flags::CLIPPED);
-        let d = dir.path().join("d.png");
-        image::ImageBuffer::<image::Luma<u16>, _>::from_raw(2, 1, vec![0u16, 5000])
-            .unwrap()
-            .save(&d)
-            .unwrap();
-        let dm = read_depth_png(&d, 5000.0).unwrap();
-        assert_eq!(dm.depth_m, vec![0.0, 1.0]);
-        // An 8-bit PNG is not a depth map.
-        assert!(matches!(read_depth_png(&p, 5000.0), Err(Error::Image { .. })));
-    }
-
-    #[test]
-    fn errors_name_the_file() {
-        let dir = tmpdir();
-        let p = dir.path().join("missing.exr");
-        let e = read_frame_image(&p).unwrap_err().to_string();
-        assert!(e.contains("missing.exr"), "{e}");
-        let bad = dir.path().join("bad.exr");
-        std::fs::write(&bad, b"not an exr").unwrap();
-        let e = read_exr(&bad).unwrap_err();
-        assert!(
-            matches!(e, Error::Image { .. }) && e.to_string().contains("bad.exr"),
-            "{e}"
-        );
-        let e = read_frame_image(dir.path().join("x.tif")).unwrap_err();
-        assert!(matches!(e, Error::Image { .. }));
     }
 }

@@ -1,0 +1,166 @@
+//! 8- and 16-bit PNG and JPEG frames, linearised exactly with the sRGB EOTF (clipped pixels
+//! flagged), and 16-bit PNG depth maps.
+
+use std::path::Path;
+
+use super::image_err;
+use crate::frame::{pixel_flags, DepthMap, HdrImage};
+use crate::{Error, Result, Rgb};
+
+/// The sRGB EOTF (IEC 61966-2-1), piecewise: `c / 12.92` for `c <= 0.04045`, else
+/// `((c + 0.055) / 1.055)^2.4`, for an encoded value `c` in [0, 1].
+#[inline]
+pub fn srgb_to_linear(c: f32) -> f32 {
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// The 256-entry table of [`srgb_to_linear`] for 8-bit codes (computed in f64, then rounded).
+pub(crate) fn srgb8_table() -> &'static [f32; 256] {
+    static TABLE: std::sync::OnceLock<[f32; 256]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let mut t = [0.0f32; 256];
+        for (i, v) in t.iter_mut().enumerate() {
+            let c = i as f64 / 255.0;
+            *v = if c <= 0.04045 {
+                c / 12.92
+            } else {
+                ((c + 0.055) / 1.055).powf(2.4)
+            } as f32;
+        }
+        t
+    })
+}
+
+fn decode_image(path: &Path) -> Result<image::DynamicImage> {
+    let reader = image::ImageReader::open(path).map_err(|e| Error::io(path, e))?;
+    let reader = reader.with_guessed_format().map_err(|e| Error::io(path, e))?;
+    reader.decode().map_err(|e| match e {
+        image::ImageError::IoError(io) => Error::io(path, io),
+        other => image_err(path, format!("cannot decode: {other}")),
+    })
+}
+
+/// Reads an 8-bit PNG or JPEG (grey, grey+alpha, RGB or RGBA; alpha ignored) as sRGB and
+/// linearises it exactly with the sRGB EOTF. Pixels with any channel at 255 are flagged
+/// [`pixel_flags::CLIPPED`]. 16-bit PNGs are accepted too (EOTF evaluated per value,
+/// clipped at 65535).
+pub fn read_ldr_srgb(path: impl AsRef<Path>) -> Result<HdrImage> {
+    let path = path.as_ref();
+    let img = decode_image(path)?;
+    let (width, height) = (img.width(), img.height());
+    let n = width as usize * height as usize;
+    let mut pixels = Vec::with_capacity(n);
+    let mut flags = Vec::new();
+    let mark = |i: usize, flags: &mut Vec<u8>| {
+        if flags.is_empty() {
+            *flags = vec![0u8; n];
+        }
+        flags[i] |= pixel_flags::CLIPPED;
+    };
+    use image::DynamicImage as D;
+    match img {
+        D::ImageLuma8(_) | D::ImageLumaA8(_) | D::ImageRgb8(_) | D::ImageRgba8(_) => {
+            let t = srgb8_table();
+            let rgb = img.into_rgb8();
+            for (i, p) in rgb.pixels().enumerate() {
+                let [r, g, b] = p.0;
+                pixels.push(Rgb::new(t[r as usize], t[g as usize], t[b as usize]));
+                if r == 255 || g == 255 || b == 255 {
+                    mark(i, &mut flags);
+                }
+            }
+        }
+        D::ImageLuma16(_) | D::ImageLumaA16(_) | D::ImageRgb16(_) | D::ImageRgba16(_) => {
+            let rgb = img.into_rgb16();
+            let f = |v: u16| srgb_to_linear(v as f32 / 65535.0);
+            for (i, p) in rgb.pixels().enumerate() {
+                let [r, g, b] = p.0;
+                pixels.push(Rgb::new(f(r), f(g), f(b)));
+                if r == u16::MAX || g == u16::MAX || b == u16::MAX {
+                    mark(i, &mut flags);
+                }
+            }
+        }
+        other => {
+            return Err(image_err(
+                path,
+                format!("unsupported LDR colour type {:?}", other.color()),
+            ));
+        }
+    }
+    Ok(HdrImage {
+        width,
+        height,
+        pixels,
+        flags,
+    })
+}
+
+/// Reads a 16-bit single-channel PNG depth map; depth in metres is `value / units_per_metre`
+/// and 0 means missing (kept as 0). Other colour types are an error.
+pub fn read_depth_png(path: impl AsRef<Path>, units_per_metre: f32) -> Result<DepthMap> {
+    let path = path.as_ref();
+    if !(units_per_metre.is_finite() && units_per_metre > 0.0) {
+        return Err(image_err(
+            path,
+            format!("depth units per metre must be positive, got {units_per_metre}"),
+        ));
+    }
+    let img = decode_image(path)?;
+    let image::DynamicImage::ImageLuma16(buf) = img else {
+        return Err(image_err(
+            path,
+            format!("depth map must be a 16-bit grey PNG, found {:?}", img.color()),
+        ));
+    };
+    let inv = 1.0 / units_per_metre;
+    let (width, height) = buf.dimensions();
+    let depth_m = buf.into_raw().into_iter().map(|v| v as f32 * inv).collect();
+    Ok(DepthMap { width, height, depth_m })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::read_frame_image;
+    use super::super::tests::tmpdir;
+    use super::*;
+
+    #[test]
+    fn srgb_table_matches_formula() {
+        let t = srgb8_table();
+        assert_eq!(t[0], 0.0);
+        assert_eq!(t[255], 1.0);
+        // 10/255 = 0.0392 < 0.04045: linear segment.
+        assert!((t[10] - (10.0 / 255.0) / 12.92).abs() < 1e-7);
+        // 128/255 -> 0.2158605
+        assert!((t[128] - 0.215_860_5).abs() < 1e-6, "{}", t[128]);
+        for (i, v) in t.iter().enumerate() {
+            assert!((v - srgb_to_linear(i as f32 / 255.0)).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn ldr_and_depth_png() {
+        let dir = tmpdir();
+        let p = dir.path().join("c.png");
+        let buf = image::RgbImage::from_raw(2, 1, vec![128, 10, 0, 255, 20, 30]).unwrap();
+        buf.save(&p).unwrap();
+        let img = read_frame_image(&p).unwrap();
+        assert!((img.get(0, 0).x - 0.215_860_5).abs() < 1e-6);
+        assert_eq!(img.flag(0, 0), 0);
+        assert_eq!(img.flag(1, 0), pixel_flags::CLIPPED);
+        let d = dir.path().join("d.png");
+        image::ImageBuffer::<image::Luma<u16>, _>::from_raw(2, 1, vec![0u16, 5000])
+            .unwrap()
+            .save(&d)
+            .unwrap();
+        let dm = read_depth_png(&d, 5000.0).unwrap();
+        assert_eq!(dm.depth_m, vec![0.0, 1.0]);
+        // An 8-bit PNG is not a depth map.
+        assert!(matches!(read_depth_png(&p, 5000.0), Err(Error::Image { .. })));
+    }
+}
