@@ -19,7 +19,7 @@ use crate::brdf::DisneyBrdf;
 use crate::camera::Camera;
 use crate::frame::{DepthMap, HdrImage};
 use crate::mesh::Mesh;
-use crate::raycast::RayCaster;
+use crate::raycast::{Hit, RayCaster};
 use crate::rng::Pcg32;
 use crate::sampling::{mis_power, sample_triangle};
 use crate::Rgb;
@@ -198,10 +198,21 @@ pub struct PathTracer<'s, 'a> {
     settings: RenderSettings,
 }
 
+/// A point on a triangle: position, face normal and shading normal (front side).
 struct SurfacePoint {
     p: Vec3,
     ng: Vec3,
     ns: Vec3,
+}
+
+/// A path vertex as it is shaded: position, geometric and shading normals on the side the
+/// ray arrived from, and the direction back along the ray.
+#[derive(Clone, Copy)]
+struct Shading {
+    p: Vec3,
+    ng: Vec3,
+    ns: Vec3,
+    wo: Vec3,
 }
 
 impl<'s, 'a> PathTracer<'s, 'a> {
@@ -251,15 +262,7 @@ impl<'s, 'a> PathTracer<'s, 'a> {
             let wo = -d;
             let cos_front = sp.ng.dot(wo);
             if mat.emission.max_element() > 0.0 && cos_front > 0.0 {
-                let w = match prev_pdf {
-                    None => 1.0,
-                    Some(pdf_bsdf) => {
-                        let area = sc.mesh.face_area(hit.triangle as usize);
-                        let sel = sc.emit_select_pdf[hit.triangle as usize];
-                        let pdf_light = sel / area * hit.t * hit.t / cos_front;
-                        mis_power(pdf_bsdf, pdf_light)
-                    }
-                };
+                let w = self.emission_weight(&hit, cos_front, prev_pdf);
                 radiance += beta * mat.emission * w;
             }
             if depth == max_depth {
@@ -282,37 +285,10 @@ impl<'s, 'a> PathTracer<'s, 'a> {
             if brdf.albedo.max_element() <= 0.0 && brdf.specular <= 0.0 {
                 break;
             }
-            // Next-event estimation.
             if !sc.emit_tris.is_empty() {
-                let u = rng.next_f32();
-                let k = sc.emit_cdf.partition_point(|&c| c <= u).min(sc.emit_tris.len() - 1);
-                let et = sc.emit_tris[k];
-                let (w0, w1, w2) = sample_triangle(rng.next_f32(), rng.next_f32());
-                let [a, b, c] = sc.mesh.corners(et as usize);
-                let q = a * w0 + b * w1 + c * w2;
-                let ne = sc.mesh.face_normal(et as usize);
-                let to = q - sp.p;
-                let dist2 = to.length_squared();
-                if dist2 > 0.0 {
-                    let dist = dist2.sqrt();
-                    let wi = to / dist;
-                    let cos_e = -ne.dot(wi);
-                    if cos_e > 0.0 && ns.dot(wi) > 0.0 && ng.dot(wi) > 0.0 {
-                        let f = brdf.eval(ns, wo, wi);
-                        if f.max_element() > 0.0 {
-                            let origin = caster.offset_origin(sp.p, ng, wi);
-                            let eps = caster.ray_epsilon();
-                            stats.shadow_rays += 1;
-                            if !caster.occluded(origin, wi, 0.0, dist - 2.0 * eps) {
-                                let area = sc.mesh.face_area(et as usize);
-                                let pdf_light = sc.emit_select_pdf[et as usize] / area * dist2 / cos_e;
-                                let pdf_bsdf = brdf.pdf(ns, wo, wi);
-                                let w = mis_power(pdf_light, pdf_bsdf);
-                                let le = sc.material(et).emission;
-                                radiance += beta * f * le * (ns.dot(wi) * w / pdf_light);
-                            }
-                        }
-                    }
+                let shading = Shading { p: sp.p, ng, ns, wo };
+                if let Some(l) = self.next_event(&shading, &brdf, beta, rng, stats) {
+                    radiance += l;
                 }
             }
             // Continue the path by sampling the BRDF.
@@ -335,6 +311,76 @@ impl<'s, 'a> PathTracer<'s, 'a> {
             d = s.wi;
         }
         radiance
+    }
+
+    /// The power heuristic's weight of emission reached by a path: 1 for a camera ray,
+    /// else against next-event estimation having chosen the point hit (`prev_pdf` the
+    /// solid-angle density of the BRDF sample that reached it, `cos_front` the cosine at the
+    /// emitter).
+    fn emission_weight(&self, hit: &Hit, cos_front: f32, prev_pdf: Option<f32>) -> f32 {
+        let sc = self.scene;
+        match prev_pdf {
+            None => 1.0,
+            Some(pdf_bsdf) => {
+                let area = sc.mesh.face_area(hit.triangle as usize);
+                let sel = sc.emit_select_pdf[hit.triangle as usize];
+                let pdf_light = sel / area * hit.t * hit.t / cos_front;
+                mis_power(pdf_bsdf, pdf_light)
+            }
+        }
+    }
+
+    /// Next-event estimation at a path vertex (the scene has emitters): an emitter triangle
+    /// chosen by power, a point uniform on it, one shadow ray; the radiance it brings
+    /// (times the path throughput `beta`), weighted by the power heuristic against BRDF
+    /// sampling, or `None` when the sample contributes nothing.
+    // `!(x > 0.0)` is deliberate: it is also true for NaN, which contributes nothing too.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+    fn next_event(
+        &self,
+        at: &Shading,
+        brdf: &DisneyBrdf,
+        beta: Rgb,
+        rng: &mut Pcg32,
+        stats: &mut RenderStats,
+    ) -> Option<Rgb> {
+        let sc = self.scene;
+        let caster = sc.caster;
+        let Shading { p, ng, ns, wo } = *at;
+        let u = rng.next_f32();
+        let k = sc.emit_cdf.partition_point(|&c| c <= u).min(sc.emit_tris.len() - 1);
+        let et = sc.emit_tris[k];
+        let (w0, w1, w2) = sample_triangle(rng.next_f32(), rng.next_f32());
+        let [a, b, c] = sc.mesh.corners(et as usize);
+        let q = a * w0 + b * w1 + c * w2;
+        let ne = sc.mesh.face_normal(et as usize);
+        let to = q - p;
+        let dist2 = to.length_squared();
+        if !(dist2 > 0.0) {
+            return None;
+        }
+        let dist = dist2.sqrt();
+        let wi = to / dist;
+        let cos_e = -ne.dot(wi);
+        if !(cos_e > 0.0 && ns.dot(wi) > 0.0 && ng.dot(wi) > 0.0) {
+            return None;
+        }
+        let f = brdf.eval(ns, wo, wi);
+        if !(f.max_element() > 0.0) {
+            return None;
+        }
+        let origin = caster.offset_origin(p, ng, wi);
+        let eps = caster.ray_epsilon();
+        stats.shadow_rays += 1;
+        if caster.occluded(origin, wi, 0.0, dist - 2.0 * eps) {
+            return None;
+        }
+        let area = sc.mesh.face_area(et as usize);
+        let pdf_light = sc.emit_select_pdf[et as usize] / area * dist2 / cos_e;
+        let pdf_bsdf = brdf.pdf(ns, wo, wi);
+        let w = mis_power(pdf_light, pdf_bsdf);
+        let le = sc.material(et).emission;
+        Some(beta * f * le * (ns.dot(wi) * w / pdf_light))
     }
 
     /// Renders one image: each pixel the mean of `spp` paths through points uniformly
