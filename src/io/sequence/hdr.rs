@@ -12,7 +12,7 @@
 //! last line are ignored and counted.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use super::{
     list_dir, pose_from_16, read_cam_params, read_text, BadPose, FrameInfo, IndexedSequence, Layout,
@@ -37,16 +37,7 @@ fn numbered(name: &str, prefix: &str) -> Option<(u64, String)> {
 /// (`cam_params.json` is looked for in `path`, then in its parent).
 pub fn open_hdr_layout(path: impl AsRef<Path>) -> Result<IndexedSequence> {
     let root = path.as_ref();
-    let (cam_path, layout) = if root.join("cam_params.json").is_file() {
-        (root.join("cam_params.json"), Layout::MatfusionHdr)
-    } else if root.join("..").join("cam_params.json").is_file() {
-        (root.join("..").join("cam_params.json"), Layout::NiceSlamReplica)
-    } else {
-        return Err(Error::Sequence {
-            path: root.to_path_buf(),
-            reason: "no cam_params.json in the folder or one level up".into(),
-        });
-    };
+    let (cam_path, layout) = find_cam_params(root)?;
     let cam = read_cam_params(&cam_path)?;
     let fps = cam.fps.unwrap_or(DEFAULT_FPS);
 
@@ -61,25 +52,7 @@ pub fn open_hdr_layout(path: impl AsRef<Path>) -> Result<IndexedSequence> {
     }
 
     let results = root.join("results");
-    let mut frame_files: BTreeMap<u64, String> = BTreeMap::new();
-    let mut depth_files: BTreeSet<u64> = BTreeSet::new();
-    for name in list_dir(&results)? {
-        if let Some((k, ext)) = numbered(&name, "frame") {
-            let Some(rank) = FRAME_EXTS.iter().position(|e| *e == ext) else {
-                continue;
-            };
-            let better = frame_files
-                .get(&k)
-                .is_none_or(|old| FRAME_EXTS.iter().position(|e| e == old).unwrap_or(9) > rank);
-            if better {
-                frame_files.insert(k, ext);
-            }
-        } else if let Some((k, ext)) = numbered(&name, "depth") {
-            if ext == "png" {
-                depth_files.insert(k);
-            }
-        }
-    }
+    let (frame_files, depth_files) = scan_results(&results)?;
     // A frame whose file is missing is named with the extension of its nearest earlier frame
     // (else the nearest later one, else the layout's usual one); reading it then fails.
     let fallback_ext = if layout == Layout::NiceSlamReplica {
@@ -130,16 +103,7 @@ pub fn open_hdr_layout(path: impl AsRef<Path>) -> Result<IndexedSequence> {
         });
     }
     diagnostics.unused_frame_files = frame_files.range(lines.len() as u64..).count();
-    if diagnostics.unused_frame_files > 0 {
-        log::warn!(
-            "{}: {} frame images have no traj.txt line and are ignored",
-            results.display(),
-            diagnostics.unused_frame_files
-        );
-    }
-    if diagnostics.bad_poses > 0 {
-        log::warn!("{}: {} bad pose lines", traj_path.display(), diagnostics.bad_poses);
-    }
+    warn_diagnostics(&diagnostics, &results, &traj_path);
     Ok(IndexedSequence {
         layout,
         root: root.to_path_buf(),
@@ -150,4 +114,59 @@ pub fn open_hdr_layout(path: impl AsRef<Path>) -> Result<IndexedSequence> {
         frames,
         diagnostics,
     })
+}
+
+/// The `cam_params.json` of the sequence in `root`, and the layout its place tells: in the
+/// folder (matfusion's layout) or one level up (NICE-SLAM's Replica).
+fn find_cam_params(root: &Path) -> Result<(PathBuf, Layout)> {
+    if root.join("cam_params.json").is_file() {
+        Ok((root.join("cam_params.json"), Layout::MatfusionHdr))
+    } else if root.join("..").join("cam_params.json").is_file() {
+        Ok((root.join("..").join("cam_params.json"), Layout::NiceSlamReplica))
+    } else {
+        Err(Error::Sequence {
+            path: root.to_path_buf(),
+            reason: "no cam_params.json in the folder or one level up".into(),
+        })
+    }
+}
+
+/// The numbered files of `results/`: per frame number, the extension of its image (the
+/// most preferred of [`FRAME_EXTS`] when there are several), and the frame numbers with a
+/// depth PNG.
+fn scan_results(results: &Path) -> Result<(BTreeMap<u64, String>, BTreeSet<u64>)> {
+    let mut frame_files: BTreeMap<u64, String> = BTreeMap::new();
+    let mut depth_files: BTreeSet<u64> = BTreeSet::new();
+    for name in list_dir(results)? {
+        if let Some((k, ext)) = numbered(&name, "frame") {
+            let Some(rank) = FRAME_EXTS.iter().position(|e| *e == ext) else {
+                continue;
+            };
+            let better = frame_files
+                .get(&k)
+                .is_none_or(|old| FRAME_EXTS.iter().position(|e| e == old).unwrap_or(9) > rank);
+            if better {
+                frame_files.insert(k, ext);
+            }
+        } else if let Some((k, ext)) = numbered(&name, "depth") {
+            if ext == "png" {
+                depth_files.insert(k);
+            }
+        }
+    }
+    Ok((frame_files, depth_files))
+}
+
+/// Logs what opening the sequence had to ignore.
+fn warn_diagnostics(diagnostics: &SequenceDiagnostics, results: &Path, traj_path: &Path) {
+    if diagnostics.unused_frame_files > 0 {
+        log::warn!(
+            "{}: {} frame images have no traj.txt line and are ignored",
+            results.display(),
+            diagnostics.unused_frame_files
+        );
+    }
+    if diagnostics.bad_poses > 0 {
+        log::warn!("{}: {} bad pose lines", traj_path.display(), diagnostics.bad_poses);
+    }
 }

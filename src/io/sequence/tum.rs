@@ -225,23 +225,7 @@ pub fn open_tum(path: impl AsRef<Path>) -> Result<IndexedSequence> {
     };
     let intrinsics = match &cam {
         Some(c) => c.intrinsics,
-        None => {
-            let name = std::fs::canonicalize(root)
-                .ok()
-                .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
-                .unwrap_or_else(|| root.to_string_lossy().into_owned());
-            let k = tum_default_intrinsics(&name);
-            match image_size(&frames[0].image_path) {
-                Ok((w, h)) if (w, h) != (k.width, k.height) => {
-                    log::warn!(
-                        "{}: images are {w}x{h}, not 640x480: TUM default intrinsics scaled",
-                        root.display()
-                    );
-                    k.scaled_to(w, h)
-                }
-                _ => k,
-            }
-        }
+        None => default_intrinsics(root, &frames[0].image_path),
     };
     let fps = cam
         .as_ref()
@@ -258,6 +242,26 @@ pub fn open_tum(path: impl AsRef<Path>) -> Result<IndexedSequence> {
         frames,
         diagnostics,
     })
+}
+
+/// The TUM default intrinsics of the folder `root` ([`tum_default_intrinsics`], by its
+/// name), scaled to the size of `first_image` when that is not 640x480.
+fn default_intrinsics(root: &Path, first_image: &Path) -> Intrinsics {
+    let name = std::fs::canonicalize(root)
+        .ok()
+        .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .unwrap_or_else(|| root.to_string_lossy().into_owned());
+    let k = tum_default_intrinsics(&name);
+    match image_size(first_image) {
+        Ok((w, h)) if (w, h) != (k.width, k.height) => {
+            log::warn!(
+                "{}: images are {w}x{h}, not 640x480: TUM default intrinsics scaled",
+                root.display()
+            );
+            k.scaled_to(w, h)
+        }
+        _ => k,
+    }
 }
 
 /// 1 / median of the positive differences of consecutive timestamps; [`DEFAULT_FPS`] when
