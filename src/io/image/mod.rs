@@ -18,6 +18,8 @@
 
 use std::path::{Path, PathBuf};
 
+#[cfg(doc)]
+use crate::frame::pixel_flags;
 use crate::frame::HdrImage;
 use crate::{Error, Result};
 
