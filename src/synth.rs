@@ -19,6 +19,7 @@ use serde::Serialize;
 use crate::camera::{Camera, Intrinsics};
 use crate::error::{Error, Result};
 use crate::frame::DepthMap;
+use crate::io::atomic::{write_atomic, write_atomic_with};
 use crate::io::image::{write_exr, ExrCompression, ExrPrecision};
 use crate::raycast::RayCaster;
 use crate::render::{PathTracer, RenderSettings, RenderStats, ShadedScene, SurfaceMaterial};
@@ -93,9 +94,7 @@ pub fn scene_materials(scene: &Scene) -> impl Fn(u32) -> Option<SurfaceMaterial>
 }
 
 fn write_text(path: &Path, text: &str) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).map_err(|e| Error::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    write_atomic(path, text.as_bytes())
 }
 
 /// Writes `cam_params.json` for intrinsics and fps.
@@ -148,12 +147,13 @@ pub fn write_depth_png(path: &Path, depth: &DepthMap) -> Result<()> {
                 reason: "depth buffer size mismatch".into(),
             }
         })?;
-    let tmp = path.with_extension("tmp.png");
-    img.save(&tmp).map_err(|e| Error::Image {
-        path: tmp.clone(),
-        reason: e.to_string(),
-    })?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    write_atomic_with(path, |tmp| {
+        img.save_with_format(tmp, image::ImageFormat::Png)
+            .map_err(|e| Error::Image {
+                path: path.into(),
+                reason: e.to_string(),
+            })
+    })
 }
 
 struct SeqJob<'a, 'b> {

@@ -344,9 +344,9 @@ impl RadianceField {
             pool = st.kept.iter().map(|s| (luminance(s.radiance), s.radiance)).collect();
         }
         let mut ys: Vec<f32> = pool.iter().map(|p| p.0).collect();
-        let med = median(&mut ys);
+        let med = crate::stats::median(&mut ys).unwrap_or(0.0);
         let mut dev: Vec<f32> = ys.iter().map(|y| (y - med).abs()).collect();
-        let mad = median(&mut dev);
+        let mad = crate::stats::median(&mut dev).unwrap_or(0.0);
         let n = ys.len();
         let sigma = (1.4826 * mad_small_sample_factor(n) * mad).max(o.rel_noise_floor * med.abs());
         // Below `MIN_TRIM_SAMPLES` nothing tells an outlier from noise: keep every sample.
@@ -411,19 +411,6 @@ fn mad_small_sample_factor(n: usize) -> f32 {
         B[n]
     } else {
         n as f32 / (n as f32 - 0.8)
-    }
-}
-
-fn median(v: &mut [f32]) -> f32 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_unstable_by(|a, b| a.total_cmp(b));
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
     }
 }
 

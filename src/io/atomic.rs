@@ -6,18 +6,29 @@ use std::path::{Path, PathBuf};
 
 use crate::{Error, Result};
 
-/// The temporary name [`write_atomic`] writes before renaming: `path` with `.tmp` appended
-/// (`materials.json.tmp`), in the same folder so that the rename stays on one file system.
+/// The temporary name the atomic writes use before renaming: a hidden sibling named after
+/// the file and the writing process (`.materials.json.tmp1234`), in the same folder so that
+/// the rename stays on one file system, hidden so that a viewer watching the folder ignores
+/// it, per process so that two writers never share one.
 pub fn temporary_path(path: &Path) -> PathBuf {
-    let mut tmp: PathBuf = path.as_os_str().to_owned().into();
-    tmp.as_mut_os_string().push(".tmp");
-    tmp
+    let mut name = std::ffi::OsString::from(".");
+    name.push(path.file_name().unwrap_or_default());
+    name.push(format!(".tmp{}", std::process::id()));
+    path.with_file_name(name)
 }
 
-/// Writes `bytes` to `path` atomically (module docs). Errors name the file; a failed rename
-/// removes the temporary file.
+/// Writes `bytes` to `path` atomically (module docs), synced to disk before the rename.
+/// Errors name the file; a failed write or rename removes the temporary file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    write_atomic_with(path, |tmp| std::fs::write(tmp, bytes).map_err(|e| Error::io(tmp, e)))
+    use std::io::Write;
+    write_atomic_with(path, |tmp| {
+        let write = || -> std::io::Result<()> {
+            let mut f = std::fs::File::create(tmp)?;
+            f.write_all(bytes)?;
+            f.sync_all()
+        };
+        write().map_err(|e| Error::io(tmp, e))
+    })
 }
 
 /// Atomic replacement for writers that produce the file themselves: `write` creates the

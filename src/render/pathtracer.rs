@@ -17,18 +17,13 @@ use rayon::prelude::*;
 
 use crate::brdf::DisneyBrdf;
 use crate::camera::Camera;
+use crate::color::luminance;
 use crate::frame::{DepthMap, HdrImage};
 use crate::mesh::Mesh;
 use crate::raycast::{Hit, RayCaster};
 use crate::rng::Pcg32;
 use crate::sampling::{mis_power, sample_triangle};
 use crate::Rgb;
-
-/// Rec. 709 luminance of linear RGB.
-#[inline]
-pub fn luminance(c: Rgb) -> f32 {
-    0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z
-}
 
 /// The material of a surface: a BRDF and an emitted radiance (front side only).
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -10,8 +10,8 @@ use rayon::prelude::*;
 
 use super::nee::LightSample;
 use super::{ElementIrradiance, IrradianceOperator, HIT_MISS};
+use crate::color::luminance;
 use crate::estimate::radiance::RadianceField;
-use crate::render::pathtracer::luminance;
 use crate::Rgb;
 
 /// The radiance a ray reaching an element's front finds.

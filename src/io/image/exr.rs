@@ -6,8 +6,9 @@ use std::path::Path;
 
 use exr::prelude::{ReadChannels, ReadLayers, ReadSpecificChannel};
 
-use super::{image_err, tmp_path};
+use super::image_err;
 use crate::frame::{pixel_flags, HdrImage};
+use crate::io::atomic::write_atomic_with;
 use crate::{Error, Result, Rgb};
 
 /// Compression of written EXR files (re-exported from the `exr` crate): `Uncompressed`,
@@ -326,9 +327,8 @@ pub fn write_exr(
         blocks: Blocks::ScanLines,
         line_order: LineOrder::Increasing,
     };
-    let tmp = tmp_path(path);
     let px = &img.pixels;
-    let result = match precision {
+    let encode = |tmp: &Path| match precision {
         ExrPrecision::Half => {
             let channels = SpecificChannels::rgb(|p: Vec2<usize>| {
                 let c = px[p.y() * w + p.x()];
@@ -336,7 +336,7 @@ pub fn write_exr(
             });
             Image::from_encoded_channels((w, h), encoding, channels)
                 .write()
-                .to_file(&tmp)
+                .to_file(tmp)
         }
         ExrPrecision::Float => {
             let channels = SpecificChannels::rgb(|p: Vec2<usize>| {
@@ -345,19 +345,14 @@ pub fn write_exr(
             });
             Image::from_encoded_channels((w, h), encoding, channels)
                 .write()
-                .to_file(&tmp)
+                .to_file(tmp)
         }
     };
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(match e {
+    write_atomic_with(path, |tmp| {
+        encode(tmp).map_err(|e| match e {
             exr::error::Error::Io(io) => Error::io(path, io),
             other => image_err(path, format!("cannot encode EXR: {other}")),
-        });
-    }
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::io(path, e)
+        })
     })
 }
 

@@ -4,19 +4,9 @@
 use std::path::Path;
 
 use super::image_err;
+use crate::color::srgb_to_linear;
 use crate::frame::{pixel_flags, DepthMap, HdrImage};
 use crate::{Error, Result, Rgb};
-
-/// The sRGB EOTF (IEC 61966-2-1), piecewise: `c / 12.92` for `c <= 0.04045`, else
-/// `((c + 0.055) / 1.055)^2.4`, for an encoded value `c` in [0, 1].
-#[inline]
-pub fn srgb_to_linear(c: f32) -> f32 {
-    if c <= 0.04045 {
-        c / 12.92
-    } else {
-        ((c + 0.055) / 1.055).powf(2.4)
-    }
-}
 
 /// The 256-entry table of [`srgb_to_linear`] for 8-bit codes (computed in f64, then rounded).
 pub(crate) fn srgb8_table() -> &'static [f32; 256] {

@@ -16,7 +16,7 @@
 //! - `png.rs`: writing 8-bit RGB PNGs and error maps;
 //! - this file: reading a frame image by its extension, and what the others share.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 #[cfg(doc)]
 use crate::frame::pixel_flags;
@@ -31,8 +31,9 @@ pub(crate) use self::exr::flag_exr;
 pub use self::exr::{
     read_exr, read_exr_generic, read_exr_rows, read_exr_with, write_exr, ExrCompression, ExrPrecision, ExrThreads,
 };
+pub use crate::color::srgb_to_linear;
 pub(crate) use ldr::srgb8_table;
-pub use ldr::{read_depth_png, read_ldr_srgb, srgb_to_linear};
+pub use ldr::{read_depth_png, read_ldr_srgb};
 pub use png::{write_error_map_png, write_rgb8_png};
 
 /// An [`Error::Image`] for `path`.
@@ -41,14 +42,6 @@ fn image_err(path: &Path, reason: impl Into<String>) -> Error {
         path: path.to_path_buf(),
         reason: reason.into(),
     }
-}
-
-/// A sibling path to write to before renaming onto `path`.
-fn tmp_path(path: &Path) -> PathBuf {
-    let mut name = std::ffi::OsString::from(".");
-    name.push(path.file_name().unwrap_or_default());
-    name.push(format!(".tmp{}", std::process::id()));
-    path.with_file_name(name)
 }
 
 /// Reads a frame image by extension (case-insensitive): `.exr` with [`read_exr`]; `.png`,

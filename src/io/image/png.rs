@@ -2,7 +2,8 @@
 
 use std::path::Path;
 
-use super::{image_err, tmp_path};
+use super::image_err;
+use crate::io::atomic::write_atomic_with;
 use crate::{Error, Result};
 
 /// Writes a per-pixel error map (for example [`crate::eval::FlipResult::map`], values in
@@ -36,25 +37,19 @@ pub fn write_rgb8_png(path: impl AsRef<Path>, width: u32, height: u32, rgb: &[u8
     if width == 0 || height == 0 {
         return Err(image_err(path, "cannot write an empty image"));
     }
-    let tmp = tmp_path(path);
-    let result = image::save_buffer_with_format(
-        &tmp,
-        rgb,
-        width,
-        height,
-        image::ExtendedColorType::Rgb8,
-        image::ImageFormat::Png,
-    );
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(match e {
+    write_atomic_with(path, |tmp| {
+        image::save_buffer_with_format(
+            tmp,
+            rgb,
+            width,
+            height,
+            image::ExtendedColorType::Rgb8,
+            image::ImageFormat::Png,
+        )
+        .map_err(|e| match e {
             image::ImageError::IoError(io) => Error::io(path, io),
             other => image_err(path, format!("cannot encode PNG: {other}")),
-        });
-    }
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::io(path, e)
+        })
     })
 }
 

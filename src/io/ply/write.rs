@@ -1,10 +1,10 @@
 //! The writer: binary little endian PLY with optional normals, extra per-vertex properties
 //! and per-face object ids, written to a temporary file and renamed into place.
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crate::error::{Error, Result};
+use crate::io::atomic::write_atomic;
 use crate::mesh::Mesh;
 
 /// One extra per-vertex property for [`write_ply`]; `values` has one entry per vertex.
@@ -55,7 +55,7 @@ pub fn write_ply(path: &Path, mesh: &Mesh, vertex_props: &[VertexProperty], face
     let names = check_properties(path, mesh, vertex_props, face_object_id)?;
     let head = header(mesh, vertex_props, face_object_id);
     let buf = payload(head, mesh, vertex_props, names.len(), face_object_id);
-    write_atomically(path, &buf)
+    write_atomic(path, &buf)
 }
 
 /// The vertex property names of the file (standard ones first), after checking that the
@@ -176,31 +176,4 @@ fn payload(
         }
     }
     buf
-}
-
-/// Writes `buf` to `<path>.tmp`, synced, and renames it onto `path`; the temporary file is
-/// removed on failure.
-fn write_atomically(path: &Path, buf: &[u8]) -> Result<()> {
-    let tmp = tmp_path(path);
-    let write = || -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(buf)?;
-        f.sync_all()?;
-        Ok(())
-    };
-    if let Err(e) = write() {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(Error::io(&tmp, e));
-    }
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::io(path, e)
-    })
-}
-
-/// `<path>.tmp`, next to `path`.
-fn tmp_path(path: &Path) -> PathBuf {
-    let mut s = path.as_os_str().to_os_string();
-    s.push(".tmp");
-    PathBuf::from(s)
 }
