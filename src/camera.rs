@@ -7,6 +7,49 @@
 use glam::{Affine3A, Mat3, Mat4, Vec3, Vec3A};
 use serde::{Deserialize, Serialize};
 
+
+/// Why a pose was refused.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum PoseError {
+    /// An entry is NaN or infinite.
+    #[error("pose has non-finite entries")]
+    NotFinite,
+    /// The last row of a 4x4 matrix is not (0, 0, 0, 1).
+    #[error("pose last row is {0:?}, expected [0, 0, 0, 1]")]
+    LastRow([f64; 4]),
+    /// The rotation is not orthonormal with determinant +1 (within [`Pose::RIGID_TOLERANCE`]).
+    #[error("pose rotation is not rigid (|R^T R - I| = {deviation:.2e}, det = {det:.4})")]
+    NotRigid {
+        /// Largest entry of `|R^T R - I|`.
+        deviation: f32,
+        /// The rotation's determinant.
+        det: f32,
+    },
+    /// A quaternion of (near) zero length.
+    #[error("pose quaternion has zero length")]
+    ZeroQuaternion,
+    /// `look_at` with the eye on the target.
+    #[error("look_at: eye and target coincide")]
+    EyeAtTarget,
+    /// `look_at` looking along the up direction.
+    #[error("look_at: view direction is parallel to up")]
+    ViewAlongUp,
+}
+
+/// Why intrinsics were refused.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum IntrinsicsError {
+    /// Zero width or height.
+    #[error("image size {0}x{1} is empty")]
+    EmptyImage(u32, u32),
+    /// A value is NaN or infinite.
+    #[error("intrinsic {0} is not finite")]
+    NotFinite(&'static str),
+    /// A focal length is not positive.
+    #[error("focal lengths must be positive (fx = {0}, fy = {1})")]
+    FocalLength(f32, f32),
+}
+
 /// A rigid camera-to-world transform with OpenCV camera axes (x right, y down, z forward).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pose {
@@ -25,9 +68,9 @@ impl Pose {
     /// Builds a pose from a row-major 4x4 camera-to-world matrix (OpenCV axes), as stored in
     /// `traj.txt` files. Fails when an entry is not finite, the last row is not (0,0,0,1), or the
     /// rotation is not orthonormal with determinant +1 (within [`Self::RIGID_TOLERANCE`]).
-    pub fn from_row_major(m: &[f64; 16]) -> Result<Self, String> {
+    pub fn from_row_major(m: &[f64; 16]) -> Result<Self, PoseError> {
         if m.iter().any(|v| !v.is_finite()) {
-            return Err("pose has non-finite entries".into());
+            return Err(PoseError::NotFinite);
         }
         let last = [m[12], m[13], m[14], m[15]];
         let ok_last = (last[0].abs() < 1e-6)
@@ -35,7 +78,7 @@ impl Pose {
             && (last[2].abs() < 1e-6)
             && ((last[3] - 1.0).abs() < 1e-6);
         if !ok_last {
-            return Err(format!("pose last row is {last:?}, expected [0, 0, 0, 1]"));
+            return Err(PoseError::LastRow(last));
         }
         let rot = Mat3::from_cols(
             Vec3::new(m[0] as f32, m[4] as f32, m[8] as f32),
@@ -48,9 +91,9 @@ impl Pose {
 
     /// Builds a pose from a camera-to-world rotation (columns are the camera axes in world
     /// coordinates) and the camera centre in world coordinates. Checks rigidity.
-    pub fn from_rotation_translation(rot: Mat3, centre: Vec3) -> Result<Self, String> {
+    pub fn from_rotation_translation(rot: Mat3, centre: Vec3) -> Result<Self, PoseError> {
         if !rot.is_finite() || !centre.is_finite() {
-            return Err("pose has non-finite entries".into());
+            return Err(PoseError::NotFinite);
         }
         let rtr = rot.transpose() * rot;
         let dev = (rtr - Mat3::IDENTITY)
@@ -59,9 +102,7 @@ impl Pose {
             .fold(0.0f32, |a, v| a.max(v.abs()));
         let det = rot.determinant();
         if dev > Self::RIGID_TOLERANCE || (det - 1.0).abs() > Self::RIGID_TOLERANCE {
-            return Err(format!(
-                "pose rotation is not rigid (|R^T R - I| = {dev:.2e}, det = {det:.4})"
-            ));
+            return Err(PoseError::NotRigid { deviation: dev, det });
         }
         Ok(Pose {
             cam_to_world: Affine3A::from_mat3_translation(rot, centre),
@@ -71,13 +112,13 @@ impl Pose {
     /// Builds a pose from a unit quaternion (x, y, z, w) and a translation, camera-to-world,
     /// as TUM's `groundtruth.txt` stores them. The quaternion is normalised first; a quaternion
     /// of (near) zero length is rejected.
-    pub fn from_quaternion_translation(q: [f64; 4], t: [f64; 3]) -> Result<Self, String> {
+    pub fn from_quaternion_translation(q: [f64; 4], t: [f64; 3]) -> Result<Self, PoseError> {
         if q.iter().chain(t.iter()).any(|v| !v.is_finite()) {
-            return Err("pose has non-finite entries".into());
+            return Err(PoseError::NotFinite);
         }
         let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
         if n.is_nan() || n <= 1e-6 {
-            return Err("pose quaternion has zero length".into());
+            return Err(PoseError::ZeroQuaternion);
         }
         let quat = glam::Quat::from_xyzw(
             (q[0] / n) as f32,
@@ -90,14 +131,14 @@ impl Pose {
 
     /// A camera at `eye` looking at `target`, with image-up as close to `world_up` as possible.
     /// OpenCV axes: camera y (down in the image) is opposite to `world_up`.
-    pub fn look_at(eye: Vec3, target: Vec3, world_up: Vec3) -> Result<Self, String> {
+    pub fn look_at(eye: Vec3, target: Vec3, world_up: Vec3) -> Result<Self, PoseError> {
         let z = (target - eye).normalize_or_zero();
         if z == Vec3::ZERO {
-            return Err("look_at: eye and target coincide".into());
+            return Err(PoseError::EyeAtTarget);
         }
         let x = (-world_up).cross(z).normalize_or_zero();
         if x == Vec3::ZERO {
-            return Err("look_at: view direction is parallel to up".into());
+            return Err(PoseError::ViewAlongUp);
         }
         let y = z.cross(x);
         Self::from_rotation_translation(Mat3::from_cols(x, y, z), eye)
@@ -167,20 +208,17 @@ pub struct Intrinsics {
 
 impl Intrinsics {
     /// Checks that the values describe a usable camera.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), IntrinsicsError> {
         if self.width == 0 || self.height == 0 {
-            return Err(format!("image size {}x{} is empty", self.width, self.height));
+            return Err(IntrinsicsError::EmptyImage(self.width, self.height));
         }
         for (name, v) in [("fx", self.fx), ("fy", self.fy), ("cx", self.cx), ("cy", self.cy)] {
             if !v.is_finite() {
-                return Err(format!("intrinsic {name} is not finite"));
+                return Err(IntrinsicsError::NotFinite(name));
             }
         }
         if self.fx <= 0.0 || self.fy <= 0.0 {
-            return Err(format!(
-                "focal lengths must be positive (fx = {}, fy = {})",
-                self.fx, self.fy
-            ));
+            return Err(IntrinsicsError::FocalLength(self.fx, self.fy));
         }
         Ok(())
     }

@@ -19,6 +19,26 @@ pub struct Mesh {
     pub face_object: Vec<u32>,
 }
 
+/// Why a mesh was refused.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum MeshError {
+    /// No triangles.
+    #[error("mesh has no faces")]
+    NoFaces,
+    /// A vertex position is NaN or infinite.
+    #[error("vertex {0} has a non-finite position {1:?}")]
+    NonFiniteVertex(usize, Vec3),
+    /// A face names a vertex that does not exist.
+    #[error("face {0} has vertex index out of range ({1:?}, {2} vertices)")]
+    IndexOutOfRange(usize, [u32; 3], u64),
+    /// Normals given for a different number of vertices.
+    #[error("{0} normals for {1} vertices")]
+    NormalCount(usize, usize),
+    /// Object ids given for a different number of faces.
+    #[error("{0} object ids for {1} faces")]
+    ObjectIdCount(usize, usize),
+}
+
 impl Mesh {
     /// Builds a mesh and checks it. `face_object = None` assigns one object per connected
     /// component. Errors name the fault (first offending face or vertex).
@@ -27,12 +47,12 @@ impl Mesh {
         normals: Option<Vec<Vec3>>,
         triangles: Vec<[u32; 3]>,
         face_object: Option<Vec<u32>>,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, MeshError> {
         if triangles.is_empty() {
-            return Err("mesh has no faces".into());
+            return Err(MeshError::NoFaces);
         }
         if let Some(i) = positions.iter().position(|p| !p.is_finite()) {
-            return Err(format!("vertex {i} has a non-finite position {:?}", positions[i]));
+            return Err(MeshError::NonFiniteVertex(i, positions[i]));
         }
         let nv = positions.len() as u64;
         if let Some((f, t)) = triangles
@@ -40,14 +60,11 @@ impl Mesh {
             .enumerate()
             .find(|(_, t)| t.iter().any(|&i| i as u64 >= nv))
         {
-            return Err(format!(
-                "face {f} has vertex index out of range ({:?}, {} vertices)",
-                t, nv
-            ));
+            return Err(MeshError::IndexOutOfRange(f, *t, nv));
         }
         let normals = match normals {
             Some(n) if n.len() != positions.len() => {
-                return Err(format!("{} normals for {} vertices", n.len(), positions.len()));
+                return Err(MeshError::NormalCount(n.len(), positions.len()));
             }
             Some(n) => Some(
                 n.into_iter()
@@ -64,7 +81,7 @@ impl Mesh {
         };
         let face_object = match face_object {
             Some(ids) if ids.len() != triangles.len() => {
-                return Err(format!("{} object ids for {} faces", ids.len(), triangles.len()));
+                return Err(MeshError::ObjectIdCount(ids.len(), triangles.len()));
             }
             Some(ids) => ids,
             None => connected_component_ids(positions.len(), &triangles),
@@ -307,17 +324,15 @@ mod tests {
     #[test]
     fn rejects_bad_meshes() {
         let p = vec![Vec3::ZERO, Vec3::X, Vec3::Y];
-        assert!(Mesh::new(p.clone(), None, vec![], None)
-            .unwrap_err()
-            .contains("no faces"));
-        assert!(Mesh::new(p.clone(), None, vec![[0, 1, 3]], None)
-            .unwrap_err()
-            .contains("out of range"));
+        assert_eq!(Mesh::new(p.clone(), None, vec![], None).unwrap_err(), MeshError::NoFaces);
+        let e = Mesh::new(p.clone(), None, vec![[0, 1, 3]], None).unwrap_err();
+        assert_eq!(e, MeshError::IndexOutOfRange(0, [0, 1, 3], 3));
+        assert!(e.to_string().contains("out of range"));
         let mut q = p.clone();
         q[1].x = f32::NAN;
-        assert!(Mesh::new(q, None, vec![[0, 1, 2]], None)
-            .unwrap_err()
-            .contains("non-finite"));
+        let e = Mesh::new(q, None, vec![[0, 1, 2]], None).unwrap_err();
+        assert!(matches!(e, MeshError::NonFiniteVertex(1, _)));
+        assert!(e.to_string().contains("non-finite"));
         let m = Mesh::new(p, None, vec![[0, 1, 2]], None).unwrap();
         assert!((m.face_area(0) - 0.5).abs() < 1e-6);
     }

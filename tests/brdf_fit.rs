@@ -122,7 +122,7 @@ fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
         if obj["emitter"].as_bool().unwrap() {
             continue;
         }
-        let mut fit = ObjectBrdfFit::new(id, BrdfFitOptions::default());
+        let mut fit = ObjectBrdfFit::new(id, BrdfFitOptions::default(), 1);
         offer_all(&mut fit, &frames, id, &mesh, &caster);
         let r = fit.fit(&radiance_of).expect("a fit");
         let (tr, ts) = (
@@ -163,13 +163,7 @@ fn glossy_objects_of_the_sample_recover_roughness_and_specular() {
         let id = obj["id"].as_u64().unwrap() as u32;
         let fits: Vec<_> = (1..=5u64)
             .map(|seed| {
-                let mut fit = ObjectBrdfFit::new(
-                    id,
-                    BrdfFitOptions {
-                        seed,
-                        ..BrdfFitOptions::default()
-                    },
-                );
+                let mut fit = ObjectBrdfFit::new(id, BrdfFitOptions::default(), seed);
                 offer_all(&mut fit, &frames, id, &mesh, &caster);
                 fit.fit(&radiance_of).expect("a fit")
             })
@@ -231,6 +225,7 @@ fn top_ups_add_directions_within_the_budget_and_sharpen_the_fit() {
                     reservoir: 1500,
                     ..BrdfFitOptions::default()
                 },
+                1,
             );
             offer_all(&mut fit, &frames, id, &mesh, &caster);
             fit

@@ -78,7 +78,7 @@ fn estimate(
     radiance: RadianceOptions,
     log: bool,
 ) -> Estimates {
-    let mut field = RadianceField::new(elements.clone(), radiance);
+    let mut field = RadianceField::new(elements.clone(), radiance, 0);
     for f in frames {
         field.add_frame(f);
     }
@@ -88,9 +88,9 @@ fn estimate(
         &field,
         IrradianceOptions {
             initial_samples: 192,
-            seed: 11,
             ..Default::default()
         },
+        11,
     );
     let built = t.elapsed();
     let extra = op.refine(caster, &field, 1_000_000);

@@ -116,9 +116,9 @@ fn repeated_frame_leaves_the_radiance_statistics_exact() {
     let elements = Arc::new(SurfaceElements::new(&mesh, &ElementOptions::default()));
     let frame = sample_frames(1).remove(0);
     let obs = observe_frame(&frame, &mesh, &caster, &ObserveOptions::default());
-    let mut once = RadianceField::new(elements.clone(), RadianceOptions::default());
+    let mut once = RadianceField::new(elements.clone(), RadianceOptions::default(), 0);
     once.add_frame(&obs);
-    let mut many = RadianceField::new(elements.clone(), RadianceOptions::default());
+    let mut many = RadianceField::new(elements.clone(), RadianceOptions::default(), 0);
     for i in 0..1000 {
         let mut o = obs.clone();
         o.frame_index = i;

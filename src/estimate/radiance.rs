@@ -71,8 +71,6 @@ pub struct RadianceOptions {
     pub rel_noise_floor: f32,
     /// Frame samples kept per element for the diffuse estimate. Default 64.
     pub max_kept_samples: usize,
-    /// Seed of the reservoir choice.
-    pub seed: u64,
 }
 
 impl Default for RadianceOptions {
@@ -82,7 +80,6 @@ impl Default for RadianceOptions {
             outlier_k: 2.5,
             rel_noise_floor: 0.03,
             max_kept_samples: 64,
-            seed: 0,
         }
     }
 }
@@ -189,6 +186,8 @@ pub struct ObjectRadiance {
 pub struct RadianceField {
     elements: Arc<SurfaceElements>,
     opts: RadianceOptions,
+    /// Seed of the reservoir choice.
+    seed: u64,
     /// Per element, its statistics; shared copy-on-write, so that a clone of the field (the
     /// state a snapshot is solved from) copies only the elements updated after it.
     stats: Vec<Option<Arc<ElementRadiance>>>,
@@ -214,8 +213,9 @@ struct ObjectAggregate {
 }
 
 impl RadianceField {
-    /// An empty field (every element unobserved) over `elements`.
-    pub fn new(elements: Arc<SurfaceElements>, opts: RadianceOptions) -> Self {
+    /// An empty field (every element unobserved) over `elements`, its reservoir choice keyed
+    /// by `seed`.
+    pub fn new(elements: Arc<SurfaceElements>, opts: RadianceOptions, seed: u64) -> Self {
         let n = elements.len();
         let mut objects: BTreeMap<u32, ObjectAggregate> = BTreeMap::new();
         for e in 0..n as u32 {
@@ -226,6 +226,7 @@ impl RadianceField {
         RadianceField {
             elements,
             opts,
+            seed,
             stats: vec![None; n],
             frames: 0,
             first_seen: Arc::new(Vec::new()),
@@ -302,7 +303,7 @@ impl RadianceField {
                     }))
                 }
             };
-            Arc::make_mut(st).push(s, self.opts.max_kept_samples, self.opts.seed, e);
+            Arc::make_mut(st).push(s, self.opts.max_kept_samples, self.seed, e);
             agg.sum += st.mean * area;
             seen += 1;
         }
@@ -431,7 +432,7 @@ mod tests {
                 max_splits: 1,
             },
         ));
-        RadianceField::new(el, RadianceOptions::default())
+        RadianceField::new(el, RadianceOptions::default(), 0)
     }
 
     fn frame(index: u64, pixels: &[(Rgb, f32)]) -> FrameObservations {
@@ -504,6 +505,7 @@ mod tests {
                 max_kept_samples: 8,
                 ..Default::default()
             },
+            0,
         );
         for i in 0..100 {
             f.add_frame(&frame(i, &[(Rgb::splat(i as f32), 0.9)]));

@@ -261,6 +261,7 @@ mod tests {
                 initial_samples: 256,
                 ..Default::default()
             },
+            0,
         );
         op.add_unobserved_elements(&caster, &field, 256);
         // Half of every hemisphere is observed: keep those elements in the albedo.

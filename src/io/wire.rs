@@ -504,7 +504,7 @@ impl FrameHeader {
         }
         let pose = match Pose::from_row_major(&self.camera_to_world) {
             Ok(p) => p,
-            Err(e) => return frame(FrameProblem::BadPose, e),
+            Err(e) => return frame(FrameProblem::BadPose, e.to_string()),
         };
         if !self.timestamp_s.is_finite() {
             return frame(FrameProblem::BadPose, "timestamp is not finite".into());

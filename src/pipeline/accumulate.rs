@@ -15,11 +15,8 @@ use super::metrics::{Progress, Timings};
 #[allow(unused_imports)]
 use super::options::{FrameBudget, PipelineOptions};
 use super::stages::{Associated, Work};
-use crate::estimate::brdf_fit::{BrdfFitOptions, ObjectBrdfFit, PixelFootprint, SpecularObservation};
-use crate::estimate::{
-    FrameObservations, IrradianceOperator, IrradianceOptions, ObserveCounts, RadianceField, RadianceOptions,
-    SurfaceElements,
-};
+use crate::estimate::brdf_fit::{ObjectBrdfFit, PixelFootprint, SpecularObservation};
+use crate::estimate::{FrameObservations, IrradianceOperator, ObserveCounts, RadianceField, SurfaceElements};
 use crate::mesh::Mesh;
 use crate::raycast::RayCaster;
 use crate::rng::Pcg32;
@@ -103,27 +100,15 @@ impl<'a> Accumulator<'a> {
         verdicts: Receiver<Verdict>,
     ) -> Self {
         let seeds = opts.seeds();
-        let radiance = RadianceOptions {
-            seed: seeds.radiance,
-            ..opts.radiance
-        };
-        let irr = IrradianceOptions {
-            seed: seeds.irradiance,
-            ..opts.irradiance
-        };
-        let brdf = BrdfFitOptions {
-            seed: seeds.brdf,
-            ..opts.brdf.clone()
-        };
         let fits = mesh
             .object_ids()
             .into_iter()
-            .map(|id| (id, ObjectBrdfFit::new(id, brdf.clone())))
+            .map(|id| (id, ObjectBrdfFit::new(id, opts.brdf.clone(), seeds.brdf)))
             .collect();
         Accumulator {
             est: EstimatorState {
-                field: RadianceField::new(elements.clone(), radiance),
-                irradiance: IrradianceOperator::new(elements.clone(), irr),
+                field: RadianceField::new(elements.clone(), opts.radiance, seeds.radiance),
+                irradiance: IrradianceOperator::new(elements.clone(), opts.irradiance, seeds.irradiance),
                 fits,
                 observations: BTreeMap::new(),
                 frames_seen: 0,

@@ -23,7 +23,7 @@ pub enum ShapeError {
     MeshShape,
     /// The triangulation is not a valid mesh ([`Mesh::new`]'s reason).
     #[error("{0}")]
-    Mesh(String),
+    Mesh(crate::mesh::MeshError),
 }
 
 /// Triangulates a primitive shape; every face gets object id `id`.

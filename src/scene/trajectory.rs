@@ -17,7 +17,7 @@ pub enum TrajectoryError {
         /// The frame's index.
         index: usize,
         /// [`Pose::look_at`]'s reason.
-        reason: String,
+        reason: crate::camera::PoseError,
     },
 }
 

@@ -116,7 +116,7 @@ pub fn subdivide(mesh: &Mesh, min_faces: usize) -> Result<Mesh> {
         tris = next_tris;
         ids = next_ids;
     }
-    Mesh::new(pos, None, tris, Some(ids)).map_err(Error::Invalid)
+    Mesh::new(pos, None, tris, Some(ids)).map_err(|e| Error::Invalid(e.to_string()))
 }
 
 /// Resident and peak resident memory of this process, MB (Linux; 0 elsewhere).

@@ -163,8 +163,6 @@ pub struct BrdfFitOptions {
     pub max_samples_per_lobe: u32,
     /// Observations kept per object (reservoir size).
     pub reservoir: usize,
-    /// Seed of the keyed random streams.
-    pub seed: u64,
     /// Below this specular amount an object is reported as diffuse.
     pub diffuse_specular: f32,
     /// Below this fraction of view-dependent variance explained by the lobe, an object is
@@ -195,7 +193,6 @@ impl Default for BrdfFitOptions {
             samples_per_lobe: 8,
             max_samples_per_lobe: 32,
             reservoir: 3000,
-            seed: 1,
             diffuse_specular: 0.05,
             diffuse_explained: 0.3,
             significant_explained: 0.15,
@@ -242,6 +239,8 @@ pub struct BrdfFit {
 pub struct ObjectBrdfFit {
     object: u32,
     opts: BrdfFitOptions,
+    /// Seed of the fit's keyed random streams (offers' reservoir choice, directions).
+    seed: u64,
     offered: u64,
     stored: Vec<Stored>,
     /// The stored observation the next top-up goes to (round robin).
@@ -249,11 +248,12 @@ pub struct ObjectBrdfFit {
 }
 
 impl ObjectBrdfFit {
-    /// An empty fit for object `object`.
-    pub fn new(object: u32, opts: BrdfFitOptions) -> Self {
+    /// An empty fit for object `object`, its random streams keyed by `seed`.
+    pub fn new(object: u32, opts: BrdfFitOptions, seed: u64) -> Self {
         ObjectBrdfFit {
             object,
             opts,
+            seed,
             offered: 0,
             stored: Vec::new(),
             cursor: 0,

@@ -33,7 +33,7 @@ impl ObjectBrdfFit {
         {
             return 0;
         }
-        let mut rng = Pcg32::keyed(self.opts.seed, &[0xB7DF, self.object as u64, i]);
+        let mut rng = Pcg32::keyed(self.seed, &[0xB7DF, self.object as u64, i]);
         let slot = if self.stored.len() < self.opts.reservoir {
             None
         } else {
@@ -91,7 +91,7 @@ impl ObjectBrdfFit {
                 continue;
             }
             idle = 0;
-            let mut rng = Pcg32::keyed(self.opts.seed, &[0xB7E0, self.object as u64, s.offer, s.batches as u64]);
+            let mut rng = Pcg32::keyed(self.seed, &[0xB7E0, self.object as u64, s.offer, s.batches as u64]);
             let more = self.cast(&s.points, caster, element_of, &mut rng);
             rays += more.len() as u64;
             let s = &mut self.stored[j];

@@ -21,7 +21,7 @@ impl IrradianceOperator {
     /// Casts `count` more samples for each `(element, count)` of `plan`, in parallel.
     pub(super) fn cast(&mut self, caster: &RayCaster, plan: &[(u32, u32)]) -> u64 {
         let el = &*self.elements;
-        let seed = self.opts.seed;
+        let seed = self.seed;
         let hits = &self.hits;
         let new: Vec<Vec<u32>> = plan
             .par_iter()

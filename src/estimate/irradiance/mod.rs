@@ -123,8 +123,6 @@ pub struct IrradianceOptions {
     /// memory of a capture of any length: 4 bytes per cosine sample, 12 per next-event
     /// sample. Default 2^26 (67 M samples, about 256 MB of cosine hits).
     pub max_cached_samples: u64,
-    /// Seed of the sample rotations.
-    pub seed: u64,
     /// Next-event samples per observed element towards each light (module docs,
     /// "Next-event estimation"); 0 disables next-event estimation. Default 16.
     pub light_samples: u32,
@@ -142,7 +140,6 @@ impl Default for IrradianceOptions {
             target_rel_error: 0.05,
             max_samples: 4096,
             max_cached_samples: 1 << 26,
-            seed: 0,
             light_samples: 16,
             light_min_apparent_albedo: 2.0,
         }
@@ -176,6 +173,8 @@ pub struct ElementIrradiance {
 pub struct IrradianceOperator {
     elements: Arc<SurfaceElements>,
     opts: IrradianceOptions,
+    /// Seed of the sample rotations (module docs).
+    seed: u64,
     /// Per element, its cached hits; shared copy-on-write, so that a clone of the operator
     /// (the state a snapshot is solved from) copies no hits.
     hits: Vec<Arc<Vec<u32>>>,
@@ -233,8 +232,8 @@ pub struct FilledGather {
 }
 
 impl IrradianceOperator {
-    /// An operator with no samples yet.
-    pub fn new(elements: Arc<SurfaceElements>, opts: IrradianceOptions) -> Self {
+    /// An operator with no samples yet, its sample rotations keyed by `seed`.
+    pub fn new(elements: Arc<SurfaceElements>, opts: IrradianceOptions, seed: u64) -> Self {
         let n = elements.len();
         // One shared empty cache for every element (copied on first write): a Replica-scale
         // mesh allocates nothing per element until it is sampled.
@@ -243,6 +242,7 @@ impl IrradianceOperator {
         IrradianceOperator {
             elements,
             opts,
+            seed,
             hits: vec![no_hits; n],
             lights: vec![empty; n],
             light_geometry: BTreeMap::new(),
@@ -262,9 +262,9 @@ impl IrradianceOperator {
     }
 
     /// An operator with [`IrradianceOptions::initial_samples`] rays cast for every element
-    /// `field` has observed.
-    pub fn build(caster: &RayCaster, field: &RadianceField, opts: IrradianceOptions) -> Self {
-        let mut op = Self::new(field.elements().clone(), opts);
+    /// `field` has observed, its sample rotations keyed by `seed`.
+    pub fn build(caster: &RayCaster, field: &RadianceField, opts: IrradianceOptions, seed: u64) -> Self {
+        let mut op = Self::new(field.elements().clone(), opts, seed);
         op.add_new_elements(caster, field);
         op
     }
@@ -332,7 +332,7 @@ pub(super) mod tests {
                 max_splits: 64,
             },
         ));
-        let mut field = RadianceField::new(el.clone(), RadianceOptions::default());
+        let mut field = RadianceField::new(el.clone(), RadianceOptions::default(), 0);
         // Observe all but the elements of triangle 0; they are filled from their object.
         let skip = el.elements_of_triangle(0);
         let observations = (0..el.len() as u32)
@@ -368,6 +368,7 @@ pub(super) mod tests {
                 initial_samples: 64,
                 ..Default::default()
             },
+            0,
         );
         let g = op.gather(&field);
         let mut some_filled = false;
@@ -448,7 +449,7 @@ pub(super) mod tests {
     /// A field over `el` with one frame seeing each `(element, radiance)` at its centroid,
     /// head on.
     pub(in crate::estimate) fn observed(el: &Arc<SurfaceElements>, seen: &[(u32, Rgb)]) -> RadianceField {
-        let mut field = RadianceField::new(el.clone(), RadianceOptions::default());
+        let mut field = RadianceField::new(el.clone(), RadianceOptions::default(), 0);
         let observations = seen
             .iter()
             .map(|&(e, radiance)| Observation {

@@ -187,7 +187,7 @@ impl IrradianceOperator {
     /// parallel, and records the element's cosine hits on lights new to it.
     fn cast_lights(&mut self, caster: &RayCaster, plan: &[(u32, Vec<(u32, u32)>)]) -> u64 {
         let el = &*self.elements;
-        let seed = self.opts.seed;
+        let seed = self.seed;
         let geometry = &self.light_geometry;
         let (hits, lights) = (&self.hits, &self.lights);
         let updated: Vec<(ElementLights, u64)> = plan
@@ -325,6 +325,7 @@ mod tests {
                     light_samples,
                     ..Default::default()
                 },
+                0,
             );
             op.add_new_elements(&caster, &field);
             let g = op.gather(&field);

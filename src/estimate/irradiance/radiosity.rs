@@ -159,6 +159,7 @@ mod tests {
                 initial_samples: 256,
                 ..Default::default()
             },
+            0,
         );
         let cast = op.add_unobserved_elements(&caster, &field, 256);
         assert_eq!(cast, 256 * (el.len() - seen.len()) as u64);

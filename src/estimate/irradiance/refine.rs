@@ -144,7 +144,7 @@ impl IrradianceOperator {
     fn gather_pool_subset(&mut self, field: &RadianceField) -> Vec<(u32, ElementIrradiance)> {
         self.refinements += 1;
         let observed = self.by_object.clone();
-        let seed = self.opts.seed;
+        let seed = self.seed;
         let subset: Vec<u32> = observed
             .iter()
             .flat_map(|(&id, v)| {

@@ -142,7 +142,7 @@ pub(super) enum PlyError {
         nothing_kept: bool,
     },
     /// The mesh read is not valid ([`Mesh::new`]'s reason).
-    Mesh(String),
+    Mesh(crate::mesh::MeshError),
 }
 
 impl std::fmt::Display for PlyError {
@@ -191,7 +191,7 @@ impl std::fmt::Display for PlyError {
                 }
                 Ok(())
             }
-            PlyError::Mesh(reason) => f.write_str(reason),
+            PlyError::Mesh(reason) => write!(f, "{reason}"),
         }
     }
 }

@@ -363,7 +363,7 @@ fn pose_from_16(text: &str) -> std::result::Result<Pose, String> {
         .as_slice()
         .try_into()
         .map_err(|_| format!("has {} numbers, expected 16 (row-major 4x4)", v.len()))?;
-    Pose::from_row_major(&m)
+    Pose::from_row_major(&m).map_err(|e| e.to_string())
 }
 
 /// Intrinsics and depth scale from a `cam_params.json` (`{"camera": {...}, "fps"?}`).
@@ -410,7 +410,7 @@ fn read_cam_params(path: &Path) -> Result<CamParams> {
         cx: req("cx")? as f32,
         cy: req("cy")? as f32,
     };
-    intrinsics.validate().map_err(err)?;
+    intrinsics.validate().map_err(|e| err(e.to_string()))?;
     let scale = num("scale")?.map(|s| s as f32);
     if let Some(s) = scale {
         if s <= 0.0 {

@@ -48,9 +48,9 @@ fn intrinsics_from(path: &Path, m: [f32; 4], (width, height): (u32, u32)) -> Res
         cx: m[2],
         cy: m[3],
     };
-    k.validate().map_err(|reason| Error::Sequence {
+    k.validate().map_err(|e| Error::Sequence {
         path: path.to_path_buf(),
-        reason,
+        reason: e.to_string(),
     })?;
     Ok(k)
 }
@@ -87,7 +87,7 @@ fn read_pose_file(path: &Path) -> PoseFile {
     }
     match Pose::from_row_major(&m) {
         Ok(p) => PoseFile::Valid(p),
-        Err(r) => bad(r),
+        Err(r) => bad(r.to_string()),
     }
 }
 

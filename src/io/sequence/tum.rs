@@ -110,6 +110,7 @@ fn read_groundtruth(path: &Path) -> Result<Vec<(f64, std::result::Result<Pose, B
                     ));
                 }
                 Pose::from_quaternion_translation([v[3], v[4], v[5], v[6]], [v[0], v[1], v[2]])
+                    .map_err(|e| e.to_string())
             })
             .map_err(|reason| BadPose {
                 path: path.to_path_buf(),
