@@ -7,7 +7,6 @@
 use glam::{Affine3A, Mat3, Mat4, Vec3, Vec3A};
 use serde::{Deserialize, Serialize};
 
-
 /// Why a pose was refused.
 #[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
 pub enum PoseError {

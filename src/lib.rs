@@ -37,6 +37,7 @@ pub mod render;
 pub mod rng;
 pub mod sampling;
 pub mod scene;
+pub mod shapes;
 pub mod snapshot;
 pub mod stats;
 pub mod synth;

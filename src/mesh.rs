@@ -40,6 +40,37 @@ pub enum MeshError {
 }
 
 impl Mesh {
+    /// The mesh with every triangle split into four (edge midpoints, shared between neighbours)
+    /// until it has at least `min_faces` faces; object ids carried over. The surface is the
+    /// same, so frames of the original mesh are frames of the subdivided one.
+    pub fn subdivided(&self, min_faces: usize) -> Result<Mesh, MeshError> {
+        use std::collections::HashMap;
+        let mut pos = self.positions.clone();
+        let mut tris = self.triangles.clone();
+        let mut ids = self.face_object.clone();
+        while tris.len() < min_faces {
+            let mut mid: HashMap<(u32, u32), u32> = HashMap::with_capacity(tris.len() * 2);
+            let mut next_tris = Vec::with_capacity(tris.len() * 4);
+            let mut next_ids = Vec::with_capacity(tris.len() * 4);
+            for (t, id) in tris.iter().zip(&ids) {
+                let mut m = |a: u32, b: u32| {
+                    let key = (a.min(b), a.max(b));
+                    *mid.entry(key).or_insert_with(|| {
+                        pos.push((pos[a as usize] + pos[b as usize]) * 0.5);
+                        (pos.len() - 1) as u32
+                    })
+                };
+                let [a, b, c] = *t;
+                let (ab, bc, ca) = (m(a, b), m(b, c), m(c, a));
+                next_tris.extend([[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]);
+                next_ids.extend([*id; 4]);
+            }
+            tris = next_tris;
+            ids = next_ids;
+        }
+        Mesh::new(pos, None, tris, Some(ids))
+    }
+
     /// Builds a mesh and checks it. `face_object = None` assigns one object per connected
     /// component. Errors name the fault (first offending face or vertex).
     pub fn new(
@@ -324,7 +355,10 @@ mod tests {
     #[test]
     fn rejects_bad_meshes() {
         let p = vec![Vec3::ZERO, Vec3::X, Vec3::Y];
-        assert_eq!(Mesh::new(p.clone(), None, vec![], None).unwrap_err(), MeshError::NoFaces);
+        assert_eq!(
+            Mesh::new(p.clone(), None, vec![], None).unwrap_err(),
+            MeshError::NoFaces
+        );
         let e = Mesh::new(p.clone(), None, vec![[0, 1, 3]], None).unwrap_err();
         assert_eq!(e, MeshError::IndexOutOfRange(0, [0, 1, 3], 3));
         assert!(e.to_string().contains("out of range"));

@@ -356,8 +356,8 @@ mod tests {
     /// ties are decided by the triangle index, not by the order a layout visits them in.
     #[test]
     fn hits_do_not_depend_on_the_bvh_layout() {
-        let floor = crate::scene::shape_mesh(
-            &crate::scene::ShapeDesc::Box {
+        let floor = crate::shapes::shape_mesh(
+            &crate::shapes::ShapeDesc::Box {
                 min: [0.0, 0.0, 0.0],
                 max: [2.0, 2.0, 1.0],
                 inward: true,
@@ -365,7 +365,7 @@ mod tests {
             0,
         )
         .unwrap();
-        let mesh = crate::app::bench::subdivide(&floor, 3000).unwrap();
+        let mesh = floor.subdivided(3000).unwrap();
         let casters = [
             // (Unpadded, obvhs' build loses rays aimed exactly at some vertices of this flat
             // floor: the zero-thickness boxes again; hence no `0.0` here.)
@@ -407,8 +407,8 @@ mod tests {
 
     #[test]
     fn matches_brute_force_on_random_rays() {
-        let sphere = crate::scene::shape_mesh(
-            &crate::scene::ShapeDesc::Sphere {
+        let sphere = crate::shapes::shape_mesh(
+            &crate::shapes::ShapeDesc::Sphere {
                 center: [0.2, -0.1, 0.3],
                 radius: 1.3,
                 subdivisions: 3,
@@ -452,8 +452,8 @@ mod tests {
 
     #[test]
     fn closed_box_is_watertight_from_near_its_corners() {
-        let room = crate::scene::shape_mesh(
-            &crate::scene::ShapeDesc::Box {
+        let room = crate::shapes::shape_mesh(
+            &crate::shapes::ShapeDesc::Box {
                 min: [0.0; 3],
                 max: [4.0, 3.5, 2.6],
                 inward: true,

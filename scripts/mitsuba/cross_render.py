@@ -60,7 +60,7 @@ def read_views(seq, k):
 
 
 def sensor_params(cam, c2w, spp):
-    """The scene's sensor parameters (see matfusion::io::mitsuba) for an OpenCV pose."""
+    """The scene's sensor parameters (see matfusion::export::mitsuba) for an OpenCV pose."""
     W, H = int(cam["w"]), int(cam["h"])
     fx, cx, cy = float(cam["fx"]), float(cam["cx"]), float(cam["cy"])
     to_world = c2w @ np.diag([-1.0, -1.0, 1.0, 1.0])

@@ -1,7 +1,7 @@
 //! Image-quality evaluation: numerical metrics that compare a rendered or estimated image
 //! with a reference. Part of the numerical core: no IO, no threads of its own (rayon only
-//! inside data-parallel loops). Writers of their outputs (error-map PNGs, reports) live in
-//! [`crate::io::image`] and [`crate::app::report`].
+//! inside data-parallel loops); the error-map PNGs and reports are written by `io::image`
+//! and `app::report`.
 //!
 //! - [`flip`]: NVIDIA FLIP, LDR-FLIP and HDR-FLIP, checked against the reference
 //!   implementation (`flip-evaluator` 1.7) on committed fixtures.

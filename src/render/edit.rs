@@ -38,7 +38,7 @@ use serde::Deserialize;
 use crate::brdf::DisneyBrdf;
 use crate::mesh::Mesh;
 use crate::render::SurfaceMaterial;
-use crate::scene::{shape_mesh, ShapeDesc};
+use crate::shapes::{shape_mesh, ShapeDesc};
 use crate::Rgb;
 
 /// A scene-edit file (module docs).

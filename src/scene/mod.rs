@@ -48,7 +48,7 @@
 //! description and assembles the scene, `shapes.rs` triangulates the primitive shapes and
 //! `trajectory.rs` makes the cameras of a trajectory.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
@@ -60,11 +60,10 @@ use crate::mesh::Mesh;
 use crate::Rgb;
 
 mod build;
-mod shapes;
 mod trajectory;
 
+pub use crate::shapes::{shape_mesh, shape_mesh_tessellated, ShapeDesc, ShapeError};
 use build::BuildError;
-pub use shapes::{shape_mesh, shape_mesh_tessellated, ShapeError};
 pub use trajectory::{cameras, TrajectoryError};
 
 /// The scene file, as written in JSON.
@@ -146,55 +145,6 @@ pub struct ObjectDesc {
     /// Emitted radiance (front side), linear RGB.
     #[serde(default)]
     pub emission: Option<[f32; 3]>,
-}
-
-/// Geometry of an object.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(tag = "type", rename_all = "lowercase", deny_unknown_fields)]
-pub enum ShapeDesc {
-    /// A parallelogram with corner `origin` and edges `edge_u`, `edge_v`.
-    Quad {
-        /// A corner.
-        origin: [f32; 3],
-        /// First edge.
-        edge_u: [f32; 3],
-        /// Second edge; front normal is `edge_u x edge_v`.
-        edge_v: [f32; 3],
-    },
-    /// An axis-aligned box.
-    Box {
-        /// Minimum corner.
-        min: [f32; 3],
-        /// Maximum corner.
-        max: [f32; 3],
-        /// Normals pointing inside (a room).
-        #[serde(default)]
-        inward: bool,
-    },
-    /// An icosphere.
-    Sphere {
-        /// Centre.
-        center: [f32; 3],
-        /// Radius.
-        radius: f32,
-        /// Subdivisions of the icosahedron (0..=6).
-        #[serde(default = "three")]
-        subdivisions: u32,
-        /// Smooth shading: the vertices carry the sphere's radial normals, which renderers
-        /// (and matfusion's path tracer and BRDF fit) interpolate over each face, as for a
-        /// captured mesh with vertex normals. Default false: flat facets.
-        #[serde(default)]
-        smooth: bool,
-    },
-    /// A PLY file (path relative to the scene file).
-    Mesh {
-        /// Path of the PLY.
-        path: PathBuf,
-    },
-}
-
-fn three() -> u32 {
-    3
 }
 
 /// A camera path: keyframes and how many poses to make along them.

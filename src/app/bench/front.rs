@@ -1,9 +1,7 @@
 //! Where a setting sits on the cost/error plane: the Pareto front, its knee (by the chord
 //! rule and by diminishing returns), and where the default setting sits on each panel.
 
-use super::plot::{COSTS, ERRORS};
-use super::sweep::{mean_rows, overall};
-use super::SweepRow;
+use super::rows::{by_sequence, mean_rows, overall, SweepRow, COSTS, ERRORS};
 
 /// Indices of the points on the Pareto front (no other point has lower or equal cost and
 /// lower or equal error, one of them strictly), by ascending cost.
@@ -89,17 +87,6 @@ pub fn default_position(rows: &[SweepRow]) -> Vec<(String, bool, String, String)
                 let r = name(returns_knee(&pts, &front, RETURNS_GAIN));
                 out.push((format!("{}: {err_name} vs {cost_name}", seq_rows[0].sequence), on, k, r));
             }
-        }
-    }
-    out
-}
-
-pub(super) fn by_sequence(rows: &[SweepRow]) -> Vec<Vec<SweepRow>> {
-    let mut out: Vec<Vec<SweepRow>> = Vec::new();
-    for r in rows {
-        match out.iter_mut().find(|v| v[0].sequence == r.sequence) {
-            Some(v) => v.push(r.clone()),
-            None => out.push(vec![r.clone()]),
         }
     }
     out

@@ -18,17 +18,16 @@
 
 mod front;
 mod plot;
+mod rows;
 mod scale;
 mod sweep;
 
 use std::path::Path;
 
 pub use front::{default_position, knee, pareto_front, returns_knee, RETURNS_GAIN};
+pub use rows::{fill_combined, overall, read_sweep_csv, SweepRow, ALL_SEQUENCES};
 pub use scale::{memory_mb, scale, subdivide, Cycled, ScaleOptions, ScaleRow, ScaleRun};
-pub use sweep::{
-    fill_combined, overall, plot_sweep, read_sweep_csv, settings, sweep, Knob, Setting, SweepOptions, SweepRow,
-    ALL_SEQUENCES, DEFAULT_KNOB, SWEEP_HOLDOUT_EVERY,
-};
+pub use sweep::{plot_sweep, settings, sweep, Knob, Setting, SweepOptions, DEFAULT_KNOB, SWEEP_HOLDOUT_EVERY};
 
 use crate::io::atomic::write_atomic;
 use crate::snapshot::ObjectEstimate;

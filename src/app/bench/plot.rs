@@ -2,9 +2,9 @@
 
 use std::path::Path;
 
-use super::front::{by_sequence, pareto_front};
-use super::sweep::{mean_rows, overall};
-use super::{ScaleRow, SweepRow, ALL_SEQUENCES};
+use super::front::pareto_front;
+use super::rows::{by_sequence, mean_rows, overall, SweepRow, ALL_SEQUENCES, COSTS, ERRORS};
+use super::ScaleRow;
 use crate::app::plot::{plot_err, register_font};
 use crate::Result;
 
@@ -19,20 +19,6 @@ fn sig3(v: f64) -> String {
 
 /// A point of a panel: (cost, error, setting name).
 type Point = (f64, f64, String);
-
-pub(super) type RowValue = fn(&SweepRow) -> f64;
-pub(super) const COSTS: [(&str, RowValue); 2] = [
-    ("wall time (s)", |r| r.wall_s),
-    ("per-frame work p99 (ms)", |r| r.frame_ms_p99),
-];
-pub(super) const ERRORS: [(&str, RowValue); 6] = [
-    ("albedo rel. error", |r| r.albedo_rel),
-    ("roughness error", |r| r.roughness),
-    ("specular error", |r| r.specular),
-    ("held-out HDR-FLIP", |r| r.hdr_flip),
-    ("combined (all four)", |r| r.combined),
-    ("combined (albedo, FLIP)", |r| r.combined_af),
-];
 
 const KNOB_COLOURS: [(&str, (u8, u8, u8)); 7] = [
     ("default", (0, 0, 0)),

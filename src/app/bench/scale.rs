@@ -88,35 +88,9 @@ impl SequenceReader for Cycled {
     }
 }
 
-/// `mesh` with every triangle split into four (edge midpoints, shared between neighbours)
-/// until it has at least `min_faces` faces; object ids carried over. The surface is the
-/// same, so frames of the original mesh are frames of the subdivided one.
+/// `mesh` subdivided to at least `min_faces` faces ([`Mesh::subdivided`]).
 pub fn subdivide(mesh: &Mesh, min_faces: usize) -> Result<Mesh> {
-    use std::collections::HashMap;
-    let mut pos = mesh.positions.clone();
-    let mut tris = mesh.triangles.clone();
-    let mut ids = mesh.face_object.clone();
-    while tris.len() < min_faces {
-        let mut mid: HashMap<(u32, u32), u32> = HashMap::with_capacity(tris.len() * 2);
-        let mut next_tris = Vec::with_capacity(tris.len() * 4);
-        let mut next_ids = Vec::with_capacity(tris.len() * 4);
-        for (t, id) in tris.iter().zip(&ids) {
-            let mut m = |a: u32, b: u32| {
-                let key = (a.min(b), a.max(b));
-                *mid.entry(key).or_insert_with(|| {
-                    pos.push((pos[a as usize] + pos[b as usize]) * 0.5);
-                    (pos.len() - 1) as u32
-                })
-            };
-            let [a, b, c] = *t;
-            let (ab, bc, ca) = (m(a, b), m(b, c), m(c, a));
-            next_tris.extend([[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]);
-            next_ids.extend([*id; 4]);
-        }
-        tris = next_tris;
-        ids = next_ids;
-    }
-    Mesh::new(pos, None, tris, Some(ids)).map_err(|e| Error::Invalid(e.to_string()))
+    mesh.subdivided(min_faces).map_err(|e| Error::Invalid(e.to_string()))
 }
 
 /// Resident and peak resident memory of this process, MB (Linux; 0 elsewhere).

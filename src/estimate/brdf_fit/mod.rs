@@ -149,10 +149,8 @@ pub struct BrdfFitOptions {
     /// Directions per observation drawn from each grid roughness's density (rounded up to an
     /// even number: the two halves of the split-half products). Every roughness is evaluated
     /// with all `K x N` of them. Default 8: these are the directions an offer casts, and
-    /// top-ups add more later ([`Self::max_samples_per_lobe`]). More directions per offer
-    /// (16) lower the mean errors over seeds but fail the studio accuracy test's satin ball
-    /// at its seed: single fits of small glossy objects vary over seeds (README, "Run time
-    /// against error"), and the default is the value at which the held tests pass.
+    /// top-ups add more later ([`Self::max_samples_per_lobe`]); `docs/benchmarks.md` ("bench
+    /// sweep") has what more directions per offer buy.
     pub samples_per_lobe: u32,
     /// Directions per lobe a stored observation may reach by top-ups ([`ObjectBrdfFit::top_up`]):
     /// further batches of `samples_per_lobe` directions each, drawn like the first. 0 or a

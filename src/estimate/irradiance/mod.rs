@@ -314,8 +314,8 @@ pub(super) mod tests {
     /// irradiance everywhere is pi (a furnace), with full confidence.
     #[test]
     fn furnace_room_reads_pi() {
-        let room = crate::scene::shape_mesh(
-            &crate::scene::ShapeDesc::Box {
+        let room = crate::shapes::shape_mesh(
+            &crate::shapes::ShapeDesc::Box {
                 min: [0.0, 0.0, 0.0],
                 max: [2.0, 1.5, 1.0],
                 inward: true,
@@ -409,8 +409,8 @@ pub(super) mod tests {
     /// irradiance is `pi` times the area-weighted mean radiance of the whole sphere,
     /// wherever it is gathered (up to the tessellation): radiosity with an analytic answer.
     pub(in crate::estimate) fn inward_sphere() -> (Mesh, RayCaster, Arc<SurfaceElements>) {
-        let s = crate::scene::shape_mesh(
-            &crate::scene::ShapeDesc::Sphere {
+        let s = crate::shapes::shape_mesh(
+            &crate::shapes::ShapeDesc::Sphere {
                 center: [0.0; 3],
                 radius: 1.0,
                 subdivisions: 3,

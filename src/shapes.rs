@@ -1,10 +1,67 @@
-//! Triangulation of the primitive shapes (quad, box, icosphere), planar faces optionally
-//! split into grid cells.
+//! Shapes of a scene description or a scene edit: their description (`ShapeDesc`, as JSON
+//! holds it) and the triangulation of the primitives (quad, box, icosphere), planar faces
+//! optionally split into grid cells. Numerical core: no IO (a `mesh` shape names a file the
+//! caller reads).
+
+use std::path::PathBuf;
 
 use glam::Vec3;
+use serde::{Deserialize, Serialize};
 
-use super::{v3, ShapeDesc};
 use crate::mesh::Mesh;
+
+/// Geometry of an object.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "lowercase", deny_unknown_fields)]
+pub enum ShapeDesc {
+    /// A parallelogram with corner `origin` and edges `edge_u`, `edge_v`.
+    Quad {
+        /// A corner.
+        origin: [f32; 3],
+        /// First edge.
+        edge_u: [f32; 3],
+        /// Second edge; front normal is `edge_u x edge_v`.
+        edge_v: [f32; 3],
+    },
+    /// An axis-aligned box.
+    Box {
+        /// Minimum corner.
+        min: [f32; 3],
+        /// Maximum corner.
+        max: [f32; 3],
+        /// Normals pointing inside (a room).
+        #[serde(default)]
+        inward: bool,
+    },
+    /// An icosphere.
+    Sphere {
+        /// Centre.
+        center: [f32; 3],
+        /// Radius.
+        radius: f32,
+        /// Subdivisions of the icosahedron (0..=6).
+        #[serde(default = "three")]
+        subdivisions: u32,
+        /// Smooth shading: the vertices carry the sphere's radial normals, which renderers
+        /// (and matfusion's path tracer and BRDF fit) interpolate over each face, as for a
+        /// captured mesh with vertex normals. Default false: flat facets.
+        #[serde(default)]
+        smooth: bool,
+    },
+    /// A PLY file (path relative to the scene file).
+    Mesh {
+        /// Path of the PLY.
+        path: PathBuf,
+    },
+}
+
+fn three() -> u32 {
+    3
+}
+
+fn v3(a: [f32; 3]) -> Vec3 {
+    Vec3::from_array(a)
+}
 
 /// Why a shape cannot be triangulated.
 #[derive(Debug, thiserror::Error)]
