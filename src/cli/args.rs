@@ -232,6 +232,30 @@ pub enum BenchCommand {
         #[arg(long, value_delimiter = ',')]
         knobs: Vec<Knob>,
     },
+    /// The estimator on the scene zoo (rooms rendered by Mitsuba 3, `replay/zoo/`): per scene
+    /// and seed the errors against the scene's truth (albedo per object and per vertex of
+    /// textured objects, glossy detection, lobe errors, emitters, held-out HDR-FLIP against
+    /// the diffuse baseline), then their distributions (median, p90, max). Writes
+    /// OUT/zoo_objects.csv, OUT/zoo_runs.csv and OUT/zoo.json and prints the summary.
+    Zoo {
+        /// Zoo scene folders (default: every scene under replay/zoo/).
+        scenes: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Seeds of the estimate.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,3,4")]
+        seeds: Vec<u64>,
+        /// The replays' budget.
+        #[arg(long, value_enum, default_value = "full")]
+        budget: BudgetArg,
+        /// Samples per pixel of the held-out renders (0: no renders).
+        #[arg(long, default_value_t = 32)]
+        spp: u32,
+        /// Objects seen over less than this fraction of their area are reported, not judged.
+        #[arg(long, default_value_t = 0.3)]
+        min_visible: f64,
+    },
     /// Time per frame and resident memory as a run goes on, for the sequence's mesh
     /// subdivided to each --faces count and its frames cycled to --frames (real-time
     /// budget, one snapshot at the end). Writes OUT/scale.csv, OUT/scale_runs.json and

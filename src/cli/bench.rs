@@ -1,11 +1,13 @@
 //! `bench sweep` and `bench scale`: the measurements with a progress bar and one line per run.
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
+use matfusion::app::bench::zoo::{is_zoo_scene, zoo, Distribution, Share, ZooOptions, ZooSummary};
 use matfusion::app::bench::{
     default_position, is_ground_truth, plot_sweep, read_sweep_csv, scale, sweep, ScaleOptions, SweepOptions, SweepRow,
     RETURNS_GAIN,
 };
 use matfusion::render::DEFAULT_MAX_DEPTH;
+use std::path::{Path, PathBuf};
 
 use super::args::BenchCommand;
 use super::progress_bar;
@@ -46,6 +48,39 @@ pub fn bench(b: BenchCommand, threads: Option<usize>) -> Result<()> {
                 knobs,
             };
             run_sweep(&o)
+        }
+        BenchCommand::Zoo {
+            scenes,
+            out,
+            seeds,
+            budget,
+            spp,
+            min_visible,
+        } => {
+            let scenes = if scenes.is_empty() {
+                zoo_scenes(Path::new("replay/zoo"))?
+            } else {
+                scenes
+            };
+            for s in &scenes {
+                if !is_zoo_scene(s) {
+                    bail!(
+                        "{}: not a zoo scene (needs truth/materials.json and truth/albedo.ply)",
+                        s.display()
+                    );
+                }
+            }
+            let o = ZooOptions {
+                scenes,
+                out,
+                seeds,
+                budget: budget.into(),
+                spp,
+                max_depth: DEFAULT_MAX_DEPTH,
+                threads,
+                min_visible,
+            };
+            run_zoo(&o)
         }
         BenchCommand::Scale {
             seq,
@@ -142,4 +177,70 @@ fn print_default_position(rows: &[SweepRow]) {
             if on { "on" } else { "OFF" }
         );
     }
+}
+
+/// The zoo scenes under `dir`, by name.
+fn zoo_scenes(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| is_zoo_scene(p))
+        .collect();
+    v.sort();
+    if v.is_empty() {
+        bail!("no zoo scenes under {}", dir.display());
+    }
+    Ok(v)
+}
+
+/// The zoo bench with one line per run and the summary.
+fn run_zoo(o: &ZooOptions) -> Result<()> {
+    println!(
+        "{:<16} {:>4} {:>7} {:>6} {:>9} {:>9} {:>9}",
+        "scene", "seed", "wall s", "frames", "FLIP ours", "FLIP base", "vtx p90"
+    );
+    let pb = progress_bar(0, "zoo");
+    let report = zoo(o, &mut |done, total, r| {
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
+        let line = format!(
+            "{:<16} {:>4} {:>7.1} {:>6} {:>9.4} {:>9.4} {:>9.4}",
+            r.scene, r.seed, r.wall_s, r.frames, r.flip_ours, r.flip_baseline, r.vertex_p90
+        );
+        if pb.is_hidden() {
+            println!("{line}");
+        } else {
+            pb.println(line);
+        }
+    })?;
+    pb.finish_and_clear();
+    print_zoo_summary(&report.summary);
+    println!(
+        "wrote {}, zoo_runs.csv and zoo.json",
+        o.out.join("zoo_objects.csv").display()
+    );
+    Ok(())
+}
+
+/// The zoo's distributions, one line each.
+pub fn print_zoo_summary(s: &ZooSummary) {
+    let d = |name: &str, d: &Distribution| {
+        println!(
+            "  {name:<34} n {:>4}  median {:>8.4}  p90 {:>8.4}  max {:>8.4}",
+            d.n, d.median, d.p90, d.max
+        )
+    };
+    let sh = |name: &str, s: &Share| println!("  {name:<34} {} / {} ({:.0} %)", s.hits, s.of, 100.0 * s.ratio());
+    println!("zoo over {} runs:", s.runs);
+    d("Lambertian albedo rel. error", &s.lambertian_albedo);
+    d("Lambertian albedo bias (signed)", &s.lambertian_bias);
+    d("textured per-vertex rel. error", &s.textured_vertex);
+    sh("glossy recall (specular >= 0.3)", &s.glossy_recall);
+    sh("Lambertian objects reported glossy", &s.false_lobes);
+    d("roughness error of detected lobes", &s.roughness_error);
+    d("specular error of detected lobes", &s.specular_error);
+    sh("emitter recall (seen emitters)", &s.emitter_recall);
+    sh("false emitters (of reported)", &s.false_emitters);
+    d("emission rel. error", &s.emission_error);
+    sh("held-out HDR-FLIP below baseline", &s.flip_below_baseline);
 }

@@ -12,6 +12,9 @@
 //! - [`scale`]: the same estimator over the same frames on the mesh subdivided to 10k ..
 //!   1M+ faces, the sequence's frames cycled to thousands of frames: time per frame and
 //!   resident memory as the run goes on, per mesh size. Writes `scale.csv` and `scale.png`.
+//! - [`zoo`]: the estimator on the scene zoo (rooms rendered by Mitsuba 3): its errors per
+//!   object and per vertex against each scene's truth, and their distributions over scenes
+//!   and seeds. Writes `zoo_objects.csv`, `zoo_runs.csv` and `zoo.json`.
 //!
 //! It runs replays and renders and writes files; the numbers it reports come from
 //! [`crate::pipeline::Metrics`] and from comparisons with the truth.
@@ -21,6 +24,7 @@ mod plot;
 mod rows;
 mod scale;
 mod sweep;
+pub mod zoo;
 
 use std::path::Path;
 
