@@ -33,16 +33,18 @@
 //! unobserved part of its elements' hemispheres could not explain it: with `c_e` an
 //! element's observed fraction, `E_obs` the part of its irradiance from observed surfaces
 //! ([`ElementIrradiance::observed_irradiance`]: filled light left out, it is a guess) and
-//! `L_max` the brightest radiance observed anywhere (per channel),
+//! `L_max` the brightest radiance observed on any object not found an emitter (per channel),
 //! `pi sum w L / sum w (E_obs + (1 - c_e) pi L_max) > 1`, i.e. the apparent albedo stays
 //! above 1 even if every unobserved direction brought light as bright as the brightest
-//! surface seen. Early in a capture the lamps are often not seen yet, and the
-//! walls they light send out more than the observed part of their hemispheres brings: on
-//! the sample, replays of its first 1-12 frames flagged the floor, walls, cabinet and
-//! balls as emitters (with albedo confidences of 0-0.2), and 20 frames still the ceiling
-//! (0.43, the ceiling light then seen at radiance 12). A real emitter passes once its
-//! hemisphere is observed well enough: a lamp once `c pi L > E_obs`, a dim emitter beside
-//! a much brighter one only once `1 - c` falls below its radiance over the brighter one's.
+//! surface seen that is not itself a light. The emitters are a fixed point: a first pass
+//! bounds with the brightest surface of all, and each pass leaves out of `L_max` the
+//! emitters found so far, so that a dim window beside a lamp 20 times brighter is judged
+//! against the surfaces that are not lamps (itself included, until it passes), not against
+//! the lamp. Early in a capture the lamps are often not seen yet, and the walls they light
+//! send out more than the observed part of their hemispheres brings; with no emitter found
+//! the bound is the brightest surface seen, which such a wall does not pass (the sample's
+//! partial replays, `tests/pipeline.rs`). A real emitter passes once `c pi L > E_obs` over
+//! its observed elements.
 //! Candidates keep their role in the fills of unobserved surfaces
 //! ([`super::unobserved`]: their unseen part shines like the seen part), so this decision
 //! changes what is reported, not any other object's estimate.
@@ -169,13 +171,14 @@ pub fn estimate_albedo(
     assert_eq!(irradiance.len(), el.len(), "one irradiance slot per element");
     let pi = std::f32::consts::PI;
     let mut elements = Vec::with_capacity(el.len());
-    // The brightest observed radiance, per channel: the bound of unobserved light that
-    // separates emitters from candidates (module docs).
-    let mut l_max = DVec3::ZERO;
+    // The brightest observed radiance of each object, per channel: the bounds of unobserved
+    // light that separate emitters from candidates (module docs).
+    let mut brightest: BTreeMap<u32, DVec3> = BTreeMap::new();
     for e in 0..el.len() as u32 {
         if let Some(m) = field.mean(e) {
             if m.is_finite() {
-                l_max = l_max.max(m.as_dvec3());
+                let b = brightest.entry(el.object(e)).or_default();
+                *b = b.max(m.as_dvec3());
             }
         }
     }
@@ -225,25 +228,13 @@ pub fn estimate_albedo(
             slot.observed_irradiance += g.observed_irradiance.as_dvec3() * w;
         }
     }
+    let emitters = emitters(&acc, &brightest);
     let objects = acc
         .into_iter()
         .map(|(id, s)| {
-            let f = |l: f64, e: f64| {
-                if e > 0.0 {
-                    (std::f64::consts::PI * l / e) as f32
-                } else if l > 0.0 {
-                    f32::INFINITY
-                } else {
-                    0.0
-                }
-            };
             let (wl, we) = (s.radiance, s.irradiance);
-            let apparent = (s.used > 0).then(|| Rgb::new(f(wl.x, we.x), f(wl.y, we.y), f(wl.z, we.z)));
-            let bound = s.observed_irradiance + std::f64::consts::PI * s.unobserved_weight * l_max;
-            let emitter = s.used > 0
-                && [(wl.x, bound.x), (wl.y, bound.y), (wl.z, bound.z)]
-                    .iter()
-                    .any(|&(l, b)| f(l, b) > 1.0);
+            let apparent = (s.used > 0).then(|| Rgb::new(ratio(wl.x, we.x), ratio(wl.y, we.y), ratio(wl.z, we.z)));
+            let emitter = emitters.contains(&id);
             (
                 id,
                 ObjectAlbedo {
@@ -259,4 +250,45 @@ pub fn estimate_albedo(
         })
         .collect();
     AlbedoReport { elements, objects }
+}
+
+/// `pi l / e` in `f32`, infinite for light leaving without any arriving, 0 for none.
+fn ratio(l: f64, e: f64) -> f32 {
+    if e > 0.0 {
+        (std::f64::consts::PI * l / e) as f32
+    } else if l > 0.0 {
+        f32::INFINITY
+    } else {
+        0.0
+    }
+}
+
+/// The emitters among the objects (module docs, "Emitters"): those whose apparent albedo
+/// stays above 1 with every unobserved direction as bright as the brightest surface seen
+/// that is not itself an emitter. Found by a fixed point: the brightest surface of all
+/// bounds the first pass; each pass leaves out the emitters found so far, which can only
+/// lower the bound and add emitters, so it ends within as many passes as there are objects.
+fn emitters(sums: &BTreeMap<u32, ObjectSums>, brightest: &BTreeMap<u32, DVec3>) -> std::collections::BTreeSet<u32> {
+    let mut found = std::collections::BTreeSet::new();
+    loop {
+        let l_max = brightest
+            .iter()
+            .filter(|(id, _)| !found.contains(*id))
+            .fold(DVec3::ZERO, |m, (_, b)| m.max(*b));
+        let next: std::collections::BTreeSet<u32> = sums
+            .iter()
+            .filter(|(_, s)| {
+                let bound = s.observed_irradiance + std::f64::consts::PI * s.unobserved_weight * l_max;
+                s.used > 0
+                    && [(s.radiance.x, bound.x), (s.radiance.y, bound.y), (s.radiance.z, bound.z)]
+                        .iter()
+                        .any(|&(l, b)| ratio(l, b) > 1.0)
+            })
+            .map(|(id, _)| *id)
+            .collect();
+        if next.len() <= found.len() {
+            return found;
+        }
+        found = next;
+    }
 }
