@@ -1,0 +1,108 @@
+#!/usr/bin/env python3
+"""matfusion's scene zoo: rooms drawn from a seed (or a named preset), rendered by Mitsuba 3
+(an independent renderer), written in matfusion's HDR sequence layout with the truth.
+
+  zoo.py draw  (--seed N | --preset NAME) [--width --height --frames --spp --holdout-spp]
+      prints the scene description (JSON) and nothing else.
+  zoo.py render (--seed N | --preset NAME | --scene scene.json) --out DIR [same options]
+      renders the walk, the held-out views and their diffuse-only version, writes the
+      layout (see README.md) and checks the depth PNGs against a ray cast of the mesh.
+  zoo.py check-camera
+      the numerical check of the camera convention (exit code 0 = passed).
+  zoo.py summary --seeds A-B
+      one line of drawn features per seed (to choose seeds that cover the features).
+
+Run it with the repository's .venv (scripts/zoo/install.sh). Everything is deterministic
+from the seed: the description is drawn by numpy's default_rng(seed), the renders use
+per-frame sampler seeds derived from it.
+"""
+import argparse
+import json
+import os
+import shlex
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+import zoo_draw as draw  # noqa: E402
+
+
+def render_opts(a):
+    r = {}
+    for k in ("width", "height", "frames", "spp", "holdout_spp", "holdout_views"):
+        v = getattr(a, k, None)
+        if v is not None:
+            r[k] = v
+    return r
+
+
+def describe(a):
+    if getattr(a, "scene", None):
+        d = json.load(open(a.scene))
+        r = render_opts(a)
+        if r:
+            raise SystemExit("--scene re-renders a description as it is: size/frame/spp options are not allowed")
+        return d
+    if a.preset:
+        if a.preset not in draw.PRESETS:
+            raise SystemExit(f"unknown preset {a.preset!r}; known: {', '.join(draw.PRESETS)}")
+        return draw.PRESETS[a.preset](render_opts(a))
+    if a.seed is None:
+        raise SystemExit("give --seed N, --preset NAME or --scene FILE")
+    return draw.draw_seed(a.seed, render_opts(a))
+
+
+def add_common(p):
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--seed", type=int)
+    g.add_argument("--preset")
+    p.add_argument("--width", type=int)
+    p.add_argument("--height", type=int)
+    p.add_argument("--frames", type=int)
+    p.add_argument("--spp", type=int)
+    p.add_argument("--holdout-spp", type=int, dest="holdout_spp")
+    p.add_argument("--holdout-views", type=int, dest="holdout_views")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("draw")
+    add_common(p)
+    p = sub.add_parser("render")
+    add_common(p)
+    p.add_argument("--scene", help="re-render this scene.json")
+    p.add_argument("--out", required=True)
+    sub.add_parser("check-camera")
+    p = sub.add_parser("summary")
+    p.add_argument("--seeds", default="1-20")
+    a = ap.parse_args()
+
+    if a.cmd == "draw":
+        json.dump(describe(a), sys.stdout, indent=1)
+        print()
+    elif a.cmd == "render":
+        import zoo_render
+        d = describe(a)
+        argv = ["scripts/zoo/zoo.py"] + sys.argv[1:]
+        cmd = ".venv/bin/python " + " ".join(shlex.quote(x) for x in argv)
+        zoo_render.render_scene(d, a.out, cmd)
+    elif a.cmd == "check-camera":
+        import zoo_render
+        ok, _ = zoo_render.check_camera()
+        print("camera check:", "PASSED" if ok else "FAILED")
+        sys.exit(0 if ok else 1)
+    elif a.cmd == "summary":
+        lo, hi = (int(x) for x in a.seeds.split("-"))
+        for s in range(lo, hi + 1):
+            try:
+                d = draw.draw_seed(s)
+            except RuntimeError as e:
+                print(f"seed {s}: {e}")
+                continue
+            print(f"seed {s}: {json.dumps(d['summary'])} flags={json.dumps(d['flags'])}")
+
+
+if __name__ == "__main__":
+    main()
