@@ -9,6 +9,9 @@
       layout (see README.md) and checks the depth PNGs against a ray cast of the mesh.
   zoo.py check-camera
       the numerical check of the camera convention (exit code 0 = passed).
+  zoo.py check-scene DIR [--every N]
+      checks a written scene from its files (mesh.ply vs truth/albedo.ply, frame counts,
+      finite EXRs, depth PNGs against a ray cast of mesh.ply itself); exit code 0 = passed.
   zoo.py summary --seeds A-B
       one line of drawn features per seed (to choose seeds that cover the features).
 
@@ -75,6 +78,9 @@ def main():
     p.add_argument("--scene", help="re-render this scene.json")
     p.add_argument("--out", required=True)
     sub.add_parser("check-camera")
+    p = sub.add_parser("check-scene")
+    p.add_argument("dir")
+    p.add_argument("--every", type=int, default=5)
     p = sub.add_parser("summary")
     p.add_argument("--seeds", default="1-20")
     a = ap.parse_args()
@@ -92,6 +98,12 @@ def main():
         import zoo_render
         ok, _ = zoo_render.check_camera()
         print("camera check:", "PASSED" if ok else "FAILED")
+        sys.exit(0 if ok else 1)
+    elif a.cmd == "check-scene":
+        import zoo_render
+        ok, rep = zoo_render.check_scene(a.dir, a.every)
+        print(json.dumps(rep, indent=1))
+        print("scene check:", "PASSED" if ok else "FAILED")
         sys.exit(0 if ok else 1)
     elif a.cmd == "summary":
         lo, hi = (int(x) for x in a.seeds.split("-"))

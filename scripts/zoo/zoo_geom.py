@@ -73,6 +73,45 @@ def read_ply_mesh(path):
     return V.astype(np.float64), fd["i"].astype(np.int64)
 
 
+_PLY_TYPES = {"float": "<f4", "float32": "<f4", "double": "<f8", "int": "<i4", "int32": "<i4", "uint": "<u4",
+              "uchar": "u1", "uint8": "u1", "char": "i1", "short": "<i2", "ushort": "<u2"}
+
+
+def read_ply_full(path):
+    """Reads a binary little-endian triangle PLY with scalar vertex properties and faces of
+    `list uchar int vertex_indices` followed by scalar properties (what write_ply_mesh
+    writes). Returns (vertex structured array, face indices (m, 3), face structured array)."""
+    with open(path, "rb") as f:
+        data = f.read()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    elems, cur = [], None
+    for line in data[:end].decode("ascii").splitlines():
+        w = line.split()
+        if w[:1] == ["format"] and w[1] != "binary_little_endian":
+            raise ValueError("only binary_little_endian PLY is read here")
+        if w[:1] == ["element"]:
+            cur = [w[1], int(w[2]), []]
+            elems.append(cur)
+        elif w[:1] == ["property"]:
+            if w[1] == "list":
+                if (w[2], w[3]) != ("uchar", "int"):
+                    raise ValueError("faces must be list uchar int")
+                cur[2].append(("n", "u1"))
+                cur[2].append((w[4], "<i4", (3,)))
+            else:
+                cur[2].append((w[2], _PLY_TYPES[w[1]]))
+    pos, out = end, {}
+    for name, n, props in elems:
+        dt = np.dtype(props)
+        out[name] = np.frombuffer(data, dt, n, pos)
+        pos += n * dt.itemsize
+    if pos != len(data):
+        raise ValueError(f"{path}: {len(data) - pos} trailing bytes")
+    f = out["face"]
+    assert (f["n"] == 3).all()
+    return out["vertex"], f["vertex_indices"].astype(np.int64), f
+
+
 # ---------------------------------------------------------------------------
 # primitives (each returns V (n,3) float64, F (m,3) int64)
 # ---------------------------------------------------------------------------

@@ -525,3 +525,66 @@ def fx_proj(K, C, Pw):
 
 def r3(v):
     return [round(float(x), 4) for x in v]
+
+
+# ---------------------------------------------------------------------------
+# check of a written scene folder, from its files only
+# ---------------------------------------------------------------------------
+def check_scene(path, every=5):
+    """Checks a rendered scene from the files the estimator reads, independently of the
+    generator's in-memory state: mesh.ply and truth/albedo.ply hold the same vertices and
+    faces; traj.txt lines match the frames; every EXR is finite RGB of the camera's size;
+    and the depth PNGs of every `every`-th walk frame (and all held-out views) match a ray
+    cast of mesh.ply itself (rebuilt as one Mitsuba mesh) with the OpenCV camera of
+    cam_params.json and traj.txt. Returns (passed, report dict)."""
+    setup()
+    rep, ok = {}, True
+    v, F, f = geom.read_ply_full(os.path.join(path, "mesh.ply"))
+    va, Fa, fa = geom.read_ply_full(os.path.join(path, "truth", "albedo.ply"))
+    V = np.stack([v["x"], v["y"], v["z"]], -1).astype(np.float32)
+    same = (np.array_equal(V, np.stack([va["x"], va["y"], va["z"]], -1)) and np.array_equal(F, Fa)
+            and np.array_equal(f["object_id"], fa["object_id"]))
+    rep["albedo_ply_matches_mesh"] = bool(same)
+    ok &= same
+    # object vertex blocks are disjoint: no vertex is used by faces of two objects
+    owner = np.full(len(V), -1)
+    shared = 0
+    for oid in np.unique(f["object_id"]):
+        used = np.unique(F[f["object_id"] == oid])
+        shared += int((owner[used] >= 0).sum())
+        owner[used] = oid
+    rep["vertices_shared_between_objects"] = shared
+    ok &= shared == 0
+    mesh = mi.Mesh("zoo_mesh", len(V), len(F))
+    params = mi.traverse(mesh)
+    params["vertex_positions"] = mi.Float(V.ravel())
+    params["faces"] = mi.UInt32(F.astype(np.uint32).ravel())
+    params.update()
+    scene = mi.load_dict({"type": "scene", "mesh": mesh})
+    for sub in ("", "holdout", "holdout_diffuse"):
+        d = os.path.join(path, sub)
+        cam = json.load(open(os.path.join(d, "cam_params.json")))["camera"]
+        K = {k: cam[k] for k in ("w", "h", "fx", "fy", "cx", "cy")}
+        poses = [np.array([float(x) for x in line.split()]).reshape(4, 4)
+                 for line in open(os.path.join(d, "traj.txt")) if line.strip()]
+        frames = sorted(x for x in os.listdir(os.path.join(d, "results")) if x.startswith("frame"))
+        depths = sorted(x for x in os.listdir(os.path.join(d, "results")) if x.startswith("depth"))
+        r = {"poses": len(poses), "frames": len(frames), "depths": len(depths)}
+        good = len(frames) == len(poses) and len(depths) in (0, len(poses))
+        for name in frames:
+            img = np.array(mi.Bitmap(os.path.join(d, "results", name)), dtype=np.float32)
+            good &= img.shape == (K["h"], K["w"], 3) and bool(np.isfinite(img).all()) and img.min() >= 0
+        stats = []
+        step = every if sub == "" else 1
+        for k in range(0, len(depths), step):
+            z_png = read_png16(os.path.join(d, "results", f"depth{k:06d}.png")) / cam["scale"]
+            z_rc, _, _ = raycast(scene, poses[k], K, {})
+            stats.append(depth_compare(z_png, z_rc))
+        if stats:
+            r["depth"] = summarise_depth(stats, cam["scale"])
+            good &= r["depth"]["passed"]
+        r["passed"] = bool(good)
+        ok &= good
+        rep[sub or "walk"] = r
+    rep["passed"] = bool(ok)
+    return ok, rep
