@@ -158,7 +158,14 @@ struct ObjectSums {
     unobserved_weight: f64,
     /// `sum w E_obs` (the irradiance from observed directions).
     observed_irradiance: DVec3,
+    /// Frame samples behind the diffuse radiance of the elements used.
+    samples: u64,
 }
+
+/// Frame samples (element x frame) an emitter's elements must rest on: one sample can be a
+/// highlight on a small glossy object, which the robust diffuse estimate cannot tell from
+/// emission until the object is seen from another direction.
+pub const MIN_EMITTER_SAMPLES: u64 = 4;
 
 /// Estimates albedo from a radiance field and the irradiance gathered against it
 /// (`irradiance[e]`, as [`super::IrradianceOperator::gather`] returns it).
@@ -226,6 +233,7 @@ pub fn estimate_albedo(
             slot.used += 1;
             slot.unobserved_weight += w * (1.0 - conf.clamp(0.0, 1.0) as f64);
             slot.observed_irradiance += g.observed_irradiance.as_dvec3() * w;
+            slot.samples += d.used as u64;
         }
     }
     let emitters = emitters(&acc, &brightest);
@@ -280,9 +288,14 @@ fn emitters(sums: &BTreeMap<u32, ObjectSums>, brightest: &BTreeMap<u32, DVec3>) 
             .filter(|(_, s)| {
                 let bound = s.observed_irradiance + std::f64::consts::PI * s.unobserved_weight * l_max;
                 s.used > 0
-                    && [(s.radiance.x, bound.x), (s.radiance.y, bound.y), (s.radiance.z, bound.z)]
-                        .iter()
-                        .any(|&(l, b)| ratio(l, b) > 1.0)
+                    && s.samples >= MIN_EMITTER_SAMPLES
+                    && [
+                        (s.radiance.x, bound.x),
+                        (s.radiance.y, bound.y),
+                        (s.radiance.z, bound.z),
+                    ]
+                    .iter()
+                    .any(|&(l, b)| ratio(l, b) > 1.0)
             })
             .map(|(id, _)| *id)
             .collect();

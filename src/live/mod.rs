@@ -14,10 +14,10 @@
 //! its replies never blocks the reader. The counts of [`IngestMetrics`] sit behind one
 //! mutex that the pipeline reads when the run ends.
 //!
-//! **Never waiting on estimation.** On a [`StreamMode::Live`] stream the reader hands a
+//! **Never waiting on estimation.** On a [`StreamMode::Live`](wire::StreamMode::Live) stream the reader hands a
 //! frame to the pipeline with `try_send`; when decode's queue is full the frame is dropped,
-//! counted and replied [`ReplyStatus::Dropped`] (the newest frame is the one dropped, as in
-//! a real-time replay). A [`StreamMode::Lossless`] stream (a recording replayed as fast as
+//! counted and replied [`ReplyStatus::Dropped`](wire::ReplyStatus::Dropped) (the newest frame is the one dropped, as in
+//! a real-time replay). A [`StreamMode::Lossless`](wire::StreamMode::Lossless) stream (a recording replayed as fast as
 //! possible) blocks instead, and TCP flow control slows its producer.
 //!
 //! **Robustness.** Every allocation is bounded by what arrived: a payload is read in

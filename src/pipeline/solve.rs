@@ -125,6 +125,23 @@ impl<'a> Solver<'a> {
                 }
             })
             .collect();
+        for ((id, _), f) in st.fits.iter().zip(&fits) {
+            if let Some(f) = f {
+                log::debug!(
+                    "snapshot {} object {id}: roughness {:.3} specular {:.3} (sigmas {:.3}, {:.3}), explained {:.3}, \
+                     diffuse {}, {} observations on {} elements",
+                    self.version,
+                    f.roughness,
+                    f.specular,
+                    f.roughness_sigma,
+                    f.specular_sigma,
+                    f.explained,
+                    f.diffuse_only,
+                    f.observations,
+                    f.elements
+                );
+            }
+        }
         let corrected = snapshot::lobe_corrected_albedo(&st.fits, &fits, &radiance, &solved.irradiance);
         let objects = snapshot::object_estimates(
             &st.fits,

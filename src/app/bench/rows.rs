@@ -131,7 +131,7 @@ pub fn overall(rows: &[SweepRow]) -> Vec<SweepRow> {
         .collect()
 }
 
-/// Reads the rows of a `sweep.csv` that [`sweep`] wrote (the combined score recomputed).
+/// Reads the rows of a `sweep.csv` that [`super::sweep()`] wrote (the combined score recomputed).
 pub fn read_sweep_csv(path: &Path) -> Result<Vec<SweepRow>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let mut lines = text.lines();

@@ -161,6 +161,14 @@ pub struct BrdfFitOptions {
     pub max_samples_per_lobe: u32,
     /// Observations kept per object (reservoir size).
     pub reservoir: usize,
+    /// Observations seen more grazing than this (`n . wo`, shading normal) are not offered
+    /// to the fit. Real diffuse reflection departs from Lambert's most at grazing views (it
+    /// darkens or brightens there: rough-surface retro-reflection, the Fresnel weighting of
+    /// the diffuse lobe in Disney's and other models), a view dependence the model's lobe
+    /// cannot take and that hides a weak lobe's signal: on the zoo's principled sphere
+    /// (roughness 0.2, specular 0.5) the fit with every view explains none of the variance.
+    /// Default 0.35, the radiance field's `min_cos_diffuse`.
+    pub min_cos_view: f32,
     /// Below this specular amount an object is reported as diffuse.
     pub diffuse_specular: f32,
     /// Below this fraction of view-dependent variance explained by the lobe, an object is
@@ -170,9 +178,12 @@ pub struct BrdfFitOptions {
     /// A lobe that explains less than [`Self::diffuse_explained`] but at least this fraction
     /// is kept when its specular amount is at least [`Self::significant_sigmas`] jackknife
     /// sigmas: a broad lobe seen through noisy frames explains little of the centred
-    /// variance (most of it is the frames' noise) and is still well determined. Default
-    /// 0.15: above what diffuse objects of the synthetic scenes explain (at most 0.11),
-    /// below what the studio's satin ball does (0.20-0.42).
+    /// variance (most of it is the frames' noise) and is still well determined. A specular
+    /// amount at its bound in every jackknife repeat (sigma 0) is not evidence of this kind:
+    /// a diffuse object whose irradiance changes steeply within its elements (a table under
+    /// a lamp) drives the fit to the bound. Default 0.15: above what diffuse objects of the
+    /// synthetic scenes explain (at most 0.11), below what the studio's satin ball does
+    /// (0.20-0.42).
     pub significant_explained: f32,
     /// Sigmas of the specular amount that make a weakly explaining lobe significant.
     pub significant_sigmas: f32,
@@ -191,6 +202,7 @@ impl Default for BrdfFitOptions {
             samples_per_lobe: 8,
             max_samples_per_lobe: 32,
             reservoir: 3000,
+            min_cos_view: 0.35,
             diffuse_specular: 0.05,
             diffuse_explained: 0.3,
             significant_explained: 0.15,
@@ -391,6 +403,7 @@ impl ObjectBrdfFit {
             diffuse_only: psi < self.opts.diffuse_specular
                 || (explained < self.opts.diffuse_explained
                     && !(explained >= self.opts.significant_explained
+                        && psi_sigma > 0.0
                         && psi >= self.opts.significant_sigmas * psi_sigma)),
             explained,
             curve,

@@ -30,6 +30,7 @@ impl ObjectBrdfFit {
             || !obs.normal.is_finite()
             || !obs.geometric_normal.is_finite()
             || obs.geometric_normal.dot(obs.wo) <= 0.0
+            || obs.normal.dot(obs.wo) < self.opts.min_cos_view
         {
             return 0;
         }
