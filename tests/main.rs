@@ -29,3 +29,4 @@ mod stress_estimator;
 mod stress_geometry;
 mod stress_radiance;
 mod synth;
+mod zoo;

@@ -137,14 +137,15 @@ fn studio_at_128x96_recovers_its_true_materials() {
     check_scene_at("studio.json", Some((128, 96)), &[], Budget::Full);
 }
 
-/// The loft's small sharp-lobed ball (roughness 0.15, specular 0.8) was a lottery at 8
-/// directions per lobe (0 of 8 seeds within the tolerances); with the stored observations
-/// topped up to 32 it reads 0.19/0.74, 0.07/0.71, 0.13/0.64, 0.12/0.59 at seeds 1-4 (mean
-/// errors over seeds 1-8 0.049 / 0.127): within the tolerances on average and at this
-/// seed, at 1 seed of 8 with the albedo's too (README, "Glossy objects").
+/// The loft's small sharp-lobed ball (roughness 0.15, specular 0.8) is a lottery under
+/// `full`: over replay seeds 1-8 it reads roughness 0.12-0.25 and specular 0.61-0.97 (mean
+/// errors 0.044 / 0.133), its albedo 0.6-14.9 % off, 2 of 8 seeds within every tolerance
+/// (this seed, 1, is not: 0.180 / 0.947, albedo 11.9 %). Held to its published uncertainty
+/// here; [`loft_recovers_its_true_materials_with_the_thorough_budget`] holds it to the
+/// tolerances.
 #[test]
 fn loft_recovers_its_true_materials() {
-    check_scene("loft.json", &[], Budget::Full);
+    check_scene("loft.json", &["glossy_ball"], Budget::Full);
 }
 
 /// What limits the loft ball under `full` is how many of its observations the fit keeps

@@ -1,0 +1,126 @@
+//! The estimator on rooms of the scene zoo, rendered by an independent renderer (Mitsuba 3,
+//! `scripts/zoo/`), each isolating a failure class that the estimator's own renders could
+//! not show. The truth is the generator's (`truth/`); the estimator sees frames, poses and
+//! the mesh only. `matfusion bench zoo` measures the whole zoo over seeds.
+
+use std::path::{Path, PathBuf};
+
+use matfusion::app::bench::zoo::{compare_run, read_zoo_truth, ObjectRow, ZooTruth};
+use matfusion::io::load_mesh;
+use matfusion::io::sequence::open_sequence;
+use matfusion::pipeline::{Pipeline, PipelineOptions};
+
+fn scene(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/zoo").join(name)
+}
+
+/// Replays zoo scene `name` under `full` at seed 1; the truth and one row per true object.
+fn replay(name: &str) -> (ZooTruth, Vec<ObjectRow>) {
+    let dir = scene(name);
+    let truth = read_zoo_truth(&dir).unwrap();
+    let (mesh, _) = load_mesh(&dir.join("mesh.ply")).unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let report = Pipeline::replay(
+        open_sequence(&dir).unwrap(),
+        mesh,
+        out.path(),
+        PipelineOptions::default(),
+    )
+    .run()
+    .unwrap();
+    let (rows, _) = compare_run(&truth, &report.snapshot, 1, 0.3);
+    for r in &rows {
+        println!(
+            "{name} {:>2} {:<14} {:<10} vis {:.2} albedo err {:.4} emitter {}/{} emission err {:.4} glossy {}/{} \
+             roughness {:.3}/{:.3} specular {:.3}/{:.3}",
+            r.id,
+            r.name,
+            r.model,
+            r.visible_fraction,
+            r.albedo_error,
+            r.truth_emitter,
+            r.est_emitter,
+            r.emission_error,
+            r.truth_glossy,
+            r.est_glossy,
+            r.truth_roughness,
+            r.est_roughness,
+            r.truth_specular,
+            r.est_specular
+        );
+    }
+    (truth, rows)
+}
+
+fn row<'a>(rows: &'a [ObjectRow], name: &str) -> &'a ObjectRow {
+    rows.iter()
+        .find(|r| r.name == name)
+        .unwrap_or_else(|| panic!("no object {name}"))
+}
+
+/// The emitters some frame saw are found with their emission, and nothing else is one.
+fn emitters_found_and_no_false_ones(rows: &[ObjectRow], emission_tolerance: f64) {
+    for r in rows {
+        if r.truth_emitter && r.visible_fraction > 0.0 {
+            assert!(r.est_emitter, "{} ({}) is an emitter some frame saw", r.name, r.id);
+            assert!(
+                r.emission_error <= emission_tolerance,
+                "{}: emission error {}",
+                r.name,
+                r.emission_error
+            );
+        }
+        assert!(r.truth_emitter || !r.est_emitter, "{} ({}) is no emitter", r.name, r.id);
+    }
+}
+
+/// An L-shaped room with a lamp on a table, three daylight windows 4-25 times dimmer than
+/// the lamp (one seen over 5 % of its area), textured tables and objects with matfusion's
+/// own BRDF: every window is found with its emission (the unobserved-light bound is the
+/// brightest surface that is not itself a lamp), the table under the lamp has no lobe and
+/// its albedo within 6 % (the lobe it had took 27 % off it), the room's surfaces within 3 %,
+/// the sharp-lobed sphere found.
+#[test]
+fn z02_windows_beside_a_lamp_and_a_table_under_it() {
+    let (_, rows) = replay("z02");
+    emitters_found_and_no_false_ones(&rows, 0.02);
+    for r in &rows {
+        assert!(r.truth_glossy || !r.est_glossy, "{} has no lobe", r.name);
+        let judged = r.judged && !r.truth_emitter && !r.truth_glossy && !r.textured;
+        if judged && matches!(r.kind.as_str(), "wall" | "floor" | "ceiling") {
+            assert!(r.albedo_error <= 0.03, "{}: albedo error {}", r.name, r.albedo_error);
+        }
+        if judged {
+            assert!(r.albedo_error <= 0.06, "{}: albedo error {}", r.name, r.albedo_error);
+        }
+    }
+    let sphere = row(&rows, "sphere15");
+    assert!(sphere.est_glossy, "the sharp lobe is found");
+    assert!((sphere.est_roughness - sphere.truth_roughness).abs() <= 0.06);
+    assert!((sphere.est_specular - sphere.truth_specular).abs() <= 0.15);
+}
+
+/// The room a user reported, as drawn with a walk that never looks up (its ceiling and
+/// ceiling panel unseen): the window 17 times dimmer than the lamp beside it is found with
+/// its emission, the table carrying the lamp has no lobe, and the weak sharp lobe of the
+/// principled sphere (roughness 0.2, specular 0.5) is found. The light of the unseen panel
+/// is missing from every irradiance, so albedos are not held here.
+#[test]
+fn z00_dim_window_beside_a_bright_lamp_and_a_weak_lobe() {
+    let (_, rows) = replay("z00_reported");
+    emitters_found_and_no_false_ones(&rows, 0.02);
+    let table = row(&rows, "table");
+    assert!(!table.est_glossy, "the table is diffuse");
+    assert!(row(&rows, "glossy_sphere").est_glossy, "the weak sharp lobe is found");
+}
+
+/// Small glossy balls and picture frames seen in a few pixels each: a highlight in one
+/// observation is no emitter.
+#[test]
+fn z01_a_highlight_on_a_small_ball_is_no_emitter() {
+    let (_, rows) = replay("z01");
+    emitters_found_and_no_false_ones(&rows, 0.02);
+    for r in &rows {
+        assert!(r.truth_glossy || !r.est_glossy, "{} has no lobe", r.name);
+    }
+}
