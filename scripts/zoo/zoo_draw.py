@@ -10,11 +10,21 @@ import numpy as np
 
 import zoo_geom as geom
 
-VERSION = 1
-GENERATOR = "matfusion scripts/zoo/zoo.py v1 (Mitsuba 3 renders)"
+# Generator versions: 1 = the walks look at the furniture only (z00_reported, z01, z02, z10);
+# 2 = a share of the frames look up and sideways at the ceiling, close-ups of small objects,
+# held-out views at 512 spp and their diffuse-only versions at 256 spp.
+VERSION = 2
+GENERATORS = {1: "matfusion scripts/zoo/zoo.py v1 (Mitsuba 3 renders)",
+              2: "matfusion scripts/zoo/zoo.py v2 (Mitsuba 3 renders; walks look up at the ceiling)"}
+GENERATOR = GENERATORS[VERSION]
 
-DEFAULT_RENDER = {"width": 256, "height": 192, "frames": 40, "spp": 256, "holdout_spp": 1024,
-                  "holdout_views": 4, "max_depth": 12, "rr_depth": 5}
+DEFAULT_RENDERS = {
+    1: {"width": 256, "height": 192, "frames": 40, "spp": 256, "holdout_spp": 1024,
+        "holdout_views": 4, "max_depth": 12, "rr_depth": 5},
+    2: {"width": 256, "height": 192, "frames": 40, "spp": 256, "holdout_spp": 512, "holdout_diffuse_spp": 256,
+        "holdout_views": 4, "max_depth": 12, "rr_depth": 5},
+}
+DEFAULT_RENDER = DEFAULT_RENDERS[VERSION]
 
 # Glossy lobe classes (roughness range, specular range): a weak sharp lobe, strong broad, ...
 LOBES = {
@@ -435,6 +445,323 @@ def draw_walk(sc, frames, K, eye=(1.2, 1.8), tries=400):
             "targets": r3(targets), "poses": [r3(C.ravel()) for C in poses]}
 
 
+# ---------------------------------------------------------------------------
+# the walk of generator 2: close-ups of small objects and look-ups at the ceiling
+# ---------------------------------------------------------------------------
+def facing_normal(sc, o):
+    """The horizontal direction (2,) from which a small object can be seen, or None (any):
+    a picture frame faces out of its wall, a handle out of its cabinet's front, an object on
+    a shelf board out of the shelf's open front."""
+    s = o["shape"]
+    if o["name"].startswith("frame"):                 # box of local size [w, 0.02, h]: +y into the room
+        a = math.radians(s["yaw"])
+        return np.array([-math.sin(a), math.cos(a)])
+    if o["name"].startswith("handle"):                # on the cabinet's front = local -y
+        a = math.radians(s["yaw"])
+        return np.array([math.sin(a), -math.cos(a)])
+    host = next((x for x in sc.objects if x["id"] == o.get("rests_on")), None)
+    if host is not None and host["shape"]["type"] == "shelf":
+        a = math.radians(host["shape"]["yaw"])
+        return np.array([math.sin(a), -math.cos(a)])
+    return None
+
+
+def close_up_spots(sc, free):
+    """{object id: (centre (3,), free floor points 0.45-0.8 m from it on its visible side)}
+    for the small objects, so that a walk keyframe can stand close to one."""
+    out = {}
+    for o in sc.objects:
+        if o["kind"] != "small":
+            continue
+        V, _ = geom.build_shape(o["shape"])
+        c = (V.min(0) + V.max(0)) / 2
+        d = np.linalg.norm(free - c[:2], axis=1)
+        ok = (d >= 0.45) & (d <= 0.8)
+        n = facing_normal(sc, o)
+        if n is not None:
+            ok &= ((free - c[:2]) @ n) >= 0.5 * np.maximum(d, 1e-9)
+        if ok.any():
+            out[o["id"]] = (c, free[ok])
+    return out
+
+
+def ceiling_points(sc, step=0.25):
+    """Sample points (n, 3) of the ceiling (cell centres of a `step` grid over the room)."""
+    lo = np.min(np.array(sc.rects)[:, :2], 0)
+    hi = np.max(np.array(sc.rects)[:, 2:], 0)
+    X, Y = np.meshgrid(np.arange(lo[0] + step / 2, hi[0], step), np.arange(lo[1] + step / 2, hi[1], step))
+    P = np.stack([X.ravel(), Y.ravel()], -1)
+    P = P[in_rects(sc.rects, P)]
+    return np.concatenate([P, np.full((len(P), 1), sc.height - 0.01)], -1)
+
+
+def yaw_pitch_pose(pos, yaw, pitch, roll_deg):
+    t = pos + np.array([math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), math.sin(pitch)])
+    return look_at_pose(pos, t, roll_deg)
+
+
+def draw_walk_v2(sc, frames, eye=(1.2, 1.8), tries=400, close_ups=3):
+    """The base of a generator-2 walk: the v1 hand-held walk (Catmull-Rom path through 4-6
+    free keyframes, look targets along it, jitter), except that
+    - up to `close_ups` keyframes stand 0.45-0.8 m from a small object on its visible side
+      (chosen greedily to have the most small objects within 0.7 m, >= 1.0 m apart), with a
+      look-target slot on that object there and the camera lowered smoothly (Gaussian over
+      +-3 frames, at most 0.9 m) to 0.45 m above it, or to its height when it is on a shelf
+      board (hidden by the board above from eye height), not below 0.35 m: small objects
+      cover few pixels at 256x192 from farther away;
+    - a slot's target prefers, among the least-looked-at objects, the one nearest in
+      direction to the previous target (fewer whip-pans); one slot per 0.8 m of path, 7 at most.
+    The returned walk holds base poses only; add_look_ups() turns a share of them upwards."""
+    rng = sc.rng
+    free = free_points(sc, 0.45, 0.35)
+    if len(free) < 10:
+        free = free_points(sc, 0.35, 0.25)
+    spots = close_up_spots(sc, free)
+    smalls = {o["id"]: spots[o["id"]][0] if o["id"] in spots else
+              (lambda V: (V.min(0) + V.max(0)) / 2)(geom.build_shape(o["shape"])[0])
+              for o in sc.objects if o["kind"] == "small"}
+    visits, covered = [], set()
+    while len(visits) < close_ups:
+        cands = []
+        for i in sorted(spots):
+            if i in visits or any(np.linalg.norm(spots[i][0][:2] - spots[j][0][:2]) < 1.0 for j in visits):
+                continue
+            near = {j for j, c in smalls.items() if np.linalg.norm(c - spots[i][0]) <= 0.7} - covered
+            if near:
+                cands.append((len(near), rng.uniform(), i, near))
+        if not cands:
+            break
+        _, _, i, near = max(cands)
+        visits.append(i)
+        covered |= near
+    best = None
+    for attempt in range(tries):
+        # 100 tries with all the visits, then one fewer each 50 tries; 3 keyframes last
+        nv = max(0, len(visits) - max(0, attempt - 50) // 50) if attempt < tries - 50 else 0
+        vis = visits[:nv]
+        nk = int(rng.integers(4, 7)) if attempt < tries - 50 else 3
+        nk = max(nk, len(vis) + 1)
+        pts = [spots[i][1][rng.integers(len(spots[i][1]))] for i in vis]
+        pts = np.array(pts + list(free[rng.choice(len(free), nk - len(vis), replace=False)]))
+        tag = list(vis) + [None] * (nk - len(vis))
+        order = [int(np.argmax(np.linalg.norm(pts - pts.mean(0), axis=1)))]
+        while len(order) < nk:
+            rest = [i for i in range(nk) if i not in order]
+            order.append(min(rest, key=lambda i: np.linalg.norm(pts[i] - pts[order[-1]])))
+        pts, tag = pts[order], [tag[i] for i in order]
+        if min(np.linalg.norm(pts[i + 1] - pts[i]) for i in range(nk - 1)) < 0.3:
+            continue
+        dense, _ = catmull_rom(pts, 400)
+        if not is_free(sc, dense, 0.3, 0.25).all():
+            continue
+        length = np.linalg.norm(np.diff(dense, axis=0), axis=1).sum()
+        score = -abs(length - 5.0) + 3.0 * len(vis) + (1.0 if nk >= 4 else 0.0)
+        if best is None or score > best[0]:
+            best = (score, pts, tag, length)
+        if 3.5 <= length <= 8.0 and nk >= 4 and len(vis) == nv:
+            break
+    if best is None:
+        raise RuntimeError("no free walk path in this room")
+    _, keys, tag, length = best
+    dense, u = catmull_rom(keys, 2000)
+    s = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))])
+    ips = interest_points(sc)
+    counts = {i: 0.0 for i, _, _ in ips}
+    n_slots = int(np.clip(sum(1 for _, _, w in ips if w >= 1.0), len(keys), min(7, max(len(keys), round(length / 0.8)))))
+    # close-up slots at their keyframes (u = keyframe index); even slots not within 0.5 m of one
+    close = [(float(k), tag[k]) for k in range(len(keys)) if tag[k] is not None]
+    s_close = [np.interp(uk, u, s) for uk, _ in close]
+    slots = [(float(np.interp(se, s, u)), None) for se in np.linspace(0, s[-1], n_slots)
+             if all(abs(se - sc_) >= 0.5 for sc_ in s_close)] + close
+    slots.sort(key=lambda t: t[0])
+    slot_u = np.array([t[0] for t in slots])
+    centre = {i: c for i, c, _ in ips}
+
+    def path_at(us):
+        return np.array([np.interp(us, u, dense[:, k]) for k in range(2)])
+    # every lamp (the brightest emitters) gets a slot of its own: the free slot whose path
+    # point is nearest to 2 m from it (least-looked-at targets alone can leave a lamp unseen)
+    free_slots = [j for j, (_, oid) in enumerate(slots) if oid is None]
+    for o in sc.objects:
+        if o["kind"] == "lamp" and len(free_slots) > 1:
+            j = min(free_slots, key=lambda j: abs(np.linalg.norm(centre[o["id"]][:2] - path_at(slots[j][0])) - 2.0))
+            slots[j] = (slots[j][0], ("lamp", o["id"]))
+            free_slots.remove(j)
+    targets = []
+    for us, oid in slots:
+        if isinstance(oid, tuple):                    # a lamp's slot
+            c = centre[oid[1]]
+            counts[oid[1]] += 1
+            targets.append([c[0], c[1], min(c[2], 1.1)])
+            continue
+        if oid is not None:
+            counts[oid] += 1
+            targets.append(list(centre[oid]))
+            continue
+        p = path_at(us)
+        cands = [(i, c, w) for i, c, w in ips if 1.0 <= np.linalg.norm(c[:2] - p) <= 5.0] or ips
+
+        def turn(c):                                  # 0..1: the turn from the previous target
+            if not targets:
+                return 0.0
+            a, b = np.asarray(targets[-1][:2]) - p, c[:2] - p
+            return math.acos(np.clip(a @ b / max(1e-9, np.linalg.norm(a) * np.linalg.norm(b)), -1, 1)) / math.pi
+        i, c, w = min(cands, key=lambda t: (counts[t[0]] / t[2] + 0.6 * turn(t[1]), rng.uniform()))
+        counts[i] += 1
+        targets.append([c[0], c[1], min(c[2], 1.1)])
+    uf = np.interp(np.linspace(0, s[-1], frames), s, u)
+    if len(slots) > 1:
+        tg_dense, tu = catmull_rom(np.array(targets), 2000)
+        tf = np.interp(uf, slot_u, np.arange(len(slots)))
+        tg = np.stack([np.interp(tf, tu, tg_dense[:, k]) for k in range(3)], -1)
+    else:
+        tg = np.repeat(np.array(targets), frames, 0)
+    pos = np.stack([np.interp(uf, u, dense[:, k]) for k in range(2)], -1)
+    h0 = rng.uniform(*eye)
+    z = h0 + smooth_noise(rng, frames, 0.04)
+    kf = np.arange(frames)
+    for uk, oid in close:
+        kc = int(np.argmin(np.abs(uf - uk)))
+        o = next(x for x in sc.objects if x["id"] == oid)
+        host = next((x for x in sc.objects if x["id"] == o.get("rests_on")), None)
+        on_shelf = host is not None and host["shape"]["type"] == "shelf"
+        hc = max(0.35, h0 - 0.9, centre[oid][2] + (0.05 if on_shelf else 0.45))
+        if hc < h0:
+            z = z + (hc - h0) * np.exp(-0.5 * ((kf - kc) / 3.0) ** 2)
+    pos = np.concatenate([pos + np.stack([smooth_noise(rng, frames, 0.02), smooth_noise(rng, frames, 0.02)], -1),
+                          z[:, None]], -1)
+    yaw_j, pitch_j = smooth_noise(rng, frames, 1.5), smooth_noise(rng, frames, 1.5)
+    roll = smooth_noise(rng, frames, 3.0)
+    d = tg - pos
+    yaw_b = np.arctan2(d[:, 1], d[:, 0])
+    pitch_b = np.arctan2(d[:, 2], np.linalg.norm(d[:, :2], axis=1))
+    close_frames = []
+    for uk, oid in close:
+        k = int(np.argmin(np.abs(uf - uk)))
+        close_frames.append({"object": oid, "frame": k, "distance_m": r3(np.linalg.norm(centre[oid] - pos[k]))})
+    walk = {"frames": frames, "eye_height": r3(h0), "length_m": r3(length), "keyframes": r3(keys),
+            "targets": r3(targets), "close_ups": close_frames, "look_ups": [], "poses": None}
+    walk["_state"] = {"pos": pos, "yaw_b": yaw_b, "pitch_b": pitch_b, "yaw_j": np.radians(yaw_j),
+                      "pitch_j": np.radians(pitch_j), "roll": roll, "w": np.zeros(frames),
+                      "yaw_u": np.zeros(frames), "pitch_u": np.zeros(frames)}
+    walk["poses"] = [r3(C.ravel()) for C in walk_poses(walk["_state"])]
+    return walk
+
+
+def walk_poses(st, ks=None):
+    """Poses of frames ks (all by default): the base look direction blended towards the
+    look-up direction by weight w, then the hand-held jitter and roll."""
+    ks = range(len(st["pos"])) if ks is None else ks
+    out = []
+    for k in ks:
+        w = st["w"][k]
+        dy = (st["yaw_u"][k] - st["yaw_b"][k] + math.pi) % (2 * math.pi) - math.pi
+        yaw = st["yaw_b"][k] + w * dy + st["yaw_j"][k]
+        pitch = st["pitch_b"][k] + w * (st["pitch_u"][k] - st["pitch_b"][k]) + st["pitch_j"][k]
+        out.append(yaw_pitch_pose(st["pos"][k], yaw, pitch, st["roll"][k]))
+    return out
+
+
+LOOK_UP_SHARE = 0.3            # about this share of the frames look up (pitch >= 20 deg)
+LOOK_UP_OFFSETS = (30, 50, 70, 90, 110)     # degrees sideways (either side) from the base direction
+LOOK_UP_PITCH = (24, 31, 38, 45)            # degrees above the horizon
+LOOK_UP_PAN = 40.0                          # degrees of yaw swept over an episode's plateau
+LOOK_UP_RAMP = (1 / 3, 2 / 3)               # blend weights of the frames turning up (and, reversed, down)
+
+
+def add_look_ups(sc, walk, K, forbid=None, want=(), caps=()):
+    """Turns a share of a base walk's frames up and sideways: about frames * 0.3 / 4.5
+    episodes (3 for 40 frames) spread along the walk, away from the close-up frames; each
+    turns up over 2 frames (blend weights 1/3, 2/3 from the base direction), holds 3-4
+    frames at pitch 24-45 deg, 30-110 deg to one side of the base direction, panning 40 deg
+    over them, and turns back down over 2 frames (jitter and roll stay on). Each episode
+    takes, of its candidate directions, the one whose frames' frusta add the most ceiling
+    points not yet in any frustum (and points of `want`, (points, weight) pairs: a known
+    ceiling panel, a window meant to be partly seen), smaller turns slightly preferred; a
+    direction whose frames would see any point of `forbid` (an emitter meant to stay unseen,
+    grown by a guard band) is never taken, nor one that would bring the share of the points
+    of a cap (points, fraction) inside some frame's frustum above that fraction (or above
+    what the other frames already see, + 0.02): a window meant to be partly seen. Sets
+    walk['poses'], walk['look_ups'], walk['up_frames'] (pitch >= 20 deg) and
+    walk['ceiling_frustum_fraction']; drops the internal state."""
+    rng = sc.rng
+    st = walk.pop("_state")
+    n = len(st["pos"])
+    ceil = ceiling_points(sc)
+    pts = np.concatenate([ceil] + [p for p, _ in want])
+    wts = np.concatenate([np.ones(len(ceil))] + [np.full(len(p), w) for p, w in want])
+    n_ep = max(1, int(round(n * LOOK_UP_SHARE / 4.5)))
+    busy = np.zeros(n, bool)
+    for c in walk["close_ups"]:
+        busy[max(0, c["frame"] - 1):c["frame"] + 2] = True
+    ramp = list(LOOK_UP_RAMP)
+    plan = []
+    for j in range(n_ep):
+        plateau = min(int(rng.integers(3, 5)), n - 2 * len(ramp))    # short walks: a shorter plateau
+        if plateau < 1:
+            break                                                       # too few frames for a look-up
+        span = plateau + 2 * len(ramp)
+        c = int(round((j + 0.5) * n / n_ep + rng.uniform(-2, 2)))
+        k0 = int(np.clip(c - span // 2, 0, n - span))
+        for shift in (0, 1, -1, 2, -2, 3, -3, 4, -4, 5, -5):
+            a = int(np.clip(k0 + shift, 0, n - span))
+            if not busy[a:a + span].any() and not any(a < b1 and b0 < a + span for b0, b1 in plan):
+                plan.append((a, a + span))
+                break
+    plan.sort()
+    # coverage by the frames that stay as they are
+    ep_frames = np.zeros(n, bool)
+    for a, b in plan:
+        ep_frames[a:b] = True
+    base = walk_poses(st, [k for k in range(n) if not ep_frames[k]])
+    seen = in_frustum(pts, base, K).any(0) if base else np.zeros(len(pts), bool)
+    cap_seen = [in_frustum(cp, base, K).any(0) if base else np.zeros(len(cp), bool) for cp, _ in caps]
+    caps = [(cp, max(f, cs.mean() + 0.02)) for (cp, f), cs in zip(caps, cap_seen)]
+
+    def set_episode(a, b, yaw0, pitch, pan):
+        plateau = b - a - 2 * len(ramp)
+        st["w"][a:b] = ramp + [1.0] * plateau + ramp[::-1]
+        t = np.concatenate([np.zeros(len(ramp)), np.linspace(0, 1, plateau), np.ones(len(ramp))])
+        st["yaw_u"][a:b] = yaw0 + math.radians(pan) * (t - 0.5)
+        st["pitch_u"][a:b] = math.radians(pitch)
+
+    for a, b in plan:
+        mid = (a + b - 1) // 2
+        best = None
+        for off in LOOK_UP_OFFSETS:
+            for sgn in (1, -1):
+                for p in LOOK_UP_PITCH:
+                    for pan in (LOOK_UP_PAN, -LOOK_UP_PAN):
+                        set_episode(a, b, st["yaw_b"][mid] + sgn * math.radians(off), p, pan)
+                        P = walk_poses(st, range(a, b))
+                        if forbid is not None and len(forbid) and in_frustum(forbid, P, K).any():
+                            continue
+                        capc = [in_frustum(cp, P, K).any(0) | cs for (cp, _), cs in zip(caps, cap_seen)]
+                        if any(c.mean() > f for c, (_, f) in zip(capc, caps)):
+                            continue
+                        cov = in_frustum(pts, P, K).any(0)
+                        gain = float((wts * (cov & ~seen)).sum())
+                        score = gain * (1.0 + rng.uniform(0, 0.15)) * (1.0 - 0.2 * off / 110.0)
+                        if best is None or score > best[0]:
+                            best = (score, sgn * off, p, pan, cov, capc)
+        if best is None:
+            st["w"][a:b] = 0.0
+            continue
+        _, off, p, pan, cov, capc = best
+        set_episode(a, b, st["yaw_b"][mid] + math.radians(off), p, pan)
+        cap_seen = capc
+        seen |= cov
+        walk["look_ups"].append({"frames": [a, b - 1], "yaw_offset_deg": off, "pitch_deg": p, "pan_deg": pan})
+    poses = walk_poses(st)
+    if forbid is not None and len(forbid) and in_frustum(forbid, poses, K).any():
+        raise RuntimeError("a walk frame sees the emitter meant to stay unseen")
+    pitch = [math.degrees(math.asin(np.clip(C[2, 2], -1, 1))) for C in poses]   # forward . up
+    walk["up_frames"] = int(sum(1 for q in pitch if q >= 20.0))
+    walk["ceiling_frustum_fraction"] = r3(in_frustum(ceil, poses, K).any(0).mean())
+    walk["poses"] = [r3(C.ravel()) for C in poses]
+    return walk
+
+
 def draw_holdout(sc, walk_poses, n):
     """n held-out views away (>= 0.6 m, relaxed if the room is small) from every walk position,
     at heights 1.0-1.9 m, looking at random furniture >= 1 m away."""
@@ -469,15 +796,29 @@ def panel_points(o):
     return V
 
 
-def ceiling_panel(sc, size, walk_poses, K, want):
+def grown_panel_points(shape, margin):
+    """Points of a quad shape grown by `margin` on every side (a guard band around it)."""
+    o, u, v = (np.asarray(shape[k], np.float64) for k in ("origin", "u", "v"))
+    lu, lv = np.linalg.norm(u), np.linalg.norm(v)
+    g = {"type": "quad", "origin": (o - margin * (u / lu + v / lv)).tolist(),
+         "u": (u * (lu + 2 * margin) / lu).tolist(), "v": (v * (lv + 2 * margin) / lv).tolist(), "cell": 0.05}
+    V, _ = geom.build_shape(g)
+    return V
+
+
+def ceiling_panel(sc, size, walk_poses, K, want, version=1):
     """A ceiling panel (facing down) of size (sx, sy): want='seen' picks a spot inside the
-    walk's view (frustum fraction >= 0.15), want='unseen' a spot no walk frame's frustum
-    reaches, nearest to the walk (a panel above the walk's view). Returns the shape or None."""
+    walk's view (frustum fraction >= 0.15; version 2: >= 0.6 where there is one),
+    want='unseen' a spot no walk frame's frustum reaches: version 1 nearest to the walk (a
+    panel above the walk's view), version 2 (against the base frames, before the look-ups,
+    which then avoid it) with a 0.15 m guard band, about 1.5 m from the walk. Returns
+    (score, shape, frustum fraction, distance to the walk) or None."""
     H = sc.height
     lo = np.min(np.array(sc.rects)[:, :2], 0)
     hi = np.max(np.array(sc.rects)[:, 2:], 0)
     W = np.array([np.asarray(C).reshape(4, 4)[:2, 3] for C in walk_poses])
     best = None
+    cands = []
     for x in np.arange(lo[0] + 0.25, hi[0] - size[0] - 0.2, 0.25):
         for y in np.arange(lo[1] + 0.25, hi[1] - size[1] - 0.2, 0.25):
             corners = np.array([[x, y], [x + size[0], y], [x, y + size[1]], [x + size[0], y + size[1]]])
@@ -493,6 +834,15 @@ def ceiling_panel(sc, size, walk_poses, K, want):
             frac = in_frustum(P, walk_poses, K).any(0).mean()
             c = np.array([x + size[0] / 2, y + size[1] / 2])
             dwalk = np.min(np.linalg.norm(W - c, axis=1))
+            if version >= 2:
+                if want == "unseen":
+                    if in_frustum(grown_panel_points(shape, 0.15), walk_poses, K).any():
+                        continue
+                    cands.append((-abs(dwalk - 1.5) + sc.rng.uniform(0, 0.3), shape, frac, dwalk))
+                elif frac >= 0.15:
+                    cands.append((-abs(dwalk - 1.0) + sc.rng.uniform(0, 0.5) + (2.0 if frac >= 0.6 else 0.0),
+                                  shape, frac, dwalk))
+                continue
             if want == "unseen":
                 if frac > 0:
                     continue
@@ -503,10 +853,12 @@ def ceiling_panel(sc, size, walk_poses, K, want):
                 score = -abs(dwalk - 1.0) + sc.rng.uniform(0, 0.5)
             if best is None or score > best[0]:
                 best = (score, shape, frac, dwalk)
+    if version >= 2:
+        return max(cands, key=lambda t: t[0]) if cands else None
     return best
 
 
-def window_on_wall(sc, walk_poses, K, want, size):
+def window_on_wall(sc, walk_poses, K, want, size, version=1):
     """A window panel 4 mm in front of a wall, emitting into the room. want='partial' picks a
     placement of which only 3-35 % of the area falls inside any walk frame's frustum;
     'seen' at least 40 %."""
@@ -529,6 +881,8 @@ def window_on_wall(sc, walk_poses, K, want, size):
             frac = in_frustum(P, walk_poses, K).any(0).mean()
             cands.append((k, t, z0, shape, frac))
     ok = [c for c in cands if (0.03 <= c[4] <= 0.35 if want == "partial" else c[4] >= 0.4)]
+    if version >= 2 and want == "partial" and any(c[4] >= 0.1 for c in ok):
+        ok = [c for c in ok if c[4] >= 0.1]       # less likely to be hidden altogether by occlusion
     if not ok:
         ok = sorted(cands, key=lambda c: abs(c[4] - (0.15 if want == "partial" else 1.0)))[:3]
     if not ok:
@@ -541,10 +895,13 @@ def window_on_wall(sc, walk_poses, K, want, size):
 # ---------------------------------------------------------------------------
 # seeds
 # ---------------------------------------------------------------------------
-def draw_seed(seed, render=None):
-    """A random room from a seed; the feature flags are drawn first, then the room."""
+def draw_seed(seed, render=None, generator=VERSION):
+    """A random room from a seed; the feature flags are drawn first, then the room.
+    generator=1 draws exactly what version 1 drew (the walk looks at the furniture only)."""
+    if generator not in GENERATORS:
+        raise ValueError(f"unknown generator version {generator}")
     rng = np.random.default_rng(seed)
-    render = dict(DEFAULT_RENDER, **(render or {}))
+    render = dict(DEFAULT_RENDERS[generator], **(render or {}))
     feat = {
         "l_shaped": bool(rng.uniform() < 0.45),
         "matfusion_brdf": bool(rng.uniform() < 0.35),
@@ -621,45 +978,75 @@ def draw_seed(seed, render=None):
     assign_glossy(sc, feat["matfusion_brdf"])
 
     K = intrinsics(render["width"], render["height"], fov)
-    walk = draw_walk(sc, render["frames"], None)
-    poses = walk["poses"]
+    if generator == 1:
+        walk = draw_walk(sc, render["frames"], None)
+        poses = walk["poses"]
+    else:
+        # the base walk, then the panel meant to stay unseen (against the base frames), then
+        # the look-ups (which avoid it), then the other emitters against the final frames
+        walk = draw_walk_v2(sc, render["frames"])
+        forbid, caps, want = None, [], []
+        first = [0] if emit and emit[0] == "ceiling_unseen" else []
+        if feat["partial_window"] and "window" in emit:
+            first.append(emit.index("window"))
+        for j in first:
+            o = place_emitter(sc, emit[j], walk["poses"], K, feat, generator)
+            if o is not None and o.get("intended") == "unseen":
+                forbid = grown_panel_points(o["shape"], 0.1)
+            if o is not None and o.get("intended") == "partial":
+                caps.append((panel_points(o), 0.35))
+                want.append((panel_points(o), 1.0))
+        emit = [e for j, e in enumerate(emit) if j not in first]
+        walk = add_look_ups(sc, walk, K, forbid=forbid, want=want, caps=caps)
+        poses = walk["poses"]
+        for o in sc.objects:
+            if o.get("intended") in ("unseen", "partial"):
+                o["frustum_fraction"] = r3(in_frustum(panel_points(o), poses, K).any(0).mean())
 
     for e in emit:
-        if e in ("ceiling", "ceiling_unseen"):
-            size = (snap(rng.uniform(0.5, 1.25), 0.05), snap(rng.uniform(0.5, 1.25), 0.05))
-            want = "unseen" if e == "ceiling_unseen" else "seen"
-            best = ceiling_panel(sc, size, poses, K, want)
-            if best is None and want == "unseen":
-                size = (0.5, 0.5)
-                best = ceiling_panel(sc, size, poses, K, want)
-            if best is None:
-                size, want = (0.5, 0.5), "seen"
-                best = ceiling_panel(sc, size, poses, K, want)
-            if best is None:
-                e = "window"                  # no ceiling spot the walk sees: a window instead
-        if e in ("ceiling", "ceiling_unseen"):
-            _, shape, frac, _ = best
-            radiance = float(rng.uniform(2, 40))
-            if feat["high_ratio"]:
-                radiance = float(rng.uniform(5, 15))
-            sc.add(f"ceiling_panel{sum(o['kind'] == 'panel' for o in sc.objects)}", "panel", shape,
-                   emitter(radiance, str(rng.choice(["neutral", "warm", "cool"]))), size=list(size),
-                   frustum_fraction=r3(frac), intended=("unseen" if want == "unseen" else "seen"))
-        if e == "window":
-            want = "partial" if feat["partial_window"] and not any(o["kind"] == "window" for o in sc.objects) else "seen"
-            size = (snap(rng.uniform(0.8, 1.6), 0.05), snap(rng.uniform(0.8, 1.3), 0.05))
-            res = window_on_wall(sc, poses, K, want, size)
-            if res is None:
-                continue
-            k, shape, frac = res
-            radiance = 1.0 if feat["high_ratio"] else float(rng.uniform(1, 6))
-            sc.add(f"window{sum(o['kind'] == 'window' for o in sc.objects)}", "window", shape,
-                   emitter(radiance, "daylight"), wall=int(k), size=list(size), frustum_fraction=r3(frac),
-                   intended=want)
+        place_emitter(sc, e, poses, K, feat, generator)
     if not any(o["material"]["model"] == "emitter" for o in sc.objects):
         raise RuntimeError("no emitter could be placed")
     hold = draw_holdout(sc, poses, render["holdout_views"])
-    return finish(sc, f"s{seed:02d}", seed, None, fov, render, walk, hold)
+    return finish(sc, f"s{seed:02d}", seed, None, fov, render, walk, hold, generator)
+
+
+def place_emitter(sc, e, poses, K, feat, generator):
+    """Places one emitter of the drawn mix ('ceiling', 'ceiling_unseen', 'window'; lamps are
+    placed before the walk) against the walk's frames; returns the object or None."""
+    rng = sc.rng
+    if e in ("ceiling", "ceiling_unseen"):
+        size = (snap(rng.uniform(0.5, 1.25), 0.05), snap(rng.uniform(0.5, 1.25), 0.05))
+        want = "unseen" if e == "ceiling_unseen" else "seen"
+        best = ceiling_panel(sc, size, poses, K, want, generator)
+        if best is None and want == "unseen":
+            size = (0.5, 0.5)
+            best = ceiling_panel(sc, size, poses, K, want, generator)
+        if best is None:
+            size, want = (0.5, 0.5), "seen"
+            best = ceiling_panel(sc, size, poses, K, want, generator)
+        if best is None:
+            e = "window"                  # no ceiling spot the walk sees: a window instead
+    if e in ("ceiling", "ceiling_unseen"):
+        _, shape, frac, _ = best
+        radiance = float(rng.uniform(2, 40))
+        if feat["high_ratio"]:
+            radiance = float(rng.uniform(5, 15))
+        return sc.add(f"ceiling_panel{sum(o['kind'] == 'panel' for o in sc.objects)}", "panel", shape,
+                      emitter(radiance, str(rng.choice(["neutral", "warm", "cool"]))), size=list(size),
+                      frustum_fraction=r3(frac), intended=("unseen" if want == "unseen" else "seen"))
+    if e == "window":
+        want = "partial" if feat["partial_window"] and not any(o["kind"] == "window" for o in sc.objects) else "seen"
+        size = (snap(rng.uniform(0.8, 1.6), 0.05), snap(rng.uniform(0.8, 1.3), 0.05))
+        res = window_on_wall(sc, poses, K, want, size, generator)
+        if res is None:
+            return None
+        k, shape, frac = res
+        radiance = 1.0 if feat["high_ratio"] else float(rng.uniform(1, 6))
+        return sc.add(f"window{sum(o['kind'] == 'window' for o in sc.objects)}", "window", shape,
+                      emitter(radiance, "daylight"), wall=int(k), size=list(size), frustum_fraction=r3(frac),
+                      intended=want)
+    return None
 
 
 def add_furniture(sc, kind):
@@ -877,7 +1264,7 @@ def assign_glossy(sc, use_matfusion):
         o["material"] = glossy(model, o["material"]["albedo"], rng.uniform(r0, r1), rng.uniform(s0, s1), lobe)
 
 
-def finish(sc, name, seed, preset, fov, render, walk, hold):
+def finish(sc, name, seed, preset, fov, render, walk, hold, generator=VERSION):
     objs = sc.objects
     emitters = [o for o in objs if o["material"]["model"] == "emitter"]
     rad = [o["material"]["radiance"] for o in emitters]
@@ -899,7 +1286,7 @@ def finish(sc, name, seed, preset, fov, render, walk, hold):
     for s in sc.supports:
         s.pop("items", None)
     return {
-        "version": VERSION, "generator": GENERATOR, "name": name, "seed": seed, "preset": preset,
+        "version": generator, "generator": GENERATORS[generator], "name": name, "seed": seed, "preset": preset,
         "flags": sc.features, "summary": summary,
         "camera": {"width": render["width"], "height": render["height"], "fov_x_deg": r3(fov)},
         "render": render,
@@ -911,13 +1298,14 @@ def finish(sc, name, seed, preset, fov, render, walk, hold):
 # ---------------------------------------------------------------------------
 # presets
 # ---------------------------------------------------------------------------
-def preset_reported(render=None):
+def reported_room(render, version):
     """The room a user reported: 4.5 x 3.5 x 2.7 m box, Lambertian room surfaces; a table
     (albedo 0.35 0.22 0.12) with a 0.15 m lamp cube (radiance 60) on it; a glossy sphere
     (principled, roughness 0.2, specular 0.5), a glossy box and a glossy bunny (principled,
-    other roughness/specular), a matte box; ceiling panel (6), window (3.6), lamp (60)."""
+    other roughness/specular), a matte box; ceiling panel (6), window (3.6), lamp (60).
+    Returns the scene (its fixed seed's rng), the fov and the render settings."""
     rng = np.random.default_rng(20240)
-    render = dict(DEFAULT_RENDER, **(render or {}))
+    render = dict(DEFAULT_RENDERS[version], **(render or {}))
     sc = Scene(rng, [[0, 0, 4.5, 3.5]], 2.7)
     sc.features = {"l_shaped": False, "matfusion_brdf": False, "unseen_emitter": False, "partial_window": False,
                    "small_objects": False, "high_ratio": False, "scanned_mesh": True}
@@ -949,9 +1337,28 @@ def preset_reported(render=None):
     # window in the west wall (x = 0, wall3 runs from (0,3.5) to (0,0)), 4 mm in front of it
     sc.add("window", "window", {"type": "quad", "origin": [0.004, 2.4, 0.9], "u": [0, 0, 1.2], "v": [0, -1.4, 0]},
            emitter(3.6, "daylight"), wall=3, size=[1.4, 1.2])
+    return sc, fov, render
+
+
+def preset_reported(render=None):
+    """z00_reported: the reported room with the generator-1 walk (it looks at the furniture
+    only: no frame sees the ceiling or its panel). Kept as it was drawn."""
+    sc, fov, render = reported_room(render, 1)
     walk = draw_walk(sc, render["frames"], None, eye=(1.5, 1.6))
     hold = draw_holdout(sc, walk["poses"], render["holdout_views"])
-    return finish(sc, "z00_reported", 0, "reported", fov, render, walk, hold)
+    return finish(sc, "z00_reported", 0, "reported", fov, render, walk, hold, 1)
 
 
-PRESETS = {"reported": preset_reported}
+def preset_reported_up(render=None):
+    """z13_reported_up: the reported room with the generator-2 walk: look-ups that see the
+    ceiling and its panel (the panel's points count 3 times in the choice of directions)."""
+    sc, fov, render = reported_room(render, 2)
+    K = intrinsics(render["width"], render["height"], fov)
+    walk = draw_walk_v2(sc, render["frames"], eye=(1.5, 1.6))
+    panel = next(o for o in sc.objects if o["kind"] == "panel")
+    walk = add_look_ups(sc, walk, K, want=[(panel_points(panel), 3.0)])
+    hold = draw_holdout(sc, walk["poses"], render["holdout_views"])
+    return finish(sc, "z13_reported_up", 0, "reported_up", fov, render, walk, hold, 2)
+
+
+PRESETS = {"reported": preset_reported, "reported_up": preset_reported_up}

@@ -21,8 +21,9 @@ Generator, settings and checks: `scripts/zoo/README.md`.
 Each folder is a matfusion HDR sequence (`cam_params.json`, `traj.txt`,
 `results/frame%06d.exr` half-float PIZ linear radiance, `results/depth%06d.png` 16-bit z-depth,
 `mesh.ply` with per-face `object_id`) plus `holdout/` (held-out views away from the walk,
-1024 spp, with depth), `holdout_diffuse/` (the same views with every glossy object replaced by
-a diffuse one of its base colour), `truth/` (`materials.json`, `albedo.ply`,
+with depth; 1024 spp in generator-1 scenes, 512 in generator-2 scenes), `holdout_diffuse/`
+(the same views with every glossy object replaced by a diffuse one of its base colour; 1024 /
+256 spp), `truth/` (`materials.json`, `albedo.ply`,
 `render_report.json` with timings, sizes and the depth check) and `scene.json` (the full
 description and the command that regenerates the scene; `zoo.py render --scene scene.json
 --out DIR` re-renders the description as it is).
@@ -52,6 +53,11 @@ FEATURES = [
     ("strong broad lobe (roughness 0.5-0.8, specular 0.8-1)", lambda s, t: "strong_broad" in s["lobes"]),
     ("emitter radiance ratio >= 50:1", lambda s, t: (s["emitter_ratio"] or 1) >= 50),
     ("scanned meshes (bunny, dragon)", lambda s, t: bool(s["scanned_meshes"])),
+    ("ceiling seen by the walk (visible fraction >= 0.3)",
+     lambda s, t: bool(t) and any(o["kind"] == "ceiling" and o["visible_fraction"] >= 0.3 for o in t["objects"])),
+    ("every ceiling panel seen (visible fraction >= 0.3)",
+     lambda s, t: bool(t) and any(o["kind"] == "panel" for o in t["objects"])
+     and all(o["visible_fraction"] >= 0.3 for o in t["objects"] if o["kind"] == "panel")),
 ]
 
 
@@ -67,10 +73,12 @@ def load(name):
 
 
 def drawn(args):
+    """The description `zoo.py draw ARGS` prints (--seed N / --preset NAME, --generator V)."""
     import zoo_draw
-    if args[0] == "--preset":
-        return zoo_draw.PRESETS[args[1]]()
-    return zoo_draw.draw_seed(int(args[1]))
+    opt = dict(zip(args[::2], args[1::2]))
+    if "--preset" in opt:
+        return zoo_draw.PRESETS[opt["--preset"]]()
+    return zoo_draw.draw_seed(int(opt["--seed"]), None, int(opt.get("--generator", zoo_draw.VERSION)))
 
 
 def main():
@@ -110,7 +118,8 @@ def main():
         feats = "; ".join(truth["features"][1:])
         R = desc["render"]
         lines.append(f"| [{name}]({name}) | {room} | {em} | {gl} | {feats} | {R['frames']} / {R['spp']} "
-                     f"(held-out {R['holdout_views']} / {R['holdout_spp']}) | {rep['times_s']['total'] / 60:.0f} min | "
+                     f"(held-out {R['holdout_views']} / {R['holdout_spp']}"
+                     f"{', diffuse ' + str(R['holdout_diffuse_spp']) if 'holdout_diffuse_spp' in R else ''}) | {rep['times_s']['total'] / 60:.0f} min | "
                      f"{rep['bytes']['total'] / 1e6:.1f} MB |")
     lines += ["", "## Feature coverage", "",
               "Scenes marked * are not rendered yet (features from their drawn description).", "",

@@ -293,6 +293,42 @@ def mark_seen(seen, P, I, C, K, zmap, idmap):
     seen[k[good]] = True
 
 
+def walk_visibility(desc):
+    """Without rendering: per object id, the visible_fraction that a render of the
+    description records (the same ray casts and face sample points), the largest number of
+    pixels it covers in a walk frame, the frames that see it at all and with >= 100 pixels;
+    and per frame the camera pitch (degrees above the horizon)."""
+    setup()
+    cam = desc["camera"]
+    K = draw.intrinsics(cam["width"], cam["height"], cam["fov_x_deg"])
+    objs = build_objects(desc)
+    tmp = tempfile.mkdtemp(prefix="zoo_vis_")
+    try:
+        scene = mi.load_dict(scene_dict(desc, objs, tmp))
+        id_of_shape = {f"obj_{o['id']}": o["id"] for o, _, _, _ in objs}
+        P, I, Wt = face_samples(objs)
+        seen = np.zeros(len(P), bool)
+        nid = max(o["id"] for o, _, _, _ in objs) + 1
+        px = []
+        pitch = []
+        for C in desc["walk"]["poses"]:
+            z, ids, _ = raycast(scene, C, K, id_of_shape)
+            mark_seen(seen, P, I, C, K, z, ids)
+            px.append(np.bincount(ids.ravel(), minlength=nid))
+            pitch.append(math.degrees(math.asin(float(np.clip(np.asarray(C).reshape(4, 4)[2, 2], -1, 1)))))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    px = np.array(px)
+    out = {}
+    for o, _, _, _ in objs:
+        sel = I == o["id"]
+        out[o["id"]] = {"name": o["name"], "kind": o["kind"],
+                        "visible_fraction": round(float((Wt[sel] * seen[sel]).sum() / max(Wt[sel].sum(), 1e-12)), 4),
+                        "max_pixels": int(px[:, o["id"]].max()), "frames_seen": int((px[:, o["id"]] > 0).sum()),
+                        "frames_100px": int((px[:, o["id"]] >= 100).sum())}
+    return out, pitch
+
+
 # ---------------------------------------------------------------------------
 # the render command
 # ---------------------------------------------------------------------------
@@ -360,7 +396,7 @@ def render_scene(desc, out, command):
         t0 = time.time()
         scene_d = mi.load_dict(scene_dict(desc, objs, tmp, diffuse_only=True))
         for k, C in enumerate(hold):
-            img = render_rgb(scene_d, C, K, int(R["holdout_spp"]), seed0 + 700 + k)
+            img = render_rgb(scene_d, C, K, int(R.get("holdout_diffuse_spp", R["holdout_spp"])), seed0 + 700 + k)
             write_exr(os.path.join(out, "holdout_diffuse", "results", f"frame{k:06d}.exr"), img)
             log(f"{name}: holdout_diffuse view {k + 1}/{len(hold)}")
         report["times_s"]["holdout_diffuse"] = round(time.time() - t0, 1)
