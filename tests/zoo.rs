@@ -124,3 +124,16 @@ fn z01_a_highlight_on_a_small_ball_is_no_emitter() {
         assert!(r.truth_glossy || !r.est_glossy, "{} has no lobe", r.name);
     }
 }
+
+/// A window seen over a fifth of its area, 100 times dimmer than the lamp on a table: the
+/// table's top beside the lamp is seven times brighter than the window, so no bound of
+/// unobserved light by the brightest surface seen can tell the window from a reflector; it
+/// is found because its observed light explains less than a twentieth of what it sends.
+#[test]
+fn z10_window_beside_a_lamp_100_times_brighter() {
+    let (_, rows) = replay("z10");
+    emitters_found_and_no_false_ones(&rows, 0.02);
+    for r in &rows {
+        assert!(r.truth_glossy || !r.est_glossy, "{} has no lobe", r.name);
+    }
+}

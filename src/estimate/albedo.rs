@@ -34,7 +34,9 @@
 //! element's observed fraction, `E_obs` the part of its irradiance from observed surfaces
 //! ([`ElementIrradiance::observed_irradiance`]: filled light left out, it is a guess) and
 //! `L_max` the brightest radiance observed on any object not found an emitter (per channel),
-//! `pi sum w L / sum w (E_obs + (1 - c_e) pi L_max) > 1`, i.e. the apparent albedo stays
+//! `pi sum a L / sum a (E_obs + (1 - c_e) pi L_max) > 1` over the object's lit elements of
+//! area `a` (however little of an element's hemisphere was observed: the bound takes care
+//! of the rest), i.e. the apparent albedo stays
 //! above 1 even if every unobserved direction brought light as bright as the brightest
 //! surface seen that is not itself a light. The emitters are a fixed point: a first pass
 //! bounds with the brightest surface of all, and each pass leaves out of `L_max` the
@@ -44,7 +46,10 @@
 //! send out more than the observed part of their hemispheres brings; with no emitter found
 //! the bound is the brightest surface seen, which such a wall does not pass (the sample's
 //! partial replays, `tests/pipeline.rs`). A real emitter passes once `c pi L > E_obs` over
-//! its observed elements.
+//! its observed elements. Beside a lamp the bound can be far too loose (the top of a table
+//! that carries the lamp is brighter than any window), so an object whose radiance is
+//! [`DOMINANT_RATIO`] times what its observed light can reflect, with enough of its
+//! hemispheres observed, is an emitter as well.
 //! Candidates keep their role in the fills of unobserved surfaces
 //! ([`super::unobserved`]: their unseen part shines like the seen part), so this decision
 //! changes what is reported, not any other object's estimate.
@@ -154,11 +159,21 @@ struct ObjectSums {
     count: usize,
     /// The object's area, m^2.
     area: f64,
-    /// `sum w (1 - c)`, `c` the element's confidence: the weight of unobserved light.
-    unobserved_weight: f64,
-    /// `sum w E_obs` (the irradiance from observed directions).
+}
+
+/// One object's sums for the emitter test ([`emitters`]) over its lit elements, each
+/// weighted by its area `a` alone.
+#[derive(Clone, Copy, Debug, Default)]
+struct EmitterSums {
+    /// `sum a L` (diffuse radiance).
+    radiance: DVec3,
+    /// `sum a`.
+    area: f64,
+    /// `sum a (1 - c)`, `c` the element's observed fraction: the weight of unobserved light.
+    unobserved_area: f64,
+    /// `sum a E_obs` (the irradiance from observed directions).
     observed_irradiance: DVec3,
-    /// Frame samples behind the diffuse radiance of the elements used.
+    /// Frame samples behind the elements' diffuse radiance.
     samples: u64,
 }
 
@@ -180,16 +195,20 @@ pub fn estimate_albedo(
     let mut elements = Vec::with_capacity(el.len());
     // The brightest observed radiance of each object, per channel: the bounds of unobserved
     // light that separate emitters from candidates (module docs).
-    let mut brightest: BTreeMap<u32, DVec3> = BTreeMap::new();
+    let mut observed: BTreeMap<u32, Vec<DVec3>> = BTreeMap::new();
     for e in 0..el.len() as u32 {
         if let Some(m) = field.mean(e) {
             if m.is_finite() {
-                let b = brightest.entry(el.object(e)).or_default();
-                *b = b.max(m.as_dvec3());
+                observed.entry(el.object(e)).or_default().push(m.as_dvec3());
             }
         }
     }
+    let brightest: BTreeMap<u32, DVec3> = observed
+        .into_iter()
+        .map(|(id, v)| (id, v.iter().fold(DVec3::ZERO, |m, l| m.max(*l))))
+        .collect();
     let mut acc: BTreeMap<u32, ObjectSums> = BTreeMap::new();
+    let mut bounds: BTreeMap<u32, EmitterSums> = BTreeMap::new();
     for e in 0..el.len() as u32 {
         let a = el.area(e) as f64;
         let slot = acc.entry(el.object(e)).or_default();
@@ -231,12 +250,21 @@ pub fn estimate_albedo(
             slot.irradiance += g.irradiance.as_dvec3() * w;
             slot.weight += w;
             slot.used += 1;
-            slot.unobserved_weight += w * (1.0 - conf.clamp(0.0, 1.0) as f64);
-            slot.observed_irradiance += g.observed_irradiance.as_dvec3() * w;
-            slot.samples += d.used as u64;
+        }
+        // The emitter test bounds the unobserved part of the hemisphere itself, so it takes
+        // every lit element by its area, however little of its hemisphere was seen (a
+        // window whose room behind the camera was never observed).
+        if !unlit && l.is_finite() && g.observed_irradiance.is_finite() {
+            let c = conf.clamp(0.0, 1.0) as f64;
+            let b = bounds.entry(el.object(e)).or_default();
+            b.radiance += l.as_dvec3() * a;
+            b.area += a;
+            b.unobserved_area += a * (1.0 - c);
+            b.observed_irradiance += g.observed_irradiance.as_dvec3() * a;
+            b.samples += d.used as u64;
         }
     }
-    let emitters = emitters(&acc, &brightest);
+    let emitters = emitters(&bounds, &brightest);
     let objects = acc
         .into_iter()
         .map(|(id, s)| {
@@ -271,12 +299,23 @@ fn ratio(l: f64, e: f64) -> f32 {
     }
 }
 
+/// An object whose radiance is this many times what its observed light can reflect
+/// (`pi L / E_obs`, over at least [`DOMINANT_MIN_OBSERVED`] of its hemispheres observed) is
+/// an emitter whatever the bound of unobserved light: on the zoo's rooms reflectors reach
+/// 4.3 (a table half of whose light comes from unobserved directions; walls under a ceiling
+/// panel no frame saw 3.4) and emitters 6.5-170 (a window seen over a fifth of its area,
+/// beside a table whose top next to a lamp is seven times brighter than the window: 24).
+pub const DOMINANT_RATIO: f64 = 8.0;
+
+/// The observed share of an object's hemispheres (area-weighted) for [`DOMINANT_RATIO`].
+pub const DOMINANT_MIN_OBSERVED: f64 = 0.3;
+
 /// The emitters among the objects (module docs, "Emitters"): those whose apparent albedo
 /// stays above 1 with every unobserved direction as bright as the brightest surface seen
 /// that is not itself an emitter. Found by a fixed point: the brightest surface of all
 /// bounds the first pass; each pass leaves out the emitters found so far, which can only
 /// lower the bound and add emitters, so it ends within as many passes as there are objects.
-fn emitters(sums: &BTreeMap<u32, ObjectSums>, brightest: &BTreeMap<u32, DVec3>) -> std::collections::BTreeSet<u32> {
+fn emitters(sums: &BTreeMap<u32, EmitterSums>, brightest: &BTreeMap<u32, DVec3>) -> std::collections::BTreeSet<u32> {
     let mut found = std::collections::BTreeSet::new();
     loop {
         let l_max = brightest
@@ -286,16 +325,14 @@ fn emitters(sums: &BTreeMap<u32, ObjectSums>, brightest: &BTreeMap<u32, DVec3>) 
         let next: std::collections::BTreeSet<u32> = sums
             .iter()
             .filter(|(_, s)| {
-                let bound = s.observed_irradiance + std::f64::consts::PI * s.unobserved_weight * l_max;
-                s.used > 0
+                let bound = s.observed_irradiance + std::f64::consts::PI * s.unobserved_area * l_max;
+                let dominant = s.area > 0.0 && s.area - s.unobserved_area >= DOMINANT_MIN_OBSERVED * s.area;
+                s.area > 0.0
                     && s.samples >= MIN_EMITTER_SAMPLES
-                    && [
-                        (s.radiance.x, bound.x),
-                        (s.radiance.y, bound.y),
-                        (s.radiance.z, bound.z),
-                    ]
-                    .iter()
-                    .any(|&(l, b)| ratio(l, b) > 1.0)
+                    && (0..3).any(|c| {
+                        ratio(s.radiance[c], bound[c]) > 1.0
+                            || (dominant && ratio(s.radiance[c], s.observed_irradiance[c]) as f64 > DOMINANT_RATIO)
+                    })
             })
             .map(|(id, _)| *id)
             .collect();
