@@ -58,19 +58,29 @@ fn row<'a>(rows: &'a [ObjectRow], name: &str) -> &'a ObjectRow {
         .unwrap_or_else(|| panic!("no object {name}"))
 }
 
+/// Relative error allowed of a found emitter's emission.
+const EMISSION_TOLERANCE: f64 = 0.02;
+
 /// The emitters some frame saw are found with their emission, and nothing else is one.
-fn emitters_found_and_no_false_ones(rows: &[ObjectRow], emission_tolerance: f64) {
+fn emitters_found_and_no_false_ones(rows: &[ObjectRow]) {
     for r in rows {
         if r.truth_emitter && r.visible_fraction > 0.0 {
             assert!(r.est_emitter, "{} ({}) is an emitter some frame saw", r.name, r.id);
             assert!(
-                r.emission_error <= emission_tolerance,
+                r.emission_error <= EMISSION_TOLERANCE,
                 "{}: emission error {}",
                 r.name,
                 r.emission_error
             );
         }
         assert!(r.truth_emitter || !r.est_emitter, "{} ({}) is no emitter", r.name, r.id);
+    }
+}
+
+/// No object without a lobe is reported with one.
+fn no_false_lobes(rows: &[ObjectRow]) {
+    for r in rows {
+        assert!(r.truth_glossy || !r.est_glossy, "{} has no lobe", r.name);
     }
 }
 
@@ -83,9 +93,9 @@ fn emitters_found_and_no_false_ones(rows: &[ObjectRow], emission_tolerance: f64)
 #[test]
 fn z02_windows_beside_a_lamp_and_a_table_under_it() {
     let (_, rows) = replay("z02");
-    emitters_found_and_no_false_ones(&rows, 0.02);
+    emitters_found_and_no_false_ones(&rows);
+    no_false_lobes(&rows);
     for r in &rows {
-        assert!(r.truth_glossy || !r.est_glossy, "{} has no lobe", r.name);
         let judged = r.judged && !r.truth_emitter && !r.truth_glossy && !r.textured;
         if judged && matches!(r.kind.as_str(), "wall" | "floor" | "ceiling") {
             assert!(r.albedo_error <= 0.03, "{}: albedo error {}", r.name, r.albedo_error);
@@ -108,7 +118,7 @@ fn z02_windows_beside_a_lamp_and_a_table_under_it() {
 #[test]
 fn z00_dim_window_beside_a_bright_lamp_and_a_weak_lobe() {
     let (_, rows) = replay("z00_reported");
-    emitters_found_and_no_false_ones(&rows, 0.02);
+    emitters_found_and_no_false_ones(&rows);
     let table = row(&rows, "table");
     assert!(!table.est_glossy, "the table is diffuse");
     assert!(row(&rows, "glossy_sphere").est_glossy, "the weak sharp lobe is found");
@@ -119,10 +129,8 @@ fn z00_dim_window_beside_a_bright_lamp_and_a_weak_lobe() {
 #[test]
 fn z01_a_highlight_on_a_small_ball_is_no_emitter() {
     let (_, rows) = replay("z01");
-    emitters_found_and_no_false_ones(&rows, 0.02);
-    for r in &rows {
-        assert!(r.truth_glossy || !r.est_glossy, "{} has no lobe", r.name);
-    }
+    emitters_found_and_no_false_ones(&rows);
+    no_false_lobes(&rows);
 }
 
 /// A window seen over a fifth of its area, 100 times dimmer than the lamp on a table: the
@@ -132,8 +140,6 @@ fn z01_a_highlight_on_a_small_ball_is_no_emitter() {
 #[test]
 fn z10_window_beside_a_lamp_100_times_brighter() {
     let (_, rows) = replay("z10");
-    emitters_found_and_no_false_ones(&rows, 0.02);
-    for r in &rows {
-        assert!(r.truth_glossy || !r.est_glossy, "{} has no lobe", r.name);
-    }
+    emitters_found_and_no_false_ones(&rows);
+    no_false_lobes(&rows);
 }

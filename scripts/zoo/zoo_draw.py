@@ -1150,43 +1150,39 @@ def add_furniture(sc, kind):
         sc.footprints.append((o["id"], fp))
 
 
+def put_on(sc, radius, name, kind, shape_at, col):
+    """An object of footprint `radius` on a free spot of some support, its shape there
+    `shape_at(p, z)` (xy, support height), diffuse of colour `col()`; nothing when no spot
+    is free. The random draws come in this order: the spot, the shape, the colour."""
+    spot = sc.place_on(radius)
+    if spot:
+        p, z, sid = spot
+        sc.add(f"{name}{len(sc.objects)}", kind, shape_at(p, z), diffuse(col()), rests_on=sid)
+
+
 def add_on_top(sc, kind):
     rng = sc.rng
     col = lambda: draw_colour(rng, rng.uniform(0.05, 0.85), rng.uniform(0, 0.9))  # noqa: E731
     if kind == "sphere":
         r = round(rng.uniform(0.06, 0.15), 3)
-        spot = sc.place_on(r)
-        if spot:
-            p, z, sid = spot
-            sc.add(f"sphere{len(sc.objects)}", "furniture",
-                   {"type": "sphere", "center": [p[0], p[1], z + r], "radius": r, "subdiv": 4}, diffuse(col()),
-                   rests_on=sid)
+        put_on(sc, r, "sphere", "furniture",
+               lambda p, z: {"type": "sphere", "center": [p[0], p[1], z + r], "radius": r, "subdiv": 4}, col)
     elif kind == "box":
         s = [round(rng.uniform(0.1, 0.3), 2), round(rng.uniform(0.1, 0.3), 2), round(rng.uniform(0.08, 0.3), 2)]
-        spot = sc.place_on(float(np.hypot(s[0], s[1]) / 2))
-        if spot:
-            p, z, sid = spot
-            sc.add(f"box{len(sc.objects)}", "furniture",
-                   {"type": "box", "center": [p[0], p[1], z + s[2] / 2], "size": s, "yaw": float(rng.uniform(0, 90))},
-                   diffuse(col()), rests_on=sid)
+        put_on(sc, float(np.hypot(s[0], s[1]) / 2), "box", "furniture",
+               lambda p, z: {"type": "box", "center": [p[0], p[1], z + s[2] / 2], "size": s,
+                             "yaw": float(rng.uniform(0, 90))}, col)
     elif kind == "cylinder":
         r, h = round(rng.uniform(0.04, 0.1), 3), round(rng.uniform(0.1, 0.3), 2)
-        spot = sc.place_on(r)
-        if spot:
-            p, z, sid = spot
-            sc.add(f"vase{len(sc.objects)}", "furniture",
-                   {"type": "cylinder", "center": [p[0], p[1], z], "radius": r, "height": h}, diffuse(col()),
-                   rests_on=sid)
+        put_on(sc, r, "vase", "furniture",
+               lambda p, z: {"type": "cylinder", "center": [p[0], p[1], z], "radius": r, "height": h}, col)
     elif kind == "mesh":
         asset = str(rng.choice(["bunny", "dragon"]))
         h = round(rng.uniform(0.15, 0.3), 2)
         rad = float(np.linalg.norm(geom.asset_extent(asset, h)) / 2)
-        spot = sc.place_on(rad)
-        if spot:
-            p, z, sid = spot
-            sc.add(f"{asset}{len(sc.objects)}", "mesh",
-                   {"type": "mesh", "asset": asset, "center": [p[0], p[1], z], "height": h,
-                    "yaw": float(rng.uniform(0, 360))}, diffuse(col()), rests_on=sid)
+        put_on(sc, rad, asset, "mesh",
+               lambda p, z: {"type": "mesh", "asset": asset, "center": [p[0], p[1], z], "height": h,
+                             "yaw": float(rng.uniform(0, 360))}, col)
 
 
 def add_small(sc, kind):
@@ -1195,19 +1191,12 @@ def add_small(sc, kind):
     col = lambda: draw_colour(rng, rng.uniform(0.05, 0.85), rng.uniform(0, 0.9))  # noqa: E731
     if kind == "cup":
         r, h = round(rng.uniform(0.035, 0.045), 4), round(rng.uniform(0.08, 0.1), 3)
-        spot = sc.place_on(r)
-        if spot:
-            p, z, sid = spot
-            sc.add(f"cup{len(sc.objects)}", "small",
-                   {"type": "cup", "center": [p[0], p[1], z], "radius": r, "height": h}, diffuse(col()), rests_on=sid)
+        put_on(sc, r, "cup", "small",
+               lambda p, z: {"type": "cup", "center": [p[0], p[1], z], "radius": r, "height": h}, col)
     elif kind == "ball_small":
         r = round(rng.uniform(0.025, 0.05), 3)
-        spot = sc.place_on(r)
-        if spot:
-            p, z, sid = spot
-            sc.add(f"ball_small{len(sc.objects)}", "small",
-                   {"type": "sphere", "center": [p[0], p[1], z + r], "radius": r, "subdiv": 3}, diffuse(col()),
-                   rests_on=sid)
+        put_on(sc, r, "ball_small", "small",
+               lambda p, z: {"type": "sphere", "center": [p[0], p[1], z + r], "radius": r, "subdiv": 3}, col)
     elif kind == "frame":
         w, h = round(rng.uniform(0.2, 0.5), 2), round(rng.uniform(0.15, 0.4), 2)
         z0 = round(rng.uniform(1.2, min(1.7, sc.height - h - 0.2)), 2)

@@ -54,7 +54,7 @@
 //! ([`super::unobserved`]: their unseen part shines like the seen part), so this decision
 //! changes what is reported, not any other object's estimate.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use glam::DVec3;
 
@@ -195,18 +195,15 @@ pub fn estimate_albedo(
     let mut elements = Vec::with_capacity(el.len());
     // The brightest observed radiance of each object, per channel: the bounds of unobserved
     // light that separate emitters from candidates (module docs).
-    let mut observed: BTreeMap<u32, Vec<DVec3>> = BTreeMap::new();
+    let mut brightest: BTreeMap<u32, DVec3> = BTreeMap::new();
     for e in 0..el.len() as u32 {
         if let Some(m) = field.mean(e) {
             if m.is_finite() {
-                observed.entry(el.object(e)).or_default().push(m.as_dvec3());
+                let b = brightest.entry(el.object(e)).or_default();
+                *b = b.max(m.as_dvec3());
             }
         }
     }
-    let brightest: BTreeMap<u32, DVec3> = observed
-        .into_iter()
-        .map(|(id, v)| (id, v.iter().fold(DVec3::ZERO, |m, l| m.max(*l))))
-        .collect();
     let mut acc: BTreeMap<u32, ObjectSums> = BTreeMap::new();
     let mut bounds: BTreeMap<u32, EmitterSums> = BTreeMap::new();
     for e in 0..el.len() as u32 {
@@ -315,24 +312,23 @@ pub const DOMINANT_MIN_OBSERVED: f64 = 0.3;
 /// that is not itself an emitter. Found by a fixed point: the brightest surface of all
 /// bounds the first pass; each pass leaves out the emitters found so far, which can only
 /// lower the bound and add emitters, so it ends within as many passes as there are objects.
-fn emitters(sums: &BTreeMap<u32, EmitterSums>, brightest: &BTreeMap<u32, DVec3>) -> std::collections::BTreeSet<u32> {
-    let mut found = std::collections::BTreeSet::new();
+fn emitters(sums: &BTreeMap<u32, EmitterSums>, brightest: &BTreeMap<u32, DVec3>) -> BTreeSet<u32> {
+    let mut found = BTreeSet::new();
     loop {
         let l_max = brightest
             .iter()
             .filter(|(id, _)| !found.contains(*id))
             .fold(DVec3::ZERO, |m, (_, b)| m.max(*b));
-        let next: std::collections::BTreeSet<u32> = sums
+        let next: BTreeSet<u32> = sums
             .iter()
+            .filter(|(_, s)| s.area > 0.0 && s.samples >= MIN_EMITTER_SAMPLES)
             .filter(|(_, s)| {
                 let bound = s.observed_irradiance + std::f64::consts::PI * s.unobserved_area * l_max;
-                let dominant = s.area > 0.0 && s.area - s.unobserved_area >= DOMINANT_MIN_OBSERVED * s.area;
-                s.area > 0.0
-                    && s.samples >= MIN_EMITTER_SAMPLES
-                    && (0..3).any(|c| {
-                        ratio(s.radiance[c], bound[c]) > 1.0
-                            || (dominant && ratio(s.radiance[c], s.observed_irradiance[c]) as f64 > DOMINANT_RATIO)
-                    })
+                let dominant = s.area - s.unobserved_area >= DOMINANT_MIN_OBSERVED * s.area;
+                (0..3).any(|c| {
+                    ratio(s.radiance[c], bound[c]) > 1.0
+                        || (dominant && ratio(s.radiance[c], s.observed_irradiance[c]) as f64 > DOMINANT_RATIO)
+                })
             })
             .map(|(id, _)| *id)
             .collect();

@@ -57,11 +57,17 @@ use crate::color::luminance;
 use crate::rng::Pcg32;
 use crate::Rgb;
 
+/// Below this `cos_o` (`n . wo`, about 70 degrees) a view is too grazing for the diffuse
+/// estimate and for the BRDF fit: real and modelled reflection both depart from Lambert's
+/// most there (the Schlick term; the retro-reflection and Fresnel-weighted diffuse of
+/// measured and Disney-like surfaces).
+pub const MIN_COS_DIFFUSE: f32 = 0.35;
+
 /// Settings of the radiance field's robust statistics.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RadianceOptions {
     /// Frame samples seen at a `cos_o` below this are left out of the diffuse estimate
-    /// (grazing views carry the Schlick term). Default 0.35 (about 70 degrees).
+    /// (grazing views carry the Schlick term). Default [`MIN_COS_DIFFUSE`].
     pub min_cos_diffuse: f32,
     /// Upper-outlier threshold `k` of the diffuse estimate, in robust standard deviations.
     /// Default 2.5.
@@ -76,7 +82,7 @@ pub struct RadianceOptions {
 impl Default for RadianceOptions {
     fn default() -> Self {
         RadianceOptions {
-            min_cos_diffuse: 0.35,
+            min_cos_diffuse: MIN_COS_DIFFUSE,
             outlier_k: 2.5,
             rel_noise_floor: 0.03,
             max_kept_samples: 64,

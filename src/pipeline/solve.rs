@@ -125,8 +125,9 @@ impl<'a> Solver<'a> {
                 }
             })
             .collect();
-        for ((id, _), f) in st.fits.iter().zip(&fits) {
-            if let Some(f) = f {
+        if log::log_enabled!(log::Level::Debug) {
+            for ((id, _), f) in st.fits.iter().zip(&fits) {
+                let Some(f) = f else { continue };
                 log::debug!(
                     "snapshot {} object {id}: roughness {:.3} specular {:.3} (sigmas {:.3}, {:.3}), explained {:.3}, \
                      diffuse {}, {} observations on {} elements",

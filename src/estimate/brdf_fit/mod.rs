@@ -167,7 +167,8 @@ pub struct BrdfFitOptions {
     /// the diffuse lobe in Disney's and other models), a view dependence the model's lobe
     /// cannot take and that hides a weak lobe's signal: on the zoo's principled sphere
     /// (roughness 0.2, specular 0.5) the fit with every view explains none of the variance.
-    /// Default 0.35, the radiance field's `min_cos_diffuse`.
+    /// Default [`MIN_COS_DIFFUSE`](crate::estimate::radiance::MIN_COS_DIFFUSE), the radiance
+    /// field's.
     pub min_cos_view: f32,
     /// Below this specular amount an object is reported as diffuse.
     pub diffuse_specular: f32,
@@ -202,7 +203,7 @@ impl Default for BrdfFitOptions {
             samples_per_lobe: 8,
             max_samples_per_lobe: 32,
             reservoir: 3000,
-            min_cos_view: 0.35,
+            min_cos_view: crate::estimate::radiance::MIN_COS_DIFFUSE,
             diffuse_specular: 0.05,
             diffuse_explained: 0.3,
             significant_explained: 0.15,
