@@ -4,8 +4,8 @@
 //! code map and the invariants):
 //! - the **numerical core**, no IO and no threads of its own: [`camera`], [`mesh`],
 //!   [`frame`], [`rng`], [`color`], [`stats`], [`sampling`], [`brdf`], [`raycast`],
-//!   [`estimate`] (the estimator), [`snapshot`] (what it publishes), [`render`] (the
-//!   reference path tracer) and [`eval`] (image metrics);
+//!   [`estimate`] (the estimator), [`snapshot`] (what it publishes), [`up`] (the capture's
+//!   up direction), [`render`] (the reference path tracer) and [`eval`] (image metrics);
 //! - the **edges** that read and write files: [`io`] (meshes, images, sequences, the live
 //!   wire format, published estimates), [`scene`] and [`synth`] (scene descriptions and
 //!   ground-truth sequences), [`export`] (glTF, Mitsuba);
@@ -41,6 +41,7 @@ pub mod shapes;
 pub mod snapshot;
 pub mod stats;
 pub mod synth;
+pub mod up;
 #[cfg(feature = "rerun")]
 pub mod viewer;
 

@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::{Intrinsics, Pose};
 use crate::mesh::Mesh;
+use crate::up::UpDirection;
 use crate::Rgb;
 
 /// How sure the estimate of one object is.
@@ -168,6 +169,9 @@ pub struct MaterialSnapshot {
     pub vertex_confidence: Vec<f32>,
     /// The camera of the last frame integrated (`None` before the first).
     pub view: Option<CameraView>,
+    /// The capture's up direction ([`crate::up`]): given, or from the cameras integrated and
+    /// the mesh; `None` while undetermined.
+    pub up: Option<UpDirection>,
     /// The mesh the estimate is defined on (shared, never copied).
     pub mesh: Arc<Mesh>,
 }
@@ -179,6 +183,8 @@ struct MaterialsDoc<'a> {
     frames_used: u64,
     #[serde(skip_serializing_if = "Option::is_none")]
     view: Option<CameraView>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    up: Option<UpDirection>,
     objects: &'a [ObjectEstimate],
 }
 
@@ -190,6 +196,7 @@ impl MaterialSnapshot {
             frames_seen: self.frames_seen,
             frames_used: self.frames_used,
             view: self.view,
+            up: self.up,
             objects: &self.objects,
         };
         serde_json::to_string_pretty(&doc).expect("materials serialise") + "\n"

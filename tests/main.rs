@@ -11,6 +11,7 @@ mod brdf_fit;
 mod estimate_albedo;
 mod eval_command;
 mod evaluate_protocol;
+mod exports_up;
 mod flip_reference;
 mod live;
 mod live_python_client;

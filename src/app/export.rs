@@ -10,6 +10,7 @@ use crate::io::ply::{read_ply, write_ply};
 use crate::io::published::read_published;
 use crate::mesh::Mesh;
 use crate::scene::Scene;
+use crate::up::{CameraUpSum, SignedAxis, UpDirection};
 use crate::{Error, Result};
 
 /// What [`export_published`] wrote.
@@ -28,8 +29,9 @@ pub struct ExportSummary {
 }
 
 /// `matfusion export`: the published estimate in `dir` (its `materials.json` and
-/// `albedo.ply`) written as `materials.glb` and `mitsuba/` into `out` (default `dir`).
-pub fn export_published(dir: &Path, out: Option<&Path>) -> Result<ExportSummary> {
+/// `albedo.ply`) written as `materials.glb` and `mitsuba/` into `out` (default `dir`), with
+/// the up direction of `materials.json` or the axis `up` when given.
+pub fn export_published(dir: &Path, out: Option<&Path>, up: Option<SignedAxis>) -> Result<ExportSummary> {
     let ply = dir.join("albedo.ply");
     let mesh = read_ply(&ply)?;
     let published = read_published(dir, &mesh)?;
@@ -45,12 +47,17 @@ pub fn export_published(dir: &Path, out: Option<&Path>) -> Result<ExportSummary>
     }
     let out = out.unwrap_or(dir);
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let up = match up {
+        Some(axis) => Some(UpDirection::given(axis, &CameraUpSum::default())),
+        None => published.up,
+    };
     write_exports(
         out,
         &mesh,
         &published.vertex_albedo,
         &published.objects,
         published.view.as_ref(),
+        up.as_ref(),
     )?;
     Ok(ExportSummary {
         glb: out.join("materials.glb"),

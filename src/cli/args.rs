@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 use matfusion::app::bench::Knob;
 use matfusion::eval::DEFAULT_PIXELS_PER_DEGREE;
 use matfusion::render::DEFAULT_MAX_DEPTH;
+use matfusion::up::SignedAxis;
 
 /// matfusion estimates surface materials (diffuse albedo per surface element and a
 /// simplified Disney BRDF per object) from the HDR frames and camera poses of a room
@@ -140,6 +141,10 @@ pub struct ExportArgs {
     /// Where to write (default: DIR).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// The capture's up axis (+x, -x, +y, -y, +z, -z), overriding the "up" of
+    /// materials.json (which the run detected from its cameras and the floor).
+    #[arg(long, value_name = "AXIS", allow_hyphen_values = true)]
+    pub up: Option<SignedAxis>,
 }
 
 /// Arguments of `matfusion replay`.
@@ -181,6 +186,12 @@ pub struct ReplayArgs {
     /// JSON map of object names, {"<id>": "<name>", ...}, reported in materials.json.
     #[arg(long)]
     pub names: Option<PathBuf>,
+    /// The capture's up axis (+x, -x, +y, -y, +z, -z) for the exports: the glTF's root
+    /// rotation to its +Y up, and the Mitsuba scene's fallback camera. Default: detected
+    /// from the cameras (held upright on average) and confirmed by the floor; written to
+    /// materials.json as "up".
+    #[arg(long, value_name = "AXIS", allow_hyphen_values = true)]
+    pub up: Option<SignedAxis>,
     /// Live view in Rerun: save it to TARGET when it ends in `.rrd`, otherwise stream
     /// it to the viewer at the gRPC URL TARGET (`rerun+http://127.0.0.1:9876/proxy` is
     /// where `rerun` listens). Shows frames, camera path, the mesh coloured by albedo
@@ -321,6 +332,12 @@ pub struct LiveArgs {
     /// JSON map of object names, {"<id>": "<name>", ...}, reported in materials.json.
     #[arg(long)]
     pub names: Option<PathBuf>,
+    /// The capture's up axis (+x, -x, +y, -y, +z, -z) for the exports: the glTF's root
+    /// rotation to its +Y up, and the Mitsuba scene's fallback camera. Default: detected
+    /// from the cameras (held upright on average) and confirmed by the floor; written to
+    /// materials.json as "up".
+    #[arg(long, value_name = "AXIS", allow_hyphen_values = true)]
+    pub up: Option<SignedAxis>,
 }
 
 /// Arguments of `matfusion send`.

@@ -42,7 +42,7 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
 
 /// `matfusion export`.
 pub fn export(a: &ExportArgs) -> Result<()> {
-    let s = export_published(&a.dir, a.out.as_deref())?;
+    let s = export_published(&a.dir, a.out.as_deref(), a.up)?;
     println!(
         "wrote {} and {} ({} objects, {} triangles, snapshot {})",
         s.glb.display(),

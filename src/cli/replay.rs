@@ -35,6 +35,7 @@ pub fn replay(a: &ReplayArgs, threads: Option<usize>) -> Result<()> {
     if let Some(n) = &a.names {
         opts.names = Some(read_names(n)?);
     }
+    opts.up = a.up;
     let inputs = open_replay(&a.seq, a.mesh.as_deref())?;
     if let Some(w) = &inputs.mesh_warning {
         log::warn!("{w}");
@@ -95,6 +96,7 @@ pub fn live(a: &LiveArgs, threads: Option<usize>) -> Result<()> {
     if let Some(n) = &a.names {
         opts.names = Some(read_names(n)?);
     }
+    opts.up = a.up;
     if !(a.idle_timeout.is_finite() && a.idle_timeout > 0.0) {
         bail!("--idle-timeout must be a positive number of seconds");
     }

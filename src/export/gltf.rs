@@ -6,9 +6,21 @@
 //!   sharing one vertex buffer: `POSITION` (metres, the mesh's own world coordinates, with
 //!   the `min`/`max` glTF requires) and `COLOR_0` (`VEC3` float, the linear per-vertex
 //!   albedo of `albedo.ply`). No `NORMAL`: a glTF client then shades the faces flat, as the
-//!   estimate is defined (per face, front by winding). glTF's axes are `+Y` up; positions
-//!   are written as the capture gave them, so a Z-up capture shows on its side in a viewer
-//!   that assumes Y up (the file does not guess the capture's up axis).
+//!   estimate is defined (per face, front by winding).
+//! - **Up**: glTF is `+Y` up. The buffers stay in the capture's coordinates (so `POSITION`
+//!   matches `albedo.ply` and the poses); the root node `capture` carries the rotation that
+//!   takes the capture's up ([`crate::up`]: detected from the cameras and the floor, or
+//!   given with `--up`) to `+Y`, by the shortest arc, and says in its `extras` which
+//!   direction was up and how it was found. Without an up direction the root has no
+//!   rotation.
+//! - **Camera**: the snapshot's view (the last frame integrated) is the first camera of
+//!   the file (`cameras[0]`, node `capture view`, a child of the root), so clients that
+//!   open the first camera look at the room as it was captured. OpenCV axes (x right, y
+//!   down, z forward) become glTF's (x right, y up, looking along `-z`) by a half turn
+//!   about x; `yfov = 2 atan(h / 2 fy)` and `aspectRatio = (w / fx) / (h / fy)`, so both
+//!   fields of view are the frame's. glTF cameras have no principal point: an off-centre
+//!   `cx, cy` (most real intrinsics) is lost, shifting the image by `cx - (w - 1) / 2` and
+//!   `cy - (h - 1) / 2` pixels; `materials.json` keeps the full intrinsics.
 //! - **Diffuse**: `baseColorFactor` is 1 and `COLOR_0` the albedo (glTF multiplies them),
 //!   `metallicFactor` 0.
 //! - **Lobe**: `roughnessFactor` is matfusion's perceptual roughness (both square it to
@@ -20,7 +32,9 @@
 //!   `specularFactor` 0.
 //! - **Emitters**: `emissiveFactor` is the estimated radiance divided by its largest
 //!   channel and `KHR_materials_emissive_strength` that channel, so that their product is
-//!   the radiance in the frames' linear units; base colour black.
+//!   the radiance in the frames' linear units; base colour black and `specularFactor` 0 (a
+//!   glTF client's default `F0` of 0.04 would make them reflect where matfusion's emitters
+//!   do not).
 //!
 //! # What glTF cannot express
 //! - Fresnel at grazing angles: glTF scales the reflectance at 90 degrees by
@@ -32,14 +46,22 @@
 //! - Uncertainty, observation counts and confidence have no glTF field: they stay in
 //!   `materials.json` (names of objects go to the materials' and primitives' names).
 //! - Emission is one constant per object (glTF has no per-vertex emission).
+//! - Emissive surfaces light nothing in a rasterizer (three.js, Babylon.js, model viewers):
+//!   there the room is lit only by the viewer's own lights or environment, and looks dark
+//!   without them. A path tracer (Blender's Cycles) does light the room from them, but
+//!   emits from both sides of a surface; matfusion's emitters emit from their front only,
+//!   so Cycles needs a backfacing mask on the emission to agree (`docs/exports.md`).
 
 use std::path::Path;
 
 use serde_json::{json, Value};
 
+use glam::{DMat3, DQuat, DVec3};
+
 use crate::io::atomic::write_atomic;
 use crate::mesh::Mesh;
-use crate::snapshot::ObjectEstimate;
+use crate::snapshot::{CameraView, ObjectEstimate};
+use crate::up::UpDirection;
 use crate::{Error, Result, Rgb};
 
 /// The index of refraction whose normal-incidence reflectance is matfusion's `F0` of a
@@ -71,9 +93,12 @@ fn material(o: &ObjectEstimate) -> Value {
                 "roughnessFactor": 1.0
             },
             "emissiveFactor": factor,
+            "extensions": {
+                "KHR_materials_specular": { "specularFactor": 0.0, "specularColorFactor": [0.0, 0.0, 0.0] }
+            }
         });
         if peak > 1.0 {
-            m["extensions"] = json!({ "KHR_materials_emissive_strength": { "emissiveStrength": peak } });
+            m["extensions"]["KHR_materials_emissive_strength"] = json!({ "emissiveStrength": peak });
         } else {
             m["emissiveFactor"] = json!(e);
         }
@@ -99,10 +124,41 @@ fn material(o: &ObjectEstimate) -> Value {
     })
 }
 
+/// The glTF camera of a view (module docs): the camera object and the node's
+/// `(translation, rotation)` in the capture's coordinates.
+fn camera(view: &CameraView) -> (Value, [f64; 3], [f64; 4]) {
+    let k = view.intrinsics;
+    let (w, h) = (f64::from(k.width.max(1)), f64::from(k.height.max(1)));
+    let (fx, fy) = (f64::from(k.fx), f64::from(k.fy));
+    let yfov = 2.0 * (h / (2.0 * fy)).atan();
+    let aspect = (w / fx) / (h / fy);
+    let r = view.pose.rotation().as_dmat3();
+    // OpenCV to glTF camera axes: y and z flipped (a half turn about x).
+    let r = r * DMat3::from_diagonal(DVec3::new(1.0, -1.0, -1.0));
+    // Gram-Schmidt, so that a pose with rounding in its rotation still gives a unit quaternion.
+    let x = r.x_axis.normalize_or_zero();
+    let y = (r.y_axis - x * x.dot(r.y_axis)).normalize_or_zero();
+    let q = DQuat::from_mat3(&DMat3::from_cols(x, y, x.cross(y))).normalize();
+    let t = view.pose.centre().as_dvec3();
+    let cam = json!({
+        "type": "perspective",
+        "name": format!("capture view (frame {})", view.frame),
+        "perspective": { "yfov": yfov, "aspectRatio": aspect, "znear": 0.01 }
+    });
+    (cam, t.to_array(), q.to_array())
+}
+
 /// The `.glb` bytes of `mesh` with per-vertex albedo `vertex_albedo` and the materials of
-/// `objects` (module docs). Faces of an object missing from `objects` get a grey diffuse
-/// material. Errors when the albedo does not have one value per vertex.
-pub fn glb_bytes(mesh: &Mesh, vertex_albedo: &[Rgb], objects: &[ObjectEstimate]) -> Result<Vec<u8>> {
+/// `objects` (module docs), with the capture's camera `view` and up direction `up` when
+/// known. Faces of an object missing from `objects` get a grey diffuse material. Errors
+/// when the albedo does not have one value per vertex.
+pub fn glb_bytes(
+    mesh: &Mesh,
+    vertex_albedo: &[Rgb],
+    objects: &[ObjectEstimate],
+    view: Option<&CameraView>,
+    up: Option<&UpDirection>,
+) -> Result<Vec<u8>> {
     if vertex_albedo.len() != mesh.positions.len() {
         return Err(Error::Invalid(format!(
             "glTF export: {} albedo values for {} vertices",
@@ -174,11 +230,30 @@ pub fn glb_bytes(mesh: &Mesh, vertex_albedo: &[Rgb], objects: &[ObjectEstimate])
         .collect();
     used.sort();
     used.dedup();
+    let mut root = json!({ "name": "capture", "children": [1] });
+    match up {
+        Some(u) => {
+            let q = u.rotation_to_y_up().as_dquat().normalize();
+            if q != DQuat::IDENTITY {
+                root["rotation"] = json!(q.to_array());
+            }
+            root["extras"] = json!({ "up": u });
+        }
+        None => root["extras"] = json!({ "up": Value::Null }),
+    }
+    let mut nodes = vec![root, json!({ "mesh": 0, "name": "room" })];
+    let mut cameras = Vec::new();
+    if let Some(v) = view {
+        let (cam, t, q) = camera(v);
+        cameras.push(cam);
+        nodes[0]["children"] = json!([1, 2]);
+        nodes.push(json!({ "name": "capture view", "camera": 0, "translation": t, "rotation": q }));
+    }
     let mut doc = json!({
         "asset": { "version": "2.0", "generator": concat!("matfusion ", env!("CARGO_PKG_VERSION")) },
         "scene": 0,
         "scenes": [{ "nodes": [0] }],
-        "nodes": [{ "mesh": 0, "name": "room" }],
+        "nodes": nodes,
         "meshes": [{ "name": "room", "primitives": primitives }],
         "materials": materials,
         "accessors": accessors,
@@ -191,6 +266,9 @@ pub fn glb_bytes(mesh: &Mesh, vertex_albedo: &[Rgb], objects: &[ObjectEstimate])
     });
     if !used.is_empty() {
         doc["extensionsUsed"] = json!(used);
+    }
+    if !cameras.is_empty() {
+        doc["cameras"] = json!(cameras);
     }
     Ok(assemble_glb(&doc, bin))
 }
@@ -220,8 +298,15 @@ fn assemble_glb(doc: &Value, mut bin: Vec<u8>) -> Vec<u8> {
 }
 
 /// Writes [`glb_bytes`] to `path` atomically.
-pub fn write_glb(path: &Path, mesh: &Mesh, vertex_albedo: &[Rgb], objects: &[ObjectEstimate]) -> Result<()> {
-    let bytes = glb_bytes(mesh, vertex_albedo, objects)?;
+pub fn write_glb(
+    path: &Path,
+    mesh: &Mesh,
+    vertex_albedo: &[Rgb],
+    objects: &[ObjectEstimate],
+    view: Option<&CameraView>,
+    up: Option<&UpDirection>,
+) -> Result<()> {
+    let bytes = glb_bytes(mesh, vertex_albedo, objects, view, up)?;
     if bytes.len() > u32::MAX as usize {
         return Err(Error::Invalid(format!(
             "{}: {} bytes exceed the 4 GiB a GLB can hold",
@@ -267,7 +352,83 @@ pub fn parse_glb(bytes: &[u8]) -> std::result::Result<(Value, Vec<u8>), String> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use glam::Vec3;
+    use crate::camera::{Intrinsics, Pose};
+    use crate::up::{CameraUpSum, SignedAxis};
+    use glam::{Mat3, Quat, Vec3};
+
+    /// A node's rotation as a quaternion (identity when absent).
+    fn rotation(node: &Value) -> Quat {
+        match node["rotation"].as_array() {
+            Some(q) => {
+                let q: Vec<f32> = q.iter().map(|v| v.as_f64().unwrap() as f32).collect();
+                Quat::from_xyzw(q[0], q[1], q[2], q[3])
+            }
+            None => Quat::IDENTITY,
+        }
+    }
+
+    /// A z-up capture whose last camera stands at (1, 2, 1.5) looking along +x, upright,
+    /// with 640 x 480 intrinsics of fx 500, fy 520: the root turns +z to +Y; the camera
+    /// node, composed with the root, sits at the rotated centre, looks along the rotated +x
+    /// (glTF cameras look along their -z) with its +y along +Y; yfov and the aspect ratio
+    /// give the frame's two fields of view.
+    #[test]
+    fn z_up_capture_gets_a_root_rotation_and_its_camera() {
+        let p = vec![Vec3::ZERO, Vec3::X, Vec3::Y];
+        let mesh = Mesh::new(p, None, vec![[0, 1, 2]], None).unwrap();
+        let albedo = vec![Rgb::splat(0.5); 3];
+        let objects = vec![object(0, 1.0, 0.0, None)];
+        let eye = Vec3::new(1.0, 2.0, 1.5);
+        let pose = Pose::look_at(eye, eye + Vec3::X, Vec3::Z).unwrap();
+        let intrinsics = Intrinsics {
+            width: 640,
+            height: 480,
+            fx: 500.0,
+            fy: 520.0,
+            cx: 319.5,
+            cy: 239.5,
+        };
+        let view = CameraView {
+            frame: 7,
+            pose,
+            intrinsics,
+        };
+        let up = UpDirection::given(SignedAxis::PosZ, &CameraUpSum::default());
+        let (doc, _) = parse_glb(&glb_bytes(&mesh, &albedo, &objects, Some(&view), Some(&up)).unwrap()).unwrap();
+        let root = rotation(&doc["nodes"][0]);
+        assert!((root * Vec3::Z - Vec3::Y).length() < 1e-6, "{root:?}");
+        assert_eq!(doc["nodes"][0]["children"], json!([1, 2]));
+        assert_eq!(doc["nodes"][0]["extras"]["up"]["axis"], "+z");
+        let cam = &doc["nodes"][2];
+        assert_eq!(cam["camera"], 0);
+        let t: Vec<f32> = cam["translation"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap() as f32)
+            .collect();
+        assert!((Vec3::from_slice(&t) - eye).length() < 1e-6);
+        let q = root * rotation(cam);
+        assert!(
+            (q * Vec3::NEG_Z - root * Vec3::X).length() < 1e-5,
+            "looks along the rotated +x"
+        );
+        assert!((q * Vec3::Y - Vec3::Y).length() < 1e-5, "upright in the +Y-up world");
+        let persp = &doc["cameras"][0]["perspective"];
+        let yfov = persp["yfov"].as_f64().unwrap();
+        let aspect = persp["aspectRatio"].as_f64().unwrap();
+        assert!((yfov - 2.0 * (240.0f64 / 520.0).atan()).abs() < 1e-9);
+        let xfov = 2.0 * (aspect * (yfov / 2.0).tan()).atan();
+        assert!((xfov - 2.0 * (320.0f64 / 500.0).atan()).abs() < 1e-9);
+        // A tilted pose whose rotation is a little off orthonormal still gives unit quaternions.
+        let r = Mat3::from_rotation_z(0.3) * Mat3::from_rotation_x(1.2) * 1.0001;
+        let tilted = CameraView {
+            pose: Pose::from_rotation_translation(r, eye).unwrap_or(pose),
+            ..view
+        };
+        let (doc, _) = parse_glb(&glb_bytes(&mesh, &albedo, &objects, Some(&tilted), Some(&up)).unwrap()).unwrap();
+        assert!((rotation(&doc["nodes"][2]).length() - 1.0).abs() < 1e-6);
+    }
 
     fn object(id: u32, roughness: f32, specular: f32, emission: Option<[f32; 3]>) -> ObjectEstimate {
         let albedo = emission.is_none().then_some([0.5, 0.4, 0.3]);
@@ -298,7 +459,7 @@ mod tests {
             object(2, 0.3, 0.6, None),
             object(3, 1.0, 0.0, Some([20.0, 10.0, 5.0])),
         ];
-        let bytes = glb_bytes(&mesh, &albedo, &objects).unwrap();
+        let bytes = glb_bytes(&mesh, &albedo, &objects, None, None).unwrap();
         assert_eq!(bytes.len() % 4, 0);
         let (doc, bin) = parse_glb(&bytes).unwrap();
         assert_eq!(doc["buffers"][0]["byteLength"].as_u64().unwrap() as usize, bin.len());
@@ -358,6 +519,13 @@ mod tests {
         for (c, want) in [20.0, 10.0, 5.0].iter().enumerate() {
             assert!((factor[c] * strength - want).abs() < 1e-5, "{factor:?} x {strength}");
         }
+        assert_eq!(
+            e["extensions"]["KHR_materials_specular"]["specularFactor"], 0.0,
+            "emitters do not reflect"
+        );
+        assert!(doc.get("cameras").is_none(), "no view, no camera");
+        assert_eq!(doc["nodes"][0]["children"], json!([1]));
+        assert!(doc["nodes"][0].get("rotation").is_none(), "no up, no rotation");
         let used: Vec<&str> = doc["extensionsUsed"]
             .as_array()
             .unwrap()
@@ -373,7 +541,7 @@ mod tests {
             ]
         );
         assert!(
-            glb_bytes(&mesh, &albedo[..6], &objects).is_err(),
+            glb_bytes(&mesh, &albedo[..6], &objects, None, None).is_err(),
             "albedo of the wrong length"
         );
     }

@@ -24,7 +24,8 @@
 //!   the counter-clockwise winding's normal, as in matfusion) and a black `diffuse` BSDF.
 //! - **Camera**: a `perspective` sensor with a box-filtered float32 `hdrfilm`, from the
 //!   snapshot's view (the last frame integrated) when it has one; otherwise at the mesh's
-//!   bounding-box centre looking along world +z, 90 degrees wide, 640 x 480. Every sensor
+//!   bounding-box centre, 90 degrees wide, 640 x 480, looking horizontally with the image
+//!   upright when the capture's up is known ([`crate::up`]), along world +z when not. Every sensor
 //!   setting is an XML `<default>` parameter that `mitsuba -D name=value` or
 //!   `mi.load_file(path, name=value)` overrides: `to_world` (16 numbers, row-major: the
 //!   OpenCV camera-to-world pose times `diag(-1, -1, 1, 1)`, Mitsuba's camera looking along
@@ -58,6 +59,7 @@ use crate::mesh::Mesh;
 use crate::render::estimated::{EstimatedMaterials, Reconstruction};
 use crate::render::SurfaceMaterial;
 use crate::snapshot::{CameraView, ObjectEstimate};
+use crate::up::UpDirection;
 use crate::{Error, Result, Rgb};
 
 /// The file name of the scene inside the export folder.
@@ -92,7 +94,7 @@ fn comment_text(s: &str) -> String {
 }
 
 /// The default view when a snapshot has none (module docs).
-fn fallback_view(mesh: &Mesh) -> CameraView {
+fn fallback_view(mesh: &Mesh, up: Option<&UpDirection>) -> CameraView {
     let (lo, hi) = mesh.positions.iter().fold(
         (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
         |(lo, hi), &p| (lo.min(p), hi.max(p)),
@@ -102,10 +104,16 @@ fn fallback_view(mesh: &Mesh) -> CameraView {
     } else {
         Vec3::ZERO
     };
+    let level = up.map(|u| u.vector()).filter(|u| *u != Vec3::ZERO).and_then(|u| {
+        let forward = u.any_orthonormal_vector();
+        crate::camera::Pose::look_at(centre, centre + forward, u).ok()
+    });
     CameraView {
         frame: 0,
-        pose: crate::camera::Pose::from_rotation_translation(glam::Mat3::IDENTITY, centre)
-            .unwrap_or(crate::camera::Pose::IDENTITY),
+        pose: level.unwrap_or_else(|| {
+            crate::camera::Pose::from_rotation_translation(glam::Mat3::IDENTITY, centre)
+                .unwrap_or(crate::camera::Pose::IDENTITY)
+        }),
         intrinsics: crate::camera::Intrinsics::from_fov_x(640, 480, 90.0),
     }
 }
@@ -113,7 +121,7 @@ fn fallback_view(mesh: &Mesh) -> CameraView {
 /// Writes the Mitsuba 3 scene of an estimate into `dir` (created): `meshes/object_<id>.ply`
 /// for every object of `mesh`, then `scene.xml` (each file atomically). `vertex_albedo` and
 /// `objects` as published ([`crate::snapshot::MaterialSnapshot`]); `view` is the default
-/// camera (module docs).
+/// camera, `up` the capture's up direction for the fallback camera (module docs).
 ///
 /// Errors: a `vertex_albedo` whose length is not the vertex count, and IO errors (naming
 /// the file).
@@ -123,6 +131,7 @@ pub fn write_scene(
     vertex_albedo: &[Rgb],
     objects: &[ObjectEstimate],
     view: Option<&CameraView>,
+    up: Option<&UpDirection>,
 ) -> Result<()> {
     let est = EstimatedMaterials::new(mesh, objects, vertex_albedo, Reconstruction::Full)
         .map_err(|e| Error::Invalid(format!("Mitsuba export to {}: {e}", dir.display())))?;
@@ -132,7 +141,7 @@ pub fn write_scene(
     let view = match view {
         Some(v) => v,
         None => {
-            fallback = fallback_view(mesh);
+            fallback = fallback_view(mesh, up);
             &fallback
         }
     };
@@ -374,7 +383,7 @@ mod tests {
             },
         };
         let dir = tempfile::tempdir().unwrap();
-        write_scene(dir.path(), &mesh, &albedo, &objects, Some(&view)).unwrap();
+        write_scene(dir.path(), &mesh, &albedo, &objects, Some(&view), None).unwrap();
         let xml = std::fs::read_to_string(dir.path().join(SCENE_FILE)).unwrap();
         assert_eq!(xml.matches("<shape type=\"ply\"").count(), 4, "{xml}");
         assert_eq!(xml.matches("type=\"principled\"").count(), 1);
@@ -427,12 +436,12 @@ mod tests {
         .unwrap();
         let dir = tempfile::tempdir().unwrap();
         let objects = vec![object(1, Some([0.5; 3]), 1.0, 0.0, None)];
-        write_scene(dir.path(), &mesh, &[Rgb::splat(0.5); 3], &objects, None).unwrap();
+        write_scene(dir.path(), &mesh, &[Rgb::splat(0.5); 3], &objects, None, None).unwrap();
         let xml = std::fs::read_to_string(dir.path().join(SCENE_FILE)).unwrap();
         assert!(xml.contains("value=\"-1 0 0 1 0 -1 0 2 0 0 1 0 0 0 0 1\""), "{xml}");
         assert!(xml.contains("<default name=\"width\" value=\"640\"/>"));
         // A wrong albedo length is an error naming the counts.
-        let e = write_scene(dir.path(), &mesh, &[Rgb::ZERO; 2], &objects, None).unwrap_err();
+        let e = write_scene(dir.path(), &mesh, &[Rgb::ZERO; 2], &objects, None, None).unwrap_err();
         assert!(e.to_string().contains("2 vertices"), "{e}");
     }
 }

@@ -13,6 +13,7 @@ use crate::io::atomic::write_atomic;
 use crate::io::ply::{write_ply, VertexProperty};
 use crate::mesh::Mesh;
 use crate::snapshot::{CameraView, MaterialSnapshot, ObjectEstimate};
+use crate::up::UpDirection;
 use crate::{Error, Result, Rgb};
 
 /// Writes `materials.json` and then `albedo.ply` of `snap` into folder `dir` (each file
@@ -71,6 +72,8 @@ pub struct PublishedMaterials {
     pub vertex_albedo: Vec<Rgb>,
     /// The camera of the last frame integrated, when the file has one.
     pub view: Option<CameraView>,
+    /// The capture's up direction, when the file has one.
+    pub up: Option<UpDirection>,
 }
 
 #[derive(Deserialize)]
@@ -81,6 +84,8 @@ struct MaterialsIn {
     frames_used: u64,
     #[serde(default)]
     view: Option<CameraView>,
+    #[serde(default)]
+    up: Option<UpDirection>,
     objects: Vec<ObjectEstimate>,
 }
 
@@ -114,5 +119,6 @@ pub fn read_published(dir: &Path, mesh: &Mesh) -> Result<PublishedMaterials> {
         objects: doc.objects,
         vertex_albedo,
         view: doc.view,
+        up: doc.up,
     })
 }

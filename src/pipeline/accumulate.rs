@@ -21,6 +21,7 @@ use crate::mesh::Mesh;
 use crate::raycast::RayCaster;
 use crate::rng::Pcg32;
 use crate::snapshot::CameraView;
+use crate::up::CameraUpSum;
 use crate::Rgb;
 
 pub(super) struct AccumulateStats {
@@ -63,6 +64,8 @@ pub(super) struct EstimatorState {
     pub(super) frames_used: u64,
     /// The camera of the last frame integrated.
     pub(super) last_view: Option<CameraView>,
+    /// The cameras of the frames integrated, for the capture's up direction.
+    pub(super) camera_up: CameraUpSum,
 }
 
 /// A state for solve, with the arrival times of the frames integrated since the previous
@@ -114,6 +117,7 @@ impl<'a> Accumulator<'a> {
                 frames_seen: 0,
                 frames_used: 0,
                 last_view: None,
+                camera_up: CameraUpSum::default(),
             },
             caster,
             elements,
@@ -186,6 +190,7 @@ impl<'a> Accumulator<'a> {
             let offer = !a.redundant || self.opts.redundant.is_some_and(|r| r.offer_brdf);
             pool.install(|| self.integrate(&a.obs, offer));
             self.est.last_view = Some(a.view);
+            self.est.camera_up.add(&a.view.pose);
             #[cfg(feature = "test-support")]
             if !self.opts.extra_delay_per_frame.is_zero() {
                 std::thread::sleep(self.opts.extra_delay_per_frame);

@@ -7,6 +7,7 @@ use crate::estimate::brdf_fit::BrdfFitOptions;
 use crate::estimate::{
     AlbedoOptions, BandOptions, ElementOptions, IrradianceOptions, MaskBox, ObserveOptions, RadianceOptions,
 };
+use crate::up::SignedAxis;
 
 /// Settings of a run of the pipeline (a replay of a recorded sequence or a live stream).
 #[derive(Clone, Debug)]
@@ -45,6 +46,9 @@ pub struct PipelineOptions {
     pub albedo: AlbedoOptions,
     /// Object names by id, reported in `materials.json` when given.
     pub names: Option<BTreeMap<u32, String>>,
+    /// The capture's up axis when the user names it (`--up`); `None` detects it from the
+    /// cameras and the mesh ([`crate::up`]).
+    pub up: Option<SignedAxis>,
     /// Objects whose pixels are never used as observations (glass, mirrors, moving people;
     /// also how tests simulate surfaces a capture never saw). They still occlude and, being
     /// unobserved, are lit by the radiosity step.
@@ -95,6 +99,7 @@ impl Default for PipelineOptions {
             brdf: BrdfFitOptions::default(),
             albedo: AlbedoOptions::default(),
             names: None,
+            up: None,
             ignore_objects: Vec::new(),
             mask_boxes: Vec::new(),
             unobserved_samples: 32,

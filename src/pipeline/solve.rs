@@ -15,6 +15,7 @@ use super::options::PipelineOptions;
 use crate::estimate::{snapshot, solve_unobserved, SurfaceElements, UnobservedOptions};
 use crate::mesh::Mesh;
 use crate::snapshot::MaterialSnapshot;
+use crate::up::UpDirection;
 use crate::Rgb;
 
 pub(super) struct SolveStats {
@@ -172,6 +173,10 @@ impl<'a> Solver<'a> {
             vertex_albedo,
             vertex_confidence,
             view: st.last_view,
+            up: match self.opts.up {
+                Some(axis) => Some(UpDirection::given(axis, &st.camera_up)),
+                None => UpDirection::detect(&st.camera_up, &self.mesh),
+            },
             mesh: self.mesh.clone(),
         })
     }
