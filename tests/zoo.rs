@@ -143,3 +143,26 @@ fn z10_window_beside_a_lamp_100_times_brighter() {
     emitters_found_and_no_false_ones(&rows);
     no_false_lobes(&rows);
 }
+
+/// An L-shaped room whose lamp (85 times the window) stands on a diffuse table: the table's
+/// irradiance falls steeply across its elements, and the fit asks for a lobe stronger than
+/// the model has in every jackknife repeat (specular pinned at 1, sigma 0) while explaining
+/// only 0.42 of the view-dependent variance; reported diffuse, its albedo error 58 % with
+/// that lobe taken out, now within 25 %. The principled cabinet beside it, also pinned at the
+/// bound but explaining all of its view dependence, keeps its lobe.
+#[test]
+fn z35_a_table_carrying_a_lamp_gets_no_pinned_lobe() {
+    let (_, rows) = replay("z35");
+    emitters_found_and_no_false_ones(&rows);
+    let table = row(&rows, "table8");
+    assert!(!table.est_glossy, "the table under the lamp is diffuse");
+    assert!(
+        table.albedo_error <= 0.25,
+        "table8: albedo error {}",
+        table.albedo_error
+    );
+    assert!(
+        row(&rows, "cabinet9").est_glossy,
+        "the strong sharp lobe at the bound is kept"
+    );
+}

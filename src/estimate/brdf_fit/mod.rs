@@ -188,12 +188,27 @@ pub struct BrdfFitOptions {
     pub significant_explained: f32,
     /// Sigmas of the specular amount that make a weakly explaining lobe significant.
     pub significant_sigmas: f32,
+    /// A lobe whose specular amount sits at its bound in every jackknife repeat is reported
+    /// diffuse when it explains less than this fraction of the view-dependent variance
+    /// (`pinned_without_spread`). Default 0.5: the zoo's false lobes of that kind explain
+    /// 0.32-0.42, its real lobes at the bound 0.66-1.0.
+    pub pinned_explained: f32,
     /// Standard errors of a cost difference within which a grid roughness belongs to the
     /// fit's confidence set ([`BrdfFit::roughness_range`]).
     pub curve_sigmas: f32,
     /// Bisections of the bracket around the grid minimum before the parabola (two solves
     /// each). Default 3: the bracket shrinks 8-fold.
     pub refine_steps: u32,
+}
+
+/// A specular amount at its upper bound in every jackknife repeat (sigma 0): the data asks,
+/// in every subset of the elements, for a lobe stronger than any the model has. A real lobe
+/// at the model's limit (a strong sharp lobe whose dielectric Fresnel is not Schlick's)
+/// still explains most of the view-dependent variance (0.66-1.0 on the zoo); below
+/// `pinned_explained` it is something the model lacks: diffuse tables beside lamps under
+/// steep irradiance gradients explain 0.32-0.42 and are reported diffuse.
+fn pinned_without_spread(psi: f32, psi_sigma: f32, explained: f32, pinned_explained: f32) -> bool {
+    psi >= 1.0 && psi_sigma == 0.0 && explained < pinned_explained
 }
 
 impl Default for BrdfFitOptions {
@@ -208,6 +223,7 @@ impl Default for BrdfFitOptions {
             diffuse_explained: 0.3,
             significant_explained: 0.15,
             significant_sigmas: 3.0,
+            pinned_explained: 0.5,
             curve_sigmas: 1.0,
             refine_steps: 3,
         }
@@ -402,6 +418,7 @@ impl ObjectBrdfFit {
             specular_sigma: psi_sigma,
             roughness_range: [lo, hi],
             diffuse_only: psi < self.opts.diffuse_specular
+                || pinned_without_spread(psi, psi_sigma, explained, self.opts.pinned_explained)
                 || (explained < self.opts.diffuse_explained
                     && !(explained >= self.opts.significant_explained
                         && psi_sigma > 0.0
