@@ -6,11 +6,11 @@
 
 use std::path::Path;
 
-use glam::{Mat3, Quat, Vec3};
+use glam::{Mat3, Vec3};
 use matfusion::app::export::export_published;
 use matfusion::app::replay::replay;
 use matfusion::camera::{Camera, Intrinsics, Pose};
-use matfusion::export::gltf::parse_glb;
+use matfusion::export::gltf::{node_rotation, parse_glb};
 use matfusion::io::ply::{read_ply, write_ply};
 use matfusion::io::sequence::read_trajectory;
 use matfusion::mesh::Mesh;
@@ -49,16 +49,6 @@ fn opts(up: Option<SignedAxis>) -> PipelineOptions {
     }
 }
 
-fn quat(node: &Value) -> Quat {
-    match node["rotation"].as_array() {
-        Some(q) => {
-            let q: Vec<f32> = q.iter().map(|v| v.as_f64().unwrap() as f32).collect();
-            Quat::from_xyzw(q[0], q[1], q[2], q[3])
-        }
-        None => Quat::IDENTITY,
-    }
-}
-
 /// The area-weighted normal of object 1's faces (the floor) after the glTF root rotation.
 fn floor_normal_in_gltf(dir: &Path) -> (Vec3, Value) {
     let (doc, _) = parse_glb(&std::fs::read(dir.join("materials.glb")).unwrap()).unwrap();
@@ -69,7 +59,7 @@ fn floor_normal_in_gltf(dir: &Path) -> (Vec3, Value) {
             n += mesh.face_normal(t) * mesh.face_area(t);
         }
     }
-    (quat(&doc["nodes"][0]) * n.normalize(), doc)
+    (node_rotation(&doc["nodes"][0]) * n.normalize(), doc)
 }
 
 #[test]
@@ -97,9 +87,9 @@ fn z_up_y_up_and_y_down_captures_open_upright_with_their_camera() {
         let cam = &doc["nodes"][2];
         assert_eq!(cam["camera"], 0);
         assert_eq!(doc["nodes"][0]["children"], serde_json::json!([1, 2]));
-        let q = quat(&doc["nodes"][0]) * quat(cam);
+        let q = node_rotation(&doc["nodes"][0]) * node_rotation(cam);
         let forward = q * Vec3::NEG_Z;
-        let want = quat(&doc["nodes"][0]) * view.pose.dir_to_world(Vec3::Z);
+        let want = node_rotation(&doc["nodes"][0]) * view.pose.dir_to_world(Vec3::Z);
         assert!(
             (forward - want).length() < 1e-4,
             "{axis}: camera looks along {forward}, pose {want}"

@@ -71,6 +71,11 @@ def stripped_copy(src, dst, what):
     open(dst, "wb").write(out)
 
 
+def lum(c):
+    """BT.709 luminance of linear RGB."""
+    return 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
+
+
 def load_exr(path):
     """Linear RGB of an EXR as an (h, w, 3) array, top row first."""
     img = bpy.data.images.load(os.path.abspath(path), check_existing=False)
@@ -260,7 +265,6 @@ def main():
     ids = object_ids(scene, cam, w, h, name_to_id)
     inner = interior(ids)
     ours = matfusion_render(a, view, w, h)
-    renders = {}
     two_sided, t2 = cycles_render(scene, a, os.path.join(a.work, "cycles_two_sided.exr"))
     masked = mask_backfacing_emission()
     front, t1 = cycles_render(scene, a, os.path.join(a.work, "cycles_front.exr"))
@@ -278,7 +282,6 @@ def main():
                "matfusion": mine.tolist()}
         for tag, img in renders.items():
             theirs = img[sel].mean(axis=0)
-            lum = lambda c: 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
             row[tag] = theirs.tolist()
             row[f"{tag}_rel"] = float(lum(theirs) / lum(mine) - 1.0) if lum(mine) > 0 else float("nan")
         rows.append(row)

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::export::{mitsuba, write_exports};
+use crate::export::{mitsuba, write_exports, ExportInput};
 use crate::io::atomic::write_atomic;
 use crate::io::ply::{read_ply, write_ply};
 use crate::io::published::read_published;
@@ -53,11 +53,13 @@ pub fn export_published(dir: &Path, out: Option<&Path>, up: Option<SignedAxis>) 
     };
     write_exports(
         out,
-        &mesh,
-        &published.vertex_albedo,
-        &published.objects,
-        published.view.as_ref(),
-        up.as_ref(),
+        &ExportInput {
+            mesh: &mesh,
+            vertex_albedo: &published.vertex_albedo,
+            objects: &published.objects,
+            view: published.view.as_ref(),
+            up: up.as_ref(),
+        },
     )?;
     Ok(ExportSummary {
         glb: out.join("materials.glb"),

@@ -59,10 +59,10 @@ use serde_json::{json, Value};
 use glam::{DMat3, DQuat, DVec3};
 
 use crate::io::atomic::write_atomic;
-use crate::mesh::Mesh;
 use crate::snapshot::{CameraView, ObjectEstimate};
-use crate::up::UpDirection;
-use crate::{Error, Result, Rgb};
+use crate::{Error, Result};
+
+use super::ExportInput;
 
 /// The index of refraction whose normal-incidence reflectance is matfusion's `F0` of a
 /// specular amount of 1: `((ior - 1) / (ior + 1))^2 = 0.08`, `ior = (1 + sqrt 0.08) /
@@ -148,17 +148,18 @@ fn camera(view: &CameraView) -> (Value, [f64; 3], [f64; 4]) {
     (cam, t.to_array(), q.to_array())
 }
 
-/// The `.glb` bytes of `mesh` with per-vertex albedo `vertex_albedo` and the materials of
-/// `objects` (module docs), with the capture's camera `view` and up direction `up` when
-/// known. Faces of an object missing from `objects` get a grey diffuse material. Errors
-/// when the albedo does not have one value per vertex.
-pub fn glb_bytes(
-    mesh: &Mesh,
-    vertex_albedo: &[Rgb],
-    objects: &[ObjectEstimate],
-    view: Option<&CameraView>,
-    up: Option<&UpDirection>,
-) -> Result<Vec<u8>> {
+/// The `.glb` bytes of an estimate: its mesh with the per-vertex albedo, the materials of
+/// its objects, and its camera and up direction when known (module docs). Faces of an
+/// object missing from the objects get a grey diffuse material. Errors when the albedo
+/// does not have one value per vertex.
+pub fn glb_bytes(input: &ExportInput) -> Result<Vec<u8>> {
+    let ExportInput {
+        mesh,
+        vertex_albedo,
+        objects,
+        view,
+        up,
+    } = *input;
     if vertex_albedo.len() != mesh.positions.len() {
         return Err(Error::Invalid(format!(
             "glTF export: {} albedo values for {} vertices",
@@ -230,7 +231,8 @@ pub fn glb_bytes(
         .collect();
     used.sort();
     used.dedup();
-    let mut root = json!({ "name": "capture", "children": [1] });
+    let children = if view.is_some() { json!([1, 2]) } else { json!([1]) };
+    let mut root = json!({ "name": "capture", "children": children });
     match up {
         Some(u) => {
             let q = u.rotation_to_y_up().as_dquat().normalize();
@@ -246,7 +248,6 @@ pub fn glb_bytes(
     if let Some(v) = view {
         let (cam, t, q) = camera(v);
         cameras.push(cam);
-        nodes[0]["children"] = json!([1, 2]);
         nodes.push(json!({ "name": "capture view", "camera": 0, "translation": t, "rotation": q }));
     }
     let mut doc = json!({
@@ -298,15 +299,8 @@ fn assemble_glb(doc: &Value, mut bin: Vec<u8>) -> Vec<u8> {
 }
 
 /// Writes [`glb_bytes`] to `path` atomically.
-pub fn write_glb(
-    path: &Path,
-    mesh: &Mesh,
-    vertex_albedo: &[Rgb],
-    objects: &[ObjectEstimate],
-    view: Option<&CameraView>,
-    up: Option<&UpDirection>,
-) -> Result<()> {
-    let bytes = glb_bytes(mesh, vertex_albedo, objects, view, up)?;
+pub fn write_glb(path: &Path, input: &ExportInput) -> Result<()> {
+    let bytes = glb_bytes(input)?;
     if bytes.len() > u32::MAX as usize {
         return Err(Error::Invalid(format!(
             "{}: {} bytes exceed the 4 GiB a GLB can hold",
@@ -349,21 +343,40 @@ pub fn parse_glb(bytes: &[u8]) -> std::result::Result<(Value, Vec<u8>), String> 
     Ok((doc, bin))
 }
 
+/// A node's `rotation` read back as a quaternion: the identity when the node has none or
+/// it is not four numbers. For tests and the export check.
+pub fn node_rotation(node: &Value) -> glam::Quat {
+    let q: Option<Vec<f32>> = node["rotation"]
+        .as_array()
+        .map(|q| q.iter().filter_map(|v| v.as_f64()).map(|v| v as f32).collect());
+    match q.as_deref() {
+        Some(&[x, y, z, w]) => glam::Quat::from_xyzw(x, y, z, w),
+        _ => glam::Quat::IDENTITY,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::camera::{Intrinsics, Pose};
-    use crate::up::{CameraUpSum, SignedAxis};
-    use glam::{Mat3, Quat, Vec3};
+    use crate::mesh::Mesh;
+    use crate::up::{CameraUpSum, SignedAxis, UpDirection};
+    use crate::Rgb;
+    use glam::{Mat3, Vec3};
 
-    /// A node's rotation as a quaternion (identity when absent).
-    fn rotation(node: &Value) -> Quat {
-        match node["rotation"].as_array() {
-            Some(q) => {
-                let q: Vec<f32> = q.iter().map(|v| v.as_f64().unwrap() as f32).collect();
-                Quat::from_xyzw(q[0], q[1], q[2], q[3])
-            }
-            None => Quat::IDENTITY,
+    fn input<'a>(
+        mesh: &'a Mesh,
+        vertex_albedo: &'a [Rgb],
+        objects: &'a [ObjectEstimate],
+        view: Option<&'a CameraView>,
+        up: Option<&'a UpDirection>,
+    ) -> ExportInput<'a> {
+        ExportInput {
+            mesh,
+            vertex_albedo,
+            objects,
+            view,
+            up,
         }
     }
 
@@ -394,8 +407,9 @@ mod tests {
             intrinsics,
         };
         let up = UpDirection::given(SignedAxis::PosZ, &CameraUpSum::default());
-        let (doc, _) = parse_glb(&glb_bytes(&mesh, &albedo, &objects, Some(&view), Some(&up)).unwrap()).unwrap();
-        let root = rotation(&doc["nodes"][0]);
+        let (doc, _) =
+            parse_glb(&glb_bytes(&input(&mesh, &albedo, &objects, Some(&view), Some(&up))).unwrap()).unwrap();
+        let root = node_rotation(&doc["nodes"][0]);
         assert!((root * Vec3::Z - Vec3::Y).length() < 1e-6, "{root:?}");
         assert_eq!(doc["nodes"][0]["children"], json!([1, 2]));
         assert_eq!(doc["nodes"][0]["extras"]["up"]["axis"], "+z");
@@ -408,7 +422,7 @@ mod tests {
             .map(|v| v.as_f64().unwrap() as f32)
             .collect();
         assert!((Vec3::from_slice(&t) - eye).length() < 1e-6);
-        let q = root * rotation(cam);
+        let q = root * node_rotation(cam);
         assert!(
             (q * Vec3::NEG_Z - root * Vec3::X).length() < 1e-5,
             "looks along the rotated +x"
@@ -426,8 +440,9 @@ mod tests {
             pose: Pose::from_rotation_translation(r, eye).unwrap_or(pose),
             ..view
         };
-        let (doc, _) = parse_glb(&glb_bytes(&mesh, &albedo, &objects, Some(&tilted), Some(&up)).unwrap()).unwrap();
-        assert!((rotation(&doc["nodes"][2]).length() - 1.0).abs() < 1e-6);
+        let (doc, _) =
+            parse_glb(&glb_bytes(&input(&mesh, &albedo, &objects, Some(&tilted), Some(&up))).unwrap()).unwrap();
+        assert!((node_rotation(&doc["nodes"][2]).length() - 1.0).abs() < 1e-6);
     }
 
     fn object(id: u32, roughness: f32, specular: f32, emission: Option<[f32; 3]>) -> ObjectEstimate {
@@ -459,7 +474,7 @@ mod tests {
             object(2, 0.3, 0.6, None),
             object(3, 1.0, 0.0, Some([20.0, 10.0, 5.0])),
         ];
-        let bytes = glb_bytes(&mesh, &albedo, &objects, None, None).unwrap();
+        let bytes = glb_bytes(&input(&mesh, &albedo, &objects, None, None)).unwrap();
         assert_eq!(bytes.len() % 4, 0);
         let (doc, bin) = parse_glb(&bytes).unwrap();
         assert_eq!(doc["buffers"][0]["byteLength"].as_u64().unwrap() as usize, bin.len());
@@ -541,7 +556,7 @@ mod tests {
             ]
         );
         assert!(
-            glb_bytes(&mesh, &albedo[..6], &objects, None, None).is_err(),
+            glb_bytes(&input(&mesh, &albedo[..6], &objects, None, None)).is_err(),
             "albedo of the wrong length"
         );
     }

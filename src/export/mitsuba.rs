@@ -60,7 +60,9 @@ use crate::render::estimated::{EstimatedMaterials, Reconstruction};
 use crate::render::SurfaceMaterial;
 use crate::snapshot::{CameraView, ObjectEstimate};
 use crate::up::UpDirection;
-use crate::{Error, Result, Rgb};
+use crate::{Error, Result};
+
+use super::ExportInput;
 
 /// The file name of the scene inside the export folder.
 pub const SCENE_FILE: &str = "scene.xml";
@@ -95,10 +97,7 @@ fn comment_text(s: &str) -> String {
 
 /// The default view when a snapshot has none (module docs).
 fn fallback_view(mesh: &Mesh, up: Option<&UpDirection>) -> CameraView {
-    let (lo, hi) = mesh.positions.iter().fold(
-        (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
-        |(lo, hi), &p| (lo.min(p), hi.max(p)),
-    );
+    let (lo, hi) = mesh.bounds();
     let centre = if lo.is_finite() && hi.is_finite() {
         0.5 * (lo + hi)
     } else {
@@ -119,20 +118,20 @@ fn fallback_view(mesh: &Mesh, up: Option<&UpDirection>) -> CameraView {
 }
 
 /// Writes the Mitsuba 3 scene of an estimate into `dir` (created): `meshes/object_<id>.ply`
-/// for every object of `mesh`, then `scene.xml` (each file atomically). `vertex_albedo` and
-/// `objects` as published ([`crate::snapshot::MaterialSnapshot`]); `view` is the default
-/// camera, `up` the capture's up direction for the fallback camera (module docs).
+/// for every object of the mesh, then `scene.xml` (each file atomically). The input's view
+/// is the default camera; without one, the fallback camera is upright by its up direction
+/// (module docs).
 ///
 /// Errors: a `vertex_albedo` whose length is not the vertex count, and IO errors (naming
 /// the file).
-pub fn write_scene(
-    dir: &Path,
-    mesh: &Mesh,
-    vertex_albedo: &[Rgb],
-    objects: &[ObjectEstimate],
-    view: Option<&CameraView>,
-    up: Option<&UpDirection>,
-) -> Result<()> {
+pub fn write_scene(dir: &Path, input: &ExportInput) -> Result<()> {
+    let ExportInput {
+        mesh,
+        vertex_albedo,
+        objects,
+        view,
+        up,
+    } = *input;
     let est = EstimatedMaterials::new(mesh, objects, vertex_albedo, Reconstruction::Full)
         .map_err(|e| Error::Invalid(format!("Mitsuba export to {}: {e}", dir.display())))?;
     let meshes = dir.join("meshes");
@@ -336,6 +335,22 @@ fn write_shape(x: &mut String, id: u32, rel: &str, smooth: bool, m: &SurfaceMate
 mod tests {
     use super::*;
     use crate::camera::{Intrinsics, Pose};
+    use crate::Rgb;
+
+    fn input<'a>(
+        mesh: &'a Mesh,
+        vertex_albedo: &'a [Rgb],
+        objects: &'a [ObjectEstimate],
+        view: Option<&'a CameraView>,
+    ) -> ExportInput<'a> {
+        ExportInput {
+            mesh,
+            vertex_albedo,
+            objects,
+            view,
+            up: None,
+        }
+    }
 
     fn object(
         id: u32,
@@ -383,7 +398,7 @@ mod tests {
             },
         };
         let dir = tempfile::tempdir().unwrap();
-        write_scene(dir.path(), &mesh, &albedo, &objects, Some(&view), None).unwrap();
+        write_scene(dir.path(), &input(&mesh, &albedo, &objects, Some(&view))).unwrap();
         let xml = std::fs::read_to_string(dir.path().join(SCENE_FILE)).unwrap();
         assert_eq!(xml.matches("<shape type=\"ply\"").count(), 4, "{xml}");
         assert_eq!(xml.matches("type=\"principled\"").count(), 1);
@@ -436,12 +451,12 @@ mod tests {
         .unwrap();
         let dir = tempfile::tempdir().unwrap();
         let objects = vec![object(1, Some([0.5; 3]), 1.0, 0.0, None)];
-        write_scene(dir.path(), &mesh, &[Rgb::splat(0.5); 3], &objects, None, None).unwrap();
+        write_scene(dir.path(), &input(&mesh, &[Rgb::splat(0.5); 3], &objects, None)).unwrap();
         let xml = std::fs::read_to_string(dir.path().join(SCENE_FILE)).unwrap();
         assert!(xml.contains("value=\"-1 0 0 1 0 -1 0 2 0 0 1 0 0 0 0 1\""), "{xml}");
         assert!(xml.contains("<default name=\"width\" value=\"640\"/>"));
         // A wrong albedo length is an error naming the counts.
-        let e = write_scene(dir.path(), &mesh, &[Rgb::ZERO; 2], &objects, None, None).unwrap_err();
+        let e = write_scene(dir.path(), &input(&mesh, &[Rgb::ZERO; 2], &objects, None)).unwrap_err();
         assert!(e.to_string().contains("2 vertices"), "{e}");
     }
 }

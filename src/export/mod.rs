@@ -12,21 +12,41 @@ pub mod mitsuba;
 use std::path::Path;
 
 use crate::mesh::Mesh;
-use crate::snapshot::{CameraView, ObjectEstimate};
+use crate::snapshot::{CameraView, MaterialSnapshot, ObjectEstimate};
 use crate::up::UpDirection;
 use crate::{Result, Rgb};
 
+/// What the exporters write: an estimate as published (a [`MaterialSnapshot`], or its files
+/// read back) on its mesh, with the capture's camera and up direction when known.
+#[derive(Clone, Copy, Debug)]
+pub struct ExportInput<'a> {
+    /// The mesh the estimate is defined on.
+    pub mesh: &'a Mesh,
+    /// Linear albedo per mesh vertex.
+    pub vertex_albedo: &'a [Rgb],
+    /// Per object, as published.
+    pub objects: &'a [ObjectEstimate],
+    /// The camera both exports carry (glTF `cameras[0]`, the Mitsuba sensor).
+    pub view: Option<&'a CameraView>,
+    /// The capture's up direction (the glTF's root rotation; the Mitsuba fallback sensor).
+    pub up: Option<&'a UpDirection>,
+}
+
+impl<'a> From<&'a MaterialSnapshot> for ExportInput<'a> {
+    fn from(s: &'a MaterialSnapshot) -> Self {
+        ExportInput {
+            mesh: &s.mesh,
+            vertex_albedo: &s.vertex_albedo,
+            objects: &s.objects,
+            view: s.view.as_ref(),
+            up: s.up.as_ref(),
+        }
+    }
+}
+
 /// Writes `materials.glb` and the Mitsuba scene folder `mitsuba/` of an estimate into `dir`
-/// (the scene's XML after its meshes). `view` is the camera both carry, `up` the capture's
-/// up direction (the glTF's root rotation; the Mitsuba scene's fallback sensor).
-pub fn write_exports(
-    dir: &Path,
-    mesh: &Mesh,
-    vertex_albedo: &[Rgb],
-    objects: &[ObjectEstimate],
-    view: Option<&CameraView>,
-    up: Option<&UpDirection>,
-) -> Result<()> {
-    gltf::write_glb(&dir.join("materials.glb"), mesh, vertex_albedo, objects, view, up)?;
-    mitsuba::write_scene(&dir.join("mitsuba"), mesh, vertex_albedo, objects, view, up)
+/// (the scene's XML after its meshes).
+pub fn write_exports(dir: &Path, input: &ExportInput) -> Result<()> {
+    gltf::write_glb(&dir.join("materials.glb"), input)?;
+    mitsuba::write_scene(&dir.join("mitsuba"), input)
 }

@@ -20,14 +20,7 @@ use crate::{Error, Result};
 /// ([`crate::io::published`]), then `materials.glb` and `mitsuba/` ([`crate::export`]).
 pub fn write_snapshot(dir: &Path, snap: &MaterialSnapshot) -> Result<()> {
     write_materials(dir, snap)?;
-    write_exports(
-        dir,
-        &snap.mesh,
-        &snap.vertex_albedo,
-        &snap.objects,
-        snap.view.as_ref(),
-        snap.up.as_ref(),
-    )
+    write_exports(dir, &snap.into())
 }
 
 /// Owner of the output folder and of the subscriber list: writes each snapshot and hands

@@ -190,7 +190,7 @@ pub struct BrdfFitOptions {
     pub significant_sigmas: f32,
     /// A lobe whose specular amount sits at its bound in every jackknife repeat is reported
     /// diffuse when it explains less than this fraction of the view-dependent variance
-    /// (`pinned_without_spread`). Default 0.5: the zoo's false lobes of that kind explain
+    /// ([`Self::reports_diffuse`]). Default 0.5: the zoo's false lobes of that kind explain
     /// 0.32-0.42, its real lobes at the bound 0.66-1.0.
     pub pinned_explained: f32,
     /// Standard errors of a cost difference within which a grid roughness belongs to the
@@ -201,14 +201,27 @@ pub struct BrdfFitOptions {
     pub refine_steps: u32,
 }
 
-/// A specular amount at its upper bound in every jackknife repeat (sigma 0): the data asks,
-/// in every subset of the elements, for a lobe stronger than any the model has. A real lobe
-/// at the model's limit (a strong sharp lobe whose dielectric Fresnel is not Schlick's)
-/// still explains most of the view-dependent variance (0.66-1.0 on the zoo); below
-/// `pinned_explained` it is something the model lacks: diffuse tables beside lamps under
-/// steep irradiance gradients explain 0.32-0.42 and are reported diffuse.
-fn pinned_without_spread(psi: f32, psi_sigma: f32, explained: f32, pinned_explained: f32) -> bool {
-    psi >= 1.0 && psi_sigma == 0.0 && explained < pinned_explained
+impl BrdfFitOptions {
+    /// Whether a fit of specular amount `psi` (jackknife sigma `psi_sigma`) explaining the
+    /// fraction `explained` of the view-dependent variance is reported diffuse:
+    /// - a specular amount below [`Self::diffuse_specular`];
+    /// - a specular amount at its upper bound in every jackknife repeat (sigma 0): the data
+    ///   asks, in every subset of the elements, for a lobe stronger than any the model has.
+    ///   A real lobe at the model's limit (a strong sharp lobe whose dielectric Fresnel is
+    ///   not Schlick's) still explains most of the view dependence (0.66-1.0 on the zoo);
+    ///   below [`Self::pinned_explained`] it is something the model lacks (diffuse tables
+    ///   beside lamps under steep irradiance gradients explain 0.32-0.42);
+    /// - a lobe explaining less than [`Self::diffuse_explained`], unless it is significant
+    ///   ([`Self::significant_explained`], [`Self::significant_sigmas`]; a sigma of 0 is no
+    ///   significance).
+    fn reports_diffuse(&self, psi: f32, psi_sigma: f32, explained: f32) -> bool {
+        let pinned = psi >= 1.0 && psi_sigma == 0.0;
+        let significant =
+            explained >= self.significant_explained && psi_sigma > 0.0 && psi >= self.significant_sigmas * psi_sigma;
+        psi < self.diffuse_specular
+            || (pinned && explained < self.pinned_explained)
+            || (explained < self.diffuse_explained && !significant)
+    }
 }
 
 impl Default for BrdfFitOptions {
@@ -417,12 +430,7 @@ impl ObjectBrdfFit {
             roughness_sigma: phi_sigma,
             specular_sigma: psi_sigma,
             roughness_range: [lo, hi],
-            diffuse_only: psi < self.opts.diffuse_specular
-                || pinned_without_spread(psi, psi_sigma, explained, self.opts.pinned_explained)
-                || (explained < self.opts.diffuse_explained
-                    && !(explained >= self.opts.significant_explained
-                        && psi_sigma > 0.0
-                        && psi >= self.opts.significant_sigmas * psi_sigma)),
+            diffuse_only: self.opts.reports_diffuse(psi, psi_sigma, explained),
             explained,
             curve,
             observations: self.stored.len(),
