@@ -214,7 +214,7 @@ impl BrdfFitOptions {
     /// - a lobe explaining less than [`Self::diffuse_explained`], unless it is significant
     ///   ([`Self::significant_explained`], [`Self::significant_sigmas`]; a sigma of 0 is no
     ///   significance).
-    fn reports_diffuse(&self, psi: f32, psi_sigma: f32, explained: f32) -> bool {
+    pub fn reports_diffuse(&self, psi: f32, psi_sigma: f32, explained: f32) -> bool {
         let pinned = psi >= 1.0 && psi_sigma == 0.0;
         let significant =
             explained >= self.significant_explained && psi_sigma > 0.0 && psi >= self.significant_sigmas * psi_sigma;
