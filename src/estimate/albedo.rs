@@ -31,8 +31,11 @@
 //!
 //! A candidate is only an **emitter** ([`ObjectAlbedo::emitter`]) when even light from the
 //! unobserved part of its elements' hemispheres could not explain it: with `c_e` an
-//! element's observed fraction, `E_obs` the part of its irradiance from observed surfaces
-//! ([`ElementIrradiance::observed_irradiance`]: filled light left out, it is a guess) and
+//! element's known fraction (observed, or on an emitter's unseen part), `E_obs` the part
+//! of its irradiance from observed surfaces ([`ElementIrradiance::observed_irradiance`]:
+//! filled light left out, it is a guess) and from the unseen parts of emitters, which shine at their emission
+//! ([`ElementIrradiance::emitted_fill_irradiance`]: a window seen over a quarter of its
+//! area lights a box beside it mostly from its unseen part), and
 //! `L_max` the brightest radiance observed on any object not found an emitter (per channel),
 //! `pi sum a L / sum a (E_obs + (1 - c_e) pi L_max) > 1` over the object's lit elements of
 //! area `a` (however little of an element's hemisphere was observed: the bound takes care
@@ -50,9 +53,9 @@
 //! that carries the lamp is brighter than any window), so an object whose radiance is
 //! [`DOMINANT_RATIO`] times what its observed light can reflect, with enough of its
 //! hemispheres observed, is an emitter as well.
-//! Candidates keep their role in the fills of unobserved surfaces
-//! ([`super::unobserved`]: their unseen part shines like the seen part), so this decision
-//! changes what is reported, not any other object's estimate.
+//! Candidates and emitters alike fill their unseen part at their emission
+//! ([`super::unobserved`]), so that a window found by its bound but not a candidate (its
+//! ratio of sums below 1) lights the room from its unseen part too.
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -169,9 +172,11 @@ struct EmitterSums {
     radiance: DVec3,
     /// `sum a`.
     area: f64,
-    /// `sum a (1 - c)`, `c` the element's observed fraction: the weight of unobserved light.
+    /// `sum a (1 - c - f)`, `c` the element's observed fraction and `f` its fraction on
+    /// emitters' unseen parts: the weight of unknown light.
     unobserved_area: f64,
-    /// `sum a E_obs` (the irradiance from observed directions).
+    /// `sum a (E_obs + E_emit)`: the irradiance from observed directions and from emitters'
+    /// unseen parts filled at their emission.
     observed_irradiance: DVec3,
     /// Frame samples behind the elements' diffuse radiance.
     samples: u64,
@@ -251,13 +256,15 @@ pub fn estimate_albedo(
         // The emitter test bounds the unobserved part of the hemisphere itself, so it takes
         // every lit element by its area, however little of its hemisphere was seen (a
         // window whose room behind the camera was never observed).
-        if !unlit && l.is_finite() && g.observed_irradiance.is_finite() {
+        if !unlit && l.is_finite() && g.observed_irradiance.is_finite() && g.emitted_fill_irradiance.is_finite() {
             let c = conf.clamp(0.0, 1.0) as f64;
+            let f = (g.emitted_fill_fraction as f64).clamp(0.0, 1.0 - c);
+            let known = g.observed_irradiance + g.emitted_fill_irradiance;
             let b = bounds.entry(el.object(e)).or_default();
             b.radiance += l.as_dvec3() * a;
             b.area += a;
-            b.unobserved_area += a * (1.0 - c);
-            b.observed_irradiance += g.observed_irradiance.as_dvec3() * a;
+            b.unobserved_area += a * (1.0 - c - f);
+            b.observed_irradiance += known.as_dvec3() * a;
             b.samples += d.used as u64;
         }
     }

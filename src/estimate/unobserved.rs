@@ -16,10 +16,14 @@
 //! - an object never observed reflects with the *prior*: the observed-area-weighted mean
 //!   albedo of the observed non-emitting objects ([`UnobservedOptions::default_albedo`]
 //!   when there is none);
-//! - an **emitter** candidate (apparent albedo above 1) is not a reflector: its unobserved
-//!   elements are given its mean observed radiance, i.e. the unseen part of a lamp is
-//!   assumed to shine like the seen part. A reflection model would make it as dark as a
-//!   wall, and an emitter's emission is not a function of its irradiance;
+//! - an **emitter** (a candidate, apparent albedo above 1, or an object the albedo report
+//!   finds an emitter by its bound) is not a reflector: its unobserved elements are given
+//!   its mean observed radiance ([`Fill::Emit`]), i.e. the unseen part of a lamp or of a
+//!   window seen over a fifth of its area is assumed to shine like the seen part. A
+//!   reflection model would make it as dark as a wall, and an emitter's emission is not a
+//!   function of its irradiance. This light is filled but known: the emitter test of
+//!   [`estimate_albedo`] counts it with the observed light
+//!   ([`ElementIrradiance::emitted_fill_irradiance`]);
 //! - an object observed but without an albedo estimate (no element confident enough) keeps
 //!   its mean observed radiance: data rather than a prior.
 //!
@@ -101,7 +105,7 @@ pub struct UnobservedSolution {
 pub fn fill_for(radiance: &ObjectRadiance, albedo: Option<(Rgb, bool)>, prior: Rgb) -> Fill {
     match (radiance.mean, albedo) {
         (None, _) => Fill::Reflect(prior),
-        (Some(m), Some((_, true))) => Fill::Constant(m),
+        (Some(m), Some((_, true))) => Fill::Emit(m),
         (_, Some((rho, false))) => Fill::Reflect(rho),
         (Some(m), None) => Fill::Constant(m),
     }
@@ -112,7 +116,7 @@ pub fn fill_for(radiance: &ObjectRadiance, albedo: Option<(Rgb, bool)>, prior: R
 fn prior_albedo(report: &AlbedoReport, objects: &BTreeMap<u32, ObjectRadiance>, default: Rgb) -> Rgb {
     let (mut acc, mut area) = (DVec3::ZERO, 0.0f64);
     for (id, o) in &report.objects {
-        if let (Some(a), false, Some(r)) = (o.albedo, o.emitter_candidate, objects.get(id)) {
+        if let (Some(a), false, Some(r)) = (o.albedo, o.emitter_candidate || o.emitter, objects.get(id)) {
             acc += a.as_dvec3() * r.observed_area;
             area += r.observed_area;
         }
@@ -174,7 +178,7 @@ pub fn solve_unobserved(
             .map(|(id, o)| {
                 let a = report.objects.get(id).and_then(|a| {
                     let rho = a.albedo.and(refl.get(id).copied());
-                    rho.map(|rho| (rho, a.emitter_candidate))
+                    rho.map(|rho| (rho, a.emitter_candidate || a.emitter))
                 });
                 (*id, fill_for(o, a, prior))
             })
@@ -280,7 +284,7 @@ mod tests {
         assert!((rho2.x as f64 / rho - 1.0).abs() < 0.03, "{rho2:?}");
         assert!(o2.confidence < 0.7, "{o2:?}");
         assert!(sol.albedo.objects[&1].emitter_candidate);
-        assert_eq!(sol.fills[&1], Fill::Constant(Rgb::ONE));
+        assert_eq!(sol.fills[&1], Fill::Emit(Rgb::ONE));
         assert_eq!(sol.fills[&3], Fill::Reflect(sol.prior));
         // The prior is object 2's albedo of the previous iterate.
         assert!((sol.prior - rho2).abs().max_element() < 0.03, "{:?}", sol.prior);

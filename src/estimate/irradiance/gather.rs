@@ -21,6 +21,8 @@ pub(super) enum Source {
     Observed(Rgb),
     /// A stand-in for an unobserved element (its object's mean, or a solved radiance).
     Filled(Rgb),
+    /// An unobserved element of an emitter, at the emitter's emission ([`super::Fill::Emit`]).
+    Emitted(Rgb),
     /// Nothing known: contributes zero.
     Unknown,
 }
@@ -116,7 +118,7 @@ impl IrradianceOperator {
         let lt = &*self.lights[e];
         let n = h.len().max(1) as f64;
         let pi = std::f64::consts::PI;
-        let (cosine, obs, fill) = self.cosine_sums(e, source);
+        let (cosine, obs, fill, emit) = self.cosine_sums(e, source);
         let mean_c = cosine.y1 / n;
         let var_c = if h.len() > 1 {
             ((cosine.y2 - n * mean_c * mean_c) / (n - 1.0)).max(0.0)
@@ -125,6 +127,7 @@ impl IrradianceOperator {
         };
         let mut irradiance = cosine.sum * (pi / n);
         let mut observed_irradiance = cosine.observed * (pi / n);
+        let mut emitted_irradiance = cosine.emitted * (pi / n);
         // In units of `E`: the cosine strategy's variance of the mean, then each light's.
         let mut mean_y = mean_c * pi;
         let mut var_y = var_c * pi * pi / n;
@@ -136,6 +139,7 @@ impl IrradianceOperator {
             let s = light_sums(samples, n, source);
             irradiance += s.sum / nl;
             observed_irradiance += s.observed / nl;
+            emitted_irradiance += s.emitted / nl;
             let m = s.y1 / nl;
             mean_y += m;
             if samples.len() > 1 {
@@ -153,6 +157,8 @@ impl IrradianceOperator {
             samples: h.len() as u32,
             observed_fraction: (obs as f64 / n) as f32,
             filled_fraction: (fill as f64 / n) as f32,
+            emitted_fill_irradiance: emitted_irradiance.as_vec3(),
+            emitted_fill_fraction: (emit as f64 / n) as f32,
             unknown_fraction: ((h.len() as u32 - obs - fill) as f64 / n) as f32,
             rel_std_error: rse,
         }
@@ -161,25 +167,30 @@ impl IrradianceOperator {
     /// The cosine strategy's sums over element `e`'s cached hits (each `w L`, with `w` the
     /// balance heuristic's weight where the hit is on a light it also has next-event samples
     /// towards, else 1; times `pi / n` they make `E`), and how many hits found observed and
-    /// filled sources.
-    fn cosine_sums<S: Sources + ?Sized>(&self, e: usize, source: &S) -> (StrategySums, u32, u32) {
+    /// filled sources, and of the filled ones how many an emitter's fill.
+    fn cosine_sums<S: Sources + ?Sized>(&self, e: usize, source: &S) -> (StrategySums, u32, u32, u32) {
         let el = &*self.elements;
         let h = &self.hits[e];
         let lt = &*self.lights[e];
         let n = h.len().max(1) as f64;
         let pi = std::f64::consts::PI;
         let mut sums = StrategySums::default();
-        let (mut obs, mut fill) = (0u32, 0u32);
+        let (mut obs, mut fill, mut emit) = (0u32, 0u32, 0u32);
         let mut next = 0usize;
         for (j, &t) in h.iter().enumerate() {
-            let (l, observed) = match source.source(t) {
+            let (l, kind) = match source.source(t) {
                 Some(Source::Observed(m)) => {
                     obs += 1;
-                    (m, true)
+                    (m, Kind::Observed)
                 }
                 Some(Source::Filled(m)) => {
                     fill += 1;
-                    (m, false)
+                    (m, Kind::Filled)
+                }
+                Some(Source::Emitted(m)) => {
+                    fill += 1;
+                    emit += 1;
+                    (m, Kind::Emitted)
                 }
                 Some(Source::Unknown) | None => continue,
             };
@@ -196,28 +207,39 @@ impl IrradianceOperator {
                     }
                 }
             }
-            sums.add(l.as_dvec3() * w, observed);
+            sums.add(l.as_dvec3() * w, kind);
         }
-        (sums, obs, fill)
+        (sums, obs, fill, emit)
     }
 }
 
-/// Running sums of one sampling strategy: of the weighted radiance, of its observed part,
-/// and the first two moments of its luminance.
+/// Where the radiance of a sample came from, for the partial sums of [`StrategySums`].
+#[derive(Clone, Copy, PartialEq)]
+enum Kind {
+    Observed,
+    Filled,
+    Emitted,
+}
+
+/// Running sums of one sampling strategy: of the weighted radiance, of its observed part and
+/// its emitter-filled part, and the first two moments of its luminance.
 #[derive(Default)]
 struct StrategySums {
     sum: DVec3,
     observed: DVec3,
+    emitted: DVec3,
     y1: f64,
     y2: f64,
 }
 
 impl StrategySums {
     #[inline]
-    fn add(&mut self, v: DVec3, observed: bool) {
+    fn add(&mut self, v: DVec3, kind: Kind) {
         self.sum += v;
-        if observed {
-            self.observed += v;
+        match kind {
+            Kind::Observed => self.observed += v,
+            Kind::Emitted => self.emitted += v,
+            Kind::Filled => {}
         }
         let y = luminance(v.as_vec3()) as f64;
         self.y1 += y;
@@ -235,15 +257,16 @@ fn light_sums<S: Sources + ?Sized>(samples: &[LightSample], n: f64, source: &S) 
         if smp.hit == HIT_MISS {
             continue;
         }
-        let (l, observed) = match source.source(smp.hit) {
-            Some(Source::Observed(m)) => (m, true),
-            Some(Source::Filled(m)) => (m, false),
+        let (l, kind) = match source.source(smp.hit) {
+            Some(Source::Observed(m)) => (m, Kind::Observed),
+            Some(Source::Filled(m)) => (m, Kind::Filled),
+            Some(Source::Emitted(m)) => (m, Kind::Emitted),
             Some(Source::Unknown) | None => continue,
         };
         let pc = smp.cos as f64 / pi;
         sums.add(
             l.as_dvec3() * (smp.cos as f64 * nl / (n * pc + nl * smp.pdf as f64)),
-            observed,
+            kind,
         );
     }
     sums

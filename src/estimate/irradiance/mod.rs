@@ -160,6 +160,12 @@ pub struct ElementIrradiance {
     pub observed_fraction: f32,
     /// Fraction that reached unobserved fronts filled with their object's mean.
     pub filled_fraction: f32,
+    /// The part of `irradiance` that came from unobserved fronts of emitters filled at their
+    /// emission ([`Fill::Emit`]), per channel: filled light, but known (an emitter's unseen
+    /// part shines like its seen part), unlike a reflector's guessed fill.
+    pub emitted_fill_irradiance: Rgb,
+    /// Fraction of samples (within `filled_fraction`) that reached such emitter fronts.
+    pub emitted_fill_fraction: f32,
     /// Fraction that contributed zero for lack of knowledge: misses, back sides, fronts of
     /// objects never observed.
     pub unknown_fraction: f32,
@@ -215,8 +221,11 @@ pub struct IrradianceOperator {
 pub enum Fill {
     /// A diffuse reflector of this albedo: `L = rho / pi E(element)`, solved for (radiosity).
     Reflect(Rgb),
-    /// A constant radiance (an emitter's mean observed emission, say).
+    /// A constant radiance (an object's mean observed radiance when it has no albedo).
     Constant(Rgb),
+    /// An emitter's unseen part at this emission (its mean observed radiance): constant like
+    /// [`Fill::Constant`], and counted in [`ElementIrradiance::emitted_fill_irradiance`].
+    Emit(Rgb),
     /// No estimate: rays reaching them contribute zero and count as unknown.
     Unknown,
 }

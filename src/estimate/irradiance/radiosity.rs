@@ -84,6 +84,7 @@ impl IrradianceOperator {
                     }
                     Fill::Reflect(_) => start,
                     Fill::Constant(l) => Source::Filled(l.max(Rgb::ZERO)),
+                    Fill::Emit(l) => Source::Emitted(l.max(Rgb::ZERO)),
                     Fill::Unknown => Source::Unknown,
                 }
             })
@@ -100,7 +101,7 @@ impl IrradianceOperator {
         let radiance = sources
             .iter()
             .map(|s| match s {
-                Source::Observed(m) | Source::Filled(m) => Some(*m),
+                Source::Observed(m) | Source::Filled(m) | Source::Emitted(m) => Some(*m),
                 Source::Unknown => None,
             })
             .collect();
