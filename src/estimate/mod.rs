@@ -14,7 +14,8 @@
 //!    A radiosity step fills unobserved elements (`L = rho / pi E`).
 //! 5. [`albedo`]: `rho = pi L_diffuse / E` per element and per object, with confidences
 //!    and emitter flags (apparent albedo above 1).
-//!    [`unobserved`]: the fixed point of albedo and the unobserved surfaces' solved light.
+//!    [`unobserved`]: the fixed point of albedo and the unobserved surfaces' solved light;
+//!    [`inferred`]: light no frame saw, inferred from what the observed surfaces need.
 //! 6. [`brdf_fit`]: per-object roughness and specular amount from the view-dependent
 //!    (element-centred) residual, with the supplement's importance-sampled estimator of
 //!    `I_nd` over a bounded reservoir of observations with cached rays.
@@ -22,6 +23,7 @@
 pub mod albedo;
 pub mod brdf_fit;
 pub mod element;
+pub mod inferred;
 pub mod irradiance;
 pub mod observe;
 pub mod radiance;
@@ -30,6 +32,7 @@ pub mod unobserved;
 
 pub use albedo::{confidence_taper, estimate_albedo, AlbedoOptions, AlbedoReport, ElementAlbedo, ObjectAlbedo};
 pub use element::{ElementOptions, SurfaceElements};
+pub use inferred::{infer_light, InferOptions, InferredEmitter, LightBalance};
 pub use irradiance::{ElementIrradiance, Fill, FilledGather, IrradianceOperator, IrradianceOptions};
 pub use observe::{
     observe_frame, observe_planned, BandOptions, FrameObservations, MaskBox, Observation, ObserveCounts,

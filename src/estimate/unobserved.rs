@@ -44,11 +44,12 @@
 //! mostly by unobserved surfaces keeps a low confidence, and is left out of its object's
 //! albedo below [`AlbedoOptions::min_confidence`].
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
-use glam::DVec3;
+use glam::{DVec3, Vec3};
 
 use super::albedo::{confidence_taper, estimate_albedo, AlbedoOptions, AlbedoReport};
+use super::inferred::{infer_light, InferOptions, LightBalance};
 use super::irradiance::{ElementIrradiance, Fill, IrradianceOperator};
 use super::radiance::{ObjectRadiance, RadianceField};
 use crate::Rgb;
@@ -69,6 +70,15 @@ pub struct UnobservedOptions {
     /// Albedo of never-observed surfaces when no observed object has an albedo yet.
     /// Default 0.5.
     pub default_albedo: Rgb,
+    /// The inference of light no frame saw ([`super::inferred`]), run at every iterate of
+    /// the fixed point; accepted light fills its regions as [`Fill::Inferred`].
+    pub infer: InferOptions,
+    /// Albedo of never-observed ceilings (objects whose faces look down along the capture's
+    /// up direction, when it is known), instead of the prior of the observed objects:
+    /// painted ceilings are white or nearly so, and the prior (walls, floors, furniture) is
+    /// far darker; a ceiling no frame saw still reflects much of the room's light back
+    /// down. `None`: the prior. Default 0.8 grey.
+    pub ceiling_albedo: Option<Rgb>,
 }
 
 impl Default for UnobservedOptions {
@@ -78,6 +88,8 @@ impl Default for UnobservedOptions {
             tolerance: 2e-3,
             bounces: 3,
             default_albedo: Rgb::splat(0.5),
+            infer: InferOptions::default(),
+            ceiling_albedo: Some(Rgb::splat(0.8)),
         }
     }
 }
@@ -98,6 +110,9 @@ pub struct UnobservedSolution {
     pub prior: Rgb,
     /// Albedo re-estimations done (at most [`UnobservedOptions::albedo_iterations`]).
     pub iterations: u32,
+    /// Whether the known light accounts for the observed radiance, and the light inferred
+    /// where it does not (the last iterate's, [`infer_light`]).
+    pub light: LightBalance,
 }
 
 /// The fill of one object (module docs) given its radiance aggregate and, when it has an
@@ -135,11 +150,20 @@ fn prior_albedo(report: &AlbedoReport, objects: &BTreeMap<u32, ObjectRadiance>, 
 pub fn solve_unobserved(
     op: &IrradianceOperator,
     field: &RadianceField,
+    up: Option<Vec3>,
     albedo_opts: &AlbedoOptions,
     opts: &UnobservedOptions,
 ) -> UnobservedSolution {
     let objects = field.objects();
     let el = field.elements();
+    let ceilings = match (up, opts.ceiling_albedo) {
+        (Some(up), Some(_)) => never_observed_ceilings(field, up),
+        _ => BTreeSet::new(),
+    };
+    let ceiling = |id: &u32, f: Fill| match (f, opts.ceiling_albedo) {
+        (Fill::Reflect(_), Some(rho)) if ceilings.contains(id) => Fill::Reflect(rho),
+        (f, _) => f,
+    };
     let mut prior = opts.default_albedo;
     let mut fills: BTreeMap<u32, Fill> = objects
         .iter()
@@ -148,10 +172,14 @@ pub fn solve_unobserved(
                 Some(m) => Fill::Constant(m),
                 None => Fill::Reflect(prior),
             };
-            (*id, f)
+            (*id, ceiling(id, f))
         })
         .collect();
-    let any_unobserved = (0..el.len() as u32).any(|e| !field.is_observed(e));
+    let partly_unseen: BTreeSet<u32> = (0..el.len() as u32)
+        .filter(|&e| !field.is_observed(e))
+        .map(|e| el.object(e))
+        .collect();
+    let any_unobserved = !partly_unseen.is_empty();
     let mut k = 0;
     let mut converged = false;
     loop {
@@ -161,7 +189,37 @@ pub fn solve_unobserved(
             opts.bounces,
         );
         let report = estimate_albedo(field, &g.irradiance, albedo_opts);
-        if k >= opts.albedo_iterations || !any_unobserved || converged {
+        // The objects whose unseen part is a reflector may emit light no frame saw.
+        let regions: BTreeMap<u32, Rgb> = fills
+            .iter()
+            .filter(|(id, _)| partly_unseen.contains(id))
+            .filter(|(id, _)| opts.infer.partly_observed_regions || objects.get(id).is_none_or(|o| o.mean.is_none()))
+            .filter_map(|(id, f)| match f {
+                Fill::Reflect(_) => Some((*id, Rgb::ZERO)),
+                Fill::Inferred { emission, .. } => Some((*id, *emission)),
+                _ => None,
+            })
+            .collect();
+        let mut light = infer_light(op, field, &g.irradiance, &report, &regions, albedo_opts, &opts.infer);
+        let stop = k >= opts.albedo_iterations || !any_unobserved || converged;
+        if stop && !light.accepted && fills.values().any(|f| matches!(f, Fill::Inferred { .. })) {
+            // The last iterate rejects the light an earlier one accepted: solve once more
+            // without it, so that the solution never holds light it does not report.
+            for f in fills.values_mut() {
+                if let Fill::Inferred { albedo, .. } = *f {
+                    *f = Fill::Reflect(albedo);
+                }
+            }
+            converged = true;
+            continue;
+        }
+        if stop {
+            if light.accepted && !fills.values().any(|f| matches!(f, Fill::Inferred { .. })) {
+                // Accepted by the last iterate only: not in the solution, so reported as
+                // unexplained light, not as inferred light.
+                light.accepted = false;
+                light.emitters.clear();
+            }
             return UnobservedSolution {
                 irradiance: g.irradiance,
                 albedo: report,
@@ -169,8 +227,10 @@ pub fn solve_unobserved(
                 fills,
                 prior,
                 iterations: k,
+                light,
             };
         }
+        let inferred: BTreeMap<u32, Rgb> = light.emitters.iter().map(|x| (x.object, x.emission)).collect();
         prior = prior_albedo(&report, &objects, opts.default_albedo);
         let refl = reflectance(field, &g.irradiance, albedo_opts);
         let next: BTreeMap<u32, Fill> = objects
@@ -180,16 +240,50 @@ pub fn solve_unobserved(
                     let rho = a.albedo.and(refl.get(id).copied());
                     rho.map(|rho| (rho, a.emitter_candidate || a.emitter))
                 });
-                (*id, fill_for(o, a, prior))
+                let f = match (ceiling(id, fill_for(o, a, prior)), inferred.get(id)) {
+                    (Fill::Reflect(albedo), Some(&emission)) => Fill::Inferred { albedo, emission },
+                    (f, _) => f,
+                };
+                (*id, f)
             })
             .collect();
+        let close = |x: Rgb, y: Rgb, rel: f32| (x - y).abs().max_element() <= opts.tolerance.max(rel * y.max_element());
         converged = next.iter().all(|(id, f)| match (f, fills.get(id)) {
-            (Fill::Reflect(x), Some(Fill::Reflect(y))) => (*x - *y).abs().max_element() <= opts.tolerance,
+            (Fill::Reflect(x), Some(Fill::Reflect(y))) => close(*x, *y, 0.0),
+            (
+                Fill::Inferred {
+                    albedo: x,
+                    emission: lx,
+                },
+                Some(Fill::Inferred {
+                    albedo: y,
+                    emission: ly,
+                }),
+            ) => close(*x, *y, 0.0) && close(*lx, *ly, 0.01),
             (f, g) => Some(f) == g,
         });
         fills = next;
         k += 1;
     }
+}
+
+/// The never-observed objects whose faces look down along `up`: the area-weighted sum of
+/// their face normals within about 25 degrees of `-up` and at least 0.9 of their area (a
+/// flat, downward-facing surface, not a box whose normals cancel): ceilings no frame saw.
+fn never_observed_ceilings(field: &RadianceField, up: Vec3) -> BTreeSet<u32> {
+    let el = field.elements();
+    let mut normal: BTreeMap<u32, (Vec3, f32, bool)> = BTreeMap::new();
+    for e in 0..el.len() as u32 {
+        let s = normal.entry(el.object(e)).or_insert((Vec3::ZERO, 0.0, false));
+        s.0 += el.normal(e) * el.area(e);
+        s.1 += el.area(e);
+        s.2 |= field.is_observed(e);
+    }
+    normal
+        .into_iter()
+        .filter(|(_, (n, area, seen))| !seen && *area > 0.0 && n.dot(up) < -0.9 * area)
+        .map(|(id, _)| id)
+        .collect()
 }
 
 /// Per object, the reflectance of its observed elements for filling: `pi sum w L / sum w E`
@@ -277,7 +371,7 @@ mod tests {
             bounces: 10,
             ..Default::default()
         };
-        let sol = solve_unobserved(&op, &field, &albedo_opts, &opts);
+        let sol = solve_unobserved(&op, &field, None, &albedo_opts, &opts);
         let o2 = sol.albedo.objects[&2];
         let rho2 = o2.albedo.unwrap();
         println!("object 2 albedo {rho2:?} (truth {rho}), prior {:?}", sol.prior);
@@ -313,6 +407,7 @@ mod tests {
         let first = solve_unobserved(
             &op,
             &field,
+            None,
             &albedo_opts,
             &UnobservedOptions {
                 albedo_iterations: 0,

@@ -105,11 +105,29 @@ impl<'a> Solver<'a> {
     fn snapshot(&mut self, st: &EstimatorState) -> Arc<MaterialSnapshot> {
         use rayon::prelude::*;
         self.version += 1;
+        let up = match self.opts.up {
+            Some(axis) => Some(UpDirection::given(axis, &st.camera_up)),
+            None => UpDirection::detect(&st.camera_up, &self.mesh),
+        };
         let solved = solve_unobserved(
             &st.irradiance,
             &st.field,
+            up.as_ref().map(|u| glam::Vec3::from_array(u.direction)),
             &self.opts.albedo,
             &UnobservedOptions::default(),
+        );
+        log::debug!(
+            "snapshot {} light: unexplained {:.3} accepted {} gain {:.3} F {:.1} ({} elements, {} objects, {} regions) {:?} after {} iterations",
+            self.version,
+            solved.light.unexplained,
+            solved.light.accepted,
+            solved.light.gain,
+            solved.light.f_statistic,
+            solved.light.elements,
+            solved.light.objects,
+            solved.light.regions,
+            solved.light.emitters,
+            solved.iterations
         );
         // Incident radiance for the BRDF fits: the field's mean, unobserved elements as solved.
         let radiance: Vec<Rgb> = solved.radiance.iter().map(|r| r.unwrap_or(Rgb::ZERO)).collect();
@@ -173,10 +191,7 @@ impl<'a> Solver<'a> {
             vertex_albedo,
             vertex_confidence,
             view: st.last_view,
-            up: match self.opts.up {
-                Some(axis) => Some(UpDirection::given(axis, &st.camera_up)),
-                None => UpDirection::detect(&st.camera_up, &self.mesh),
-            },
+            up,
             mesh: self.mesh.clone(),
         })
     }

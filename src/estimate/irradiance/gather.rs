@@ -104,6 +104,27 @@ impl IrradianceOperator {
             .collect()
     }
 
+    /// Element `e`'s cosine samples, and how many of them reached the front of an element of
+    /// each group (`group(hit element)`; `None` leaves a hit out), by ascending group. With
+    /// cosine-distributed samples, `pi count / samples` is the irradiance a group sends to
+    /// `e` per unit of its radiance (the geometry factor of the inference of unseen light,
+    /// [`crate::estimate::inferred`]). `(0, [])` for an element without samples.
+    pub fn hit_counts(&self, e: u32, group: &dyn Fn(u32) -> Option<u32>) -> (u32, Vec<(u32, u32)>) {
+        let Some(h) = self.hits.get(e as usize) else {
+            return (0, Vec::new());
+        };
+        let mut counts: BTreeMap<u32, u32> = BTreeMap::new();
+        for &t in h.iter() {
+            if t == HIT_MISS || t == super::HIT_BACK {
+                continue;
+            }
+            if let Some(k) = group(t) {
+                *counts.entry(k).or_default() += 1;
+            }
+        }
+        (h.len() as u32, counts.into_iter().collect())
+    }
+
     pub(super) fn gather_sources(&self, source: &[Source]) -> Vec<Option<ElementIrradiance>> {
         (0..self.hits.len())
             .into_par_iter()

@@ -226,6 +226,15 @@ pub enum Fill {
     /// An emitter's unseen part at this emission (its mean observed radiance): constant like
     /// [`Fill::Constant`], and counted in [`ElementIrradiance::emitted_fill_irradiance`].
     Emit(Rgb),
+    /// A diffuse reflector of this albedo that also emits light inferred for it
+    /// ([`crate::estimate::inferred`]): `L = rho / pi E + L_e`, solved like
+    /// [`Fill::Reflect`]; filled light, a guess like any reflector's.
+    Inferred {
+        /// The reflector's albedo.
+        albedo: Rgb,
+        /// The inferred emission `L_e`.
+        emission: Rgb,
+    },
     /// No estimate: rays reaching them contribute zero and count as unknown.
     Unknown,
 }

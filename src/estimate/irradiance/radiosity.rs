@@ -66,7 +66,7 @@ impl IrradianceOperator {
         let el = &*self.elements;
         let objects = field.objects();
         let object_mean = |e: u32| objects.get(&el.object(e)).and_then(|o| o.mean);
-        let mut reflect: Vec<(usize, Rgb)> = Vec::new();
+        let mut reflect: Vec<(usize, Rgb, Rgb)> = Vec::new();
         let mut sources: Vec<Source> = (0..el.len() as u32)
             .map(|e| {
                 if let Some(m) = field.mean(e) {
@@ -76,13 +76,25 @@ impl IrradianceOperator {
                     Some(m) => Source::Filled(m),
                     None => Source::Unknown,
                 };
+                let with_emission = |s: Source, le: Rgb| match s {
+                    Source::Filled(m) => Source::Filled(m + le),
+                    _ => Source::Filled(le),
+                };
                 match fill(el.object(e)) {
                     Fill::Reflect(rho) if !self.hits[e as usize].is_empty() => {
                         let rho = rho.clamp(Rgb::ZERO, Rgb::ONE);
-                        reflect.push((e as usize, rho / std::f32::consts::PI));
+                        reflect.push((e as usize, rho / std::f32::consts::PI, Rgb::ZERO));
                         start
                     }
                     Fill::Reflect(_) => start,
+                    Fill::Inferred { albedo, emission } => {
+                        let le = emission.max(Rgb::ZERO);
+                        if !self.hits[e as usize].is_empty() {
+                            let rho = albedo.clamp(Rgb::ZERO, Rgb::ONE);
+                            reflect.push((e as usize, rho / std::f32::consts::PI, le));
+                        }
+                        with_emission(start, le)
+                    }
                     Fill::Constant(l) => Source::Filled(l.max(Rgb::ZERO)),
                     Fill::Emit(l) => Source::Emitted(l.max(Rgb::ZERO)),
                     Fill::Unknown => Source::Unknown,
@@ -92,9 +104,9 @@ impl IrradianceOperator {
         for _ in 0..bounces {
             let next: Vec<Rgb> = reflect
                 .par_iter()
-                .map(|&(e, k)| k * self.gather_one(e, &sources).irradiance)
+                .map(|&(e, k, le)| k * self.gather_one(e, &sources).irradiance + le)
                 .collect();
-            for (&(e, _), l) in reflect.iter().zip(next) {
+            for (&(e, _, _), l) in reflect.iter().zip(next) {
                 sources[e] = Source::Filled(l);
             }
         }

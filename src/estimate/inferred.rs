@@ -1,0 +1,521 @@
+//! Light no frame saw: emission inferred on unobserved surfaces from what the observed
+//! surfaces need, and the share of their light that the known light does not account for.
+//!
+//! A capture walked at eye height misses the ceiling and the lamps on it; their light is
+//! absent from every irradiance, and every albedo `pi L / E` reads high. The observed
+//! radiance over-determines the light, though: an object has one albedo over elements that
+//! receive different shares of the missing light (a wall's top sees more of the ceiling
+//! than its foot), so what makes an object's elements agree is the missing light.
+//!
+//! **Model.** For an observed element `i` of a diffuse object `o` (not an emitter), with
+//! `a_i = pi L_i` (its robust diffuse radiance), `b_i` the irradiance the known light gives
+//! it (observed surfaces, emitters' fills, reflectors' fills) and `G_ik = pi n_ik / n_i` the
+//! irradiance per unit radiance from the unobserved part of region `k` (`n_ik` of its
+//! `n_i` cosine samples reached it; a region is an object whose unobserved part is filled
+//! as a reflector):
+//!
+//! `a_i t_o = b_i + sum_k G_ik L_k`, `t_o = 1 / rho_o`, `L_k >= 0`.
+//!
+//! It is linear in `(t_o, L_k)`. Each residual is relative (divided by the element's
+//! current irradiance) and weighted by the albedo weights (area x confidence x taper,
+//! [`super::albedo`]), normalised to the same total per object, so that a floor of a
+//! thousand elements does not outvote a wall of fifty. The `t_o` are eliminated in closed
+//! form (per object the residual is projected orthogonally to its `a`), leaving a small
+//! non-negative least-squares problem in the `L_k` (one per region and channel), solved by
+//! projected coordinate descent on its normal equations.
+//!
+//! **Accepted only when the data ask for it.** Texture, glossiness the robust diffuse
+//! estimate kept and Monte Carlo noise also make an object's elements disagree, but not in
+//! the pattern of a region's geometry factors. The inferred light is accepted when it
+//! removes at least [`InferOptions::min_gain`] of the residual sum of squares *and* its
+//! F statistic (the reduction per unknown against the remaining residual per degree of
+//! freedom) exceeds [`InferOptions::min_f`]. Uncertainties are the least-squares ones
+//! (`s^2 (M^T M)^-1` over the active unknowns); regions that the solve cannot tell apart
+//! (a ceiling's unseen part and a panel in it) share their light between them with large
+//! sigmas, while their total power stays determined.
+//!
+//! **Unexplained light.** [`LightBalance::unexplained`] is the share of the fitted
+//! elements' irradiance that the fit attributes to light from unobserved surfaces beyond
+//! their reflector fills (luminance, weighted as the fit): 0 when the known light accounts
+//! for what the surfaces send; reported whether or not the inference was accepted, so that
+//! a snapshot says when its light does not add up.
+
+use std::collections::BTreeMap;
+
+use glam::DVec3;
+
+use super::albedo::{confidence_taper, AlbedoOptions, AlbedoReport};
+use super::irradiance::{ElementIrradiance, IrradianceOperator};
+use super::radiance::RadianceField;
+use crate::color::luminance;
+use crate::Rgb;
+
+/// Settings of [`infer_light`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InferOptions {
+    /// Infer light at all (false: the fit still runs and reports [`LightBalance`], nothing
+    /// is accepted). Default true.
+    pub enabled: bool,
+    /// Elements an object needs in the fit to take part. Default 8.
+    pub min_elements: usize,
+    /// Share of the residual sum of squares the inferred light must remove. Default 0.25.
+    pub min_gain: f64,
+    /// F statistic the inferred light must exceed. Default 30.
+    pub min_f: f64,
+    /// A region takes part when the fitted elements' samples reach it with at least this
+    /// mean share (each object weighing the same). Default 0.002.
+    pub min_region_share: f64,
+    /// Edge of the cubic cells the fit sums its elements over, per object (module docs,
+    /// "Cells"), m; 0 fits every element on its own. Default 0.5.
+    pub cell_size: f32,
+    /// Let the unobserved parts of partly observed objects emit too, not only objects no
+    /// frame saw (module docs, "Regions"). Default false.
+    pub partly_observed_regions: bool,
+}
+
+impl Default for InferOptions {
+    fn default() -> Self {
+        InferOptions {
+            enabled: true,
+            min_elements: 8,
+            min_gain: 0.25,
+            min_f: 30.0,
+            min_region_share: 0.002,
+            cell_size: 0.5,
+            partly_observed_regions: false,
+        }
+    }
+}
+
+/// Emission inferred on the unobserved part of one object.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InferredEmitter {
+    /// Object id.
+    pub object: u32,
+    /// Inferred radiance of its unobserved elements, per channel (linear).
+    pub emission: Rgb,
+    /// One-sigma uncertainty of `emission` (least squares; module docs).
+    pub sigma: Rgb,
+    /// Area of its unobserved elements, m^2.
+    pub area: f64,
+}
+
+impl InferredEmitter {
+    /// Radiant flux of a Lambertian emitter of this radiance and area, `pi L A`, per channel.
+    pub fn power(&self) -> DVec3 {
+        self.emission.as_dvec3() * (std::f64::consts::PI * self.area)
+    }
+}
+
+/// The result of [`infer_light`]: whether the known light accounts for the observed
+/// radiance, and the light inferred where it does not.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LightBalance {
+    /// Share of the fitted elements' irradiance attributed to light from unobserved
+    /// surfaces beyond their fills (module docs, "Unexplained light"), in `[0, 1]`.
+    pub unexplained: f32,
+    /// True when the inferred light passed the tests and is part of the solution.
+    pub accepted: bool,
+    /// The inferred emitters (those with emission above zero in some channel); empty
+    /// unless `accepted`.
+    pub emitters: Vec<InferredEmitter>,
+    /// Share of the residual sum of squares the inferred light removes.
+    pub gain: f32,
+    /// The F statistic of the inferred light (module docs).
+    pub f_statistic: f32,
+    /// Elements, objects and regions in the fit.
+    pub elements: usize,
+    /// Objects in the fit.
+    pub objects: usize,
+    /// Regions (unobserved parts of objects) the fit could light.
+    pub regions: usize,
+}
+
+/// One element of the fit.
+struct Row {
+    object: u32,
+    centre: glam::Vec3,
+    weight: f64,
+    radiance: DVec3,
+    irradiance: DVec3,
+    /// `(region column, G)` pairs.
+    geometry: Vec<(usize, f64)>,
+}
+
+/// Solves for the light of unobserved surfaces that the observed diffuse surfaces need
+/// (module docs). `regions` maps each object whose unobserved part may emit (filled as a
+/// reflector) to the emission currently inferred for it (zero at first); `irradiance` is
+/// the gather that includes that emission.
+pub fn infer_light(
+    op: &IrradianceOperator,
+    field: &RadianceField,
+    irradiance: &[Option<ElementIrradiance>],
+    report: &AlbedoReport,
+    regions: &BTreeMap<u32, Rgb>,
+    albedo_opts: &AlbedoOptions,
+    opts: &InferOptions,
+) -> LightBalance {
+    let el = field.elements();
+    let pi = std::f64::consts::PI;
+    let columns: Vec<u32> = regions.keys().copied().collect();
+    let column_of: BTreeMap<u32, usize> = columns.iter().enumerate().map(|(i, id)| (*id, i)).collect();
+    let group = |t: u32| -> Option<u32> {
+        if (t as usize) < el.len() && !field.is_observed(t) {
+            column_of.get(&el.object(t)).map(|&c| c as u32)
+        } else {
+            None
+        }
+    };
+    // The fitted elements, grouped by object.
+    let mut by_object: BTreeMap<u32, Vec<Row>> = BTreeMap::new();
+    for e in 0..el.len() as u32 {
+        let o = el.object(e);
+        let Some(a) = report.objects.get(&o) else { continue };
+        if a.albedo.is_none() || a.emitter || a.emitter_candidate {
+            continue;
+        }
+        let (Some(d), Some(Some(g))) = (field.diffuse(e), irradiance.get(e as usize)) else {
+            continue;
+        };
+        let taper = confidence_taper(g.observed_fraction, albedo_opts);
+        if taper <= 0.0 || !d.radiance.is_finite() || !g.irradiance.is_finite() || g.irradiance.min_element() <= 0.0 {
+            continue;
+        }
+        let (n, counts) = op.hit_counts(e, &group);
+        if n == 0 {
+            continue;
+        }
+        let c = el.corners(e);
+        let centre = (c[0] + c[1] + c[2]) / 3.0;
+        by_object.entry(o).or_default().push(Row {
+            object: o,
+            centre,
+            weight: el.area(e) as f64 * g.observed_fraction as f64 * taper,
+            radiance: d.radiance.as_dvec3(),
+            irradiance: g.irradiance.as_dvec3(),
+            geometry: counts
+                .into_iter()
+                .map(|(k, c)| (k as usize, pi * c as f64 / n as f64))
+                .collect(),
+        });
+    }
+    by_object.retain(|_, rows| rows.len() >= opts.min_elements.max(2));
+    // Rows summed over cells of `cell_size`: the model is linear, so a weighted sum of its
+    // equations is one, with the geometry factors' sampling noise averaged.
+    let cell_size = opts.cell_size;
+    if cell_size > 0.0 {
+        for rows in by_object.values_mut() {
+            let mut cells: BTreeMap<[i32; 3], Row> = BTreeMap::new();
+            for r in rows.drain(..) {
+                let key = (r.centre / cell_size).floor().as_ivec3().to_array();
+                let c = cells.entry(key).or_insert_with(|| Row {
+                    object: r.object,
+                    centre: r.centre,
+                    weight: 0.0,
+                    radiance: DVec3::ZERO,
+                    irradiance: DVec3::ZERO,
+                    geometry: Vec::new(),
+                });
+                c.weight += r.weight;
+                c.radiance += r.radiance * r.weight;
+                c.irradiance += r.irradiance * r.weight;
+                for (k, g) in r.geometry {
+                    match c.geometry.iter_mut().find(|x| x.0 == k) {
+                        Some(x) => x.1 += g * r.weight,
+                        None => c.geometry.push((k, g * r.weight)),
+                    }
+                }
+            }
+            *rows = cells
+                .into_values()
+                .filter(|c| c.weight > 0.0)
+                .map(|mut c| {
+                    c.radiance /= c.weight;
+                    c.irradiance /= c.weight;
+                    for x in &mut c.geometry {
+                        x.1 /= c.weight;
+                    }
+                    c
+                })
+                .collect();
+        }
+        by_object.retain(|_, rows| rows.len() >= 2);
+    }
+    let mut rows: Vec<Row> = Vec::new();
+    for (_, mut r) in by_object {
+        let total: f64 = r.iter().map(|x| x.weight).sum();
+        if total <= 0.0 {
+            continue;
+        }
+        for x in &mut r {
+            x.weight /= total;
+        }
+        rows.extend(r);
+    }
+    let objects = {
+        let mut ids: Vec<u32> = rows.iter().map(|r| r.object).collect();
+        ids.dedup();
+        ids.len()
+    };
+    let mut balance = LightBalance {
+        elements: rows.len(),
+        objects,
+        ..Default::default()
+    };
+    if objects == 0 || columns.is_empty() {
+        return balance;
+    }
+    // Regions that enough of the fit reaches.
+    let mut share = vec![0.0f64; columns.len()];
+    for r in &rows {
+        for &(k, g) in &r.geometry {
+            share[k] += r.weight * g / pi;
+        }
+    }
+    let active: Vec<usize> = (0..columns.len())
+        .filter(|&k| share[k] / objects as f64 >= opts.min_region_share)
+        .collect();
+    balance.regions = active.len();
+    if active.is_empty() {
+        return balance;
+    }
+    let slot: BTreeMap<usize, usize> = active.iter().enumerate().map(|(i, &k)| (k, i)).collect();
+    let kk = active.len();
+    let old: Vec<DVec3> = active.iter().map(|&k| regions[&columns[k]].as_dvec3()).collect();
+    let mut emission = vec![DVec3::ZERO; kk];
+    let mut sigma = vec![DVec3::ZERO; kk];
+    let (mut rss0, mut rss1, mut unknowns) = (0.0f64, 0.0f64, 0usize);
+    let mut per_channel = Vec::with_capacity(3);
+    for c in 0..3 {
+        // Scaled rows: q (the known light's part) and M (the regions' geometry), projected
+        // per object orthogonally to its radiance column.
+        let mut q = vec![0.0f64; rows.len()];
+        let mut m = vec![0.0f64; rows.len() * kk];
+        let mut a = vec![0.0f64; rows.len()];
+        for (i, r) in rows.iter().enumerate() {
+            let s = r.irradiance[c];
+            let sw = r.weight.sqrt() / s;
+            let mut b = r.irradiance[c];
+            for &(k, g) in &r.geometry {
+                if let Some(&j) = slot.get(&k) {
+                    b -= g * old[j][c];
+                    m[i * kk + j] = sw * g;
+                }
+            }
+            q[i] = sw * b;
+            a[i] = sw * pi * r.radiance[c];
+        }
+        let mut start = 0;
+        while start < rows.len() {
+            let mut end = start;
+            while end < rows.len() && rows[end].object == rows[start].object {
+                end += 1;
+            }
+            let aa: f64 = a[start..end].iter().map(|x| x * x).sum();
+            if aa > 0.0 {
+                let dot: f64 = (start..end).map(|i| a[i] * q[i]).sum::<f64>() / aa;
+                for i in start..end {
+                    q[i] -= a[i] * dot;
+                }
+                for j in 0..kk {
+                    let dot: f64 = (start..end).map(|i| a[i] * m[i * kk + j]).sum::<f64>() / aa;
+                    for i in start..end {
+                        m[i * kk + j] -= a[i] * dot;
+                    }
+                }
+            }
+            start = end;
+        }
+        // Normal equations of min |q + M L|^2, L >= 0.
+        let mut h = vec![0.0f64; kk * kk];
+        let mut g = vec![0.0f64; kk];
+        for i in 0..rows.len() {
+            let row = &m[i * kk..(i + 1) * kk];
+            for j in 0..kk {
+                if row[j] == 0.0 {
+                    continue;
+                }
+                g[j] += row[j] * q[i];
+                for l in 0..kk {
+                    h[j * kk + l] += row[j] * row[l];
+                }
+            }
+        }
+        let q2: f64 = q.iter().map(|x| x * x).sum();
+        let l = nonnegative_least_squares(&h, &g, kk);
+        let mut r2 = q2;
+        for j in 0..kk {
+            r2 += 2.0 * g[j] * l[j];
+            for k in 0..kk {
+                r2 += l[j] * h[j * kk + k] * l[k];
+            }
+        }
+        let r2 = r2.max(0.0);
+        rss0 += q2;
+        rss1 += r2;
+        unknowns += l.iter().filter(|x| **x > 0.0).count();
+        for j in 0..kk {
+            emission[j][c] = l[j];
+        }
+        per_channel.push((h, l, r2));
+    }
+    let dof = (3 * rows.len()).saturating_sub(3 * objects + unknowns).max(1) as f64;
+    let s2 = rss1 / dof;
+    for (c, (h, l, _)) in per_channel.iter().enumerate() {
+        let act: Vec<usize> = (0..kk).filter(|&j| l[j] > 0.0).collect();
+        if let Some(inv) = inverse(h, kk, &act) {
+            for (x, &j) in act.iter().enumerate() {
+                sigma[j][c] = (s2 * inv[x * act.len() + x]).max(0.0).sqrt();
+            }
+        }
+    }
+    balance.gain = if rss0 > 0.0 { ((rss0 - rss1) / rss0) as f32 } else { 0.0 };
+    balance.f_statistic = if unknowns > 0 && s2 > 0.0 {
+        (((rss0 - rss1) / unknowns as f64) / s2) as f32
+    } else {
+        0.0
+    };
+    // The inferred light's share of each fitted element's irradiance.
+    let (mut num, mut den) = (0.0f64, 0.0f64);
+    for r in &rows {
+        let mut extra = DVec3::ZERO;
+        let mut before = DVec3::ZERO;
+        for &(k, g) in &r.geometry {
+            if let Some(&j) = slot.get(&k) {
+                extra += emission[j] * g;
+                before += old[j] * g;
+            }
+        }
+        let known = (r.irradiance - before).max(DVec3::ZERO);
+        let y_extra = luminance(extra.as_vec3()) as f64;
+        let y_total = luminance((known + extra).as_vec3()) as f64;
+        if y_total > 0.0 {
+            num += r.weight * y_extra / y_total;
+            den += r.weight;
+        }
+    }
+    balance.unexplained = if den > 0.0 {
+        (num / den).clamp(0.0, 1.0) as f32
+    } else {
+        0.0
+    };
+    balance.accepted = opts.enabled
+        && unknowns > 0
+        && balance.gain as f64 >= opts.min_gain
+        && balance.f_statistic as f64 >= opts.min_f;
+    if balance.accepted {
+        let mut area = vec![0.0f64; kk];
+        for e in 0..el.len() as u32 {
+            if field.is_observed(e) {
+                continue;
+            }
+            if let Some(&j) = column_of.get(&el.object(e)).and_then(|k| slot.get(k)) {
+                area[j] += el.area(e) as f64;
+            }
+        }
+        balance.emitters = (0..kk)
+            .filter(|&j| emission[j].max_element() > 0.0)
+            .map(|j| InferredEmitter {
+                object: columns[active[j]],
+                emission: emission[j].as_vec3(),
+                sigma: sigma[j].as_vec3(),
+                area: area[j],
+            })
+            .collect();
+    }
+    balance
+}
+
+/// `argmin_{x >= 0} x^T H x + 2 g^T x` for a positive semi-definite `H` (`n x n`, row-major),
+/// by projected coordinate descent (exact per coordinate; converges for convex problems).
+fn nonnegative_least_squares(h: &[f64], g: &[f64], n: usize) -> Vec<f64> {
+    let mut x = vec![0.0f64; n];
+    for _ in 0..500 {
+        let mut moved = 0.0f64;
+        for j in 0..n {
+            let d = h[j * n + j];
+            if d <= 0.0 {
+                continue;
+            }
+            let mut grad = g[j];
+            for k in 0..n {
+                if k != j {
+                    grad += h[j * n + k] * x[k];
+                }
+            }
+            let next = (-grad / d).max(0.0);
+            moved = moved.max((next - x[j]).abs() * d.sqrt());
+            x[j] = next;
+        }
+        if moved < 1e-12 {
+            break;
+        }
+    }
+    x
+}
+
+/// The inverse of `H` restricted to the indices `act` (row-major, `act.len()` squared), by
+/// Gauss-Jordan elimination with partial pivoting; `None` when singular.
+fn inverse(h: &[f64], n: usize, act: &[usize]) -> Option<Vec<f64>> {
+    let m = act.len();
+    if m == 0 {
+        return None;
+    }
+    let mut a = vec![0.0f64; m * 2 * m];
+    for (r, &i) in act.iter().enumerate() {
+        for (c, &j) in act.iter().enumerate() {
+            a[r * 2 * m + c] = h[i * n + j];
+        }
+        a[r * 2 * m + m + r] = 1.0;
+    }
+    for col in 0..m {
+        let piv = (col..m).max_by(|&x, &y| {
+            a[x * 2 * m + col]
+                .abs()
+                .partial_cmp(&a[y * 2 * m + col].abs())
+                .unwrap_or(std::cmp::Ordering::Equal)
+        })?;
+        if a[piv * 2 * m + col].abs() < 1e-300 {
+            return None;
+        }
+        for k in 0..2 * m {
+            a.swap(col * 2 * m + k, piv * 2 * m + k);
+        }
+        let p = a[col * 2 * m + col];
+        for k in 0..2 * m {
+            a[col * 2 * m + k] /= p;
+        }
+        for r in 0..m {
+            if r != col {
+                let f = a[r * 2 * m + col];
+                if f != 0.0 {
+                    for k in 0..2 * m {
+                        a[r * 2 * m + k] -= f * a[col * 2 * m + k];
+                    }
+                }
+            }
+        }
+    }
+    Some(
+        (0..m)
+            .flat_map(|r| (0..m).map(move |c| (r, c)))
+            .map(|(r, c)| a[r * 2 * m + m + c])
+            .collect(),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nnls_matches_a_hand_solved_problem() {
+        // min x^T H x + 2 g^T x with H = [[2, 1], [1, 2]], g = [-3, 1]: the unconstrained
+        // minimum (5/3, -4/3) has x2 < 0; with x2 = 0, x1 = 3/2.
+        let x = nonnegative_least_squares(&[2.0, 1.0, 1.0, 2.0], &[-3.0, 1.0], 2);
+        assert!((x[0] - 1.5).abs() < 1e-9 && x[1] == 0.0, "{x:?}");
+        let inv = inverse(&[2.0, 1.0, 1.0, 2.0], 2, &[0, 1]).unwrap();
+        let want = [2.0 / 3.0, -1.0 / 3.0, -1.0 / 3.0, 2.0 / 3.0];
+        assert!(inv.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-12), "{inv:?}");
+    }
+}
