@@ -37,6 +37,60 @@ pub struct MaterialUncertainty {
     /// Observations in the object's BRDF reservoir (what the roughness and specular rest
     /// on).
     pub brdf_observations: usize,
+    /// Share of the object's irradiance that comes from light no frame saw, as the snapshot's
+    /// light balance found it ([`LightReport`]): inferred light when the inference was
+    /// accepted (the albedo's relative error if that light were wrong), light missing from
+    /// the albedo's irradiance when it was not (the albedo then reads high by about this
+    /// share). 0 where the light seen accounts for the object, or it was not in the fit.
+    #[serde(default)]
+    pub unexplained_light: f32,
+}
+
+/// Light inferred on one object no frame saw ([`LightReport::inferred`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct InferredLight {
+    /// Object id.
+    pub id: u32,
+    /// Name, when the caller gave a names map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// Inferred radiance of its unobserved surface, linear.
+    pub emission: [f32; 3],
+    /// One-sigma uncertainty of `emission` (least squares).
+    pub emission_sigma: [f32; 3],
+    /// Area of the unobserved surface that emits, m^2.
+    pub area_m2: f64,
+    /// Radiant flux `pi L A`, per channel (W for radiance in W sr^-1 m^-2).
+    pub power: [f64; 3],
+}
+
+/// Whether the light the capture saw accounts for what its surfaces send
+/// ([`crate::estimate::inferred`]), and the light inferred where it does not.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LightReport {
+    /// Share of the observed diffuse surfaces' irradiance (cell-weighted, each object
+    /// alike) that the light seen does not account for: the inferred light's share when
+    /// `accepted`, the missing share the fit found otherwise. Above 0.1 without `accepted`,
+    /// albedos read high by about this share.
+    pub unexplained: f32,
+    /// True when the inferred light passed its tests and lights the solution.
+    pub accepted: bool,
+    /// The inferred light per object (empty unless `accepted`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub inferred: Vec<InferredLight>,
+    /// Share of the fit's residual the inferred light removes.
+    pub gain: f32,
+    /// The F statistic of the inferred light.
+    pub f_statistic: f32,
+    /// Cells, objects and regions of the fit.
+    pub cells: usize,
+    /// Objects in the fit.
+    pub objects: usize,
+    /// Never-observed objects the fit could light.
+    pub regions: usize,
+    /// Never-observed ceilings given the ceiling albedo prior.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub assumed_ceilings: Vec<u32>,
 }
 
 /// The estimated material of one object.
@@ -172,6 +226,9 @@ pub struct MaterialSnapshot {
     /// The capture's up direction ([`crate::up`]): given, or from the cameras integrated and
     /// the mesh; `None` while undetermined.
     pub up: Option<UpDirection>,
+    /// Whether the light seen accounts for the observed radiance, and the light inferred
+    /// where it does not.
+    pub light: LightReport,
     /// The mesh the estimate is defined on (shared, never copied).
     pub mesh: Arc<Mesh>,
 }
@@ -185,6 +242,7 @@ struct MaterialsDoc<'a> {
     view: Option<CameraView>,
     #[serde(skip_serializing_if = "Option::is_none")]
     up: Option<UpDirection>,
+    light: &'a LightReport,
     objects: &'a [ObjectEstimate],
 }
 
@@ -197,6 +255,7 @@ impl MaterialSnapshot {
             frames_used: self.frames_used,
             view: self.view,
             up: self.up,
+            light: &self.light,
             objects: &self.objects,
         };
         serde_json::to_string_pretty(&doc).expect("materials serialise") + "\n"

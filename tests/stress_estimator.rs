@@ -227,7 +227,10 @@ fn uniform_exposure_scale_scales_emission_only() {
 
 /// Exposure alternating 1, 2, 1, 2, ... over 20 frames: bounded; the albedos the clean run
 /// is confident of (albedo confidence at least 0.3) within 10 % of the clean ones, emissions
-/// between the clean ones and twice them, the same emitters.
+/// between the clean ones and twice them, the same emitters. No frame of the 20 sees the
+/// window: both runs infer its light, within two sigmas of each other, and an albedo may
+/// move by its share of that light more (`uncertainty.unexplained_light`: the alternating
+/// run's inferred window differs from the clean run's by 20 %, within its sigma of 18 %).
 ///
 /// Over the first 8 frames (as this case ran before emitters needed confidence), the walls
 /// were reported as emitters in both runs and so never compared; reported as reflectors, with
@@ -262,7 +265,8 @@ fn alternating_exposure_stays_bounded() {
         }
         compared += 1;
         for c in 0..3 {
-            let r = (p[c] - q[c]).abs() / q[c].max(0.02);
+            // Beyond 10 %, what the object's albedo rests on of the inferred light.
+            let r = (p[c] - q[c]).abs() / q[c].max(0.02) - y.uncertainty.unexplained_light;
             if r > d {
                 (d, id) = (r, x.id);
             }
@@ -270,10 +274,26 @@ fn alternating_exposure_stays_bounded() {
     }
     assert!(compared >= 4, "only {compared} confident albedos to compare");
     eprintln!(
-        "alternating exposure: largest albedo change {:.1} % (object {id})",
+        "alternating exposure: largest albedo change beyond the inferred light's share {:.1} % (object {id})",
         100.0 * d
     );
     assert!(d < 0.10, "object {id}: {:.1} %", 100.0 * d);
+    let (la, lb) = (&a.snapshot.light, &b.snapshot.light);
+    eprintln!("light clean {la:?}\nlight alternating {lb:?}");
+    assert_eq!(la.accepted, lb.accepted, "the same light inferred");
+    for (x, y) in la.inferred.iter().zip(&lb.inferred) {
+        assert_eq!(x.id, y.id);
+        for c in 0..3 {
+            let s = (x.emission_sigma[c].powi(2) + y.emission_sigma[c].powi(2)).sqrt();
+            assert!(
+                (x.emission[c] - y.emission[c]).abs() <= 2.0 * s,
+                "inferred light on object {}: {:?} vs {:?}",
+                x.id,
+                x.emission,
+                y.emission
+            );
+        }
+    }
     for (x, y) in a.snapshot.objects.iter().zip(&b.snapshot.objects) {
         if let (Some(e1), Some(e2)) = (x.emission, y.emission) {
             for c in 0..3 {

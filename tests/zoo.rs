@@ -9,13 +9,15 @@ use matfusion::app::bench::zoo::{compare_run, read_zoo_truth, ObjectRow, ZooTrut
 use matfusion::io::load_mesh;
 use matfusion::io::sequence::open_sequence;
 use matfusion::pipeline::{Pipeline, PipelineOptions};
+use matfusion::snapshot::LightReport;
 
 fn scene(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/zoo").join(name)
 }
 
-/// Replays zoo scene `name` under `full` at seed 1; the truth and one row per true object.
-fn replay(name: &str) -> (ZooTruth, Vec<ObjectRow>) {
+/// Replays zoo scene `name` under `full` at seed 1; the truth, one row per true object and
+/// the final snapshot's light report.
+fn replay_light(name: &str) -> (ZooTruth, Vec<ObjectRow>, LightReport) {
     let dir = scene(name);
     let truth = read_zoo_truth(&dir).unwrap();
     let (mesh, _) = load_mesh(&dir.join("mesh.ply")).unwrap();
@@ -47,6 +49,24 @@ fn replay(name: &str) -> (ZooTruth, Vec<ObjectRow>) {
             r.est_roughness,
             r.truth_specular,
             r.est_specular
+        );
+    }
+    println!("{name} light: {:?}", report.snapshot.light);
+    (truth, rows, report.snapshot.light.clone())
+}
+
+/// [`replay_light`] where no test needs the light report: it must not infer light that
+/// every frame's view of the emitters already accounts for.
+fn replay(name: &str) -> (ZooTruth, Vec<ObjectRow>) {
+    let (truth, rows, light) = replay_light(name);
+    let unseen = truth
+        .objects
+        .iter()
+        .any(|t| t.emission.is_some() && t.visible_fraction <= 0.0);
+    if !unseen {
+        assert!(
+            !light.accepted,
+            "{name}: every emitter is seen, yet light was inferred: {light:?}"
         );
     }
     (truth, rows)
@@ -113,12 +133,26 @@ fn z02_windows_beside_a_lamp_and_a_table_under_it() {
 /// The room a user reported, as drawn with a walk that never looks up (its ceiling and
 /// ceiling panel unseen): the window 17 times dimmer than the lamp beside it is found with
 /// its emission, the table carrying the lamp has no lobe, and the weak sharp lobe of the
-/// principled sphere (roughness 0.2, specular 0.5) is found. The light of the unseen panel
-/// is missing from every irradiance, so albedos are not held here.
+/// principled sphere (roughness 0.2, specular 0.5) is found. The unseen panel's light is
+/// inferred from what the walls and floor need (its flux within 30 %), the unseen ceiling
+/// reflects with the ceiling prior, and the room's surfaces come out within 6 % (17-33 %
+/// high without the inferred light).
 #[test]
 fn z00_dim_window_beside_a_bright_lamp_and_a_weak_lobe() {
-    let (_, rows) = replay("z00_reported");
+    let (truth, rows, light) = replay_light("z00_reported");
     emitters_found_and_no_false_ones(&rows);
+    assert!(light.accepted, "the unseen panel's light is inferred: {light:?}");
+    let panel = truth.objects.iter().find(|t| t.name == "ceiling_panel").unwrap();
+    let true_power =
+        panel.emission.unwrap().dot(glam::Vec3::splat(1.0 / 3.0)) as f64 * std::f64::consts::PI * panel.area_m2;
+    let power: f64 = light.inferred.iter().map(|x| x.power.iter().sum::<f64>() / 3.0).sum();
+    assert!(
+        (power / true_power - 1.0).abs() <= 0.3,
+        "inferred flux {power:.2} for {true_power:.2}"
+    );
+    for r in rows.iter().filter(|r| matches!(r.kind.as_str(), "wall" | "floor")) {
+        assert!(r.albedo_error <= 0.06, "{}: albedo error {}", r.name, r.albedo_error);
+    }
     let table = row(&rows, "table");
     assert!(!table.est_glossy, "the table is diffuse");
     assert!(row(&rows, "glossy_sphere").est_glossy, "the weak sharp lobe is found");

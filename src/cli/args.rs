@@ -266,6 +266,10 @@ pub enum BenchCommand {
         /// Objects seen over less than this fraction of their area are reported, not judged.
         #[arg(long, default_value_t = 0.3)]
         min_visible: f64,
+        /// Replay without inferring light no frame saw and without the ceiling prior (the
+        /// albedo bias that the inference removes, side by side with a default run).
+        #[arg(long)]
+        no_infer_light: bool,
     },
     /// Time per frame and resident memory as a run goes on, for the sequence's mesh
     /// subdivided to each --faces count and its frames cycled to --frames (real-time

@@ -56,6 +56,7 @@ pub fn bench(b: BenchCommand, threads: Option<usize>) -> Result<()> {
             budget,
             spp,
             min_visible,
+            no_infer_light,
         } => {
             let scenes = if scenes.is_empty() {
                 zoo_scenes(Path::new("replay/zoo"))?
@@ -79,6 +80,7 @@ pub fn bench(b: BenchCommand, threads: Option<usize>) -> Result<()> {
                 max_depth: DEFAULT_MAX_DEPTH,
                 threads,
                 min_visible,
+                infer_light: !no_infer_light,
             };
             run_zoo(&o)
         }
@@ -243,4 +245,8 @@ pub fn print_zoo_summary(s: &ZooSummary) {
     sh("false emitters (of reported)", &s.false_emitters);
     d("emission rel. error", &s.emission_error);
     sh("held-out HDR-FLIP below baseline", &s.flip_below_baseline);
+    d("inferred / unseen emitter power", &s.inferred_power_ratio);
+    sh("runs with unseen emitters, light accepted", &s.unseen_light_accepted);
+    d("unexplained light (unseen emitters)", &s.unexplained_unseen);
+    sh("runs with all light seen, light inferred", &s.false_inferred_light);
 }

@@ -158,6 +158,7 @@ pub fn print_summary(title: &str, report: &RunReport) {
         f.dropped
     );
     print_objects(report);
+    print_light(report);
     let l = &m.latency_ms;
     println!(
         "latency p50 {:.1} ms p99 {:.1} ms (decode p50 {:.1} ms, associate {:.1} ms, accumulate {:.1} ms, snapshot {:.1} ms); \
@@ -194,6 +195,47 @@ pub fn print_summary(title: &str, report: &RunReport) {
             g.bytes_in as f64 / 1e6,
             m.latency_ms.to_snapshot.p50,
             m.latency_ms.to_snapshot.p99
+        );
+    }
+}
+
+/// The final snapshot's light balance: light inferred where no frame saw it, or a warning
+/// when the light seen does not account for the surfaces' radiance.
+fn print_light(report: &RunReport) {
+    let l = &report.snapshot.light;
+    for x in &l.inferred {
+        println!(
+            "inferred light on object {}{}, never seen: radiance {:.2} {:.2} {:.2} (sigma {:.2} {:.2} {:.2}) over {:.2} m^2",
+            x.id,
+            x.name.as_deref().map(|n| format!(" ({n})")).unwrap_or_default(),
+            x.emission[0],
+            x.emission[1],
+            x.emission[2],
+            x.emission_sigma[0],
+            x.emission_sigma[1],
+            x.emission_sigma[2],
+            x.area_m2
+        );
+    }
+    if l.accepted {
+        println!(
+            "light no frame saw: {:.0} % of the observed surfaces' irradiance, inferred (F {:.0}); albedos rest on it",
+            100.0 * l.unexplained,
+            l.f_statistic
+        );
+    } else if l.unexplained >= 0.1 {
+        println!(
+            "warning: the light seen accounts for {:.0} % of what the surfaces send; the rest was not resolved \
+             (F {:.0}), so albedos may read up to {:.0} % high (per object: uncertainty.unexplained_light)",
+            100.0 * (1.0 - l.unexplained),
+            l.f_statistic,
+            100.0 * l.unexplained
+        );
+    }
+    if !l.assumed_ceilings.is_empty() {
+        println!(
+            "no frame saw the ceiling (objects {:?}): it reflects with the ceiling albedo prior",
+            l.assumed_ceilings
         );
     }
 }

@@ -24,12 +24,27 @@
 //! non-negative least-squares problem in the `L_k` (one per region and channel), solved by
 //! projected coordinate descent on its normal equations.
 //!
+//! **Regions.** By default only objects that no frame saw may emit (a lamp on the ceiling
+//! that the walk never looked at, the ceiling itself): an object's seen part tells whether
+//! it emits, and letting the unseen parts of walls emit fits noise as light (on the zoo's
+//! z00, a fifth of the unseen walls' area lit at a third of their reflected radiance).
+//! [`InferOptions::partly_observed_regions`] lifts this.
+//!
+//! **Cells.** A geometry factor from one element's cosine samples is noisy: a floor
+//! element of 128 samples reaches a 0.6 m^2 panel with 0, 1 or 2 of them, and regressing
+//! on so noisy a factor shrinks the light towards zero (on z00, 7 % of the irradiance
+//! inferred for about 25 % missing). The model is linear, so the weighted sum of its
+//! equations over the elements of an object within a cell of [`InferOptions::cell_size`]
+//! is an equation of the same form, with the samples of all its elements behind its
+//! geometry factor; the fit runs on those cells.
+//!
 //! **Accepted only when the data ask for it.** Texture, glossiness the robust diffuse
 //! estimate kept and Monte Carlo noise also make an object's elements disagree, but not in
 //! the pattern of a region's geometry factors. The inferred light is accepted when it
 //! removes at least [`InferOptions::min_gain`] of the residual sum of squares *and* its
 //! F statistic (the reduction per unknown against the remaining residual per degree of
-//! freedom) exceeds [`InferOptions::min_f`]. Uncertainties are the least-squares ones
+//! freedom) exceeds [`InferOptions::min_f`] (an iterate of the fixed point that follows
+//! one which accepted light keeps it down to [`InferOptions::keep_gain`]). Uncertainties are the least-squares ones
 //! (`s^2 (M^T M)^-1` over the active unknowns); regions that the solve cannot tell apart
 //! (a ceiling's unseen part and a panel in it) share their light between them with large
 //! sigmas, while their total power stays determined.
@@ -60,6 +75,10 @@ pub struct InferOptions {
     pub min_elements: usize,
     /// Share of the residual sum of squares the inferred light must remove. Default 0.25.
     pub min_gain: f64,
+    /// The same for light the previous iterate of the fixed point accepted (a hysteresis,
+    /// so that light whose gain sits near `min_gain` is not accepted and rejected in turn).
+    /// Default 0.125.
+    pub keep_gain: f64,
     /// F statistic the inferred light must exceed. Default 30.
     pub min_f: f64,
     /// A region takes part when the fitted elements' samples reach it with at least this
@@ -79,6 +98,7 @@ impl Default for InferOptions {
             enabled: true,
             min_elements: 8,
             min_gain: 0.25,
+            keep_gain: 0.125,
             min_f: 30.0,
             min_region_share: 0.002,
             cell_size: 0.5,
@@ -123,12 +143,16 @@ pub struct LightBalance {
     pub gain: f32,
     /// The F statistic of the inferred light (module docs).
     pub f_statistic: f32,
-    /// Elements, objects and regions in the fit.
-    pub elements: usize,
+    /// Rows of the fit: cells of elements ([`InferOptions::cell_size`]).
+    pub cells: usize,
     /// Objects in the fit.
     pub objects: usize,
     /// Regions (unobserved parts of objects) the fit could light.
     pub regions: usize,
+    /// Per fitted object, its share of [`Self::unexplained`]: the share of its irradiance
+    /// attributed to the inferred light (what its albedo rests on if the inference is
+    /// wrong, or misses where it was not accepted).
+    pub object_shares: BTreeMap<u32, f32>,
 }
 
 /// One element of the fit.
@@ -258,7 +282,7 @@ pub fn infer_light(
         ids.len()
     };
     let mut balance = LightBalance {
-        elements: rows.len(),
+        cells: rows.len(),
         objects,
         ..Default::default()
     };
@@ -377,6 +401,7 @@ pub fn infer_light(
     };
     // The inferred light's share of each fitted element's irradiance.
     let (mut num, mut den) = (0.0f64, 0.0f64);
+    let mut per_object: BTreeMap<u32, (f64, f64)> = BTreeMap::new();
     for r in &rows {
         let mut extra = DVec3::ZERO;
         let mut before = DVec3::ZERO;
@@ -392,17 +417,31 @@ pub fn infer_light(
         if y_total > 0.0 {
             num += r.weight * y_extra / y_total;
             den += r.weight;
+            let o = per_object.entry(r.object).or_default();
+            o.0 += r.weight * y_extra / y_total;
+            o.1 += r.weight;
         }
     }
+    balance.object_shares = per_object
+        .into_iter()
+        .filter(|(_, (_, w))| *w > 0.0)
+        .map(|(id, (s, w))| (id, (s / w).clamp(0.0, 1.0) as f32))
+        .collect();
     balance.unexplained = if den > 0.0 {
         (num / den).clamp(0.0, 1.0) as f32
     } else {
         0.0
     };
-    balance.accepted = opts.enabled
-        && unknowns > 0
-        && balance.gain as f64 >= opts.min_gain
-        && balance.f_statistic as f64 >= opts.min_f;
+    // Light the previous iterate accepted is kept down to `keep_gain`: the fills it lights
+    // move the residual, and a fixed point must not flip between accepting and rejecting
+    // light whose gain sits near `min_gain`.
+    let min_gain = if regions.values().any(|l| l.max_element() > 0.0) {
+        opts.keep_gain.min(opts.min_gain)
+    } else {
+        opts.min_gain
+    };
+    balance.accepted =
+        opts.enabled && unknowns > 0 && balance.gain as f64 >= min_gain && balance.f_statistic as f64 >= opts.min_f;
     if balance.accepted {
         let mut area = vec![0.0f64; kk];
         for e in 0..el.len() as u32 {

@@ -24,9 +24,10 @@ use std::collections::{BTreeMap, BTreeSet};
 use glam::DVec3;
 
 use crate::estimate::brdf_fit::{BrdfFit, ObjectBrdfFit};
+use crate::estimate::LightBalance;
 use crate::estimate::{AlbedoReport, ElementIrradiance, RadianceField, SurfaceElements};
 use crate::mesh::Mesh;
-use crate::snapshot::{MaterialUncertainty, ObjectEstimate};
+use crate::snapshot::{InferredLight, LightReport, MaterialUncertainty, ObjectEstimate};
 use crate::Rgb;
 
 /// The objects a snapshot reports as emitters: those the albedo report flags.
@@ -77,6 +78,9 @@ pub struct SnapshotInputs<'a> {
     pub observations: &'a BTreeMap<u32, u64>,
     /// Object names by id, when the caller gave them.
     pub names: Option<&'a BTreeMap<u32, String>>,
+    /// Per object, the share of its irradiance from light no frame saw
+    /// ([`LightBalance::object_shares`]).
+    pub light_shares: &'a BTreeMap<u32, f32>,
 }
 
 /// The published estimate of every object with a BRDF fit (`results[i]` the fit of
@@ -139,10 +143,42 @@ pub fn object_estimates(
                             0.0
                         }
                     }),
+                    unexplained_light: inp.light_shares.get(id).copied().unwrap_or(0.0),
                 },
             }
         })
         .collect()
+}
+
+/// The published light report of a snapshot from its fixed point's light balance
+/// ([`crate::estimate::inferred`]) and the ceilings given the ceiling prior.
+pub fn light_report(
+    light: &LightBalance,
+    assumed_ceilings: &[u32],
+    names: Option<&BTreeMap<u32, String>>,
+) -> LightReport {
+    LightReport {
+        unexplained: light.unexplained,
+        accepted: light.accepted,
+        inferred: light
+            .emitters
+            .iter()
+            .map(|x| InferredLight {
+                id: x.object,
+                name: names.and_then(|n| n.get(&x.object).cloned()),
+                emission: x.emission.to_array(),
+                emission_sigma: x.sigma.to_array(),
+                area_m2: x.area,
+                power: x.power().to_array(),
+            })
+            .collect(),
+        gain: light.gain,
+        f_statistic: light.f_statistic,
+        cells: light.cells,
+        objects: light.objects,
+        regions: light.regions,
+        assumed_ceilings: assumed_ceilings.to_vec(),
+    }
 }
 
 /// Per-vertex albedo and confidence of `mesh` (module docs), from the elements' albedo of

@@ -113,6 +113,8 @@ pub struct UnobservedSolution {
     /// Whether the known light accounts for the observed radiance, and the light inferred
     /// where it does not (the last iterate's, [`infer_light`]).
     pub light: LightBalance,
+    /// The never-observed ceilings filled with [`UnobservedOptions::ceiling_albedo`].
+    pub assumed_ceilings: Vec<u32>,
 }
 
 /// The fill of one object (module docs) given its radiance aggregate and, when it has an
@@ -228,6 +230,7 @@ pub fn solve_unobserved(
                 prior,
                 iterations: k,
                 light,
+                assumed_ceilings: ceilings.iter().copied().collect(),
             };
         }
         let inferred: BTreeMap<u32, Rgb> = light.emitters.iter().map(|x| (x.object, x.emission)).collect();
@@ -378,6 +381,10 @@ mod tests {
         assert!((rho2.x as f64 / rho - 1.0).abs() < 0.03, "{rho2:?}");
         assert!(o2.confidence < 0.7, "{o2:?}");
         assert!(sol.albedo.objects[&1].emitter_candidate);
+        // Every point inside a sphere sees every part of it alike: no light can be told from
+        // the albedos, and the never-observed object 3 is given none.
+        assert!(!sol.light.accepted && sol.light.emitters.is_empty(), "{:?}", sol.light);
+        assert!(sol.light.unexplained < 0.05, "{:?}", sol.light);
         assert_eq!(sol.fills[&1], Fill::Emit(Rgb::ONE));
         assert_eq!(sol.fills[&3], Fill::Reflect(sol.prior));
         // The prior is object 2's albedo of the previous iterate.

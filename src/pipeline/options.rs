@@ -6,6 +6,7 @@ use std::collections::BTreeMap;
 use crate::estimate::brdf_fit::BrdfFitOptions;
 use crate::estimate::{
     AlbedoOptions, BandOptions, ElementOptions, IrradianceOptions, MaskBox, ObserveOptions, RadianceOptions,
+    UnobservedOptions,
 };
 use crate::up::SignedAxis;
 
@@ -44,6 +45,9 @@ pub struct PipelineOptions {
     pub brdf: BrdfFitOptions,
     /// Albedo estimate settings.
     pub albedo: AlbedoOptions,
+    /// The snapshot's fixed point of the unobserved surfaces' light: the inference of light
+    /// no frame saw, the ceiling prior ([`crate::estimate::unobserved`]).
+    pub unobserved: UnobservedOptions,
     /// Object names by id, reported in `materials.json` when given.
     pub names: Option<BTreeMap<u32, String>>,
     /// The capture's up axis when the user names it (`--up`); `None` detects it from the
@@ -98,6 +102,7 @@ impl Default for PipelineOptions {
             irradiance: IrradianceOptions::default(),
             brdf: BrdfFitOptions::default(),
             albedo: AlbedoOptions::default(),
+            unobserved: UnobservedOptions::default(),
             names: None,
             up: None,
             ignore_objects: Vec::new(),

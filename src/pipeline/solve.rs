@@ -12,7 +12,7 @@ use crossbeam_channel::{Receiver, Sender};
 use super::accumulate::{EstimatorState, HandOff, Verdict};
 use super::metrics::Timings;
 use super::options::PipelineOptions;
-use crate::estimate::{snapshot, solve_unobserved, SurfaceElements, UnobservedOptions};
+use crate::estimate::{snapshot, solve_unobserved, SurfaceElements};
 use crate::mesh::Mesh;
 use crate::snapshot::MaterialSnapshot;
 use crate::up::UpDirection;
@@ -114,16 +114,17 @@ impl<'a> Solver<'a> {
             &st.field,
             up.as_ref().map(|u| glam::Vec3::from_array(u.direction)),
             &self.opts.albedo,
-            &UnobservedOptions::default(),
+            &self.opts.unobserved,
         );
         log::debug!(
-            "snapshot {} light: unexplained {:.3} accepted {} gain {:.3} F {:.1} ({} elements, {} objects, {} regions) {:?} after {} iterations",
+            "snapshot {}: unexplained light {:.3}, accepted {}, gain {:.3}, F {:.1} ({} cells, {} objects, {} \
+             regions), inferred {:?}, {} iterations",
             self.version,
             solved.light.unexplained,
             solved.light.accepted,
             solved.light.gain,
             solved.light.f_statistic,
-            solved.light.elements,
+            solved.light.cells,
             solved.light.objects,
             solved.light.regions,
             solved.light.emitters,
@@ -173,6 +174,7 @@ impl<'a> Solver<'a> {
                 corrected: &corrected,
                 observations: &st.observations,
                 names: self.opts.names.as_ref(),
+                light_shares: &solved.light.object_shares,
             },
         );
         let (vertex_albedo, vertex_confidence) = snapshot::vertex_albedo(
@@ -192,6 +194,7 @@ impl<'a> Solver<'a> {
             vertex_confidence,
             view: st.last_view,
             up,
+            light: snapshot::light_report(&solved.light, &solved.assumed_ceilings, self.opts.names.as_ref()),
             mesh: self.mesh.clone(),
         })
     }

@@ -30,6 +30,8 @@ use serde::Serialize;
 
 use super::{read_json, write_csv};
 use crate::app::views::{estimate_scene, held_out_views, render_view, Holdout, ViewSettings};
+use crate::color::luminance;
+use crate::estimate::{InferOptions, UnobservedOptions};
 use crate::eval::flip::{hdr_flip, FlipOptions};
 use crate::io::atomic::write_atomic;
 use crate::io::load_mesh;
@@ -41,6 +43,7 @@ use crate::render::estimated::{EstimatedMaterials, Reconstruction};
 use crate::snapshot::MaterialSnapshot;
 use crate::stats::nearest_rank;
 use crate::{Error, Result, Rgb};
+use glam::DVec3;
 
 /// Glossy objects of at least this specular amount count in the glossy recall.
 pub const GLOSSY_RECALL_SPECULAR: f32 = 0.3;
@@ -65,6 +68,9 @@ pub struct ZooOptions {
     /// Objects seen over less than this fraction of their area are reported but not judged
     /// (their estimate rests on a small part of them). Default 0.3.
     pub min_visible: f64,
+    /// Infer light no frame saw and give never-observed ceilings the ceiling prior (the
+    /// defaults, [`crate::estimate::unobserved`]); false replays without both.
+    pub infer_light: bool,
 }
 
 /// One true object of a zoo scene.
@@ -90,6 +96,8 @@ pub struct TrueObject {
     pub kind: String,
     /// Share of its area some walk frame sees.
     pub visible_fraction: f64,
+    /// Area, m^2 (NaN when the truth does not give it).
+    pub area_m2: f64,
 }
 
 impl TrueObject {
@@ -146,6 +154,7 @@ pub fn read_zoo_truth(scene: &Path) -> Result<ZooTruth> {
             textured: o["textured"].as_bool().unwrap_or(false),
             kind: o["kind"].as_str().unwrap_or_default().to_string(),
             visible_fraction: o["visible_fraction"].as_f64().unwrap_or(1.0),
+            area_m2: o["area_m2"].as_f64().unwrap_or(f64::NAN),
         });
     }
     let ply = scene.join("truth/albedo.ply");
@@ -327,6 +336,15 @@ pub struct RunRow {
     pub has_glossy: bool,
     /// 90th percentile of the textured vertices' relative albedo error (NaN without).
     pub vertex_p90: f64,
+    /// Luminance of the radiant flux `pi L A` of the true emitters no walk frame sees (0
+    /// when there are none).
+    pub unseen_emitter_power: f64,
+    /// Luminance of the flux of the light the snapshot inferred (0 when none).
+    pub inferred_power: f64,
+    /// Whether the snapshot accepted inferred light.
+    pub light_accepted: bool,
+    /// The snapshot's unexplained-light share.
+    pub unexplained_light: f64,
 }
 
 /// Median, 90th percentile and maximum of a set of values (nearest rank), and its size.
@@ -404,6 +422,14 @@ pub struct ZooSummary {
     pub emission_error: Distribution,
     /// Runs of scenes with a glossy object whose held-out HDR-FLIP is below the baseline's.
     pub flip_below_baseline: Share,
+    /// Over runs of scenes with an emitter no frame sees: inferred over true unseen flux.
+    pub inferred_power_ratio: Distribution,
+    /// Runs of scenes with an emitter no frame sees whose snapshot accepted inferred light.
+    pub unseen_light_accepted: Share,
+    /// The unexplained-light share of the runs of scenes with an emitter no frame sees.
+    pub unexplained_unseen: Distribution,
+    /// Runs of scenes whose every emitter some frame sees that inferred light anyway.
+    pub false_inferred_light: Share,
 }
 
 /// The summary of `rows` (every object of every run) and `runs`; `vertex` the textured
@@ -419,6 +445,8 @@ pub fn summarise(rows: &[ObjectRow], runs: &[RunRow], vertex: &[f64]) -> ZooSumm
     let detected = || rows.iter().filter(|r| r.truth_glossy && r.est_glossy);
     let seen_emitters = || rows.iter().filter(|r| r.truth_emitter && r.visible_fraction > 0.0);
     let with_glossy = runs.iter().filter(|r| r.has_glossy && r.flip_ours.is_finite());
+    let unseen = || runs.iter().filter(|r| r.unseen_emitter_power > 0.0);
+    let seen = || runs.iter().filter(|r| r.unseen_emitter_power <= 0.0);
     ZooSummary {
         runs: runs.len(),
         lambertian_albedo: Distribution::of(lambertian().map(|r| r.albedo_error)),
@@ -453,6 +481,16 @@ pub fn summarise(rows: &[ObjectRow], runs: &[RunRow], vertex: &[f64]) -> ZooSumm
         flip_below_baseline: Share {
             hits: with_glossy.clone().filter(|r| r.flip_ours < r.flip_baseline).count(),
             of: with_glossy.count(),
+        },
+        inferred_power_ratio: Distribution::of(unseen().map(|r| r.inferred_power / r.unseen_emitter_power)),
+        unseen_light_accepted: Share {
+            hits: unseen().filter(|r| r.light_accepted).count(),
+            of: unseen().count(),
+        },
+        unexplained_unseen: Distribution::of(unseen().map(|r| r.unexplained_light)),
+        false_inferred_light: Share {
+            hits: seen().filter(|r| r.light_accepted).count(),
+            of: seen().count(),
         },
     }
 }
@@ -500,6 +538,21 @@ pub fn zoo(o: &ZooOptions, progress: &mut dyn FnMut(usize, usize, &RunRow)) -> R
                 threads: o.threads,
                 ..PipelineOptions::preset(o.budget)
             };
+            let opts = if o.infer_light {
+                opts
+            } else {
+                PipelineOptions {
+                    unobserved: UnobservedOptions {
+                        infer: InferOptions {
+                            enabled: false,
+                            ..opts.unobserved.infer
+                        },
+                        ceiling_albedo: None,
+                        ..opts.unobserved
+                    },
+                    ..opts
+                }
+            };
             let report = Pipeline::replay(open_sequence(scene)?, mesh.clone(), &tmp, opts).run()?;
             let snap = &report.snapshot;
             let (rows, v) = compare_run(&truth, snap, seed, o.min_visible);
@@ -525,6 +578,23 @@ pub fn zoo(o: &ZooOptions, progress: &mut dyn FnMut(usize, usize, &RunRow)) -> R
                 flip_baseline: flip(Reconstruction::DiffuseOnly)?,
                 has_glossy: truth.objects.iter().any(|t| t.glossy() && t.visible_fraction > 0.0),
                 vertex_p90: Distribution::of(v.iter().copied()).p90,
+                unseen_emitter_power: truth
+                    .objects
+                    .iter()
+                    .filter(|t| t.visible_fraction <= 0.0)
+                    .filter_map(|t| {
+                        t.emission
+                            .map(|l| luminance(l) as f64 * std::f64::consts::PI * t.area_m2)
+                    })
+                    .sum(),
+                inferred_power: snap
+                    .light
+                    .inferred
+                    .iter()
+                    .map(|x| luminance(DVec3::from_array(x.power).as_vec3()) as f64)
+                    .sum(),
+                light_accepted: snap.light.accepted,
+                unexplained_light: snap.light.unexplained as f64,
             };
             objects.extend(rows);
             vertex.extend(v);
