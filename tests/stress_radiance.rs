@@ -298,9 +298,16 @@ fn pixel_objects(f: &Frame, caster: &RayCaster) -> Vec<u32> {
 /// emission scaled by `2^up` (within 1e-5 relative); the cabinet's albedo at most `2^-18`
 /// times the clean one (plus 10 %: its irradiance only grows); every other albedo at most
 /// 10 % above the clean one (irradiance grows, radiance does not); the pixel outcomes those
-/// of the clean run.
+/// of the clean run. Without mixed pixels: the scaling goes by the object at a pixel's
+/// centre, so a pixel straddling the lamp and the ceiling is no longer a mixture of the two
+/// (unmixing it would move the lamp's emission by a few tenths of a per cent).
 #[test]
 fn lamp_beside_a_shadow_in_one_frame() {
+    let small = || {
+        let mut o = small();
+        o.budget.mixed_pixels = false;
+        o
+    };
     let mesh = sample_mesh();
     let caster = RayCaster::new(&mesh);
     const LIGHTS: [u32; 2] = [7, 8];

@@ -171,11 +171,20 @@ fn z01_a_highlight_on_a_small_ball_is_no_emitter() {
 /// table's top beside the lamp is seven times brighter than the window, so no bound of
 /// unobserved light by the brightest surface seen can tell the window from a reflector; it
 /// is found because its observed light explains less than a twentieth of what it sends.
+///
+/// Its handle11 has hardly a whole pixel (19 % albedo error from the few it had): the
+/// pixels straddling it, unmixed with the wall's radiance behind, bring it within 10 %.
 #[test]
 fn z10_window_beside_a_lamp_100_times_brighter() {
     let (_, rows) = replay("z10");
     emitters_found_and_no_false_ones(&rows);
     no_false_lobes(&rows);
+    let handle = row(&rows, "handle11");
+    assert!(
+        handle.albedo_error <= 0.10,
+        "handle11: albedo error {}",
+        handle.albedo_error
+    );
 }
 
 /// An L-shaped room whose lamp (85 times the window) stands on a diffuse table: the table's

@@ -211,6 +211,40 @@ pub struct Observation {
     pub pixel: [f32; 2],
 }
 
+/// One of the two surfaces a mixed pixel's footprint covers ([`MixedPixel`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MixedPart {
+    /// Object id of the surface.
+    pub object: u32,
+    /// Share of the footprint's sub-rays that reach it, in `(0, 1)`.
+    pub fraction: f32,
+    /// The triangle its sub-ray nearest the pixel centre hits.
+    pub triangle: u32,
+    /// Barycentric weights of that hit (second and third vertex).
+    pub bary: [f32; 2],
+    /// Unit direction from that hit towards the camera.
+    pub wo: Vec3,
+    /// Cosine between `wo` and the triangle's front normal, in `(0, 1]`.
+    pub cos_o: f32,
+}
+
+/// A pixel whose footprint straddles exactly two objects' front faces (dropped as `edge`
+/// from the observations): its value is `f_a L_a + f_b L_b`, which gives the radiance of
+/// one surface once the other's is known (objects too small for a whole pixel).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MixedPixel {
+    /// The pixel's linear radiance.
+    pub radiance: Rgb,
+    /// The pixel (column, row).
+    pub pixel: [f32; 2],
+    /// The two surfaces, by ascending object id.
+    pub parts: [MixedPart; 2],
+}
+
+/// Sub-ray offsets per axis of a mixed pixel's footprint: a 4 x 4 stratified grid, whose
+/// shares are within 1/16 of the covered area for a straight edge.
+const MIXED_GRID: [f32; 4] = [-0.375, -0.125, 0.125, 0.375];
+
 /// How many of a frame's selected pixels became observations, and why the others did not.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct ObserveCounts {
@@ -258,6 +292,9 @@ pub struct FrameObservations {
     pub camera: Option<Camera>,
     /// Observations in pixel order (row-major over the selected pixels).
     pub observations: Vec<Observation>,
+    /// Edge pixels whose footprint covers exactly two objects' front faces, in pixel order
+    /// (only when asked for: [`observe_planned_mixed`]); counted in `counts.edge`.
+    pub mixed: Vec<MixedPixel>,
     /// What happened to each selected pixel.
     pub counts: ObserveCounts,
 }
@@ -310,7 +347,7 @@ enum PixelOutcome {
     NonFinite,
     Miss,
     BackFacing,
-    Edge,
+    Edge(Option<MixedPixel>),
 }
 
 /// Casts the selected pixels of `frame` against `mesh` (through `caster`, built over the
@@ -332,6 +369,19 @@ pub fn observe_planned(
     caster: &RayCaster,
     plan: &PixelPlan,
     reject_edges: bool,
+) -> FrameObservations {
+    observe_planned_mixed(frame, mesh, caster, plan, reject_edges, false)
+}
+
+/// [`observe_planned`], and with `mixed` (and `reject_edges`) the edge pixels that cover
+/// exactly two objects' front faces as [`MixedPixel`]s: 16 more rays per edge pixel.
+pub fn observe_planned_mixed(
+    frame: &Frame,
+    mesh: &Mesh,
+    caster: &RayCaster,
+    plan: &PixelPlan,
+    reject_edges: bool,
+    mixed: bool,
 ) -> FrameObservations {
     let img = &frame.image;
     let camera = Camera {
@@ -358,7 +408,7 @@ pub fn observe_planned(
         .par_iter()
         .map(|&y| {
             plan.columns()
-                .map(|x| observe_pixel(img, &camera, mesh, caster, reject_edges, x, y))
+                .map(|x| observe_pixel(img, &camera, mesh, caster, reject_edges, mixed, x, y))
                 .collect()
         })
         .collect();
@@ -367,6 +417,7 @@ pub fn observe_planned(
         camera_centre: frame.pose.centre(),
         camera: Some(camera),
         observations: Vec::new(),
+        mixed: Vec::new(),
         counts: ObserveCounts::default(),
     };
     let c = &mut out.counts;
@@ -382,19 +433,24 @@ pub fn observe_planned(
             PixelOutcome::NonFinite => c.non_finite += 1,
             PixelOutcome::Miss => c.miss += 1,
             PixelOutcome::BackFacing => c.back_facing += 1,
-            PixelOutcome::Edge => c.edge += 1,
+            PixelOutcome::Edge(m) => {
+                c.edge += 1;
+                out.mixed.extend(m);
+            }
         }
     }
     out
 }
 
 #[inline]
+#[allow(clippy::too_many_arguments)]
 fn observe_pixel(
     img: &crate::frame::HdrImage,
     camera: &Camera,
     mesh: &Mesh,
     caster: &RayCaster,
     reject_edges: bool,
+    mixed: bool,
     x: u32,
     y: u32,
 ) -> PixelOutcome {
@@ -424,15 +480,22 @@ fn observe_pixel(
         let p = origin + dir * hit.t;
         for (dx, dy) in [(-0.5, -0.5), (0.5, -0.5), (-0.5, 0.5), (0.5, 0.5)] {
             let (o, d) = camera.ray(x as f32 + dx, y as f32 + dy);
+            let edge = || {
+                PixelOutcome::Edge(
+                    mixed
+                        .then(|| mixed_pixel(camera, mesh, caster, radiance, x, y))
+                        .flatten(),
+                )
+            };
             let Some(h) = caster.closest_hit(o, d, 0.0, f32::INFINITY) else {
-                return PixelOutcome::Edge;
+                return edge();
             };
             let q = o + d * h.t;
             let same = h.object == hit.object
                 && mesh.face_normal(h.triangle as usize).dot(n) > 0.99
                 && (q - p).dot(n).abs() <= 0.01 * hit.t;
             if !same {
-                return PixelOutcome::Edge;
+                return edge();
             }
         }
     }
@@ -443,6 +506,58 @@ fn observe_pixel(
         wo: -dir,
         cos_o: cos_o.min(1.0),
         pixel: [x as f32, y as f32],
+    })
+}
+
+/// The footprint of pixel `(x, y)` on a 4 x 4 grid of sub-rays: a [`MixedPixel`] when
+/// every sub-ray reaches the front of one of exactly two objects.
+fn mixed_pixel(camera: &Camera, mesh: &Mesh, caster: &RayCaster, radiance: Rgb, x: u32, y: u32) -> Option<MixedPixel> {
+    // Per object: sub-rays, and the hit nearest the pixel centre (squared offset).
+    let mut parts: Vec<(u32, u32, f32, MixedPart)> = Vec::with_capacity(2);
+    for dy in MIXED_GRID {
+        for dx in MIXED_GRID {
+            let (o, d) = camera.ray(x as f32 + dx, y as f32 + dy);
+            let h = caster.closest_hit(o, d, 0.0, f32::INFINITY)?;
+            let cos = -d.dot(mesh.face_normal(h.triangle as usize));
+            #[allow(clippy::neg_cmp_op_on_partial_ord)]
+            if !(cos > 0.0) {
+                return None;
+            }
+            let r2 = dx * dx + dy * dy;
+            let part = MixedPart {
+                object: h.object,
+                fraction: 0.0,
+                triangle: h.triangle,
+                bary: [h.b1, h.b2],
+                wo: -d,
+                cos_o: cos.min(1.0),
+            };
+            match parts.iter().position(|p| p.0 == h.object) {
+                Some(i) => {
+                    let p = &mut parts[i];
+                    p.1 += 1;
+                    if r2 < p.2 {
+                        (p.2, p.3) = (r2, part);
+                    }
+                }
+                None if parts.len() < 2 => parts.push((h.object, 1, r2, part)),
+                None => return None,
+            }
+        }
+    }
+    if parts.len() != 2 {
+        return None;
+    }
+    parts.sort_by_key(|p| p.0);
+    let n = (MIXED_GRID.len() * MIXED_GRID.len()) as f32;
+    let part = |i: usize| MixedPart {
+        fraction: parts[i].1 as f32 / n,
+        ..parts[i].3
+    };
+    Some(MixedPixel {
+        radiance,
+        pixel: [x as f32, y as f32],
+        parts: [part(0), part(1)],
     })
 }
 
@@ -510,6 +625,61 @@ mod tests {
             },
         );
         assert!(obs.counts.selected <= 8 && obs.counts.selected >= 2, "{:?}", obs.counts);
+    }
+
+    /// A strip half a pixel wide on a floor, seen from above: it has no whole pixel, and the
+    /// pixels it lies in come out as mixed pixels of the floor and the strip, the strip's
+    /// share 1/2 (on the 4 x 4 grid), its hit on the strip; without `mixed`, none.
+    #[test]
+    fn a_strip_narrower_than_a_pixel_gives_mixed_pixels() {
+        let mut p = vec![
+            Vec3::new(-1.0, -1.0, 0.0),
+            Vec3::new(1.0, -1.0, 0.0),
+            Vec3::new(1.0, 1.0, 0.0),
+            Vec3::new(-1.0, 1.0, 0.0),
+        ];
+        // 8 pixels over 2 m at 1 m: a pixel is 0.25 m; the strip spans x in [0, 0.125].
+        p.extend([
+            Vec3::new(0.0, -1.0, 0.001),
+            Vec3::new(0.125, -1.0, 0.001),
+            Vec3::new(0.125, 1.0, 0.001),
+            Vec3::new(0.0, 1.0, 0.001),
+        ]);
+        let tris = vec![[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]];
+        let mesh = Mesh::new(p, None, tris, Some(vec![1, 1, 2, 2])).unwrap();
+        let caster = RayCaster::new(&mesh);
+        let k = Intrinsics::from_fov_x(8, 4, 90.0);
+        let pose = Pose::look_at(Vec3::new(0.0, 0.0, 1.0), Vec3::ZERO, Vec3::Y).unwrap();
+        let mut img = HdrImage::new(8, 4);
+        img.pixels.iter_mut().for_each(|p| *p = Rgb::splat(0.5));
+        img.flags = vec![0; 32];
+        let frame = Frame {
+            index: 0,
+            timestamp: 0.0,
+            pose,
+            intrinsics: k,
+            image: img,
+            depth: None,
+        };
+        let plan = PixelPlan::new(8, 4, 0, &ObserveOptions::default());
+        let obs = observe_planned_mixed(&frame, &mesh, &caster, &plan, true, true);
+        assert!(
+            obs.observations
+                .iter()
+                .all(|o| mesh.face_object[o.triangle as usize] == 1),
+            "no whole pixel on the strip"
+        );
+        let on_strip: Vec<_> = obs.mixed.iter().filter(|m| m.parts[1].object == 2).collect();
+        assert_eq!(on_strip.len(), 4, "one per row: {:?}", obs.mixed);
+        for m in on_strip {
+            assert_eq!(m.parts[0].object, 1);
+            assert_eq!((m.parts[0].fraction, m.parts[1].fraction), (0.5, 0.5), "{m:?}");
+            assert_eq!(mesh.face_object[m.parts[1].triangle as usize], 2);
+            assert!((m.parts[1].cos_o - m.parts[1].wo.z).abs() < 1e-5);
+        }
+        assert!(obs.mixed.len() <= obs.counts.edge, "mixed pixels are edge pixels");
+        let plain = observe_planned(&frame, &mesh, &caster, &plan, true);
+        assert!(plain.mixed.is_empty() && plain.counts == obs.counts);
     }
 
     /// Without bands the plan is the regular grid of the documented stride and keyed

@@ -457,6 +457,7 @@ mod tests {
                     pixel: [0.0, 0.0],
                 })
                 .collect(),
+            mixed: Vec::new(),
             counts: Default::default(),
         }
     }

@@ -18,6 +18,14 @@ use super::stages::{Associated, Work};
 use crate::estimate::brdf_fit::{ObjectBrdfFit, PixelFootprint, SpecularObservation};
 use crate::estimate::{FrameObservations, IrradianceOperator, ObserveCounts, RadianceField, SurfaceElements};
 use crate::mesh::Mesh;
+
+/// Clean (whole-pixel) observations below which an object takes observations unmixed from
+/// the pixels that straddle it ([`Accumulator::unmix`]).
+pub const SMALL_OBJECT_OBSERVATIONS: u64 = 16;
+
+/// Least share of a mixed pixel an object must cover to be unmixed from it: below it the
+/// other surface's error, divided by the share, dominates.
+pub const MIXED_MIN_FRACTION: f32 = 0.4;
 use crate::raycast::RayCaster;
 use crate::rng::Pcg32;
 use crate::snapshot::CameraView;
@@ -233,6 +241,43 @@ impl<'a> Accumulator<'a> {
         self.stats
     }
 
+    /// Observations unmixed from the frame's mixed pixels ([`crate::estimate::MixedPixel`])
+    /// for objects too small for whole pixels: an object with fewer than
+    /// [`SMALL_OBJECT_OBSERVATIONS`] clean observations so far, covering at least
+    /// [`MIXED_MIN_FRACTION`] of a pixel whose other surface's element has a mean radiance,
+    /// gets `(L - f_b L_b) / f_a` at its sub-ray hit nearest the pixel centre (negative
+    /// channels clamped to 0). Deterministic: frame order, the field before this frame.
+    fn unmix(&self, obs: &FrameObservations) -> Vec<crate::estimate::Observation> {
+        let el = &*self.elements;
+        let mut out = Vec::new();
+        for m in &obs.mixed {
+            for (a, b) in [(0, 1), (1, 0)] {
+                let (pa, pb) = (&m.parts[a], &m.parts[b]);
+                if pa.fraction < MIXED_MIN_FRACTION
+                    || self.est.observations.get(&pa.object).copied().unwrap_or(0) >= SMALL_OBJECT_OBSERVATIONS
+                {
+                    continue;
+                }
+                let Some(lb) = self.est.field.mean(el.element_of(pb.triangle, pb.bary[0], pb.bary[1])) else {
+                    continue;
+                };
+                let la = ((m.radiance - lb * pb.fraction) / pa.fraction).max(Rgb::ZERO);
+                if !la.is_finite() {
+                    continue;
+                }
+                out.push(crate::estimate::Observation {
+                    triangle: pa.triangle,
+                    bary: pa.bary,
+                    radiance: la,
+                    wo: pa.wo,
+                    cos_o: pa.cos_o,
+                    pixel: m.pixel,
+                });
+            }
+        }
+        out
+    }
+
     /// Integrates one frame: radiance field and BRDF offers (a keyed subsample per object,
     /// in parallel across objects, each object's kept offers within its share of
     /// [`FrameBudget::brdf_rays`]; none with `offer_brdf` false) and top-ups.
@@ -241,7 +286,14 @@ impl<'a> Accumulator<'a> {
         self.est.frames_seen = obs.frame_index + 1;
         self.stats.used += 1;
         self.stats.counts += obs.counts;
-        self.est.field.add_frame(obs);
+        let unmixed = self.unmix(obs);
+        if unmixed.is_empty() {
+            self.est.field.add_frame(obs);
+        } else {
+            let mut with = obs.clone();
+            with.observations.extend(unmixed);
+            self.est.field.add_frame(&with);
+        }
 
         let el = &*self.elements;
         let mesh = &*self.mesh;

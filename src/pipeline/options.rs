@@ -161,6 +161,10 @@ pub struct FrameBudget {
     /// Publish a snapshot every this many integrated frames, and always at the end. 0:
     /// only at the end.
     pub publish_every: usize,
+    /// Cast 16 sub-rays through each edge pixel and give objects too small for a whole
+    /// pixel observations from the pixels that straddle them ([`crate::estimate::MixedPixel`],
+    /// unmixed with the other surface's radiance).
+    pub mixed_pixels: bool,
 }
 
 impl FrameBudget {
@@ -175,6 +179,7 @@ impl FrameBudget {
             brdf_rays: 120_000,
             brdf_offers_per_object: 128,
             publish_every: 10,
+            mixed_pixels: true,
         }
     }
 
@@ -192,6 +197,7 @@ impl FrameBudget {
             brdf_rays: 8_000,
             brdf_offers_per_object: 32,
             publish_every: 30,
+            mixed_pixels: false,
         }
     }
 

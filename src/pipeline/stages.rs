@@ -13,7 +13,7 @@ use super::input::LiveMessage;
 use super::metrics::SkipReason;
 use super::options::{is_held_out, PipelineOptions, RedundancyOptions};
 use crate::camera::Pose;
-use crate::estimate::{observe_planned, FrameObservations, ObserveOptions, PixelPlan};
+use crate::estimate::{observe_planned_mixed, FrameObservations, ObserveOptions, PixelPlan};
 use crate::frame::Frame;
 use crate::io::sequence::{FrameInfo, SequenceReader};
 use crate::mesh::Mesh;
@@ -297,7 +297,16 @@ pub(super) fn associate_stage(
         if origin != Vec3::ZERO {
             d.frame.pose = d.frame.pose.translated(-origin);
         }
-        let mut obs = pool.install(|| observe_planned(&d.frame, mesh, caster, &d.plan, opts.reject_edges));
+        let mut obs = pool.install(|| {
+            observe_planned_mixed(
+                &d.frame,
+                mesh,
+                caster,
+                &d.plan,
+                opts.reject_edges,
+                opts.budget.mixed_pixels,
+            )
+        });
         if !opts.ignore_objects.is_empty() {
             obs.observations
                 .retain(|o| !opts.ignore_objects.contains(&mesh.face_object[o.triangle as usize]));

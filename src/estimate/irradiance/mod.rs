@@ -376,6 +376,7 @@ pub(super) mod tests {
             camera_centre: Vec3::ONE,
             camera: None,
             observations,
+            mixed: Vec::new(),
             counts: Default::default(),
         });
         assert_eq!(field.observed_count(), el.len() - skip.len());
@@ -484,6 +485,7 @@ pub(super) mod tests {
             camera_centre: Vec3::ZERO,
             camera: None,
             observations,
+            mixed: Vec::new(),
             counts: Default::default(),
         });
         field
