@@ -124,6 +124,14 @@ pub struct ObjectAlbedo {
     pub elements: usize,
 }
 
+impl ObjectAlbedo {
+    /// Whether the fills of unobserved surfaces treat it as an emitter (its unseen part at
+    /// its emission, left out of the prior): a candidate or an emitter by its bound.
+    pub fn fills_as_emitter(&self) -> bool {
+        self.emitter_candidate || self.emitter
+    }
+}
+
 /// Albedo per element (indexed by element id) and per object (by object id).
 #[derive(Clone, Debug)]
 pub struct AlbedoReport {

@@ -52,7 +52,7 @@ use std::sync::Arc;
 use glam::{DVec3, Vec3};
 
 use super::element::SurfaceElements;
-use super::observe::FrameObservations;
+use super::observe::{FrameObservations, Observation};
 use crate::color::luminance;
 use crate::rng::Pcg32;
 use crate::Rgb;
@@ -260,11 +260,26 @@ impl RadianceField {
     /// number of elements the frame saw. Frames may come in any order, but each frame
     /// should be added once.
     pub fn add_frame(&mut self, obs: &FrameObservations) -> usize {
+        self.add_frame_with(obs, &[])
+    }
+
+    /// [`Self::add_frame`] with `extra` observations of the same frame beside the frame's
+    /// own (those the pipeline unmixes from mixed pixels), without copying the frame's.
+    pub fn add_frame_with(&mut self, obs: &FrameObservations, extra: &[Observation]) -> usize {
         self.frames += 1;
         let el = &self.elements;
+        let n_own = obs.observations.len();
+        let at = |i: usize| {
+            if i < n_own {
+                &obs.observations[i]
+            } else {
+                &extra[i - n_own]
+            }
+        };
         let mut keyed: Vec<(u32, u32)> = obs
             .observations
             .iter()
+            .chain(extra)
             .enumerate()
             .map(|(i, o)| (el.element_of(o.triangle, o.bary[0], o.bary[1]), i as u32))
             .collect();
@@ -277,7 +292,7 @@ impl RadianceField {
             let mut cos = 0.0f64;
             let mut n = 0u32;
             while i < keyed.len() && keyed[i].0 == e {
-                let o = &obs.observations[keyed[i].1 as usize];
+                let o = at(keyed[i].1 as usize);
                 sum += o.radiance.as_dvec3();
                 cos += o.cos_o as f64;
                 n += 1;

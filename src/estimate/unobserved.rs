@@ -133,7 +133,7 @@ pub fn fill_for(radiance: &ObjectRadiance, albedo: Option<(Rgb, bool)>, prior: R
 fn prior_albedo(report: &AlbedoReport, objects: &BTreeMap<u32, ObjectRadiance>, default: Rgb) -> Rgb {
     let (mut acc, mut area) = (DVec3::ZERO, 0.0f64);
     for (id, o) in &report.objects {
-        if let (Some(a), false, Some(r)) = (o.albedo, o.emitter_candidate || o.emitter, objects.get(id)) {
+        if let (Some(a), false, Some(r)) = (o.albedo, o.fills_as_emitter(), objects.get(id)) {
             acc += a.as_dvec3() * r.observed_area;
             area += r.observed_area;
         }
@@ -158,8 +158,14 @@ pub fn solve_unobserved(
 ) -> UnobservedSolution {
     let objects = field.objects();
     let el = field.elements();
+    // Objects no frame saw: the ceiling prior's candidates and the inference's regions.
+    let never_observed: BTreeSet<u32> = objects
+        .iter()
+        .filter(|(_, o)| o.mean.is_none())
+        .map(|(id, _)| *id)
+        .collect();
     let ceilings = match (up, opts.ceiling_albedo) {
-        (Some(up), Some(_)) => never_observed_ceilings(field, up),
+        (Some(up), Some(_)) => downward_facing(field, &never_observed, up),
         _ => BTreeSet::new(),
     };
     let ceiling = |id: &u32, f: Fill| match (f, opts.ceiling_albedo) {
@@ -195,7 +201,7 @@ pub fn solve_unobserved(
         let regions: BTreeMap<u32, Rgb> = fills
             .iter()
             .filter(|(id, _)| partly_unseen.contains(id))
-            .filter(|(id, _)| opts.infer.partly_observed_regions || objects.get(id).is_none_or(|o| o.mean.is_none()))
+            .filter(|(id, _)| opts.infer.partly_observed_regions || never_observed.contains(id))
             .filter_map(|(id, f)| match f {
                 Fill::Reflect(_) => Some((*id, Rgb::ZERO)),
                 Fill::Inferred { emission, .. } => Some((*id, *emission)),
@@ -241,7 +247,7 @@ pub fn solve_unobserved(
             .map(|(id, o)| {
                 let a = report.objects.get(id).and_then(|a| {
                     let rho = a.albedo.and(refl.get(id).copied());
-                    rho.map(|rho| (rho, a.emitter_candidate || a.emitter))
+                    rho.map(|rho| (rho, a.fills_as_emitter()))
                 });
                 let f = match (ceiling(id, fill_for(o, a, prior)), inferred.get(id)) {
                     (Fill::Reflect(albedo), Some(&emission)) => Fill::Inferred { albedo, emission },
@@ -270,21 +276,21 @@ pub fn solve_unobserved(
     }
 }
 
-/// The never-observed objects whose faces look down along `up`: the area-weighted sum of
-/// their face normals within about 25 degrees of `-up` and at least 0.9 of their area (a
-/// flat, downward-facing surface, not a box whose normals cancel): ceilings no frame saw.
-fn never_observed_ceilings(field: &RadianceField, up: Vec3) -> BTreeSet<u32> {
+/// The objects of `among` whose faces look down along `up`: the area-weighted sum of their
+/// face normals within about 25 degrees of `-up` and at least 0.9 of their area (a flat,
+/// downward-facing surface, not a box whose normals cancel). Among the never-observed
+/// objects: ceilings no frame saw.
+fn downward_facing(field: &RadianceField, among: &BTreeSet<u32>, up: Vec3) -> BTreeSet<u32> {
     let el = field.elements();
-    let mut normal: BTreeMap<u32, (Vec3, f32, bool)> = BTreeMap::new();
-    for e in 0..el.len() as u32 {
-        let s = normal.entry(el.object(e)).or_insert((Vec3::ZERO, 0.0, false));
+    let mut normal: BTreeMap<u32, (Vec3, f32)> = BTreeMap::new();
+    for e in (0..el.len() as u32).filter(|&e| among.contains(&el.object(e))) {
+        let s = normal.entry(el.object(e)).or_insert((Vec3::ZERO, 0.0));
         s.0 += el.normal(e) * el.area(e);
         s.1 += el.area(e);
-        s.2 |= field.is_observed(e);
     }
     normal
         .into_iter()
-        .filter(|(_, (n, area, seen))| !seen && *area > 0.0 && n.dot(up) < -0.9 * area)
+        .filter(|(_, (n, area))| *area > 0.0 && n.dot(up) < -0.9 * area)
         .map(|(id, _)| id)
         .collect()
 }

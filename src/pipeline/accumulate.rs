@@ -287,13 +287,7 @@ impl<'a> Accumulator<'a> {
         self.stats.used += 1;
         self.stats.counts += obs.counts;
         let unmixed = self.unmix(obs);
-        if unmixed.is_empty() {
-            self.est.field.add_frame(obs);
-        } else {
-            let mut with = obs.clone();
-            with.observations.extend(unmixed);
-            self.est.field.add_frame(&with);
-        }
+        self.est.field.add_frame_with(obs, &unmixed);
 
         let el = &*self.elements;
         let mesh = &*self.mesh;
