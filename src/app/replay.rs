@@ -42,6 +42,22 @@ pub fn replay(seq: &Path, out: &Path, mesh: Option<&Path>, opts: PipelineOptions
     Pipeline::replay(inputs.reader, inputs.mesh, out, opts).run()
 }
 
+/// The decisions a real-time run recorded, from its `metrics.json` (the `decisions`
+/// field), for [`crate::pipeline::PipelineOptions::decisions`]; errors name the file and
+/// what is wrong.
+pub fn read_decisions(path: &Path) -> Result<crate::pipeline::budget::RunDecisions> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let bad = |reason: String| Error::Invalid(format!("{}: {reason}", path.display()));
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(format!("not JSON: {e}")))?;
+    let d = v
+        .get("decisions")
+        .ok_or_else(|| bad("no \"decisions\" field (not a metrics.json of this version?)".into()))?;
+    let d: crate::pipeline::budget::RunDecisions =
+        serde_json::from_value(d.clone()).map_err(|e| bad(format!("decisions: {e}")))?;
+    d.validate().map_err(bad)?;
+    Ok(d)
+}
+
 /// Reads a JSON map of object names, `{"<id>": "<name>", ...}`.
 pub fn read_names(path: &Path) -> Result<BTreeMap<u32, String>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;

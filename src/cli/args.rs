@@ -164,12 +164,25 @@ pub struct ReplayArgs {
     /// Per-frame work budgets: `full` (every pixel of small frames, rays for a converged
     /// estimate) or `realtime` (what keeps 1200x680 at 30 fps on 2 cores: 3000 pixels in
     /// three bands of rows, so that only the EXR blocks holding them are decoded).
-    /// Default: `realtime` with --realtime, else `full`.
+    /// Default: `realtime` with --realtime or --decisions, else `full`.
     #[arg(long, value_enum)]
     pub budget: Option<BudgetArg>,
     /// Pixels observed per frame at most (overrides the budget's).
     #[arg(long)]
     pub pixel_budget: Option<usize>,
+    /// With --realtime: keep the budget fixed. By default a real-time run scales each
+    /// frame's pixels and rays down (never above the budget) when the machine is busy, so
+    /// that it keeps up with the frame rate instead of dropping frames; metrics.json
+    /// records the scale of every frame ("decisions").
+    #[arg(long)]
+    pub fixed_budget: bool,
+    /// Replay the decisions a real-time run recorded in its metrics.json (the budget scale
+    /// of each frame, the frames it dropped, when it applied each snapshot verdict),
+    /// offline: the run's estimate, reproduced bit for bit. Give the same sequence, seed
+    /// and --budget as that run (the budget defaults to `realtime` here); not with
+    /// --realtime.
+    #[arg(long, value_name = "METRICS_JSON", conflicts_with = "realtime")]
+    pub decisions: Option<PathBuf>,
     /// Seed of the estimate's random streams.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -314,6 +327,12 @@ pub struct LiveArgs {
     /// Pixels observed per frame at most (overrides the budget's).
     #[arg(long)]
     pub pixel_budget: Option<usize>,
+    /// Keep the per-frame budget fixed. By default (without --deterministic) each frame's
+    /// pixels and rays are scaled down (never above the budget) when the machine is busy,
+    /// so that the stream is kept up with instead of dropped; metrics.json records the
+    /// scale of every frame.
+    #[arg(long)]
+    pub fixed_budget: bool,
     /// Publish a snapshot every N integrated frames (and after every stream). Default: the
     /// budget's.
     #[arg(long)]

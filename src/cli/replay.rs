@@ -2,7 +2,7 @@
 //! Rerun live view), then its one-screen summary.
 
 use anyhow::{bail, Context, Result};
-use matfusion::app::replay::{open_replay, read_names};
+use matfusion::app::replay::{open_replay, read_decisions, read_names};
 use matfusion::io::load_mesh;
 use matfusion::pipeline::{Budget, Pipeline, PipelineOptions, RunReport};
 
@@ -15,9 +15,14 @@ pub fn replay(a: &ReplayArgs, threads: Option<usize>) -> Result<()> {
     if let Some(t) = &a.rerun {
         bail!("--rerun {t}: this matfusion was built without the Rerun live view (build it with `cargo build --release --features rerun`)");
     }
-    let budget = a
-        .budget
-        .map_or(if a.realtime { Budget::Realtime } else { Budget::Full }, Budget::from);
+    let budget = a.budget.map_or(
+        if a.realtime || a.decisions.is_some() {
+            Budget::Realtime
+        } else {
+            Budget::Full
+        },
+        Budget::from,
+    );
     let mut opts = PipelineOptions {
         realtime: a.realtime,
         seed: a.seed,
@@ -34,6 +39,12 @@ pub fn replay(a: &ReplayArgs, threads: Option<usize>) -> Result<()> {
     }
     if let Some(n) = &a.names {
         opts.names = Some(read_names(n)?);
+    }
+    if a.fixed_budget {
+        opts.adaptive = None;
+    }
+    if let Some(d) = &a.decisions {
+        opts.decisions = Some(read_decisions(d)?);
     }
     opts.up = a.up;
     let inputs = open_replay(&a.seq, a.mesh.as_deref())?;
@@ -62,7 +73,7 @@ pub fn replay(a: &ReplayArgs, threads: Option<usize>) -> Result<()> {
         let logger = view.map(|v| s.spawn(move || v.run()));
         for p in progress {
             pb.set_position(p.frames_seen);
-            pb.set_message(format!("{} used", p.frames_used));
+            pb.set_message(progress_message(&p));
         }
         #[cfg(feature = "rerun")]
         if let Some(l) = logger {
@@ -95,6 +106,9 @@ pub fn live(a: &LiveArgs, threads: Option<usize>) -> Result<()> {
     }
     if let Some(n) = &a.names {
         opts.names = Some(read_names(n)?);
+    }
+    if a.fixed_budget {
+        opts.adaptive = None;
     }
     opts.up = a.up;
     if !(a.idle_timeout.is_finite() && a.idle_timeout > 0.0) {
@@ -136,6 +150,19 @@ pub fn live(a: &LiveArgs, threads: Option<usize>) -> Result<()> {
     Ok(())
 }
 
+/// The progress line's message: frames used, and in real time the budget scale and the
+/// frames dropped.
+fn progress_message(p: &matfusion::pipeline::Progress) -> String {
+    let mut m = format!("{} used", p.frames_used);
+    if p.scale < 1.0 {
+        m += &format!(", budget x{:.2}", p.scale);
+    }
+    if p.dropped > 0 {
+        m += &format!(", {} dropped", p.dropped);
+    }
+    m
+}
+
 /// The one-screen summary of a run (replay or live).
 pub fn print_summary(title: &str, report: &RunReport) {
     let m = &report.metrics;
@@ -145,8 +172,9 @@ pub fn print_summary(title: &str, report: &RunReport) {
         .iter()
         .map(|(r, n)| format!("{n} {}", r.name()))
         .collect();
+    let drops: Vec<String> = f.dropped_by_reason.iter().map(|(r, n)| format!("{n} {r}")).collect();
     println!(
-        "{title}: {} frames in, {} used, {} skipped{}, {} dropped",
+        "{title}: {} frames in, {} used, {} skipped{}, {} dropped{}",
         f.frames_in,
         f.used,
         f.skipped,
@@ -155,8 +183,21 @@ pub fn print_summary(title: &str, report: &RunReport) {
         } else {
             format!(" ({})", reasons.join(", "))
         },
-        f.dropped
+        f.dropped,
+        if drops.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", drops.join(", "))
+        }
     );
+    let b = &m.budget_scale;
+    if b.reduced > 0 {
+        println!(
+            "budget adapted to the machine: {} of {} frames below the full budget (scale mean {:.2}, min {:.2}); \
+             the scale of every frame is in metrics.json (decisions.scale)",
+            b.reduced, b.frames, b.mean, b.min
+        );
+    }
     print_objects(report);
     print_light(report);
     let l = &m.latency_ms;

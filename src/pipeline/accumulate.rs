@@ -11,8 +11,8 @@ use std::time::Instant;
 
 use crossbeam_channel::{Receiver, Sender};
 
+use super::budget::{AppliedVerdict, FrameCost};
 use super::metrics::{Progress, Timings};
-#[allow(unused_imports)]
 use super::options::{FrameBudget, PipelineOptions};
 use super::stages::{Associated, Work};
 use crate::estimate::brdf_fit::{ObjectBrdfFit, PixelFootprint, SpecularObservation};
@@ -48,6 +48,10 @@ pub(super) struct AccumulateStats {
     /// Objects whose BRDF fit was frozen as diffuse (no longer offered observations), with
     /// the frame it happened at.
     pub(super) frozen: BTreeMap<u32, u64>,
+    /// Real time: the verdicts as applied, at which sync point ([`AppliedVerdict`]).
+    pub(super) verdicts: Vec<AppliedVerdict>,
+    /// Per integrated frame, the budget scale it ran at.
+    pub(super) scales: Vec<f32>,
 }
 
 /// A snapshot's verdicts for accumulate: the objects whose fit may stop
@@ -100,6 +104,14 @@ pub(super) struct Accumulator<'a> {
     glossy: BTreeSet<u32>,
     /// Arrival times of the frames integrated since the last hand-over.
     arrivals: Vec<Instant>,
+    /// Where the costs of each frame go (the adaptive budget's controller, in decode).
+    costs: Option<Sender<FrameCost>>,
+    /// Sync points passed (real time, or replaying recorded verdicts).
+    points: u64,
+    /// Recorded verdicts not yet applied, in order.
+    recorded: std::collections::VecDeque<AppliedVerdict>,
+    /// The budget scale of the frame being integrated.
+    scale: f32,
 }
 
 impl<'a> Accumulator<'a> {
@@ -109,6 +121,7 @@ impl<'a> Accumulator<'a> {
         elements: Arc<SurfaceElements>,
         opts: &'a PipelineOptions,
         verdicts: Receiver<Verdict>,
+        costs: Option<Sender<FrameCost>>,
     ) -> Self {
         let seeds = opts.seeds();
         let fits = mesh
@@ -144,12 +157,23 @@ impl<'a> Accumulator<'a> {
                 handoff: Timings::default(),
                 redundant: 0,
                 frozen: BTreeMap::new(),
+                verdicts: Vec::new(),
+                scales: Vec::new(),
             },
             verdicts,
             states_sent: 0,
             verdicts_applied: 0,
             glossy: BTreeSet::new(),
             arrivals: Vec::new(),
+            costs,
+            points: 0,
+            recorded: opts
+                .decisions
+                .as_ref()
+                .and_then(|d| d.verdicts.clone())
+                .unwrap_or_default()
+                .into(),
+            scale: 1.0,
         }
     }
 
@@ -161,12 +185,50 @@ impl<'a> Accumulator<'a> {
         self.glossy = v.glossy;
     }
 
+    /// Whether verdicts are taken at sync points ([`Self::sync_verdicts`]) rather than at
+    /// the offline fixed points: in real time, and when replaying a real-time run's record.
+    fn at_sync_points(&self) -> bool {
+        self.opts.realtime || self.opts.decisions.as_ref().is_some_and(|d| d.verdicts.is_some())
+    }
+
+    /// A sync point (the start of a frame, a flush, the end): in real time the verdicts that
+    /// have arrived are applied and recorded; replaying a record, those it applied here.
+    fn sync_verdicts(&mut self) {
+        let point = self.points;
+        self.points += 1;
+        if self.opts.decisions.as_ref().is_some_and(|d| d.verdicts.is_some()) {
+            while self.recorded.front().is_some_and(|v| v.point <= point) {
+                let v = self.recorded.pop_front().expect("front checked");
+                self.stats.verdicts.push(AppliedVerdict {
+                    point,
+                    frames_used: self.stats.used,
+                    ..v.clone()
+                });
+                self.apply(Verdict {
+                    diffuse: v.diffuse,
+                    glossy: v.glossy,
+                });
+            }
+            return;
+        }
+        while let Ok(v) = self.verdicts.try_recv() {
+            self.stats.verdicts.push(AppliedVerdict {
+                point,
+                frames_used: self.stats.used,
+                diffuse: v.diffuse.clone(),
+                glossy: v.glossy.clone(),
+            });
+            self.apply(v);
+        }
+    }
+
     pub(super) fn run(
         mut self,
         pool: &rayon::ThreadPool,
         rx: Receiver<Work<Associated>>,
         tx: Sender<HandOff>,
         progress: Vec<Sender<Progress>>,
+        shared: &super::stages::Shared,
     ) -> AccumulateStats {
         let every = self.opts.budget.publish_every as u64;
         let mut dirty = false;
@@ -178,6 +240,7 @@ impl<'a> Accumulator<'a> {
                     // A live stream ended: what it brought is published now (with the
                     // deferred irradiance work done), not at the next frame of another one.
                     self.await_verdicts(0);
+                    self.scale = 1.0;
                     let flushed = pool.install(|| self.complete_irradiance() + self.complete_brdf());
                     if dirty || flushed > 0 {
                         let state = self.handoff();
@@ -189,9 +252,11 @@ impl<'a> Accumulator<'a> {
                 }
             };
             let t = Instant::now();
-            if self.opts.realtime {
+            if self.at_sync_points() {
                 self.await_verdicts(0);
             }
+            self.scale = a.scale;
+            self.stats.scales.push(a.scale);
             if a.redundant {
                 self.stats.redundant += 1;
             }
@@ -209,9 +274,21 @@ impl<'a> Accumulator<'a> {
             // After the frame counts as integrated: this frame's share of irradiance work.
             pool.install(|| self.refine_irradiance());
             let s = &mut self.stats;
-            s.accumulate.push(t.elapsed());
+            let accumulate_time = t.elapsed();
+            s.accumulate.push(accumulate_time);
             s.decode.push(a.decode_time);
             s.associate.push(a.associate_time);
+            if let Some(c) = &self.costs {
+                let _ = c.send(FrameCost {
+                    frame: a.obs.frame_index,
+                    timestamp: a.timestamp,
+                    scale: a.scale,
+                    decode_s: a.decode_time.as_secs_f64(),
+                    associate_s: a.associate_time.as_secs_f64(),
+                    accumulate_s: accumulate_time.as_secs_f64(),
+                    latency_s: (done - a.decoded_at).as_secs_f64(),
+                });
+            }
             dirty = true;
             for p in &progress {
                 let _ = p.send(Progress {
@@ -220,6 +297,8 @@ impl<'a> Accumulator<'a> {
                     view: a.view,
                     latency: done - a.decoded_at,
                     observations: a.obs.observations.len() as u64,
+                    scale: a.scale,
+                    dropped: shared.dropped(),
                 });
             }
             if every > 0 && s.used.is_multiple_of(every) {
@@ -232,6 +311,7 @@ impl<'a> Accumulator<'a> {
         // The last state must cover every surface: flush what the budgets deferred, and
         // hand over again if that cast rays (or frames came since the last hand-over).
         self.await_verdicts(0);
+        self.scale = 1.0;
         let flushed = pool.install(|| self.complete_irradiance() + self.complete_brdf());
         if dirty || !sent || flushed > 0 {
             let state = self.handoff();
@@ -305,7 +385,7 @@ impl<'a> Accumulator<'a> {
         let cap = self.opts.budget.brdf_offers_per_object;
         // Objects whose fits stopped take no share.
         let fitted = by_object.keys().filter(|id| !frozen.contains_key(id)).count();
-        let share = self.opts.budget.brdf_rays / fitted.max(1) as u64;
+        let share = self.budget().brdf_rays / fitted.max(1) as u64;
         let glossy = &self.glossy;
         let seed = self.opts.seeds().offers;
         let caster = self.caster;
@@ -366,12 +446,12 @@ impl<'a> Accumulator<'a> {
     /// [`FrameBudget::irradiance_rays`]
     /// the radiosity rays of unobserved elements and refinement where `E` is most uncertain.
     fn refine_irradiance(&mut self) {
-        let (new_rays, pending) = self.est.irradiance.add_new_elements_within(
-            self.caster,
-            &self.est.field,
-            self.opts.budget.new_element_rays,
-        );
-        let budget = self.opts.budget.irradiance_rays;
+        let b = self.budget();
+        let (new_rays, pending) =
+            self.est
+                .irradiance
+                .add_new_elements_within(self.caster, &self.est.field, b.new_element_rays);
+        let budget = b.irradiance_rays;
         let mut rays = 0;
         if self.opts.unobserved_samples > 0 {
             rays += self.est.irradiance.add_unobserved_elements_within(
@@ -443,16 +523,20 @@ impl<'a> Accumulator<'a> {
         rays
     }
 
+    /// The frame budget at the scale of the frame being integrated.
+    fn budget(&self) -> FrameBudget {
+        self.opts.budget.rays_scaled(self.scale)
+    }
+
     /// Applies the snapshots' verdicts: offline, waits until all but the last `lag` states
     /// handed over have theirs (so that what accumulate does next does not depend on thread
-    /// timing); in real time, applies those that have arrived. Never called inside the
+    /// timing); in real time, applies those that have arrived (a sync point, recorded;
+    /// replaying a record, those it recorded here). Never called inside the
     /// thread pool: a pool thread blocked here could hold, lower on its stack, the work of
     /// the very snapshot it waits for (rayon steals jobs while joining).
     fn await_verdicts(&mut self, lag: u64) {
-        if self.opts.realtime {
-            while let Ok(v) = self.verdicts.try_recv() {
-                self.apply(v);
-            }
+        if self.at_sync_points() {
+            self.sync_verdicts();
             return;
         }
         while self.verdicts_applied + lag < self.states_sent {
@@ -467,7 +551,7 @@ impl<'a> Accumulator<'a> {
     fn handoff(&mut self) -> HandOff {
         let t = Instant::now();
         // Offline: the verdict of the state before last, waited for (module docs).
-        if !self.opts.realtime {
+        if !self.at_sync_points() {
             self.await_verdicts(1);
         }
         self.states_sent += 1;

@@ -64,6 +64,9 @@ pub struct FrameCounts {
     pub skipped_by_reason: BTreeMap<SkipReason, u64>,
     /// Frames dropped by the real-time source because decode's channel was full.
     pub dropped: u64,
+    /// Dropped frames by reason ([`crate::pipeline::budget::DropReason::name`]); each
+    /// frame with its time in [`Metrics::decisions`].
+    pub dropped_by_reason: BTreeMap<String, u64>,
     /// Of the used frames, those observed with the reduced work of a redundant frame
     /// ([`crate::pipeline::PipelineOptions::redundant`]).
     pub redundant: u64,
@@ -272,6 +275,12 @@ pub struct Metrics {
     /// A live run: what the network side counted (absent for a replay).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ingest: Option<IngestMetrics>,
+    /// The budget scale over the integrated frames (1 throughout unless the budget adapts).
+    pub budget_scale: crate::pipeline::budget::ScaleSummary,
+    /// Every timing-dependent decision of the run (the scale of each frame, the frames
+    /// dropped and when, when each verdict was applied): `replay --decisions` on this file
+    /// reproduces the estimate.
+    pub decisions: crate::pipeline::budget::RunDecisions,
 }
 
 /// Pixel outcomes over all integrated frames (see [`crate::estimate::ObserveCounts`]).
@@ -305,6 +314,10 @@ pub struct Progress {
     pub latency: Duration,
     /// Pixel observations the frame contributed.
     pub observations: u64,
+    /// The budget scale the frame ran at (1: the preset's budget).
+    pub scale: f32,
+    /// Frames the real-time source dropped so far.
+    pub dropped: u64,
 }
 
 /// The outcome of [`crate::pipeline::Pipeline::run`].

@@ -95,6 +95,7 @@
 //! [`crate::estimate::snapshot`]; the pipeline only decides when it runs and on which state.
 
 mod accumulate;
+pub mod budget;
 mod input;
 pub mod metrics;
 pub mod options;
@@ -102,6 +103,7 @@ mod publish;
 mod solve;
 mod stages;
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
@@ -121,12 +123,13 @@ pub use publish::{subscription, write_snapshot, Publisher};
 pub use stages::Pacer;
 
 use accumulate::{AccumulateStats, Accumulator, HandOff, Verdict};
+use budget::{FrameCost, RunDecisions, ScaleSummary};
 use input::Input;
 use publish::{publish_stage, Published};
 use solve::{SolveStats, Solver};
 use stages::{
     associate_stage, decode_stage, live_decode_stage, lower_thread_priority, source_stage, Associated, DecodeStats,
-    Decoded, SourceStats, Work,
+    Decoded, Scaler, Shared, SourceStats, Work,
 };
 
 use crate::estimate::SurfaceElements;
@@ -257,7 +260,7 @@ impl Pipeline {
             results,
             ingest,
             start.elapsed().as_secs_f64(),
-            opts.realtime,
+            &opts,
             pool.current_num_threads(),
         );
         let text = serde_json::to_string_pretty(&metrics).expect("metrics serialise") + "\n";
@@ -305,16 +308,25 @@ impl Stages<'_> {
         let (state_tx, state_rx) = unbounded::<HandOff>();
         let (verdict_tx, verdict_rx) = unbounded::<Verdict>();
         let (snap_tx, snap_rx) = unbounded::<(Arc<MaterialSnapshot>, Vec<Instant>)>();
+        // The adaptive budget: accumulate's frame costs back to decode's controller.
+        let (cost_tx, cost_rx) = if o.realtime && o.adaptive.is_some() && o.decisions.is_none() {
+            let (t, r) = unbounded::<FrameCost>();
+            (Some(t), Some(r))
+        } else {
+            (None, None)
+        };
+        let shared = &Shared::new();
+        let scaler = Scaler::new(o, shared, cost_rx);
         std::thread::scope(|s| {
             let spawn = |name: &str| std::thread::Builder::new().name(name.into());
             let (src, dec) = match input {
                 Input::Sequence(seq) => {
                     let seq = seq.as_ref();
                     let src = spawn("source")
-                        .spawn_scoped(s, move || source_stage(seq, o, info_tx))
+                        .spawn_scoped(s, move || source_stage(seq, o, shared, info_tx))
                         .expect("spawn source");
                     let dec = spawn("decode")
-                        .spawn_scoped(s, move || decode_stage(seq, o, info_rx, frame_tx))
+                        .spawn_scoped(s, move || decode_stage(seq, o, scaler, info_rx, frame_tx))
                         .expect("spawn decode");
                     (Some(src), dec)
                 }
@@ -322,7 +334,7 @@ impl Stages<'_> {
                     drop((info_tx, info_rx));
                     let rx = live.messages.clone();
                     let dec = spawn("decode")
-                        .spawn_scoped(s, move || live_decode_stage(o, rx, frame_tx))
+                        .spawn_scoped(s, move || live_decode_stage(o, scaler, rx, frame_tx))
                         .expect("spawn decode");
                     (None, dec)
                 }
@@ -333,9 +345,9 @@ impl Stages<'_> {
                     associate_stage(mesh, caster, pool, o, origin, frame_rx, obs_tx)
                 })
                 .expect("spawn associate");
-            let state = Accumulator::new(self.mesh.clone(), caster, self.elements.clone(), o, verdict_rx);
+            let state = Accumulator::new(self.mesh.clone(), caster, self.elements.clone(), o, verdict_rx, cost_tx);
             let acc = spawn("accumulate")
-                .spawn_scoped(s, move || state.run(pool, obs_rx, state_tx, progress))
+                .spawn_scoped(s, move || state.run(pool, obs_rx, state_tx, progress, shared))
                 .expect("spawn accumulate");
             let solver = Solver::new(self.world_mesh.clone(), self.elements.clone(), o);
             let solve_pool = self.solve_pool;
@@ -352,7 +364,7 @@ impl Stages<'_> {
                 None => SourceStats {
                     frames_in: 0,
                     holdout: 0,
-                    dropped: 0,
+                    dropped: Vec::new(),
                 },
             };
             let decode = dec.join().map_err(panicked("decode"))?;
@@ -372,8 +384,36 @@ impl Stages<'_> {
 
 /// The run's `metrics.json` from what the stages counted (and, for a live run, what the
 /// network side counted).
-fn run_metrics(r: StageResults, ingest: Option<IngestMetrics>, wall: f64, realtime: bool, threads: usize) -> Metrics {
+fn run_metrics(
+    r: StageResults,
+    ingest: Option<IngestMetrics>,
+    wall: f64,
+    opts: &PipelineOptions,
+    threads: usize,
+) -> Metrics {
+    let realtime = opts.realtime;
     let (src, acc) = (&r.source, &r.accumulate);
+    let mut dropped_by_reason = BTreeMap::new();
+    for d in &src.dropped {
+        *dropped_by_reason.entry(d.reason.name().to_string()).or_insert(0u64) += 1;
+    }
+    let decisions = RunDecisions {
+        adaptive: opts.scales_budget(),
+        scale: r.decode.scale.clone(),
+        dropped: src.dropped.clone(),
+        verdicts: (realtime || opts.decisions.as_ref().is_some_and(|d| d.verdicts.is_some()))
+            .then(|| acc.verdicts.clone()),
+    };
+    let budget_scale = ScaleSummary {
+        frames: acc.scales.len() as u64,
+        min: acc.scales.iter().copied().fold(1.0, f32::min),
+        mean: if acc.scales.is_empty() {
+            1.0
+        } else {
+            acc.scales.iter().sum::<f32>() / acc.scales.len() as f32
+        },
+        reduced: acc.scales.iter().filter(|&&s| s < 1.0).count() as u64,
+    };
     let mut skipped_by_reason = r.decode.skipped;
     if src.holdout > 0 {
         skipped_by_reason.insert(SkipReason::Holdout, src.holdout);
@@ -385,7 +425,7 @@ fn run_metrics(r: StageResults, ingest: Option<IngestMetrics>, wall: f64, realti
             }
             (g.frames_in, g.dropped)
         }
-        None => (src.frames_in, src.dropped),
+        None => (src.frames_in, src.dropped.len() as u64),
     };
     let skipped = skipped_by_reason.values().sum();
     let c = acc.counts;
@@ -407,6 +447,7 @@ fn run_metrics(r: StageResults, ingest: Option<IngestMetrics>, wall: f64, realti
             skipped,
             skipped_by_reason,
             dropped,
+            dropped_by_reason,
             redundant: acc.redundant,
         },
         diffuse_objects_frozen: acc.frozen.clone(),
@@ -436,5 +477,7 @@ fn run_metrics(r: StageResults, ingest: Option<IngestMetrics>, wall: f64, realti
         realtime,
         threads,
         ingest,
+        budget_scale,
+        decisions,
     }
 }

@@ -3,6 +3,7 @@
 
 use std::collections::BTreeMap;
 
+use super::budget::{AdaptiveBudget, RunDecisions};
 use crate::estimate::brdf_fit::BrdfFitOptions;
 use crate::estimate::{
     AlbedoOptions, BandOptions, ElementOptions, IrradianceOptions, MaskBox, ObserveOptions, RadianceOptions,
@@ -32,6 +33,15 @@ pub struct PipelineOptions {
     pub channel_capacity: usize,
     /// What each frame may cost: pixels, rays, BRDF offers, snapshot cadence.
     pub budget: FrameBudget,
+    /// In real time, scale each frame's pixels and rays (at most [`Self::budget`]) so that
+    /// the per-frame stages keep up with the frame rate on the share of the machine they
+    /// get ([`crate::pipeline::budget`]); `None`: a fixed budget. Ignored offline. Default on.
+    pub adaptive: Option<AdaptiveBudget>,
+    /// Replay the timing-dependent decisions a real-time run recorded (its `metrics.json`'s
+    /// `decisions`: the budget scale of each frame, the frames dropped, when each verdict
+    /// was applied), offline and without a clock: the same frames with the same work give
+    /// that run's estimate bit for bit. Use with `realtime` false.
+    pub decisions: Option<RunDecisions>,
     /// Drop a pixel whose footprint straddles an edge of the mesh (its radiance mixes two
     /// surfaces). Default true.
     pub reject_edges: bool,
@@ -96,6 +106,8 @@ impl Default for PipelineOptions {
             threads: None,
             channel_capacity: 2,
             budget: FrameBudget::full(),
+            adaptive: Some(AdaptiveBudget::default()),
+            decisions: None,
             reject_edges: true,
             elements: ElementOptions::default(),
             radiance: RadianceOptions::default(),
@@ -213,6 +225,25 @@ impl FrameBudget {
         }
     }
 
+    /// This budget's rays scaled by `scale` (the adaptive real-time budget,
+    /// [`crate::pipeline::budget`]): `n` becomes `round(n * scale)`, at least 1 where `n` was
+    /// not 0; unbounded stays unbounded. Scale 1 is this budget exactly.
+    pub fn rays_scaled(&self, scale: f32) -> Self {
+        let f = |n: u64| {
+            if n == u64::MAX || n == 0 || scale >= 1.0 {
+                n
+            } else {
+                ((n as f64 * f64::from(scale)).round() as u64).max(1)
+            }
+        };
+        FrameBudget {
+            new_element_rays: f(self.new_element_rays),
+            irradiance_rays: f(self.irradiance_rays),
+            brdf_rays: f(self.brdf_rays),
+            ..*self
+        }
+    }
+
     /// The budget of a preset.
     pub fn of(budget: Budget) -> Self {
         match budget {
@@ -240,6 +271,12 @@ impl PipelineOptions {
     /// The seeds of the estimate's random streams, each derived from [`Self::seed`].
     pub fn seeds(&self) -> StreamSeeds {
         StreamSeeds::from(self.seed)
+    }
+
+    /// Whether a frame's work is scaled from frame to frame: in real time with
+    /// [`Self::adaptive`], or when replaying recorded [`Self::decisions`].
+    pub fn scales_budget(&self) -> bool {
+        self.decisions.is_some() || (self.realtime && self.adaptive.is_some())
     }
 
     /// The pixel selection of a frame: the budget's pixels and bands.

@@ -4,11 +4,13 @@
 //! Each runs on its own thread and owns what it counts.
 
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use glam::Vec3;
 
+use super::budget::{BudgetController, DropReason, DroppedFrame, FrameCost, RunDecisions, ScaleChange};
 use super::input::LiveMessage;
 use super::metrics::SkipReason;
 use super::options::{is_held_out, PipelineOptions, RedundancyOptions};
@@ -36,6 +38,8 @@ pub(super) struct Decoded {
     pub(super) plan: PixelPlan,
     /// Observed with the reduced budget of [`PipelineOptions::redundant`].
     pub(super) redundant: bool,
+    /// The budget scale decode decided for it ([`crate::pipeline::budget`]).
+    pub(super) scale: f32,
     /// When the decoded pixels were in memory: the start of the latency window.
     pub(super) decoded_at: Instant,
     pub(super) decode_time: Duration,
@@ -48,6 +52,10 @@ pub(super) struct Associated {
     pub(super) view: CameraView,
     /// Observed with the reduced budget of [`PipelineOptions::redundant`].
     pub(super) redundant: bool,
+    /// The budget scale the frame runs at.
+    pub(super) scale: f32,
+    /// The frame's capture time, seconds.
+    pub(super) timestamp: f64,
     pub(super) decoded_at: Instant,
     pub(super) decode_time: Duration,
     pub(super) associate_time: Duration,
@@ -82,18 +90,63 @@ impl Pacer {
     }
 }
 
+/// What the stages share besides their channels: the budget scale decode decided last and
+/// the frames dropped so far (for the source's drop reasons and the progress line; neither
+/// enters the estimate).
+#[derive(Debug)]
+pub(super) struct Shared {
+    /// The run's start, the origin of the recorded decision times.
+    pub(super) start: Instant,
+    scale_bits: AtomicU32,
+    dropped: AtomicU64,
+}
+
+impl Shared {
+    pub(super) fn new() -> Self {
+        Shared {
+            start: Instant::now(),
+            scale_bits: AtomicU32::new(1.0f32.to_bits()),
+            dropped: AtomicU64::new(0),
+        }
+    }
+
+    /// The scale decided last.
+    pub(super) fn scale(&self) -> f32 {
+        f32::from_bits(self.scale_bits.load(Ordering::Relaxed))
+    }
+
+    /// Frames dropped so far.
+    pub(super) fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+}
+
 pub(super) struct SourceStats {
     pub(super) frames_in: u64,
     pub(super) holdout: u64,
-    pub(super) dropped: u64,
+    pub(super) dropped: Vec<DroppedFrame>,
 }
 
-pub(super) fn source_stage(seq: &dyn SequenceReader, opts: &PipelineOptions, tx: Sender<FrameInfo>) -> SourceStats {
+pub(super) fn source_stage(
+    seq: &dyn SequenceReader,
+    opts: &PipelineOptions,
+    shared: &Shared,
+    tx: Sender<FrameInfo>,
+) -> SourceStats {
     let n = opts.max_frames.map_or(seq.len(), |m| m.min(seq.len()));
     let mut st = SourceStats {
         frames_in: 0,
         holdout: 0,
-        dropped: 0,
+        dropped: Vec::new(),
+    };
+    let floor = opts.adaptive.map(|a| a.min_scale);
+    let record_drop = |st: &mut SourceStats, frame: u64, reason: DropReason| {
+        st.dropped.push(DroppedFrame {
+            frame,
+            at_s: shared.start.elapsed().as_secs_f64(),
+            reason,
+        });
+        shared.dropped.fetch_add(1, Ordering::Relaxed);
     };
     let pacer = Pacer::start(seq.frame_info(0).map_or(0.0, |f| f.timestamp));
     for i in 0..n {
@@ -106,12 +159,21 @@ pub(super) fn source_stage(seq: &dyn SequenceReader, opts: &PipelineOptions, tx:
             st.holdout += 1;
             continue;
         }
+        if opts.decisions.as_ref().is_some_and(|d| d.was_dropped(info.index)) {
+            record_drop(&mut st, info.index, DropReason::Recorded);
+            continue;
+        }
         if opts.realtime {
             match tx.try_send(info.clone()) {
                 Ok(()) => {}
                 Err(TrySendError::Full(_)) => {
-                    log::debug!("real-time: decode busy, frame {i} dropped");
-                    st.dropped += 1;
+                    let reason = match floor {
+                        None => DropReason::FixedBudget,
+                        Some(f) if shared.scale() <= f => DropReason::BudgetAtFloor,
+                        Some(_) => DropReason::Backlog,
+                    };
+                    log::debug!("real-time: decode busy, frame {i} dropped ({})", reason.name());
+                    record_drop(&mut st, info.index, reason);
                 }
                 Err(TrySendError::Disconnected(_)) => break,
             }
@@ -122,8 +184,62 @@ pub(super) fn source_stage(seq: &dyn SequenceReader, opts: &PipelineOptions, tx:
     st
 }
 
+/// Decode's choice of each frame's budget scale: recorded, adaptive (the controller fed by
+/// accumulate's frame costs) or 1; every change is recorded.
+pub(super) struct Scaler<'a> {
+    recorded: Option<&'a RunDecisions>,
+    controller: Option<BudgetController>,
+    feedback: Option<Receiver<FrameCost>>,
+    shared: &'a Shared,
+    changes: Vec<ScaleChange>,
+}
+
+impl<'a> Scaler<'a> {
+    pub(super) fn new(opts: &'a PipelineOptions, shared: &'a Shared, feedback: Option<Receiver<FrameCost>>) -> Self {
+        let recorded = opts.decisions.as_ref();
+        let controller = match (recorded, opts.realtime, opts.adaptive) {
+            (None, true, Some(a)) => Some(BudgetController::new(a)),
+            _ => None,
+        };
+        Scaler {
+            recorded,
+            controller,
+            feedback,
+            shared,
+            changes: Vec::new(),
+        }
+    }
+
+    /// The scale of frame `frame` (decided before it is read).
+    fn decide(&mut self, frame: u64) -> f32 {
+        let s = if let Some(d) = self.recorded {
+            d.scale_of(frame)
+        } else if let Some(c) = &mut self.controller {
+            if let Some(rx) = &self.feedback {
+                while let Ok(cost) = rx.try_recv() {
+                    c.observe(&cost);
+                }
+            }
+            c.scale()
+        } else {
+            1.0
+        };
+        if self.changes.last().is_none_or(|c| c.scale != s) {
+            self.changes.push(ScaleChange {
+                frame,
+                at_s: self.shared.start.elapsed().as_secs_f64(),
+                scale: s,
+            });
+        }
+        self.shared.scale_bits.store(s.to_bits(), Ordering::Relaxed);
+        s
+    }
+}
+
 pub(super) struct DecodeStats {
     pub(super) skipped: BTreeMap<SkipReason, u64>,
+    /// The budget scale changes decode decided.
+    pub(super) scale: Vec<ScaleChange>,
 }
 
 /// Decode's choice of pixels per frame: the keyed plan, reduced for a redundant frame.
@@ -143,19 +259,27 @@ impl Planner {
         }
     }
 
-    /// The pixels to observe of frame `index` of `width x height` at `pose`, and whether the
-    /// frame is redundant.
-    fn plan(&self, index: u64, pose: &Pose, width: u32, height: u32) -> (PixelPlan, bool) {
+    /// The pixels to observe of frame `index` of `width x height` at `pose` with the budget
+    /// scaled by `scale`, and whether the frame is redundant.
+    fn plan(&self, index: u64, pose: &Pose, width: u32, height: u32, scale: f32) -> (PixelPlan, bool) {
         let redundant = match (&self.redundant, &self.last_full) {
             (Some(r), Some(p)) => is_redundant(p, pose, r),
             _ => false,
         };
+        let observe = if scale < 1.0 {
+            ObserveOptions {
+                pixel_budget: ((self.observe.pixel_budget as f64 * f64::from(scale)).round() as usize).max(1),
+                ..self.observe
+            }
+        } else {
+            self.observe
+        };
         let frame_observe = match (&self.redundant, redundant) {
             (Some(r), true) => ObserveOptions {
-                pixel_budget: ((self.observe.pixel_budget as f32 * r.pixel_fraction) as usize).max(1),
-                ..self.observe
+                pixel_budget: ((observe.pixel_budget as f32 * r.pixel_fraction) as usize).max(1),
+                ..observe
             },
-            _ => self.observe,
+            _ => observe,
         };
         (PixelPlan::new(width, height, index, &frame_observe), redundant)
     }
@@ -171,11 +295,13 @@ impl Planner {
 pub(super) fn decode_stage(
     seq: &dyn SequenceReader,
     opts: &PipelineOptions,
+    mut scaler: Scaler,
     rx: Receiver<FrameInfo>,
     tx: Sender<Work<Decoded>>,
 ) -> DecodeStats {
     let mut st = DecodeStats {
         skipped: BTreeMap::new(),
+        scale: Vec::new(),
     };
     let k = seq.intrinsics();
     let mut planner = Planner::new(opts);
@@ -194,7 +320,8 @@ pub(super) fn decode_stage(
                 continue;
             }
         };
-        let (plan, redundant) = planner.plan(info.index, &pose, k.width, k.height);
+        let scale = scaler.decide(info.index);
+        let (plan, redundant) = planner.plan(info.index, &pose, k.width, k.height, scale);
         let t = Instant::now();
         let read = if plan.all_rows() {
             seq.read_frame(i)
@@ -209,6 +336,7 @@ pub(super) fn decode_stage(
                     frame,
                     plan,
                     redundant,
+                    scale,
                     decoded_at: Instant::now(),
                     decode_time,
                 };
@@ -229,6 +357,7 @@ pub(super) fn decode_stage(
             }
         }
     }
+    st.scale = scaler.changes;
     st
 }
 
@@ -237,6 +366,7 @@ pub(super) fn decode_stage(
 /// the plan needs. Rejections were counted by the network reader.
 pub(super) fn live_decode_stage(
     opts: &PipelineOptions,
+    mut scaler: Scaler,
     rx: Receiver<LiveMessage>,
     tx: Sender<Work<Decoded>>,
 ) -> DecodeStats {
@@ -247,7 +377,8 @@ pub(super) fn live_decode_stage(
             LiveMessage::Frame(f) => {
                 let t = Instant::now();
                 let k = f.header.intrinsics;
-                let (plan, redundant) = planner.plan(f.index, &f.header.pose, k.width, k.height);
+                let scale = scaler.decide(f.index);
+                let (plan, redundant) = planner.plan(f.index, &f.header.pose, k.width, k.height, scale);
                 let rows = (!plan.all_rows()).then(|| plan.rows());
                 let frame = crate::io::wire::decode_frame(f.index, &f.header, &f.payload, rows);
                 planner.used(f.header.pose, redundant);
@@ -255,6 +386,7 @@ pub(super) fn live_decode_stage(
                     frame,
                     plan,
                     redundant,
+                    scale,
                     decoded_at: f.received_at,
                     decode_time: t.elapsed(),
                 })
@@ -266,6 +398,7 @@ pub(super) fn live_decode_stage(
     }
     DecodeStats {
         skipped: BTreeMap::new(),
+        scale: scaler.changes,
     }
 }
 
@@ -316,6 +449,8 @@ pub(super) fn associate_stage(
             obs,
             view,
             redundant: d.redundant,
+            scale: d.scale,
+            timestamp: d.frame.timestamp,
             decoded_at: d.decoded_at,
             decode_time: d.decode_time,
             associate_time: t.elapsed(),
