@@ -331,3 +331,75 @@ fn realtime_with_a_slow_accumulate_drops_frames_and_counts_them() {
         Some(f.used)
     );
 }
+
+/// A real-time run whose accumulate cannot keep up (a delay per frame that no scale
+/// removes): the adaptive budget comes down to its floor, frames are dropped with their
+/// reasons, snapshots' verdicts are applied as they arrive. All of that is timing; the
+/// record in metrics.json must let an offline replay, with no delay and no clock, give the
+/// same materials bit for bit.
+#[test]
+fn a_realtime_run_is_reproduced_from_its_recorded_decisions() {
+    let live = tempfile::tempdir().unwrap();
+    let mut opts = small(30);
+    opts.realtime = true;
+    opts.channel_capacity = 1;
+    opts.extra_delay_per_frame = Duration::from_millis(45);
+    let r = replay(&sample(), live.path(), opts.clone());
+    let d = &r.metrics.decisions;
+    assert!(d.adaptive);
+    assert!(d.scale.iter().any(|c| c.scale < 1.0), "{:?}", d.scale);
+    assert!(!d.dropped.is_empty(), "{:?}", r.metrics.frames);
+    let verdicts = d.verdicts.as_ref().expect("real time records its verdicts");
+    assert!(!verdicts.is_empty(), "no snapshot verdict reached accumulate");
+    assert_eq!(
+        r.metrics.frames.dropped_by_reason.values().sum::<u64>(),
+        r.metrics.frames.dropped
+    );
+    assert!(r.metrics.budget_scale.min < 1.0 && r.metrics.budget_scale.reduced > 0);
+
+    let recorded = matfusion::app::replay::read_decisions(&live.path().join("metrics.json")).unwrap();
+    assert_eq!(&recorded, d);
+    let again = tempfile::tempdir().unwrap();
+    let offline = PipelineOptions {
+        realtime: false,
+        decisions: Some(recorded),
+        extra_delay_per_frame: Duration::ZERO,
+        ..opts
+    };
+    let r2 = replay(&sample(), again.path(), offline);
+    assert_eq!(r2.metrics.frames.used, r.metrics.frames.used);
+    assert_eq!(r2.metrics.frames.dropped, r.metrics.frames.dropped);
+    let without_version = |p: &Path| {
+        let mut v = json(&p.join("materials.json"));
+        v.as_object_mut().unwrap().remove("version");
+        v
+    };
+    assert_eq!(without_version(live.path()), without_version(again.path()));
+    assert_eq!(
+        std::fs::read(live.path().join("albedo.ply")).unwrap(),
+        std::fs::read(again.path().join("albedo.ply")).unwrap()
+    );
+    // The replay's own record is the same decisions (its drops now "recorded").
+    let d2 = &r2.metrics.decisions;
+    assert_eq!(
+        d2.scale.iter().map(|c| (c.frame, c.scale)).collect::<Vec<_>>(),
+        d.scale.iter().map(|c| (c.frame, c.scale)).collect::<Vec<_>>()
+    );
+    assert_eq!(d2.verdicts, d.verdicts);
+}
+
+#[test]
+fn a_bad_decisions_file_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("metrics.json");
+    std::fs::write(&p, "{\"frames\": {}}").unwrap();
+    let e = matfusion::app::replay::read_decisions(&p).unwrap_err().to_string();
+    assert!(e.contains("metrics.json") && e.contains("decisions"), "{e}");
+    std::fs::write(
+        &p,
+        r#"{"decisions": {"adaptive": true, "scale": [{"frame": 4, "at_s": 0, "scale": 0.5}, {"frame": 2, "at_s": 0, "scale": 0.5}], "dropped": [], "verdicts": null}}"#,
+    )
+    .unwrap();
+    let e = matfusion::app::replay::read_decisions(&p).unwrap_err().to_string();
+    assert!(e.contains("increasing"), "{e}");
+}

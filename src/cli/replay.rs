@@ -142,12 +142,42 @@ pub fn live(a: &LiveArgs, threads: Option<usize>) -> Result<()> {
         matfusion::io::wire::VERSION,
         a.out.display()
     );
-    let report = server.run(mesh, &a.out, opts, |_| {});
+    // The terminal's status line: frames used, the budget scale, drops, latency.
+    let status = |p: &mut Pipeline| {
+        let rx = p.progress();
+        std::thread::spawn(move || {
+            let pb = live_status_line();
+            for m in rx {
+                pb.set_message(format!(
+                    "{}, latency {:.1} ms",
+                    progress_message(&m),
+                    m.latency.as_secs_f64() * 1e3
+                ));
+                pb.tick();
+            }
+            pb.finish_and_clear();
+        });
+    };
+    let report = server.run(mesh, &a.out, opts, status);
     signal_handle.close();
     let _ = watcher.join();
     let report = report?;
     print_summary(&format!("live {} -> {}", a.listen, a.out.display()), &report);
     Ok(())
+}
+
+/// The live run's status line (hidden when stderr is not a terminal).
+fn live_status_line() -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    if !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb = indicatif::ProgressBar::new_spinner();
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("live {spinner} {elapsed_precise} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+    );
+    pb
 }
 
 /// The progress line's message: frames used, and in real time the budget scale and the

@@ -9,7 +9,7 @@
 //! keeps up when its time per frame stays below the frame interval. Decode's time hardly
 //! depends on the scale (it reads the rows of the planned bands); associate's and
 //! accumulate's are close to proportional to it (pixels cast, rays). Over a window of the
-//! last [`WINDOW`] frames the controller takes the median *load per unit of scale* (the
+//! last 9 frames the controller takes the median *load per unit of scale* (the
 //! busier of associate and accumulate over the frame interval, divided by the scale the
 //! frame ran at: frames decided before a change count at their own scale) and the largest
 //! load itself. When the scale that would bring the load to [`AdaptiveBudget::target`] is
