@@ -403,3 +403,29 @@ fn a_bad_decisions_file_is_named() {
     let e = matfusion::app::replay::read_decisions(&p).unwrap_err().to_string();
     assert!(e.contains("increasing"), "{e}");
 }
+
+/// `publish_interval`: in real time a snapshot by time as well as by frames; offline it is
+/// ignored (hand-overs are fixed points of the result there).
+#[test]
+fn snapshots_by_time_in_real_time_only() {
+    let mut opts = small(24);
+    opts.budget.publish_every = 0;
+    opts.publish_interval = Some(Duration::from_millis(60));
+    let out = tempfile::tempdir().unwrap();
+    let offline = replay(&sample(), out.path(), opts.clone());
+    assert_eq!(offline.metrics.snapshots, 1);
+
+    opts.realtime = true;
+    opts.adaptive = None;
+    // Each frame takes at least 40 ms, so 24 frames span about a second: several intervals.
+    opts.extra_delay_per_frame = Duration::from_millis(40);
+    let out = tempfile::tempdir().unwrap();
+    let r = replay(&sample(), out.path(), opts);
+    assert!(
+        r.metrics.snapshots + r.metrics.states_superseded >= 4,
+        "{} snapshots, {} superseded",
+        r.metrics.snapshots,
+        r.metrics.states_superseded
+    );
+    assert_eq!(r.snapshot.frames_used, r.metrics.frames.used);
+}

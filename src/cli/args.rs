@@ -190,9 +190,13 @@ pub struct ReplayArgs {
     #[arg(long)]
     pub holdout_every: Option<usize>,
     /// Publish a snapshot every N integrated frames (0: only at the end). Default: the
-    /// budget's (10 for `full`, 30 for `realtime`).
+    /// budget's (10 for `full`, 30 for `realtime`), or 0 with --publish-interval.
     #[arg(long)]
     pub publish_every: Option<usize>,
+    /// With --realtime: also publish a snapshot when this many seconds have passed since
+    /// the last (e.g. 0.5); with it, --publish-every defaults to 0 (by time only).
+    #[arg(long, value_name = "SECONDS", requires = "realtime")]
+    pub publish_interval: Option<f64>,
     /// Replay only the first N frames.
     #[arg(long)]
     pub frames: Option<usize>,
@@ -334,9 +338,13 @@ pub struct LiveArgs {
     #[arg(long)]
     pub fixed_budget: bool,
     /// Publish a snapshot every N integrated frames (and after every stream). Default: the
-    /// budget's.
+    /// budget's, or 0 with --publish-interval.
     #[arg(long)]
     pub publish_every: Option<usize>,
+    /// Also publish a snapshot when this many seconds have passed since the last (e.g. 0.5;
+    /// not with --deterministic, where snapshots are fixed points of the result).
+    #[arg(long, value_name = "SECONDS", conflicts_with = "deterministic")]
+    pub publish_interval: Option<f64>,
     /// Offline semantics: every snapshot solved in order and diffuse verdicts applied at
     /// fixed points, so that frames sent losslessly (`send` without --realtime) give the
     /// materials of `replay` with the same seed and budget, bit for bit. Without it (live

@@ -34,6 +34,10 @@ pub fn replay(a: &ReplayArgs, threads: Option<usize>) -> Result<()> {
     if let Some(p) = a.pixel_budget {
         opts.budget.pixels = p;
     }
+    if let Some(t) = a.publish_interval {
+        opts.publish_interval = Some(publish_interval(t)?);
+        opts.budget.publish_every = 0;
+    }
     if let Some(n) = a.publish_every {
         opts.budget.publish_every = n;
     }
@@ -101,6 +105,10 @@ pub fn live(a: &LiveArgs, threads: Option<usize>) -> Result<()> {
     if let Some(p) = a.pixel_budget {
         opts.budget.pixels = p;
     }
+    if let Some(t) = a.publish_interval {
+        opts.publish_interval = Some(publish_interval(t)?);
+        opts.budget.publish_every = 0;
+    }
     if let Some(n) = a.publish_every {
         opts.budget.publish_every = n;
     }
@@ -164,6 +172,14 @@ pub fn live(a: &LiveArgs, threads: Option<usize>) -> Result<()> {
     let report = report?;
     print_summary(&format!("live {} -> {}", a.listen, a.out.display()), &report);
     Ok(())
+}
+
+/// `--publish-interval`: a positive, finite number of seconds.
+fn publish_interval(seconds: f64) -> Result<std::time::Duration> {
+    if !(seconds.is_finite() && seconds > 0.0) {
+        bail!("--publish-interval must be a positive number of seconds, not {seconds}");
+    }
+    Ok(std::time::Duration::from_secs_f64(seconds))
 }
 
 /// The live run's status line (hidden when stderr is not a terminal).

@@ -231,6 +231,9 @@ impl<'a> Accumulator<'a> {
         shared: &super::stages::Shared,
     ) -> AccumulateStats {
         let every = self.opts.budget.publish_every as u64;
+        // Hand-overs by time: real time only (offline they are fixed points of the result).
+        let interval = self.opts.publish_interval.filter(|_| self.opts.realtime);
+        let mut last_handoff = Instant::now();
         let mut dirty = false;
         let mut sent = false;
         for w in rx {
@@ -301,10 +304,13 @@ impl<'a> Accumulator<'a> {
                     dropped: shared.dropped(),
                 });
             }
-            if every > 0 && s.used.is_multiple_of(every) {
+            let by_frames = every > 0 && s.used.is_multiple_of(every);
+            let by_time = interval.is_some_and(|iv| last_handoff.elapsed() >= iv);
+            if by_frames || by_time {
                 let state = self.handoff();
                 dirty = false;
                 sent = true;
+                last_handoff = Instant::now();
                 let _ = tx.send(state);
             }
         }

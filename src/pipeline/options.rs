@@ -37,6 +37,12 @@ pub struct PipelineOptions {
     /// the per-frame stages keep up with the frame rate on the share of the machine they
     /// get ([`crate::pipeline::budget`]); `None`: a fixed budget. Ignored offline. Default on.
     pub adaptive: Option<AdaptiveBudget>,
+    /// In real time, also hand a state to solve when this long has passed since the last
+    /// hand-over (a snapshot every half second reads better to an operator than one every
+    /// 30 frames); the solve stays off the per-frame stages, and a state that a newer one
+    /// overtakes is superseded. Ignored offline, where hand-overs are fixed points of the
+    /// result. `None`: by frames only ([`FrameBudget::publish_every`]).
+    pub publish_interval: Option<std::time::Duration>,
     /// Replay the timing-dependent decisions a real-time run recorded (its `metrics.json`'s
     /// `decisions`: the budget scale of each frame, the frames dropped, when each verdict
     /// was applied), offline and without a clock: the same frames with the same work give
@@ -107,6 +113,7 @@ impl Default for PipelineOptions {
             channel_capacity: 2,
             budget: FrameBudget::full(),
             adaptive: Some(AdaptiveBudget::default()),
+            publish_interval: None,
             decisions: None,
             reject_edges: true,
             elements: ElementOptions::default(),
