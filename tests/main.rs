@@ -7,6 +7,7 @@
 mod common;
 mod stress_support;
 
+mod batch;
 mod brdf_fit;
 mod estimate_albedo;
 mod eval_command;

@@ -13,6 +13,7 @@
 //! - [`inspect`]: what a sequence folder holds (`inspect`);
 //! - [`bench`](mod@bench): the budget sweep and the scale runs (`bench`).
 
+pub mod batch;
 pub mod bench;
 pub mod export;
 pub mod inspect;

@@ -48,6 +48,15 @@ pub enum Command {
     /// in OUT.
     /// Bad frames (missing or corrupt files, bad poses, wrong sizes) are skipped and counted.
     Replay(ReplayArgs),
+    /// Replay every sequence of a manifest (JSON or CSV: sequence, and optionally mesh,
+    /// seed, budget, frames, name), JOBS at a time, each into OUT/NAME/ (written under
+    /// OUT/.partial/ and moved into place when finished). A sequence that fails is recorded
+    /// with its reason and the others go on; running the same manifest again skips the
+    /// sequences whose inputs and options are unchanged (a content hash in
+    /// OUT/NAME/batch_entry.json) and redoes those that failed. Writes OUT/batch.json and
+    /// OUT/batch.csv: per sequence its status, frames used and skipped, wall time, and with
+    /// a truth/materials.json its errors.
+    Batch(BatchArgs),
     /// Take frames live over TCP from a SLAM system (or `matfusion send`), in the wire
     /// format of docs/wire.md, and run the replay pipeline on them: snapshots are published
     /// into OUT as frames arrive, and after each producer's stream. Producers connect one
@@ -217,6 +226,19 @@ pub struct ReplayArgs {
     /// Needs a build with `--features rerun`.
     #[arg(long, value_name = "TARGET")]
     pub rerun: Option<String>,
+}
+
+/// Arguments of `matfusion batch`.
+#[derive(clap::Args)]
+pub struct BatchArgs {
+    /// The manifest (JSON or CSV); relative paths in it are relative to its folder.
+    pub manifest: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Sequences replayed at once (each gets cores / JOBS threads).
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
 }
 
 /// Arguments of `matfusion inspect`.

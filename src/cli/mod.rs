@@ -31,6 +31,7 @@ pub fn run() -> Result<()> {
         Command::Export(a) => misc::export(&a),
         Command::Render(a) => render::render(&a),
         Command::Replay(a) => replay::replay(&a, cli.threads),
+        Command::Batch(a) => replay::batch(&a),
         Command::Inspect(a) => misc::inspect(&a),
         Command::Live(a) => replay::live(&a, cli.threads),
         Command::Bench(b) => bench::bench(b, cli.threads),

@@ -6,7 +6,7 @@ use matfusion::app::replay::{open_replay, read_decisions, read_names};
 use matfusion::io::load_mesh;
 use matfusion::pipeline::{Budget, Pipeline, PipelineOptions, RunReport};
 
-use super::args::{LiveArgs, ReplayArgs};
+use super::args::{BatchArgs, LiveArgs, ReplayArgs};
 use super::progress_bar;
 
 /// `matfusion replay`.
@@ -91,6 +91,51 @@ pub fn replay(a: &ReplayArgs, threads: Option<usize>) -> Result<()> {
         Err(_) => bail!("the replay panicked"),
     };
     print_summary(&format!("replay {} -> {}", a.seq.display(), a.out.display()), &report);
+    Ok(())
+}
+
+/// `matfusion batch`.
+pub fn batch(a: &BatchArgs) -> Result<()> {
+    use matfusion::app::batch::{read_manifest, run_batch, EntryStatus};
+    if a.jobs == 0 {
+        bail!("--jobs must be at least 1");
+    }
+    let entries = read_manifest(&a.manifest)?;
+    let pb = progress_bar(entries.len() as u64, "batch");
+    let report = |r: &matfusion::app::batch::BatchRow| {
+        pb.inc(1);
+        let line = match r.status {
+            EntryStatus::Done => format!("{}: done, {} frames used, {:.1} s", r.name, r.frames_used, r.wall_s),
+            EntryStatus::Reused => format!("{}: unchanged since its finished run, reused", r.name),
+            EntryStatus::Failed => format!("{}: FAILED: {}", r.name, r.reason),
+        };
+        if pb.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            pb.println(line);
+        }
+    };
+    let s = run_batch(&entries, &a.out, a.jobs, &report)?;
+    pb.finish_and_clear();
+    println!(
+        "batch {} -> {}: {} done, {} reused, {} failed, {} at a time ({} threads each), wall {:.1} s; {}",
+        a.manifest.display(),
+        a.out.display(),
+        s.done,
+        s.reused,
+        s.failed,
+        s.jobs,
+        s.threads_per_job,
+        s.wall_s,
+        a.out.join("batch.json").display()
+    );
+    if s.failed > 0 {
+        bail!(
+            "{} of {} sequences failed (reasons in batch.json)",
+            s.failed,
+            s.entries.len()
+        );
+    }
     Ok(())
 }
 

@@ -92,7 +92,7 @@ fn read_json(path: &Path) -> Result<serde_json::Value> {
     })
 }
 
-fn write_csv<T: serde::Serialize>(path: &Path, rows: &[T]) -> Result<()> {
+pub(crate) fn write_csv<T: serde::Serialize>(path: &Path, rows: &[T]) -> Result<()> {
     let mut text = String::new();
     for (i, r) in rows.iter().enumerate() {
         let v = serde_json::to_value(r).map_err(|e| Error::Invalid(format!("csv: {e}")))?;

@@ -1,0 +1,452 @@
+//! Many captures at once (the only command that runs several pipelines together, on threads
+//! of its own): a manifest of sequences replayed `jobs` at a time on one machine
+//! (`matfusion batch`), each into its own folder, atomically; a sequence that fails is
+//! recorded with its reason and the others go on; a sequence whose inputs and options are
+//! unchanged since a finished run (the same content hash) is not run again.
+//!
+//! **Manifest**: JSON (an array of entries, or `{"sequences": [...]}`) or CSV (a header
+//! naming the columns). An entry has a `sequence` folder and optionally a `mesh`, a `seed`
+//! (default 1), a `budget` (`full`, the default; `realtime`; `thorough`), `frames` (only the
+//! first N) and a `name` (the output folder's name; default the sequence folder's name, with
+//! `-2`, `-3`, ... when names repeat). Relative paths are relative to the manifest's folder.
+//!
+//! **Outputs**: `OUT/NAME/` holds what `replay` writes and `batch_entry.json` (the entry, its
+//! content hash, the matfusion version). A run writes into `OUT/.partial/NAME/` and renames
+//! it into place only when it succeeded, so `OUT/NAME/` is always a finished run.
+//! `OUT/batch.json` and `OUT/batch.csv` summarise every entry.
+//!
+//! **Determinism**: each replay is a replay like any other (offline, keyed by its seed), so a
+//! sequence's materials do not depend on `jobs`, on the threads each job gets or on the
+//! order the jobs finish.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::io::atomic::write_atomic;
+use crate::pipeline::{Budget, PipelineOptions};
+use crate::{Error, Result};
+
+/// One sequence of a manifest.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BatchEntry {
+    /// The sequence folder.
+    pub sequence: PathBuf,
+    /// The mesh (default `SEQUENCE/mesh.ply`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mesh: Option<PathBuf>,
+    /// Seed of the estimate.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// `full`, `realtime` or `thorough`.
+    #[serde(default = "default_budget")]
+    pub budget: String,
+    /// Only the first N frames.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frames: Option<usize>,
+    /// The output folder's name.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+}
+
+fn default_seed() -> u64 {
+    1
+}
+
+fn default_budget() -> String {
+    "full".into()
+}
+
+/// Reads a manifest (JSON or CSV, by content: JSON starts with `[` or `{`). Relative paths
+/// become relative to the manifest's folder; every entry gets a unique `name`. Errors name
+/// the file and, for CSV, the line.
+pub fn read_manifest(path: &Path) -> Result<Vec<BatchEntry>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let bad = |reason: String| Error::Invalid(format!("{}: {reason}", path.display()));
+    let trimmed = text.trim_start();
+    let mut entries = if trimmed.starts_with('[') || trimmed.starts_with('{') {
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(format!("not JSON: {e}")))?;
+        let list = match &v {
+            serde_json::Value::Array(a) => a.clone(),
+            serde_json::Value::Object(o) => match o.get("sequences") {
+                Some(serde_json::Value::Array(a)) => a.clone(),
+                _ => return Err(bad("expected an array of entries or {\"sequences\": [...]}".into())),
+            },
+            _ => return Err(bad("expected an array of entries".into())),
+        };
+        list.into_iter()
+            .enumerate()
+            .map(|(i, e)| serde_json::from_value::<BatchEntry>(e).map_err(|err| bad(format!("entry {}: {err}", i + 1))))
+            .collect::<Result<Vec<_>>>()?
+    } else {
+        read_csv(&text).map_err(bad)?
+    };
+    if entries.is_empty() {
+        return Err(bad("no sequences".into()));
+    }
+    let base = path.parent().unwrap_or(Path::new("."));
+    let mut used: BTreeMap<String, usize> = BTreeMap::new();
+    for (i, e) in entries.iter_mut().enumerate() {
+        if budget_of(&e.budget).is_none() {
+            return Err(bad(format!(
+                "entry {}: budget {:?} is not full, realtime or thorough",
+                i + 1,
+                e.budget
+            )));
+        }
+        if e.sequence.is_relative() {
+            e.sequence = base.join(&e.sequence);
+        }
+        if let Some(m) = &mut e.mesh {
+            if m.is_relative() {
+                *m = base.join(&*m);
+            }
+        }
+        let stem = e.name.clone().unwrap_or_else(|| {
+            e.sequence
+                .file_name()
+                .map_or_else(|| format!("sequence{}", i + 1), |n| n.to_string_lossy().into_owned())
+        });
+        if stem.is_empty() || stem.starts_with('.') || stem.contains(['/', '\\']) {
+            return Err(bad(format!("entry {}: {stem:?} cannot name an output folder", i + 1)));
+        }
+        let n = used.entry(stem.clone()).or_default();
+        *n += 1;
+        e.name = Some(if *n == 1 { stem } else { format!("{stem}-{n}") });
+    }
+    Ok(entries)
+}
+
+fn read_csv(text: &str) -> std::result::Result<Vec<BatchEntry>, String> {
+    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+    let Some((_, header)) = lines.next() else {
+        return Err("empty".into());
+    };
+    let cols: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
+    if !cols.iter().any(|c| c == "sequence") {
+        return Err("the CSV header has no `sequence` column".into());
+    }
+    let mut out = Vec::new();
+    for (k, line) in lines {
+        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+        if cells.len() != cols.len() {
+            return Err(format!(
+                "line {}: {} cells for {} columns",
+                k + 1,
+                cells.len(),
+                cols.len()
+            ));
+        }
+        let mut obj = serde_json::Map::new();
+        for (c, v) in cols.iter().zip(cells) {
+            if v.is_empty() {
+                continue;
+            }
+            let value = match c.as_str() {
+                "seed" | "frames" => serde_json::Value::from(
+                    v.parse::<u64>()
+                        .map_err(|_| format!("line {}: {c} {v:?} is not a whole number", k + 1))?,
+                ),
+                _ => serde_json::Value::from(v),
+            };
+            obj.insert(c.clone(), value);
+        }
+        out.push(serde_json::from_value(obj.into()).map_err(|e| format!("line {}: {e}", k + 1))?);
+    }
+    Ok(out)
+}
+
+fn budget_of(name: &str) -> Option<Budget> {
+    match name {
+        "full" => Some(Budget::Full),
+        "realtime" => Some(Budget::Realtime),
+        "thorough" => Some(Budget::Thorough),
+        _ => None,
+    }
+}
+
+/// How an entry ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EntryStatus {
+    /// Replayed now.
+    Done,
+    /// A finished run with the same content hash was already there.
+    Reused,
+    /// It failed; see the reason.
+    Failed,
+}
+
+/// One entry's line of `batch.json` / `batch.csv`.
+#[derive(Clone, Debug, Serialize)]
+pub struct BatchRow {
+    /// The output folder's name.
+    pub name: String,
+    /// The sequence folder.
+    pub sequence: String,
+    /// How it ended.
+    pub status: EntryStatus,
+    /// Why it failed (empty otherwise).
+    pub reason: String,
+    /// Frames read, used, skipped.
+    pub frames_in: u64,
+    /// Frames integrated.
+    pub frames_used: u64,
+    /// Frames skipped (bad files, bad poses, ...), a warning when not 0.
+    pub frames_skipped: u64,
+    /// Warnings: the mesh had no object ids, frames were skipped.
+    pub warnings: String,
+    /// Wall time of the replay (0 when reused), seconds.
+    pub wall_s: f64,
+    /// With a `truth/materials.json`: errors of the materials ([`crate::app::bench::MaterialErrors`]).
+    pub albedo_error: Option<f64>,
+    /// Mean roughness error of the glossy objects.
+    pub roughness_error: Option<f64>,
+    /// Mean specular error of the glossy objects.
+    pub specular_error: Option<f64>,
+    /// The content hash of the inputs and options (hex).
+    pub hash: String,
+}
+
+/// The content hash of an entry: its options, the matfusion version, and the bytes of every
+/// file of the sequence folder (paths in sorted order, `truth/` and `holdout/` left out: the
+/// estimator never reads them) and of the mesh. FNV-1a, 64 bits.
+pub fn entry_hash(e: &BatchEntry) -> Result<u64> {
+    let mut h = Fnv::new();
+    let opts = serde_json::json!({
+        "seed": e.seed, "budget": e.budget, "frames": e.frames, "version": env!("CARGO_PKG_VERSION"),
+    });
+    h.write(opts.to_string().as_bytes());
+    let mut files = Vec::new();
+    collect_files(&e.sequence, &e.sequence, &mut files)?;
+    files.sort();
+    if let Some(m) = &e.mesh {
+        files.push(m.clone());
+    }
+    for f in files {
+        h.write(f.strip_prefix(&e.sequence).unwrap_or(&f).to_string_lossy().as_bytes());
+        h.write(&std::fs::read(&f).map_err(|err| Error::io(&f, err))?);
+    }
+    Ok(h.0)
+}
+
+fn collect_files(root: &Path, dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
+    let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    for ent in rd {
+        let ent = ent.map_err(|e| Error::io(dir, e))?;
+        let p = ent.path();
+        let rel = p.strip_prefix(root).unwrap_or(&p);
+        if rel.starts_with("truth") || rel.starts_with("holdout") {
+            continue;
+        }
+        if p.is_dir() {
+            collect_files(root, &p, out)?;
+        } else {
+            out.push(p);
+        }
+    }
+    Ok(())
+}
+
+struct Fnv(u64);
+
+impl Fnv {
+    fn new() -> Self {
+        Fnv(0xcbf2_9ce4_8422_2325)
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0 ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        // The length, so that concatenations of different splits hash apart.
+        for b in (bytes.len() as u64).to_le_bytes() {
+            self.0 = (self.0 ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+}
+
+/// What `batch.json` holds.
+#[derive(Clone, Debug, Serialize)]
+pub struct BatchSummary {
+    /// Concurrent replays.
+    pub jobs: usize,
+    /// rayon threads per replay.
+    pub threads_per_job: usize,
+    /// Wall time of the whole batch, seconds.
+    pub wall_s: f64,
+    /// Entries replayed now, reused, failed.
+    pub done: usize,
+    /// Entries whose finished run was reused.
+    pub reused: usize,
+    /// Entries that failed.
+    pub failed: usize,
+    /// Per entry, in manifest order.
+    pub entries: Vec<BatchRow>,
+}
+
+/// Runs `entries` into `out`, `jobs` at a time (each replay with `cores / jobs` rayon
+/// threads, at least 1), calling `progress` as each entry ends; writes `batch.json` and
+/// `batch.csv`. Fails only when `out` cannot be written; entries that fail are recorded.
+pub fn run_batch(
+    entries: &[BatchEntry],
+    out: &Path,
+    jobs: usize,
+    progress: &(dyn Fn(&BatchRow) + Sync),
+) -> Result<BatchSummary> {
+    let start = Instant::now();
+    std::fs::create_dir_all(out.join(".partial")).map_err(|e| Error::io(out, e))?;
+    let jobs = jobs.clamp(1, entries.len().max(1));
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = (cores / jobs).max(1);
+    let next = AtomicUsize::new(0);
+    let rows: Mutex<Vec<Option<BatchRow>>> = Mutex::new(vec![None; entries.len()]);
+    std::thread::scope(|s| {
+        for _ in 0..jobs {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(e) = entries.get(i) else { break };
+                let row = run_entry(e, out, threads);
+                progress(&row);
+                if let Ok(mut r) = rows.lock() {
+                    r[i] = Some(row);
+                }
+            });
+        }
+    });
+    let entries: Vec<BatchRow> = rows
+        .into_inner()
+        .map_err(|_| Error::Invalid("batch: a job panicked while recording".into()))?
+        .into_iter()
+        .flatten()
+        .collect();
+    let count = |st: EntryStatus| entries.iter().filter(|r| r.status == st).count();
+    let summary = BatchSummary {
+        jobs,
+        threads_per_job: threads,
+        wall_s: start.elapsed().as_secs_f64(),
+        done: count(EntryStatus::Done),
+        reused: count(EntryStatus::Reused),
+        failed: count(EntryStatus::Failed),
+        entries,
+    };
+    let text = serde_json::to_string_pretty(&summary).map_err(|e| Error::Invalid(format!("batch.json: {e}")))? + "\n";
+    write_atomic(&out.join("batch.json"), text.as_bytes())?;
+    crate::app::bench::write_csv(&out.join("batch.csv"), &summary.entries)?;
+    Ok(summary)
+}
+
+/// One entry: reused when its finished run has the same hash, else replayed into
+/// `.partial/NAME` and renamed into place.
+fn run_entry(e: &BatchEntry, out: &Path, threads: usize) -> BatchRow {
+    let name = e.name.clone().unwrap_or_else(|| "sequence".into());
+    let mut row = BatchRow {
+        name: name.clone(),
+        sequence: e.sequence.display().to_string(),
+        status: EntryStatus::Failed,
+        reason: String::new(),
+        frames_in: 0,
+        frames_used: 0,
+        frames_skipped: 0,
+        warnings: String::new(),
+        wall_s: 0.0,
+        albedo_error: None,
+        roughness_error: None,
+        specular_error: None,
+        hash: String::new(),
+    };
+    let hash = match entry_hash(e) {
+        Ok(h) => format!("{h:016x}"),
+        Err(err) => {
+            row.reason = err.to_string();
+            return row;
+        }
+    };
+    row.hash = hash.clone();
+    let dest = out.join(&name);
+    if let Some(prev) = finished_hash(&dest) {
+        if prev == hash {
+            row.status = EntryStatus::Reused;
+            fill_from_outputs(&mut row, e, &dest);
+            return row;
+        }
+    }
+    let partial = out.join(".partial").join(&name);
+    let _ = std::fs::remove_dir_all(&partial);
+    let t = Instant::now();
+    let budget = budget_of(&e.budget).unwrap_or_default();
+    let opts = PipelineOptions {
+        seed: e.seed,
+        max_frames: e.frames,
+        threads: Some(threads),
+        ..PipelineOptions::preset(budget)
+    };
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        crate::app::replay::replay(&e.sequence, &partial, e.mesh.as_deref(), opts)
+    }));
+    row.wall_s = t.elapsed().as_secs_f64();
+    let finished = match result {
+        Ok(Ok(_)) => write_entry(&partial, e, &hash).and_then(|()| {
+            let _ = std::fs::remove_dir_all(&dest);
+            std::fs::rename(&partial, &dest).map_err(|err| Error::io(&dest, err))
+        }),
+        Ok(Err(err)) => Err(err),
+        Err(_) => Err(Error::Invalid("the replay panicked".into())),
+    };
+    match finished {
+        Ok(()) => {
+            row.status = EntryStatus::Done;
+            fill_from_outputs(&mut row, e, &dest);
+        }
+        Err(err) => {
+            row.reason = err.to_string();
+            let _ = std::fs::remove_dir_all(&partial);
+        }
+    }
+    row
+}
+
+fn write_entry(dir: &Path, e: &BatchEntry, hash: &str) -> Result<()> {
+    let v = serde_json::json!({
+        "entry": e, "hash": hash, "matfusion": env!("CARGO_PKG_VERSION"),
+    });
+    let text = serde_json::to_string_pretty(&v).map_err(|err| Error::Invalid(err.to_string()))? + "\n";
+    write_atomic(&dir.join("batch_entry.json"), text.as_bytes())
+}
+
+/// The hash recorded in a finished run's folder, if it is one.
+fn finished_hash(dir: &Path) -> Option<String> {
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("batch_entry.json")).ok()?).ok()?;
+    v["hash"].as_str().map(str::to_string)
+}
+
+/// Frame counts from the run's `metrics.json`, errors against the sequence's truth.
+fn fill_from_outputs(row: &mut BatchRow, e: &BatchEntry, dir: &Path) {
+    let read = |p: PathBuf| -> Option<serde_json::Value> { serde_json::from_slice(&std::fs::read(p).ok()?).ok() };
+    let mut warnings = Vec::new();
+    if let Some(m) = read(dir.join("metrics.json")) {
+        let f = &m["frames"];
+        row.frames_in = f["frames_in"].as_u64().unwrap_or(0);
+        row.frames_used = f["used"].as_u64().unwrap_or(0);
+        row.frames_skipped = f["skipped"].as_u64().unwrap_or(0);
+        if row.frames_skipped > 0 {
+            warnings.push(format!("{} frames skipped", row.frames_skipped));
+        }
+    }
+    if let (Some(truth), Some(est)) = (
+        read(e.sequence.join("truth/materials.json")),
+        read(dir.join("materials.json")),
+    ) {
+        if let Ok(objects) = serde_json::from_value::<Vec<crate::snapshot::ObjectEstimate>>(est["objects"].clone()) {
+            let m = crate::app::bench::material_errors(&objects, &truth);
+            row.albedo_error = Some(m.albedo_rel);
+            row.roughness_error = Some(m.roughness);
+            row.specular_error = Some(m.specular);
+        }
+    }
+    row.warnings = warnings.join("; ");
+}
