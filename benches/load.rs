@@ -15,8 +15,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
 
 use matfusion::io::load_mesh;
-use matfusion::io::sequence::open_sequence;
-use matfusion::pipeline::{Budget, Pipeline, PipelineOptions, RunReport};
+use matfusion::pipeline::{Budget, PipelineOptions, RunReport};
 
 mod common;
 
@@ -194,7 +193,6 @@ fn busy_loop() -> ! {
 }
 
 fn replay(seq: &Path, mesh: &matfusion::mesh::Mesh, adaptive: bool) -> (RunReport, serde_json::Value) {
-    let out = tempfile::tempdir().expect("tempdir");
     let mut opts = PipelineOptions {
         realtime: true,
         ..PipelineOptions::preset(Budget::Realtime)
@@ -202,12 +200,7 @@ fn replay(seq: &Path, mesh: &matfusion::mesh::Mesh, adaptive: bool) -> (RunRepor
     if !adaptive {
         opts.adaptive = None;
     }
-    let r = Pipeline::replay(open_sequence(seq).expect("sequence"), mesh.clone(), out.path(), opts)
-        .run()
-        .expect("replay");
-    let est =
-        serde_json::from_slice(&std::fs::read(out.path().join("materials.json")).expect("materials")).expect("json");
-    (r, est)
+    common::replay(seq, mesh, opts)
 }
 
 fn env<T: std::str::FromStr>(name: &str, default: T) -> T {

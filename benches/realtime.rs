@@ -14,7 +14,7 @@ use std::time::Instant;
 use matfusion::estimate::{ObserveOptions, PixelPlan};
 use matfusion::io::load_mesh;
 use matfusion::io::sequence::open_sequence;
-use matfusion::pipeline::{Budget, Pipeline, PipelineOptions, RunReport};
+use matfusion::pipeline::{Budget, PipelineOptions, RunReport};
 
 mod common;
 
@@ -159,17 +159,11 @@ fn errors(seq: &Path, r: &(RunReport, serde_json::Value)) -> (f64, f64, f64) {
 }
 
 fn replay(seq: &Path, mesh: &matfusion::mesh::Mesh, realtime: bool) -> (RunReport, serde_json::Value) {
-    let out = tempfile::tempdir().expect("tempdir");
     let opts = PipelineOptions {
         realtime,
         ..PipelineOptions::preset(Budget::Realtime)
     };
-    let r = Pipeline::replay(open_sequence(seq).expect("sequence"), mesh.clone(), out.path(), opts)
-        .run()
-        .expect("replay");
-    let est =
-        serde_json::from_slice(&std::fs::read(out.path().join("materials.json")).expect("materials")).expect("json");
-    (r, est)
+    common::replay(seq, mesh, opts)
 }
 
 fn env<T: std::str::FromStr>(name: &str, default: T) -> T {

@@ -21,8 +21,7 @@
 use std::path::Path;
 
 use matfusion::io::load_mesh;
-use matfusion::io::sequence::open_sequence;
-use matfusion::pipeline::{Budget, Pipeline, PipelineOptions, RunReport};
+use matfusion::pipeline::{Budget, PipelineOptions, RunReport};
 
 mod common;
 
@@ -151,16 +150,10 @@ fn median(mut v: Vec<Outcome>) -> Outcome {
     v.swap_remove(v.len() / 2)
 }
 
-/// A replay of `seq` into a temporary folder: its report and its `materials.json`.
+/// A replay of `seq` (its own mesh) into a temporary folder: its report and its `materials.json`.
 fn replay(seq: &Path, opts: PipelineOptions) -> (RunReport, serde_json::Value) {
-    let out = tempfile::tempdir().expect("tempdir");
     let (mesh, _) = load_mesh(&seq.join("mesh.ply")).expect("mesh");
-    let r = Pipeline::replay(open_sequence(seq).expect("sequence"), mesh, out.path(), opts)
-        .run()
-        .expect("replay");
-    let est =
-        serde_json::from_slice(&std::fs::read(out.path().join("materials.json")).expect("materials")).expect("json");
-    (r, est)
+    common::replay(seq, &mesh, opts)
 }
 
 fn run(seq: &Path, opts: PipelineOptions) -> Outcome {

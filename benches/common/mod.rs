@@ -4,6 +4,23 @@
 
 pub mod capture;
 
+use std::path::Path;
+
+use matfusion::pipeline::{Pipeline, PipelineOptions, RunReport};
+
+/// A replay of `seq` over `mesh` into a temporary folder: its report and its
+/// `materials.json`.
+pub fn replay(seq: &Path, mesh: &matfusion::mesh::Mesh, opts: PipelineOptions) -> (RunReport, serde_json::Value) {
+    let out = tempfile::tempdir().expect("tempdir");
+    let reader = matfusion::io::sequence::open_sequence(seq).expect("sequence");
+    let r = Pipeline::replay(reader, mesh.clone(), out.path(), opts)
+        .run()
+        .expect("replay");
+    let est =
+        serde_json::from_slice(&std::fs::read(out.path().join("materials.json")).expect("materials")).expect("json");
+    (r, est)
+}
+
 /// Mean Lambertian max-channel relative albedo error; mean |d roughness| and |d specular|
 /// over the glossy objects (a glossy object reported diffuse counts with roughness 1,
 /// specular 0).
