@@ -92,12 +92,8 @@ pub fn read_manifest(path: &Path) -> Result<Vec<BatchEntry>> {
     let base = path.parent().unwrap_or(Path::new("."));
     let mut used: BTreeMap<String, usize> = BTreeMap::new();
     for (i, e) in entries.iter_mut().enumerate() {
-        if budget_of(&e.budget).is_none() {
-            return Err(bad(format!(
-                "entry {}: budget {:?} is not full, realtime or thorough",
-                i + 1,
-                e.budget
-            )));
+        if let Err(why) = e.budget.parse::<Budget>() {
+            return Err(bad(format!("entry {}: {why}", i + 1)));
         }
         if e.sequence.is_relative() {
             e.sequence = base.join(&e.sequence);
@@ -159,15 +155,6 @@ fn read_csv(text: &str) -> std::result::Result<Vec<BatchEntry>, String> {
         out.push(serde_json::from_value(obj.into()).map_err(|e| format!("line {}: {e}", k + 1))?);
     }
     Ok(out)
-}
-
-fn budget_of(name: &str) -> Option<Budget> {
-    match name {
-        "full" => Some(Budget::Full),
-        "realtime" => Some(Budget::Realtime),
-        "thorough" => Some(Budget::Thorough),
-        _ => None,
-    }
 }
 
 /// How an entry ended.
@@ -378,7 +365,7 @@ fn run_entry(e: &BatchEntry, out: &Path, threads: usize) -> BatchRow {
     let partial = out.join(".partial").join(&name);
     let _ = std::fs::remove_dir_all(&partial);
     let t = Instant::now();
-    let budget = budget_of(&e.budget).unwrap_or_default();
+    let budget = e.budget.parse::<Budget>().unwrap_or_default();
     let opts = PipelineOptions {
         seed: e.seed,
         max_frames: e.frames,

@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use crossbeam_channel::{Receiver, Sender};
 
-use super::budget::{AppliedVerdict, FrameCost};
+use super::budget::{AppliedVerdict, FrameCost, ScaleSummary};
 use super::metrics::{Progress, Timings};
 use super::options::{FrameBudget, PipelineOptions};
 use super::stages::{Associated, Work};
@@ -50,8 +50,8 @@ pub(super) struct AccumulateStats {
     pub(super) frozen: BTreeMap<u32, u64>,
     /// Real time: the verdicts as applied, at which sync point ([`AppliedVerdict`]).
     pub(super) verdicts: Vec<AppliedVerdict>,
-    /// Per integrated frame, the budget scale it ran at.
-    pub(super) scales: Vec<f32>,
+    /// The budget scales the integrated frames ran at.
+    pub(super) scales: ScaleSummary,
 }
 
 /// A snapshot's verdicts for accumulate: the objects whose fit may stop
@@ -158,7 +158,7 @@ impl<'a> Accumulator<'a> {
                 redundant: 0,
                 frozen: BTreeMap::new(),
                 verdicts: Vec::new(),
-                scales: Vec::new(),
+                scales: ScaleSummary::default(),
             },
             verdicts,
             states_sent: 0,
@@ -167,12 +167,7 @@ impl<'a> Accumulator<'a> {
             arrivals: Vec::new(),
             costs,
             points: 0,
-            recorded: opts
-                .decisions
-                .as_ref()
-                .and_then(|d| d.verdicts.clone())
-                .unwrap_or_default()
-                .into(),
+            recorded: opts.recorded_verdicts().unwrap_or_default().iter().cloned().collect(),
             scale: 1.0,
         }
     }
@@ -186,9 +181,9 @@ impl<'a> Accumulator<'a> {
     }
 
     /// Whether verdicts are taken at sync points ([`Self::sync_verdicts`]) rather than at
-    /// the offline fixed points: in real time, and when replaying a real-time run's record.
+    /// the offline fixed points.
     fn at_sync_points(&self) -> bool {
-        self.opts.realtime || self.opts.decisions.as_ref().is_some_and(|d| d.verdicts.is_some())
+        self.opts.verdicts_at_sync_points()
     }
 
     /// A sync point (the start of a frame, a flush, the end): in real time the verdicts that
@@ -196,7 +191,7 @@ impl<'a> Accumulator<'a> {
     fn sync_verdicts(&mut self) {
         let point = self.points;
         self.points += 1;
-        if self.opts.decisions.as_ref().is_some_and(|d| d.verdicts.is_some()) {
+        if self.opts.recorded_verdicts().is_some() {
             while self.recorded.front().is_some_and(|v| v.point <= point) {
                 let v = self.recorded.pop_front().expect("front checked");
                 self.stats.verdicts.push(AppliedVerdict {
@@ -259,7 +254,7 @@ impl<'a> Accumulator<'a> {
                 self.await_verdicts(0);
             }
             self.scale = a.scale;
-            self.stats.scales.push(a.scale);
+            self.stats.scales.add(a.scale);
             if a.redundant {
                 self.stats.redundant += 1;
             }

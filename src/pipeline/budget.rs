@@ -162,10 +162,12 @@ impl BudgetController {
         // is no measure of what scaling buys; the stages after it scale with the work.
         let busier = c.associate_s.max(c.accumulate_s) / dt;
         let s = f64::from(c.scale.max(SCALE_STEP));
-        let load = push_median(&mut self.load, busier / s);
-        push_median(&mut self.util, busier);
+        push_window(&mut self.load, busier / s);
+        push_window(&mut self.util, busier);
+        push_window(&mut self.latency, c.latency_s / dt);
+        let load = window_median(&self.load);
         let util = self.util.iter().copied().fold(0.0, f64::max);
-        let latency = push_median(&mut self.latency, c.latency_s / dt);
+        let latency = window_median(&self.latency);
         if self.load.len() < MIN_SAMPLES {
             return;
         }
@@ -208,16 +210,18 @@ impl BudgetController {
     }
 }
 
-/// Appends `x` to the window (dropping the oldest beyond [`WINDOW`]) and returns the
-/// window's median.
-fn push_median(w: &mut VecDeque<f64>, x: f64) -> f64 {
+/// Appends `x` to the window (non-finite as 0), dropping the oldest beyond [`WINDOW`].
+fn push_window(w: &mut VecDeque<f64>, x: f64) {
     if w.len() == WINDOW {
         w.pop_front();
     }
     w.push_back(if x.is_finite() { x } else { 0.0 });
+}
+
+/// The window's median ([`crate::stats::median`]; 0 when empty).
+fn window_median(w: &VecDeque<f64>) -> f64 {
     let mut v: Vec<f64> = w.iter().copied().collect();
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    crate::stats::median(&mut v).unwrap_or(0.0)
 }
 
 fn ewma(mean: Option<f64>, x: f64) -> f64 {
@@ -357,8 +361,9 @@ impl RunDecisions {
     }
 }
 
-/// Summary of the scale over a run, for `metrics.json` and the summary line.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+/// Summary of the scale over a run, for `metrics.json` and the summary line; kept as the
+/// frames are integrated ([`ScaleSummary::add`]), in constant memory.
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ScaleSummary {
     /// Frames integrated.
     pub frames: u64,
@@ -368,6 +373,32 @@ pub struct ScaleSummary {
     pub mean: f32,
     /// Integrated frames that ran below scale 1.
     pub reduced: u64,
+    #[serde(skip)]
+    sum: f64,
+}
+
+impl Default for ScaleSummary {
+    /// No frame yet: min and mean 1 (the full budget).
+    fn default() -> Self {
+        ScaleSummary {
+            frames: 0,
+            min: 1.0,
+            mean: 1.0,
+            reduced: 0,
+            sum: 0.0,
+        }
+    }
+}
+
+impl ScaleSummary {
+    /// Counts one integrated frame that ran at `scale`.
+    pub fn add(&mut self, scale: f32) {
+        self.frames += 1;
+        self.sum += f64::from(scale);
+        self.min = self.min.min(scale);
+        self.mean = (self.sum / self.frames as f64) as f32;
+        self.reduced += u64::from(scale < 1.0);
+    }
 }
 
 #[cfg(test)]

@@ -123,7 +123,7 @@ pub use publish::{subscription, write_snapshot, Publisher};
 pub use stages::Pacer;
 
 use accumulate::{AccumulateStats, Accumulator, HandOff, Verdict};
-use budget::{FrameCost, RunDecisions, ScaleSummary};
+use budget::{FrameCost, RunDecisions};
 use input::Input;
 use publish::{publish_stage, Published};
 use solve::{SolveStats, Solver};
@@ -309,7 +309,7 @@ impl Stages<'_> {
         let (verdict_tx, verdict_rx) = unbounded::<Verdict>();
         let (snap_tx, snap_rx) = unbounded::<(Arc<MaterialSnapshot>, Vec<Instant>)>();
         // The adaptive budget: accumulate's frame costs back to decode's controller.
-        let (cost_tx, cost_rx) = if o.realtime && o.adaptive.is_some() && o.decisions.is_none() {
+        let (cost_tx, cost_rx) = if o.controls_budget() {
             let (t, r) = unbounded::<FrameCost>();
             (Some(t), Some(r))
         } else {
@@ -401,19 +401,9 @@ fn run_metrics(
         adaptive: opts.scales_budget(),
         scale: r.decode.scale.clone(),
         dropped: src.dropped.clone(),
-        verdicts: (realtime || opts.decisions.as_ref().is_some_and(|d| d.verdicts.is_some()))
-            .then(|| acc.verdicts.clone()),
+        verdicts: opts.verdicts_at_sync_points().then(|| acc.verdicts.clone()),
     };
-    let budget_scale = ScaleSummary {
-        frames: acc.scales.len() as u64,
-        min: acc.scales.iter().copied().fold(1.0, f32::min),
-        mean: if acc.scales.is_empty() {
-            1.0
-        } else {
-            acc.scales.iter().sum::<f32>() / acc.scales.len() as f32
-        },
-        reduced: acc.scales.iter().filter(|&&s| s < 1.0).count() as u64,
-    };
+    let budget_scale = acc.scales.clone();
     let mut skipped_by_reason = r.decode.skipped;
     if src.holdout > 0 {
         skipped_by_reason.insert(SkipReason::Holdout, src.holdout);

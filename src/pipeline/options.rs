@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use super::budget::{AdaptiveBudget, RunDecisions};
+use super::budget::{AdaptiveBudget, AppliedVerdict, RunDecisions};
 use crate::estimate::brdf_fit::BrdfFitOptions;
 use crate::estimate::{
     AlbedoOptions, BandOptions, ElementOptions, IrradianceOptions, MaskBox, ObserveOptions, RadianceOptions,
@@ -149,6 +149,20 @@ pub enum Budget {
     Thorough,
 }
 
+impl std::str::FromStr for Budget {
+    type Err = String;
+
+    /// `full`, `realtime` or `thorough`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "full" => Ok(Budget::Full),
+            "realtime" => Ok(Budget::Realtime),
+            "thorough" => Ok(Budget::Thorough),
+            _ => Err(format!("budget {s:?} is not full, realtime or thorough")),
+        }
+    }
+}
+
 /// Observations kept per object by [`Budget::Thorough`] (twice the default reservoir).
 pub const THOROUGH_RESERVOIR: usize = 6000;
 
@@ -283,7 +297,25 @@ impl PipelineOptions {
     /// Whether a frame's work is scaled from frame to frame: in real time with
     /// [`Self::adaptive`], or when replaying recorded [`Self::decisions`].
     pub fn scales_budget(&self) -> bool {
-        self.decisions.is_some() || (self.realtime && self.adaptive.is_some())
+        self.decisions.is_some() || self.controls_budget()
+    }
+
+    /// Whether the budget controller decides the scales from measured costs: in real time
+    /// with [`Self::adaptive`], and not replaying recorded decisions.
+    pub fn controls_budget(&self) -> bool {
+        self.realtime && self.adaptive.is_some() && self.decisions.is_none()
+    }
+
+    /// The verdicts a replayed record applies, when it recorded them.
+    pub fn recorded_verdicts(&self) -> Option<&[AppliedVerdict]> {
+        self.decisions.as_ref().and_then(|d| d.verdicts.as_deref())
+    }
+
+    /// Whether snapshot verdicts are applied at accumulate's sync points (as they arrive, or
+    /// as a record says) rather than at the offline fixed points: in real time, and when
+    /// replaying a real-time run's record.
+    pub fn verdicts_at_sync_points(&self) -> bool {
+        self.realtime || self.recorded_verdicts().is_some()
     }
 
     /// The pixel selection of a frame: the budget's pixels and bands.

@@ -197,10 +197,10 @@ pub(super) struct Scaler<'a> {
 impl<'a> Scaler<'a> {
     pub(super) fn new(opts: &'a PipelineOptions, shared: &'a Shared, feedback: Option<Receiver<FrameCost>>) -> Self {
         let recorded = opts.decisions.as_ref();
-        let controller = match (recorded, opts.realtime, opts.adaptive) {
-            (None, true, Some(a)) => Some(BudgetController::new(a)),
-            _ => None,
-        };
+        let controller = opts
+            .adaptive
+            .filter(|_| opts.controls_budget())
+            .map(BudgetController::new);
         Scaler {
             recorded,
             controller,
