@@ -44,6 +44,40 @@ pub struct MaterialUncertainty {
     /// share). 0 where the light seen accounts for the object, or it was not in the fit.
     #[serde(default)]
     pub unexplained_light: f32,
+    /// Share of the object's irradiance from emitters whose pixels clipped, at their solved
+    /// emission ([`LightReport::clipped`]). 0 where nothing clipped.
+    #[serde(default)]
+    pub clipped_light: f32,
+    /// The relative uncertainty of the albedo from that light: `clipped_light` times the
+    /// largest relative sigma of the clipped emitters' emission (1 for one the solve could
+    /// not constrain: the albedo is then known only up to that share).
+    #[serde(default)]
+    pub clipped_light_sigma: f32,
+}
+
+/// An emitter whose pixels clipped ([`LightReport::clipped`]): its radiance was beyond the
+/// camera's range, and solved from the light it casts.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ClippedLight {
+    /// Object id.
+    pub id: u32,
+    /// Name, when the caller gave a names map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// Share of the object's pixels that clipped.
+    pub clipped_share: f64,
+    /// The clip level its radiance is at least (mean clipped value), linear, camera units.
+    pub floor: [f32; 3],
+    /// Solved radiance (at least `floor`), linear, camera units.
+    pub emission: [f32; 3],
+    /// One-sigma uncertainty of `emission` (least squares; 0 when unconstrained).
+    pub emission_sigma: [f32; 3],
+    /// True when the light it casts determined its radiance in every channel; false when
+    /// the fit could not reach it or left a channel at its floor (the emission is then only
+    /// a lower bound).
+    pub constrained: bool,
+    /// Area of the object, m^2.
+    pub area_m2: f64,
 }
 
 /// Light inferred on one object no frame saw ([`LightReport::inferred`]).
@@ -91,6 +125,9 @@ pub struct LightReport {
     /// Never-observed ceilings given the ceiling albedo prior.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub assumed_ceilings: Vec<u32>,
+    /// Emitters whose pixels clipped, with their radiance solved from the light they cast.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub clipped: Vec<ClippedLight>,
 }
 
 /// The estimated material of one object.

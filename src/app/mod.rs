@@ -17,6 +17,7 @@ pub mod batch;
 pub mod bench;
 pub mod export;
 pub mod inspect;
+pub mod ldr;
 pub mod plot;
 pub mod protocol;
 pub mod render;

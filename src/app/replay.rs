@@ -5,7 +5,8 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use crate::io::load_mesh;
-use crate::io::sequence::{open_sequence, SequenceReader};
+use crate::color::Response;
+use crate::io::sequence::{open_sequence_with, SequenceReader};
 use crate::mesh::Mesh;
 use crate::pipeline::{Pipeline, PipelineOptions, RunReport};
 use crate::{Error, Result};
@@ -20,9 +21,10 @@ pub struct ReplayInputs {
     pub mesh_warning: Option<String>,
 }
 
-/// Opens the sequence in `seq` and its mesh (`mesh`, default `SEQ/mesh.ply`).
-pub fn open_replay(seq: &Path, mesh: Option<&Path>) -> Result<ReplayInputs> {
-    let reader = open_sequence(seq)?;
+/// Opens the sequence in `seq` (8-bit frames linearised with `response`) and its mesh
+/// (`mesh`, default `SEQ/mesh.ply`).
+pub fn open_replay(seq: &Path, mesh: Option<&Path>, response: Response) -> Result<ReplayInputs> {
+    let reader = open_sequence_with(seq, response)?;
     let mesh_path = mesh.map_or_else(|| seq.join("mesh.ply"), Path::to_path_buf);
     let (mesh, mesh_warning) = load_mesh(&mesh_path)?;
     Ok(ReplayInputs {
@@ -35,11 +37,52 @@ pub fn open_replay(seq: &Path, mesh: Option<&Path>) -> Result<ReplayInputs> {
 /// Replays `seq` (mesh `mesh`, default `SEQ/mesh.ply`) into `out` with `opts` and returns
 /// the run's report; the mesh warning, if any, is logged.
 pub fn replay(seq: &Path, out: &Path, mesh: Option<&Path>, opts: PipelineOptions) -> Result<RunReport> {
-    let inputs = open_replay(seq, mesh)?;
+    let inputs = open_replay(seq, mesh, Response::Srgb)?;
     if let Some(w) = &inputs.mesh_warning {
         log::warn!("{w}");
     }
     Pipeline::replay(inputs.reader, inputs.mesh, out, opts).run()
+}
+
+/// A camera response from its command-line form: `srgb`, `linear`, `gamma:G` (G > 0), or
+/// the path of a table file (256 linear values, one per 8-bit code from 0 to 255, separated
+/// by white space or commas; `#` starts a comment). Errors name the file and the value.
+pub fn parse_response(text: &str) -> Result<Response> {
+    match text {
+        "srgb" => return Ok(Response::Srgb),
+        "linear" => return Ok(Response::Linear),
+        _ => {}
+    }
+    if let Some(g) = text.strip_prefix("gamma:") {
+        return match g.parse::<f32>() {
+            Ok(g) if g.is_finite() && g > 0.0 => Ok(Response::Gamma(g)),
+            _ => Err(Error::Invalid(format!(
+                "camera response {text:?}: gamma must be a positive number"
+            ))),
+        };
+    }
+    let path = Path::new(text);
+    if !path.is_file() {
+        return Err(Error::Invalid(format!(
+            "camera response {text:?}: not srgb, linear or gamma:G, and no such table file"
+        )));
+    }
+    let body = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let bad = |reason: String| Error::Invalid(format!("{}: {reason}", path.display()));
+    let mut values = Vec::with_capacity(256);
+    for (n, line) in body.lines().enumerate() {
+        let line = line.split('#').next().unwrap_or("");
+        for tok in line.split(|c: char| c.is_whitespace() || c == ',').filter(|t| !t.is_empty()) {
+            let v: f32 = tok
+                .parse()
+                .map_err(|_| bad(format!("line {}: {tok:?} is not a number", n + 1)))?;
+            values.push(v);
+        }
+    }
+    let table: [f32; 256] = values
+        .try_into()
+        .map_err(|v: Vec<f32>| bad(format!("a response table has 256 values (codes 0-255), found {}", v.len())))?;
+    Response::from_table(table).map_err(bad)
 }
 
 /// The decisions a real-time run recorded, from its `metrics.json` (the `decisions`

@@ -92,6 +92,42 @@ pub enum Command {
     Evaluate(EvaluateArgs),
     /// Describe a sequence folder (any supported layout): frames, intrinsics, poses.
     Inspect(InspectArgs),
+    /// Make an 8-bit capture of an HDR sequence, as a camera would record it: exposure,
+    /// response curve, clipping at the top code, 8-bit JPEG (or PNG) frames; depth, poses,
+    /// mesh, truth and held-out views copied. For testing what 8-bit input does to the
+    /// estimate (the zoo's LDR variants); OUT/ldr.json records the settings and the share of
+    /// clipped pixels.
+    Ldr(LdrArgs),
+}
+
+/// Arguments of `matfusion ldr`.
+#[derive(clap::Args)]
+pub struct LdrArgs {
+    /// The HDR sequence folder (matfusion layout, EXR frames).
+    pub seq: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Multiply the linear radiance by this before encoding (default: chosen so that
+    /// --clip-percent of the pixels clip).
+    #[arg(long)]
+    pub exposure: Option<f32>,
+    /// Percentage of all pixels to clip when --exposure is not given.
+    #[arg(long, default_value_t = 3.0)]
+    pub clip_percent: f32,
+    /// Response curve the codes are written with (as `replay --response`).
+    #[arg(long, default_value = "srgb")]
+    pub response: String,
+    /// JPEG quality (1-100).
+    #[arg(long, default_value_t = 92)]
+    pub quality: u8,
+    /// Write lossless PNG frames instead of JPEG.
+    #[arg(long)]
+    pub png: bool,
+    /// Lay the output out as NICE-SLAM's Replica download: OUT/cam_params.json above the
+    /// sequence in OUT/NAME.
+    #[arg(long, value_name = "NAME")]
+    pub nice_slam: Option<String>,
 }
 
 /// Arguments of `matfusion synth`.
@@ -179,6 +215,12 @@ pub struct ReplayArgs {
     /// Pixels observed per frame at most (overrides the budget's).
     #[arg(long)]
     pub pixel_budget: Option<usize>,
+    /// Camera response of 8-bit frames (PNG, JPEG), applied when they are read: `srgb`
+    /// (the default), `linear`, `gamma:G` (linear = code^G), or a table file of 256 linear
+    /// values, one per code 0-255. The exposure need not be known: albedos are ratios of
+    /// radiances and do not depend on it. EXR frames are linear and ignore it.
+    #[arg(long, default_value = "srgb")]
+    pub response: String,
     /// With --realtime: keep the budget fixed. By default a real-time run scales each
     /// frame's pixels and rays down (never above the budget) when the machine is busy, so
     /// that it keeps up with the frame rate instead of dropping frames; metrics.json

@@ -7,7 +7,7 @@ use matfusion::app::export::{export_published, export_scene as export_scene_file
 use matfusion::scene::Scene;
 use matfusion::synth::{synthesize, SynthOptions};
 
-use super::args::{ExportArgs, ExportSceneArgs, InspectArgs, SendArgs, SynthArgs};
+use super::args::{ExportArgs, ExportSceneArgs, InspectArgs, LdrArgs, SendArgs, SynthArgs};
 use super::progress_bar;
 
 /// `matfusion synth`.
@@ -66,6 +66,30 @@ pub fn export_scene(a: &ExportSceneArgs) -> Result<()> {
 }
 
 /// `matfusion inspect`.
+pub fn ldr(a: &LdrArgs) -> Result<()> {
+    use matfusion::app::ldr::{convert_to_ldr, Exposure, LdrOptions};
+    let opts = LdrOptions {
+        exposure: match a.exposure {
+            Some(x) => Exposure::Fixed(x),
+            None => Exposure::ClipShare(a.clip_percent / 100.0),
+        },
+        response: matfusion::app::replay::parse_response(&a.response)?,
+        jpeg_quality: (!a.png).then_some(a.quality),
+        nice_slam: a.nice_slam.clone(),
+    };
+    let r = convert_to_ldr(&a.seq, &a.out, &opts)?;
+    println!(
+        "wrote {} frames to {}: exposure {:.4}, response {}, {}, {:.2} % of the pixels clipped",
+        r.frames,
+        r.sequence.display(),
+        r.exposure,
+        r.response,
+        r.jpeg_quality.map_or("PNG".to_string(), |q| format!("JPEG quality {q}")),
+        100.0 * r.clipped_share
+    );
+    Ok(())
+}
+
 pub fn inspect(a: &InspectArgs) -> Result<()> {
     let s = matfusion::app::inspect::inspect(&a.seq)?;
     let k = s.intrinsics;

@@ -33,6 +33,7 @@ pub fn run() -> Result<()> {
         Command::Replay(a) => replay::replay(&a, cli.threads),
         Command::Batch(a) => replay::batch(&a),
         Command::Inspect(a) => misc::inspect(&a),
+        Command::Ldr(a) => misc::ldr(&a),
         Command::Live(a) => replay::live(&a, cli.threads),
         Command::Bench(b) => bench::bench(b, cli.threads),
         Command::Send(a) => misc::send(&a),

@@ -51,7 +51,8 @@ pub fn replay(a: &ReplayArgs, threads: Option<usize>) -> Result<()> {
         opts.decisions = Some(read_decisions(d)?);
     }
     opts.up = a.up;
-    let inputs = open_replay(&a.seq, a.mesh.as_deref())?;
+    let response = matfusion::app::replay::parse_response(&a.response)?;
+    let inputs = open_replay(&a.seq, a.mesh.as_deref(), response)?;
     if let Some(w) = &inputs.mesh_warning {
         log::warn!("{w}");
     }

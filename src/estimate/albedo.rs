@@ -53,6 +53,10 @@
 //! that carries the lamp is brighter than any window), so an object whose radiance is
 //! [`DOMINANT_RATIO`] times what its observed light can reflect, with enough of its
 //! hemispheres observed, is an emitter as well.
+//! An object whose pixels clipped ([`RadianceField::clipped_objects`]: most of them at the
+//! top of an 8-bit range) is an emitter from the start, with no albedo: its radiance is
+//! unknown, at least the clip level, and solved from the light it casts
+//! ([`super::unobserved`], "Clipped emitters").
 //! Candidates and emitters alike fill their unseen part at their emission
 //! ([`super::unobserved`]), so that a window found by its bound but not a candidate (its
 //! ratio of sums below 1) lights the room from its unseen part too.
@@ -253,7 +257,13 @@ pub fn estimate_albedo(
             emitter_candidate: apparent.max_element() > 1.0,
             confidence: conf,
         }));
-        let taper = confidence_taper(conf, opts);
+        // An element some of whose pixels clipped has lost its brightest views: its radiance
+        // is biased low, so it stays out of its object's albedo.
+        let taper = if field.clipped_pixels(e) > 0 {
+            0.0
+        } else {
+            confidence_taper(conf, opts)
+        };
         if taper > 0.0 {
             let w = a * conf as f64 * taper;
             slot.radiance += l.as_dvec3() * w;
@@ -276,13 +286,29 @@ pub fn estimate_albedo(
             b.samples += d.used as u64;
         }
     }
-    let emitters = emitters(&bounds, &brightest);
+    let clipped: BTreeSet<u32> = field.clipped_objects().into_keys().collect();
+    let emitters = emitters(&bounds, &brightest, &clipped);
     let objects = acc
         .into_iter()
         .map(|(id, s)| {
             let (wl, we) = (s.radiance, s.irradiance);
             let apparent = (s.used > 0).then(|| Rgb::new(ratio(wl.x, we.x), ratio(wl.y, we.y), ratio(wl.z, we.z)));
             let emitter = emitters.contains(&id);
+            if clipped.contains(&id) {
+                // Its pixels clipped: an emitter of unknown radiance, no reflector.
+                return (
+                    id,
+                    ObjectAlbedo {
+                        albedo: None,
+                        apparent: None,
+                        emitter_candidate: true,
+                        emitter: true,
+                        confidence: 0.0,
+                        elements_used: 0,
+                        elements: s.count,
+                    },
+                );
+            }
             (
                 id,
                 ObjectAlbedo {
@@ -327,8 +353,13 @@ pub const DOMINANT_MIN_OBSERVED: f64 = 0.3;
 /// that is not itself an emitter. Found by a fixed point: the brightest surface of all
 /// bounds the first pass; each pass leaves out the emitters found so far, which can only
 /// lower the bound and add emitters, so it ends within as many passes as there are objects.
-fn emitters(sums: &BTreeMap<u32, EmitterSums>, brightest: &BTreeMap<u32, DVec3>) -> BTreeSet<u32> {
-    let mut found = BTreeSet::new();
+/// The `clipped` objects (pixels beyond the camera's range) are emitters from the start.
+fn emitters(
+    sums: &BTreeMap<u32, EmitterSums>,
+    brightest: &BTreeMap<u32, DVec3>,
+    clipped: &BTreeSet<u32>,
+) -> BTreeSet<u32> {
+    let mut found = clipped.clone();
     loop {
         let l_max = brightest
             .iter()
@@ -346,6 +377,7 @@ fn emitters(sums: &BTreeMap<u32, EmitterSums>, brightest: &BTreeMap<u32, DVec3>)
                 })
             })
             .map(|(id, _)| *id)
+            .chain(clipped.iter().copied())
             .collect();
         if next.len() <= found.len() {
             return found;

@@ -153,6 +153,10 @@ pub struct LightBalance {
     /// attributed to the inferred light (what its albedo rests on if the inference is
     /// wrong, or misses where it was not accepted).
     pub object_shares: BTreeMap<u32, f32>,
+    /// [`solve_clipped_emission`] only: the clipped emitters the fit could not constrain
+    /// (no fitted object reaches them, or some channel stayed at its floor), left at their
+    /// floor.
+    pub unconstrained: Vec<u32>,
 }
 
 /// One element of the fit.
@@ -179,12 +183,57 @@ pub fn infer_light(
     albedo_opts: &AlbedoOptions,
     opts: &InferOptions,
 ) -> LightBalance {
+    fit_light(op, field, irradiance, report, regions, None, albedo_opts, opts)
+}
+
+/// The emission of the emitters whose pixels clipped ([`RadianceField::clipped_objects`]),
+/// from the light they cast: the model of [`infer_light`] with each clipped object as a
+/// region over all its elements (observed or not), its radiance `L_k = f_k + x_k` with
+/// `f_k` the clip level (`floors`) and `x_k >= 0`. `current` is the emission the
+/// `irradiance` was gathered with. Always applied (the light is known to be there; the
+/// solve only says how bright): [`LightBalance::emitters`] holds every clipped object with
+/// its emission (its floor where the fit cannot reach it, sigma 0 and
+/// [`LightBalance::unconstrained`]), [`LightBalance::object_shares`] the share of each
+/// fitted object's irradiance that comes from the clipped emitters, and
+/// [`LightBalance::unexplained`] its mean.
+#[allow(clippy::too_many_arguments)]
+pub fn solve_clipped_emission(
+    op: &IrradianceOperator,
+    field: &RadianceField,
+    irradiance: &[Option<ElementIrradiance>],
+    report: &AlbedoReport,
+    current: &BTreeMap<u32, Rgb>,
+    floors: &BTreeMap<u32, Rgb>,
+    unit: &BTreeMap<u32, Vec<f64>>,
+    albedo_opts: &AlbedoOptions,
+    opts: &InferOptions,
+) -> LightBalance {
+    fit_light(op, field, irradiance, report, current, Some((floors, unit)), albedo_opts, opts)
+}
+
+/// [`infer_light`] (`clipped` `None`) and [`solve_clipped_emission`] (`Some((floors,
+/// unit irradiance per object))`).
+#[allow(clippy::too_many_arguments)]
+fn fit_light(
+    op: &IrradianceOperator,
+    field: &RadianceField,
+    irradiance: &[Option<ElementIrradiance>],
+    report: &AlbedoReport,
+    regions: &BTreeMap<u32, Rgb>,
+    clipped: Option<(&BTreeMap<u32, Rgb>, &BTreeMap<u32, Vec<f64>>)>,
+    albedo_opts: &AlbedoOptions,
+    opts: &InferOptions,
+) -> LightBalance {
     let el = field.elements();
     let pi = std::f64::consts::PI;
+    let floors = clipped.map(|c| c.0);
+    let unit = clipped.map(|c| c.1);
+    let clipped = floors.is_some();
     let columns: Vec<u32> = regions.keys().copied().collect();
+    let floor_of = |id: u32| floors.and_then(|f| f.get(&id)).copied().unwrap_or(Rgb::ZERO);
     let column_of: BTreeMap<u32, usize> = columns.iter().enumerate().map(|(i, id)| (*id, i)).collect();
     let group = |t: u32| -> Option<u32> {
-        if (t as usize) < el.len() && !field.is_observed(t) {
+        if (t as usize) < el.len() && (clipped || !field.is_observed(t)) {
             column_of.get(&el.object(t)).map(|&c| c as u32)
         } else {
             None
@@ -202,13 +251,35 @@ pub fn infer_light(
             continue;
         };
         let taper = confidence_taper(g.observed_fraction, albedo_opts);
+        // An element some of whose pixels clipped has lost its brightest views.
+        if field.clipped_pixels(e) > 0 {
+            continue;
+        }
         if taper <= 0.0 || !d.radiance.is_finite() || !g.irradiance.is_finite() || g.irradiance.min_element() <= 0.0 {
             continue;
         }
-        let (n, counts) = op.hit_counts(e, &group);
-        if n == 0 {
-            continue;
-        }
+        // The geometry factors: a clipped emitter's from its unit gather (next-event samples
+        // included), unseen regions' from the cosine hits.
+        let geometry: Vec<(usize, f64)> = match unit {
+            Some(unit) => columns
+                .iter()
+                .enumerate()
+                .filter_map(|(k, id)| {
+                    let g = unit.get(id).and_then(|u| u.get(e as usize)).copied().unwrap_or(0.0);
+                    (g > 0.0).then_some((k, g))
+                })
+                .collect(),
+            None => {
+                let (n, counts) = op.hit_counts(e, &group);
+                if n == 0 {
+                    continue;
+                }
+                counts
+                    .into_iter()
+                    .map(|(k, c)| (k as usize, pi * c as f64 / n as f64))
+                    .collect()
+            }
+        };
         let c = el.corners(e);
         let centre = (c[0] + c[1] + c[2]) / 3.0;
         by_object.entry(o).or_default().push(Row {
@@ -217,10 +288,7 @@ pub fn infer_light(
             weight: el.area(e) as f64 * g.observed_fraction as f64 * taper,
             radiance: d.radiance.as_dvec3(),
             irradiance: g.irradiance.as_dvec3(),
-            geometry: counts
-                .into_iter()
-                .map(|(k, c)| (k as usize, pi * c as f64 / n as f64))
-                .collect(),
+            geometry,
         });
     }
     by_object.retain(|_, rows| rows.len() >= opts.min_elements.max(2));
@@ -286,7 +354,24 @@ pub fn infer_light(
         objects,
         ..Default::default()
     };
+    if clipped {
+        // Every clipped emitter is reported, at its floor unless the fit moves it.
+        balance.accepted = true;
+        balance.emitters = columns
+            .iter()
+            .map(|&id| InferredEmitter {
+                object: id,
+                emission: floor_of(id),
+                sigma: Rgb::ZERO,
+                area: 0.0,
+            })
+            .collect();
+        balance.unconstrained = columns.clone();
+    }
     if objects == 0 || columns.is_empty() {
+        if clipped {
+            fill_areas(&mut balance.emitters, field, true);
+        }
         return balance;
     }
     // Regions that enough of the fit reaches.
@@ -296,16 +381,29 @@ pub fn infer_light(
             share[k] += r.weight * g / pi;
         }
     }
+    // A clipped emitter takes part wherever the fit reaches it at all: a small lamp
+    // subtends little of any hemisphere, and its light is known to be there.
     let active: Vec<usize> = (0..columns.len())
-        .filter(|&k| share[k] / objects as f64 >= opts.min_region_share)
+        .filter(|&k| {
+            if clipped {
+                share[k] > 0.0
+            } else {
+                share[k] / objects as f64 >= opts.min_region_share
+            }
+        })
         .collect();
     balance.regions = active.len();
     if active.is_empty() {
+        if clipped {
+            fill_areas(&mut balance.emitters, field, true);
+        }
         return balance;
     }
     let slot: BTreeMap<usize, usize> = active.iter().enumerate().map(|(i, &k)| (k, i)).collect();
     let kk = active.len();
     let old: Vec<DVec3> = active.iter().map(|&k| regions[&columns[k]].as_dvec3()).collect();
+    // Clipped emitters: `L = floor + x`, the floor's light counted with the known light.
+    let floor: Vec<DVec3> = active.iter().map(|&k| floor_of(columns[k]).as_dvec3()).collect();
     let mut emission = vec![DVec3::ZERO; kk];
     let mut sigma = vec![DVec3::ZERO; kk];
     let (mut rss0, mut rss1, mut unknowns) = (0.0f64, 0.0f64, 0usize);
@@ -322,7 +420,7 @@ pub fn infer_light(
             let mut b = r.irradiance[c];
             for &(k, g) in &r.geometry {
                 if let Some(&j) = slot.get(&k) {
-                    b -= g * old[j][c];
+                    b -= g * (old[j][c] - floor[j][c]);
                     m[i * kk + j] = sw * g;
                 }
             }
@@ -407,7 +505,7 @@ pub fn infer_light(
         let mut before = DVec3::ZERO;
         for &(k, g) in &r.geometry {
             if let Some(&j) = slot.get(&k) {
-                extra += emission[j] * g;
+                extra += (emission[j] + floor[j]) * g;
                 before += old[j] * g;
             }
         }
@@ -440,6 +538,25 @@ pub fn infer_light(
     } else {
         opts.min_gain
     };
+    if clipped {
+        for (j, &k) in active.iter().enumerate() {
+            let id = columns[k];
+            if let Some(x) = balance.emitters.iter_mut().find(|x| x.object == id) {
+                x.emission = (emission[j] + floor[j]).as_vec3();
+                x.sigma = sigma[j].as_vec3();
+            }
+        }
+        // Constrained: every channel's emission moved off its floor with a finite sigma.
+        let moved: Vec<u32> = active
+            .iter()
+            .enumerate()
+            .filter(|&(j, _)| (0..3).all(|c| emission[j][c] > 0.0 && sigma[j][c] > 0.0))
+            .map(|(_, &k)| columns[k])
+            .collect();
+        balance.unconstrained.retain(|id| !moved.contains(id));
+        fill_areas(&mut balance.emitters, field, true);
+        return balance;
+    }
     balance.accepted =
         opts.enabled && unknowns > 0 && balance.gain as f64 >= min_gain && balance.f_statistic as f64 >= opts.min_f;
     if balance.accepted {
@@ -463,6 +580,18 @@ pub fn infer_light(
             .collect();
     }
     balance
+}
+
+/// Sets each emitter's area: its object's elements (all of them when `whole`, else the
+/// unobserved ones).
+fn fill_areas(emitters: &mut [InferredEmitter], field: &RadianceField, whole: bool) {
+    let el = field.elements();
+    for x in emitters.iter_mut() {
+        x.area = (0..el.len() as u32)
+            .filter(|&e| el.object(e) == x.object && (whole || !field.is_observed(e)))
+            .map(|e| el.area(e) as f64)
+            .sum();
+    }
 }
 
 /// `argmin_{x >= 0} x^T H x + 2 g^T x` for a positive semi-definite `H` (`n x n`, row-major),

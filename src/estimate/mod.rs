@@ -32,7 +32,7 @@ pub mod unobserved;
 
 pub use albedo::{confidence_taper, estimate_albedo, AlbedoOptions, AlbedoReport, ElementAlbedo, ObjectAlbedo};
 pub use element::{ElementOptions, SurfaceElements};
-pub use inferred::{infer_light, InferOptions, InferredEmitter, LightBalance};
+pub use inferred::{infer_light, solve_clipped_emission, InferOptions, InferredEmitter, LightBalance};
 pub use irradiance::{ElementIrradiance, Fill, FilledGather, IrradianceOperator, IrradianceOptions};
 pub use observe::{
     observe_frame, observe_planned, observe_planned_mixed, BandOptions, FrameObservations, MaskBox, MixedPart,

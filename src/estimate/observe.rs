@@ -295,8 +295,24 @@ pub struct FrameObservations {
     /// Edge pixels whose footprint covers exactly two objects' front faces, in pixel order
     /// (only when asked for: [`observe_planned_mixed`]); counted in `counts.edge`.
     pub mixed: Vec<MixedPixel>,
+    /// Clipped pixels whose centre ray reached the front of a surface away from an edge, in
+    /// pixel order (counted in `counts.clipped`): where the scene is brighter than the
+    /// camera's range ([`super::radiance::RadianceField::clipped_objects`]).
+    pub clipped: Vec<ClippedHit>,
     /// What happened to each selected pixel.
     pub counts: ObserveCounts,
+}
+
+/// A clipped pixel's centre hit: its true radiance is unknown, at least `radiance` (the
+/// clip level in the channels that clipped, the value itself in the others).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClippedHit {
+    /// Mesh triangle the pixel sees.
+    pub triangle: u32,
+    /// Barycentric weights of the triangle's second and third vertex at the hit point.
+    pub bary: [f32; 2],
+    /// The pixel's stored (clipped) linear value: a lower bound of its radiance.
+    pub radiance: Rgb,
 }
 
 /// An axis-aligned box in world space (metres) whose surface points are masked out of the
@@ -325,24 +341,26 @@ impl FrameObservations {
         if boxes.is_empty() {
             return 0;
         }
-        let before = self.observations.len();
-        self.observations.retain(|o| {
-            let Some(&[a, b, c]) = mesh.triangles.get(o.triangle as usize) else {
-                return true;
+        let inside = |triangle: u32, [b1, b2]: [f32; 2]| {
+            let Some(&[a, b, c]) = mesh.triangles.get(triangle as usize) else {
+                return false;
             };
-            let [b1, b2] = o.bary;
             let p = mesh.positions[a as usize] * (1.0 - b1 - b2)
                 + mesh.positions[b as usize] * b1
                 + mesh.positions[c as usize] * b2;
-            !boxes.iter().any(|m| m.contains(p))
-        });
+            boxes.iter().any(|m| m.contains(p))
+        };
+        let before = self.observations.len();
+        self.observations.retain(|o| !inside(o.triangle, o.bary));
+        self.clipped.retain(|o| !inside(o.triangle, o.bary));
         before - self.observations.len()
     }
 }
 
 enum PixelOutcome {
     Observed(Observation),
-    Clipped,
+    /// Clipped; with where its centre ray hit (not on an edge).
+    Clipped(Option<ClippedHit>),
     Invalid,
     NonFinite,
     Miss,
@@ -418,6 +436,7 @@ pub fn observe_planned_mixed(
         camera: Some(camera),
         observations: Vec::new(),
         mixed: Vec::new(),
+        clipped: Vec::new(),
         counts: ObserveCounts::default(),
     };
     let c = &mut out.counts;
@@ -428,7 +447,10 @@ pub fn observe_planned_mixed(
                 c.observed += 1;
                 out.observations.push(ob);
             }
-            PixelOutcome::Clipped => c.clipped += 1,
+            PixelOutcome::Clipped(hit) => {
+                c.clipped += 1;
+                out.clipped.extend(hit);
+            }
             PixelOutcome::Invalid => c.invalid += 1,
             PixelOutcome::NonFinite => c.non_finite += 1,
             PixelOutcome::Miss => c.miss += 1,
@@ -455,32 +477,43 @@ fn observe_pixel(
     y: u32,
 ) -> PixelOutcome {
     let flag = img.flag(x, y);
-    if flag & pixel_flags::CLIPPED != 0 {
-        return PixelOutcome::Clipped;
-    }
     if flag & (pixel_flags::INVALID | pixel_flags::NOT_DECODED) != 0 {
         return PixelOutcome::Invalid;
     }
     let radiance = img.get(x, y);
+    let clipped = flag & pixel_flags::CLIPPED != 0;
     if !radiance.is_finite() || radiance.min_element() < 0.0 {
-        return PixelOutcome::NonFinite;
+        return if clipped {
+            PixelOutcome::Clipped(None)
+        } else {
+            PixelOutcome::NonFinite
+        };
     }
     let (origin, dir) = camera.ray(x as f32, y as f32);
-    let Some(hit) = caster.closest_hit(origin, dir, 0.0, f32::INFINITY) else {
-        return PixelOutcome::Miss;
+    let hit = caster.closest_hit(origin, dir, 0.0, f32::INFINITY);
+    let n = hit.map(|h| mesh.face_normal(h.triangle as usize));
+    let cos_o = n.map_or(0.0, |n| -dir.dot(n));
+    let Some(hit) = hit else {
+        return if clipped { PixelOutcome::Clipped(None) } else { PixelOutcome::Miss };
     };
-    let n = mesh.face_normal(hit.triangle as usize);
-    let cos_o = -dir.dot(n);
+    let n = n.unwrap_or(Vec3::ZERO);
     // Also true for NaN (a degenerate triangle's zero normal gives 0, caught too).
     #[allow(clippy::neg_cmp_op_on_partial_ord)]
     if !(cos_o > 0.0) {
-        return PixelOutcome::BackFacing;
+        return if clipped {
+            PixelOutcome::Clipped(None)
+        } else {
+            PixelOutcome::BackFacing
+        };
     }
     if reject_edges {
         let p = origin + dir * hit.t;
         for (dx, dy) in [(-0.5, -0.5), (0.5, -0.5), (-0.5, 0.5), (0.5, 0.5)] {
             let (o, d) = camera.ray(x as f32 + dx, y as f32 + dy);
             let edge = || {
+                if clipped {
+                    return PixelOutcome::Clipped(None);
+                }
                 PixelOutcome::Edge(
                     mixed
                         .then(|| mixed_pixel(camera, mesh, caster, radiance, x, y))
@@ -498,6 +531,13 @@ fn observe_pixel(
                 return edge();
             }
         }
+    }
+    if clipped {
+        return PixelOutcome::Clipped(Some(ClippedHit {
+            triangle: hit.triangle,
+            bary: [hit.b1, hit.b2],
+            radiance,
+        }));
     }
     PixelOutcome::Observed(Observation {
         triangle: hit.triangle,

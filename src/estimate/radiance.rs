@@ -185,7 +185,33 @@ pub struct ObjectRadiance {
     /// Area-weighted mean of the observed elements' [`RadianceField::mean`]; `None` when
     /// no element of the object is observed.
     pub mean: Option<Rgb>,
+    /// Pixels observed on the object (not clipped).
+    pub pixels: u64,
+    /// Clipped pixels whose centre ray hit the object ([`FrameObservations::clipped`]).
+    pub clipped_pixels: u64,
+    /// Mean stored value of those clipped pixels (a lower bound of their radiance).
+    pub clipped_mean: Option<Rgb>,
 }
+
+impl ObjectRadiance {
+    /// Share of the object's pixels that clipped.
+    pub fn clipped_share(&self) -> f64 {
+        let n = self.pixels + self.clipped_pixels;
+        if n == 0 {
+            0.0
+        } else {
+            self.clipped_pixels as f64 / n as f64
+        }
+    }
+}
+
+/// Clipped pixels an object needs before its clipping can make it an emitter of unknown
+/// radiance ([`RadianceField::clipped_objects`]).
+pub const MIN_CLIPPED_PIXELS: u64 = 16;
+
+/// Share of an object's pixels that must clip for it to be a clipped emitter: a lamp or a
+/// window clips over nearly all of its pixels, a glossy object over its highlight only.
+pub const CLIPPED_EMITTER_SHARE: f64 = 0.5;
 
 /// Robust running radiance statistics per surface element.
 #[derive(Clone, Debug)]
@@ -205,6 +231,8 @@ pub struct RadianceField {
     /// area-weighted sum of its observed elements' means, observed area and count, kept
     /// up to date frame by frame so that [`Self::objects`] costs nothing per element.
     objects: BTreeMap<u32, ObjectAggregate>,
+    /// Per element, the clipped pixels that hit it (empty until the first one).
+    clipped: Arc<Vec<u32>>,
 }
 
 /// The running per-object aggregate behind [`RadianceField::objects`].
@@ -216,6 +244,9 @@ struct ObjectAggregate {
     observed_area: f64,
     /// Sum over observed elements of `area * mean` (the `f64` Welford means).
     sum: DVec3,
+    pixels: u64,
+    clipped_pixels: u64,
+    clipped_sum: DVec3,
 }
 
 impl RadianceField {
@@ -237,6 +268,7 @@ impl RadianceField {
             frames: 0,
             first_seen: Arc::new(Vec::new()),
             objects,
+            clipped: Arc::new(Vec::new()),
         }
     }
 
@@ -268,6 +300,16 @@ impl RadianceField {
     pub fn add_frame_with(&mut self, obs: &FrameObservations, extra: &[Observation]) -> usize {
         self.frames += 1;
         let el = &self.elements;
+        if !obs.clipped.is_empty() && self.clipped.is_empty() {
+            self.clipped = Arc::new(vec![0; el.len()]);
+        }
+        for c in &obs.clipped {
+            let e = el.element_of(c.triangle, c.bary[0], c.bary[1]);
+            Arc::make_mut(&mut self.clipped)[e as usize] += 1;
+            let agg = self.objects.entry(el.object(e)).or_default();
+            agg.clipped_pixels += 1;
+            agg.clipped_sum += c.radiance.as_dvec3();
+        }
         let n_own = obs.observations.len();
         let at = |i: usize| {
             if i < n_own {
@@ -306,6 +348,7 @@ impl RadianceField {
             };
             let area = el.area(e) as f64;
             let agg = self.objects.entry(el.object(e)).or_default();
+            agg.pixels += n as u64;
             let st = match &mut self.stats[e as usize] {
                 Some(st) => {
                     agg.sum -= st.mean * area;
@@ -408,10 +451,36 @@ impl RadianceField {
                         area: a.area,
                         observed_area: a.observed_area,
                         mean,
+                        pixels: a.pixels,
+                        clipped_pixels: a.clipped_pixels,
+                        clipped_mean: (a.clipped_pixels > 0)
+                            .then(|| (a.clipped_sum / a.clipped_pixels as f64).as_vec3()),
                     },
                 )
             })
             .collect()
+    }
+
+    /// The objects whose pixels clipped: at least [`MIN_CLIPPED_PIXELS`] of them, making up
+    /// at least [`CLIPPED_EMITTER_SHARE`] of the object's pixels. Their radiance is unknown
+    /// and at least the value returned (the mean clipped value, per channel): emitters
+    /// brighter than the camera's range, whose emission the solve infers from the light
+    /// they cast ([`super::unobserved`]).
+    pub fn clipped_objects(&self) -> BTreeMap<u32, Rgb> {
+        self.objects
+            .iter()
+            .filter(|(_, a)| {
+                let n = a.pixels + a.clipped_pixels;
+                a.clipped_pixels >= MIN_CLIPPED_PIXELS && a.clipped_pixels as f64 >= CLIPPED_EMITTER_SHARE * n as f64
+            })
+            .map(|(&id, a)| (id, (a.clipped_sum / a.clipped_pixels as f64).as_vec3()))
+            .collect()
+    }
+
+    /// Clipped pixels that hit element `e`: where some did, the element's observed radiance
+    /// is censored (its brightest views are missing) and biased low.
+    pub fn clipped_pixels(&self, e: u32) -> u32 {
+        self.clipped.get(e as usize).copied().unwrap_or(0)
     }
 
     /// The observed elements in the order they were first seen.
@@ -473,6 +542,7 @@ mod tests {
                 })
                 .collect(),
             mixed: Vec::new(),
+            clipped: Vec::new(),
             counts: Default::default(),
         }
     }

@@ -27,7 +27,7 @@ use crate::estimate::brdf_fit::{BrdfFit, ObjectBrdfFit};
 use crate::estimate::LightBalance;
 use crate::estimate::{AlbedoReport, ElementIrradiance, RadianceField, SurfaceElements};
 use crate::mesh::Mesh;
-use crate::snapshot::{InferredLight, LightReport, MaterialUncertainty, ObjectEstimate};
+use crate::snapshot::{ClippedLight, InferredLight, LightReport, MaterialUncertainty, ObjectEstimate};
 use crate::Rgb;
 
 /// The objects a snapshot reports as emitters: those the albedo report flags.
@@ -81,6 +81,27 @@ pub struct SnapshotInputs<'a> {
     /// Per object, the share of its irradiance from light no frame saw
     /// ([`LightBalance::object_shares`]).
     pub light_shares: &'a BTreeMap<u32, f32>,
+    /// The emitters whose pixels clipped, as solved ([`crate::estimate::solve_clipped_emission`]).
+    pub clipped: &'a LightBalance,
+}
+
+/// The largest relative sigma of the clipped emitters' emission (1 for an unconstrained one,
+/// 0 when nothing clipped).
+fn clipped_rel_sigma(clipped: &LightBalance) -> f32 {
+    clipped
+        .emitters
+        .iter()
+        .map(|x| {
+            if clipped.unconstrained.contains(&x.object) {
+                1.0
+            } else {
+                (0..3)
+                    .map(|c| x.sigma[c] / x.emission[c].max(1e-12))
+                    .fold(0.0f32, f32::max)
+                    .min(1.0)
+            }
+        })
+        .fold(0.0f32, f32::max)
 }
 
 /// The published estimate of every object with a BRDF fit (`results[i]` the fit of
@@ -91,6 +112,7 @@ pub fn object_estimates(
     inp: &SnapshotInputs,
 ) -> Vec<ObjectEstimate> {
     let objects = inp.field.objects();
+    let rel_sigma = clipped_rel_sigma(inp.clipped);
     fits.iter()
         .zip(results)
         .map(|((id, fitter), fit)| {
@@ -125,7 +147,10 @@ pub fn object_estimates(
                 diffuse_only: diffuse,
                 emitter,
                 emission: if emitter {
-                    rad.and_then(|r| r.mean).map(|m| m.to_array())
+                    match inp.clipped.emitters.iter().find(|x| x.object == *id) {
+                        Some(x) => Some(x.emission.to_array()),
+                        None => rad.and_then(|r| r.mean).map(|m| m.to_array()),
+                    }
                 } else {
                     None
                 },
@@ -144,6 +169,8 @@ pub fn object_estimates(
                         }
                     }),
                     unexplained_light: inp.light_shares.get(id).copied().unwrap_or(0.0),
+                    clipped_light: inp.clipped.object_shares.get(id).copied().unwrap_or(0.0),
+                    clipped_light_sigma: inp.clipped.object_shares.get(id).copied().unwrap_or(0.0) * rel_sigma,
                 },
             }
         })
@@ -155,9 +182,29 @@ pub fn object_estimates(
 pub fn light_report(
     light: &LightBalance,
     assumed_ceilings: &[u32],
+    clipped: &LightBalance,
+    field: &RadianceField,
     names: Option<&BTreeMap<u32, String>>,
 ) -> LightReport {
+    let objects = field.objects();
     LightReport {
+        clipped: clipped
+            .emitters
+            .iter()
+            .map(|x| {
+                let o = objects.get(&x.object);
+                ClippedLight {
+                    id: x.object,
+                    name: names.and_then(|n| n.get(&x.object).cloned()),
+                    clipped_share: o.map_or(0.0, |o| o.clipped_share()),
+                    floor: o.and_then(|o| o.clipped_mean).unwrap_or(Rgb::ZERO).to_array(),
+                    emission: x.emission.to_array(),
+                    emission_sigma: x.sigma.to_array(),
+                    constrained: !clipped.unconstrained.contains(&x.object),
+                    area_m2: x.area,
+                }
+            })
+            .collect(),
         unexplained: light.unexplained,
         accepted: light.accepted,
         inferred: light

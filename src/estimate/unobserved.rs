@@ -49,7 +49,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use glam::{DVec3, Vec3};
 
 use super::albedo::{confidence_taper, estimate_albedo, AlbedoOptions, AlbedoReport};
-use super::inferred::{infer_light, InferOptions, LightBalance};
+use super::inferred::{infer_light, solve_clipped_emission, InferOptions, LightBalance};
 use super::irradiance::{ElementIrradiance, Fill, IrradianceOperator};
 use super::radiance::{ObjectRadiance, RadianceField};
 use crate::Rgb;
@@ -115,6 +115,11 @@ pub struct UnobservedSolution {
     pub light: LightBalance,
     /// The never-observed ceilings filled with [`UnobservedOptions::ceiling_albedo`].
     pub assumed_ceilings: Vec<u32>,
+    /// The emitters whose pixels clipped and their emission as solved from the light they
+    /// cast ([`solve_clipped_emission`], the last iterate's); empty when nothing clipped.
+    pub clipped: LightBalance,
+    /// The clip-level floor of each clipped emitter's radiance.
+    pub clipped_floors: BTreeMap<u32, Rgb>,
 }
 
 /// The fill of one object (module docs) given its radiance aggregate and, when it has an
@@ -173,12 +178,17 @@ pub fn solve_unobserved(
         (f, _) => f,
     };
     let mut prior = opts.default_albedo;
+    // Emitters whose pixels clipped: radiance unknown, at least the clip level; solved at
+    // every iterate from the light they cast.
+    let floors = field.clipped_objects();
+    let unit: BTreeMap<u32, Vec<f64>> = floors.keys().map(|&id| (id, op.unit_irradiance(id))).collect();
     let mut fills: BTreeMap<u32, Fill> = objects
         .iter()
         .map(|(id, o)| {
-            let f = match o.mean {
-                Some(m) => Fill::Constant(m),
-                None => Fill::Reflect(prior),
+            let f = match (floors.get(id), o.mean) {
+                (Some(f), _) => Fill::Clipped(*f),
+                (None, Some(m)) => Fill::Constant(m),
+                (None, None) => Fill::Reflect(prior),
             };
             (*id, ceiling(id, f))
         })
@@ -187,7 +197,7 @@ pub fn solve_unobserved(
         .filter(|&e| !field.is_observed(e))
         .map(|e| el.object(e))
         .collect();
-    let any_unobserved = !partly_unseen.is_empty();
+    let any_unobserved = !partly_unseen.is_empty() || !floors.is_empty();
     let mut k = 0;
     let mut converged = false;
     loop {
@@ -197,6 +207,28 @@ pub fn solve_unobserved(
             opts.bounces,
         );
         let report = estimate_albedo(field, &g.irradiance, albedo_opts);
+        let clipped = if floors.is_empty() {
+            LightBalance::default()
+        } else {
+            let current: BTreeMap<u32, Rgb> = fills
+                .iter()
+                .filter_map(|(id, f)| match f {
+                    Fill::Clipped(l) => Some((*id, *l)),
+                    _ => None,
+                })
+                .collect();
+            solve_clipped_emission(
+                op,
+                field,
+                &g.irradiance,
+                &report,
+                &current,
+                &floors,
+                &unit,
+                albedo_opts,
+                &opts.infer,
+            )
+        };
         // The objects whose unseen part is a reflector may emit light no frame saw.
         let regions: BTreeMap<u32, Rgb> = fills
             .iter()
@@ -237,9 +269,12 @@ pub fn solve_unobserved(
                 iterations: k,
                 light,
                 assumed_ceilings: ceilings.iter().copied().collect(),
+                clipped,
+                clipped_floors: floors,
             };
         }
         let inferred: BTreeMap<u32, Rgb> = light.emitters.iter().map(|x| (x.object, x.emission)).collect();
+        let clipped_emission: BTreeMap<u32, Rgb> = clipped.emitters.iter().map(|x| (x.object, x.emission)).collect();
         prior = prior_albedo(&report, &objects, opts.default_albedo);
         let refl = reflectance(field, &g.irradiance, albedo_opts);
         let next: BTreeMap<u32, Fill> = objects
@@ -249,6 +284,9 @@ pub fn solve_unobserved(
                     let rho = a.albedo.and(refl.get(id).copied());
                     rho.map(|rho| (rho, a.fills_as_emitter()))
                 });
+                if let Some(l) = clipped_emission.get(id) {
+                    return (*id, Fill::Clipped(*l));
+                }
                 let f = match (ceiling(id, fill_for(o, a, prior)), inferred.get(id)) {
                     (Fill::Reflect(albedo), Some(&emission)) => Fill::Inferred { albedo, emission },
                     (f, _) => f,
@@ -269,6 +307,7 @@ pub fn solve_unobserved(
                     emission: ly,
                 }),
             ) => close(*x, *y, 0.0) && close(*lx, *ly, 0.01),
+            (Fill::Clipped(x), Some(Fill::Clipped(y))) => close(*x, *y, 0.01),
             (f, g) => Some(f) == g,
         });
         fills = next;

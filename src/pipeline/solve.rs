@@ -130,6 +130,24 @@ impl<'a> Solver<'a> {
             solved.light.emitters,
             solved.iterations
         );
+        if !solved.clipped_floors.is_empty() {
+            let clipped: Vec<(u32, u64, f64)> = st
+                .field
+                .objects()
+                .into_iter()
+                .filter(|(_, o)| o.clipped_pixels > 0)
+                .map(|(id, o)| (id, o.clipped_pixels, o.clipped_share()))
+                .collect();
+            log::debug!("snapshot {}: clipped pixels (object, pixels, share) {clipped:?}", self.version);
+            log::debug!(
+                "snapshot {}: clipped emitters {:?}, floors {:?}, unconstrained {:?}, share {:.3}",
+                self.version,
+                solved.clipped.emitters,
+                solved.clipped_floors,
+                solved.clipped.unconstrained,
+                solved.clipped.unexplained
+            );
+        }
         // Incident radiance for the BRDF fits: the field's mean, unobserved elements as solved.
         let radiance: Vec<Rgb> = solved.radiance.iter().map(|r| r.unwrap_or(Rgb::ZERO)).collect();
         self.emitters = snapshot::emitters(&solved.albedo);
@@ -175,6 +193,7 @@ impl<'a> Solver<'a> {
                 observations: &st.observations,
                 names: self.opts.names.as_ref(),
                 light_shares: &solved.light.object_shares,
+                clipped: &solved.clipped,
             },
         );
         let (vertex_albedo, vertex_confidence) = snapshot::vertex_albedo(
@@ -194,7 +213,13 @@ impl<'a> Solver<'a> {
             vertex_confidence,
             view: st.last_view,
             up,
-            light: snapshot::light_report(&solved.light, &solved.assumed_ceilings, self.opts.names.as_ref()),
+            light: snapshot::light_report(
+                &solved.light,
+                &solved.assumed_ceilings,
+                &solved.clipped,
+                &st.field,
+                self.opts.names.as_ref(),
+            ),
             mesh: self.mesh.clone(),
         })
     }

@@ -163,12 +163,29 @@ pub fn read_zoo_truth(scene: &Path) -> Result<ZooTruth> {
     } else {
         None
     };
+    let mut name = doc["scene"].as_str().map(String::from).unwrap_or_else(|| {
+        scene
+            .file_name()
+            .map_or("scene".into(), |n| n.to_string_lossy().into_owned())
+    });
+    // An 8-bit capture made by `matfusion ldr` (its ldr.json here, or one level up in the
+    // NICE-SLAM layout): radiance in the camera's units, the exposure times the truth's.
+    let ldr = [scene.join("ldr.json"), scene.join("../ldr.json")]
+        .into_iter()
+        .find(|p| p.is_file());
+    if let Some(p) = ldr {
+        let doc = read_json(&p)?;
+        let exposure = doc["exposure"].as_f64().ok_or_else(|| Error::Sequence {
+            path: p.clone(),
+            reason: "no exposure".into(),
+        })? as f32;
+        for o in &mut objects {
+            o.emission = o.emission.map(|l| l * exposure);
+        }
+        name.push_str("_ldr");
+    }
     Ok(ZooTruth {
-        scene: doc["scene"].as_str().map(String::from).unwrap_or_else(|| {
-            scene
-                .file_name()
-                .map_or("scene".into(), |n| n.to_string_lossy().into_owned())
-        }),
+        scene: name,
         objects,
         vertex_albedo,
     })

@@ -125,6 +125,22 @@ impl IrradianceOperator {
         (h.len() as u32, counts.into_iter().collect())
     }
 
+    /// Per element, the irradiance that object `object` sends it per unit of its radiance
+    /// (every element of the object at radiance 1, everything else dark), with the same
+    /// estimator as [`Self::gather`], next-event samples towards the object included: the
+    /// geometry factor of a light, far less noisy than its cosine hits alone
+    /// ([`Self::hit_counts`]) when the light is small. 0 for elements without samples.
+    pub fn unit_irradiance(&self, object: u32) -> Vec<f64> {
+        let el = &*self.elements;
+        let sources: Vec<Source> = (0..el.len() as u32)
+            .map(|e| Source::Observed(if el.object(e) == object { Rgb::ONE } else { Rgb::ZERO }))
+            .collect();
+        self.gather_sources(&sources)
+            .into_iter()
+            .map(|g| g.map_or(0.0, |g| g.irradiance.x as f64))
+            .collect()
+    }
+
     pub(super) fn gather_sources(&self, source: &[Source]) -> Vec<Option<ElementIrradiance>> {
         (0..self.hits.len())
             .into_par_iter()

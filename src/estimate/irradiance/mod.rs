@@ -235,6 +235,10 @@ pub enum Fill {
         /// The inferred emission `L_e`.
         emission: Rgb,
     },
+    /// An emitter whose pixels clipped ([`crate::estimate::RadianceField::clipped_objects`]):
+    /// every element of the object, observed or not, sends this radiance (its emission as
+    /// solved, at least the clip level), counted as observed light.
+    Clipped(Rgb),
     /// No estimate: rays reaching them contribute zero and count as unknown.
     Unknown,
 }
@@ -377,6 +381,7 @@ pub(super) mod tests {
             camera: None,
             observations,
             mixed: Vec::new(),
+            clipped: Vec::new(),
             counts: Default::default(),
         });
         assert_eq!(field.observed_count(), el.len() - skip.len());
@@ -486,6 +491,7 @@ pub(super) mod tests {
             camera: None,
             observations,
             mixed: Vec::new(),
+            clipped: Vec::new(),
             counts: Default::default(),
         });
         field

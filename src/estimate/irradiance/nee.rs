@@ -100,11 +100,16 @@ impl IrradianceOperator {
         }
         let t = self.opts.light_min_apparent_albedo as f64;
         let pi = std::f64::consts::PI;
+        // Objects whose pixels clipped are lights whatever their few unclipped pixels say.
+        let clipped = field.clipped_objects();
         self.active_lights = acc
             .into_iter()
             .filter(|(_, (l, e))| (0..3).any(|c| l[c] > 0.0 && (e[c] <= 0.0 || pi * l[c] / e[c] > t)))
             .map(|(id, _)| id)
+            .chain(clipped.into_keys())
             .collect();
+        self.active_lights.sort_unstable();
+        self.active_lights.dedup();
         for &id in &self.active_lights {
             self.light_geometry.entry(id).or_insert_with(|| {
                 let elements: Vec<u32> = (0..el.len() as u32).filter(|&e| el.object(e) == id).collect();

@@ -69,6 +69,9 @@ impl IrradianceOperator {
         let mut reflect: Vec<(usize, Rgb, Rgb)> = Vec::new();
         let mut sources: Vec<Source> = (0..el.len() as u32)
             .map(|e| {
+                if let Fill::Clipped(l) = fill(el.object(e)) {
+                    return Source::Observed(l.max(Rgb::ZERO));
+                }
                 if let Some(m) = field.mean(e) {
                     return Source::Observed(m);
                 }
@@ -97,6 +100,7 @@ impl IrradianceOperator {
                     }
                     Fill::Constant(l) => Source::Filled(l.max(Rgb::ZERO)),
                     Fill::Emit(l) => Source::Emitted(l.max(Rgb::ZERO)),
+                    Fill::Clipped(l) => Source::Observed(l.max(Rgb::ZERO)),
                     Fill::Unknown => Source::Unknown,
                 }
             })

@@ -1,10 +1,10 @@
-//! 8- and 16-bit PNG and JPEG frames, linearised exactly with the sRGB EOTF (clipped pixels
-//! flagged), and 16-bit PNG depth maps.
+//! 8- and 16-bit PNG and JPEG frames, linearised with the camera response (the sRGB EOTF by
+//! default; clipped pixels flagged), and 16-bit PNG depth maps.
 
 use std::path::Path;
 
 use super::image_err;
-use crate::color::srgb_to_linear;
+use crate::color::Response;
 use crate::frame::{pixel_flags, DepthMap, HdrImage};
 use crate::{Error, Result, Rgb};
 
@@ -39,6 +39,12 @@ fn decode_image(path: &Path) -> Result<image::DynamicImage> {
 /// [`pixel_flags::CLIPPED`]. 16-bit PNGs are accepted too (EOTF evaluated per value,
 /// clipped at 65535).
 pub fn read_ldr_srgb(path: impl AsRef<Path>) -> Result<HdrImage> {
+    read_ldr(path, &Response::Srgb)
+}
+
+/// [`read_ldr_srgb`] with the camera response `response` instead of sRGB (8-bit codes through
+/// its 256-entry table, 16-bit values through [`Response::decode`]).
+pub fn read_ldr(path: impl AsRef<Path>, response: &Response) -> Result<HdrImage> {
     let path = path.as_ref();
     let img = decode_image(path)?;
     let (width, height) = (img.width(), img.height());
@@ -54,7 +60,13 @@ pub fn read_ldr_srgb(path: impl AsRef<Path>) -> Result<HdrImage> {
     use image::DynamicImage as D;
     match img {
         D::ImageLuma8(_) | D::ImageLumaA8(_) | D::ImageRgb8(_) | D::ImageRgba8(_) => {
-            let t = srgb8_table();
+            let own;
+            let t = if *response == Response::Srgb {
+                srgb8_table()
+            } else {
+                own = response.table8();
+                &own
+            };
             let rgb = img.into_rgb8();
             for (i, p) in rgb.pixels().enumerate() {
                 let [r, g, b] = p.0;
@@ -66,7 +78,7 @@ pub fn read_ldr_srgb(path: impl AsRef<Path>) -> Result<HdrImage> {
         }
         D::ImageLuma16(_) | D::ImageLumaA16(_) | D::ImageRgb16(_) | D::ImageRgba16(_) => {
             let rgb = img.into_rgb16();
-            let f = |v: u16| srgb_to_linear(v as f32 / 65535.0);
+            let f = |v: u16| response.decode(v as f32 / 65535.0);
             for (i, p) in rgb.pixels().enumerate() {
                 let [r, g, b] = p.0;
                 pixels.push(Rgb::new(f(r), f(g), f(b)));
@@ -118,6 +130,7 @@ mod tests {
     use super::super::read_frame_image;
     use super::super::tests::tmpdir;
     use super::*;
+    use crate::color::srgb_to_linear;
 
     #[test]
     fn srgb_table_matches_formula() {

@@ -33,7 +33,7 @@ pub use self::exr::{
 };
 pub use crate::color::srgb_to_linear;
 pub(crate) use ldr::srgb8_table;
-pub use ldr::{read_depth_png, read_ldr_srgb};
+pub use ldr::{read_depth_png, read_ldr, read_ldr_srgb};
 pub use png::{write_error_map_png, write_rgb8_png};
 
 /// An [`Error::Image`] for `path`.
@@ -53,6 +53,16 @@ pub fn read_frame_image(path: impl AsRef<Path>) -> Result<HdrImage> {
 /// [`read_frame_image`] that may skip rows: an EXR decodes only the blocks holding one of
 /// `rows` ([`read_exr_rows`]); other formats are decoded whole.
 pub fn read_frame_image_rows(path: impl AsRef<Path>, rows: Option<&[u32]>) -> Result<HdrImage> {
+    read_frame_image_with(path, rows, &crate::color::Response::Srgb)
+}
+
+/// [`read_frame_image_rows`] with the camera response of 8- and 16-bit frames ([`read_ldr`]);
+/// EXR frames are linear and ignore it.
+pub fn read_frame_image_with(
+    path: impl AsRef<Path>,
+    rows: Option<&[u32]>,
+    response: &crate::color::Response,
+) -> Result<HdrImage> {
     let path = path.as_ref();
     let ext = path
         .extension()
@@ -68,7 +78,7 @@ pub fn read_frame_image_rows(path: impl AsRef<Path>, rows: Option<&[u32]>) -> Re
             };
             read_exr_rows(path, threads, rows)
         }
-        Some("png" | "jpg" | "jpeg") => read_ldr_srgb(path),
+        Some("png" | "jpg" | "jpeg") => read_ldr(path, response),
         _ => Err(image_err(
             path,
             "unknown frame image extension (expected .exr, .png, .jpg or .jpeg)",

@@ -113,6 +113,7 @@ pub fn open_hdr_layout(path: impl AsRef<Path>) -> Result<IndexedSequence> {
         fps,
         frames,
         diagnostics,
+        response: Default::default(),
     })
 }
 

@@ -43,7 +43,8 @@ use std::path::{Path, PathBuf};
 
 use crate::camera::{Intrinsics, Pose};
 use crate::frame::Frame;
-use crate::io::image::{read_depth_png, read_frame_image_rows};
+use crate::color::Response;
+use crate::io::image::{read_depth_png, read_frame_image_with};
 use crate::{Error, Result};
 
 pub use hdr::open_hdr_layout;
@@ -181,6 +182,8 @@ pub struct IndexedSequence {
     fps: f64,
     frames: Vec<FrameInfo>,
     diagnostics: SequenceDiagnostics,
+    /// The camera response of 8- and 16-bit frames (sRGB unless set).
+    response: Response,
 }
 
 impl IndexedSequence {
@@ -192,6 +195,12 @@ impl IndexedSequence {
     /// All frames' metadata, in order.
     pub fn frames(&self) -> &[FrameInfo] {
         &self.frames
+    }
+
+    /// Linearise 8- and 16-bit frames with `response` instead of sRGB.
+    pub fn with_response(mut self, response: Response) -> Self {
+        self.response = response;
+        self
     }
 }
 
@@ -251,7 +260,7 @@ impl IndexedSequence {
                 })
             }
         };
-        let image = read_frame_image_rows(&info.image_path, rows)?;
+        let image = read_frame_image_with(&info.image_path, rows, &self.response)?;
         let k = self.intrinsics;
         if (image.width, image.height) != (k.width, k.height) {
             return Err(Error::FrameSize {
@@ -294,6 +303,11 @@ impl IndexedSequence {
 /// Opens the sequence in folder `path`, detecting its layout (see the module documentation).
 pub fn open_sequence(path: impl AsRef<Path>) -> Result<Box<dyn SequenceReader>> {
     Ok(Box::new(open_indexed(path)?))
+}
+
+/// [`open_sequence`] whose 8- and 16-bit frames are linearised with `response`.
+pub fn open_sequence_with(path: impl AsRef<Path>, response: Response) -> Result<Box<dyn SequenceReader>> {
+    Ok(Box::new(open_indexed(path)?.with_response(response)))
 }
 
 /// As [`open_sequence`], returning the concrete reader.

@@ -175,5 +175,6 @@ pub fn open_scannet(path: impl AsRef<Path>) -> Result<IndexedSequence> {
         fps: SCANNET_FPS,
         frames,
         diagnostics,
+        response: Default::default(),
     })
 }

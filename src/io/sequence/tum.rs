@@ -242,6 +242,7 @@ pub fn open_tum(path: impl AsRef<Path>) -> Result<IndexedSequence> {
         fps,
         frames,
         diagnostics,
+        response: Default::default(),
     })
 }
 
