@@ -168,6 +168,9 @@ struct Row {
     irradiance: DVec3,
     /// `(region column, G)` pairs.
     geometry: Vec<(usize, f64)>,
+    /// `(region column, variance of G)` where the variance is known (clipped emitters'
+    /// unit gathers): the errors-in-variables correction of the normal equations.
+    noise: Vec<(usize, f64)>,
 }
 
 /// Solves for the light of unobserved surfaces that the observed diffuse surfaces need
@@ -204,7 +207,7 @@ pub fn solve_clipped_emission(
     report: &AlbedoReport,
     current: &BTreeMap<u32, Rgb>,
     floors: &BTreeMap<u32, Rgb>,
-    unit: &BTreeMap<u32, Vec<f64>>,
+    unit: &BTreeMap<u32, Vec<(f64, f64)>>,
     albedo_opts: &AlbedoOptions,
     opts: &InferOptions,
 ) -> LightBalance {
@@ -220,7 +223,7 @@ fn fit_light(
     irradiance: &[Option<ElementIrradiance>],
     report: &AlbedoReport,
     regions: &BTreeMap<u32, Rgb>,
-    clipped: Option<(&BTreeMap<u32, Rgb>, &BTreeMap<u32, Vec<f64>>)>,
+    clipped: Option<(&BTreeMap<u32, Rgb>, &BTreeMap<u32, Vec<(f64, f64)>>)>,
     albedo_opts: &AlbedoOptions,
     opts: &InferOptions,
 ) -> LightBalance {
@@ -260,12 +263,16 @@ fn fit_light(
         }
         // The geometry factors: a clipped emitter's from its unit gather (next-event samples
         // included), unseen regions' from the cosine hits.
+        let mut noise = Vec::new();
         let geometry: Vec<(usize, f64)> = match unit {
             Some(unit) => columns
                 .iter()
                 .enumerate()
                 .filter_map(|(k, id)| {
-                    let g = unit.get(id).and_then(|u| u.get(e as usize)).copied().unwrap_or(0.0);
+                    let (g, var) = unit.get(id).and_then(|u| u.get(e as usize)).copied().unwrap_or((0.0, 0.0));
+                    if var > 0.0 {
+                        noise.push((k, var));
+                    }
                     (g > 0.0).then_some((k, g))
                 })
                 .collect(),
@@ -289,6 +296,7 @@ fn fit_light(
             radiance: d.radiance.as_dvec3(),
             irradiance: g.irradiance.as_dvec3(),
             geometry,
+            noise,
         });
     }
     by_object.retain(|_, rows| rows.len() >= opts.min_elements.max(2));
@@ -307,6 +315,7 @@ fn fit_light(
                     radiance: DVec3::ZERO,
                     irradiance: DVec3::ZERO,
                     geometry: Vec::new(),
+                    noise: Vec::new(),
                 });
                 c.weight += r.weight;
                 c.radiance += r.radiance * r.weight;
@@ -315,6 +324,12 @@ fn fit_light(
                     match c.geometry.iter_mut().find(|x| x.0 == k) {
                         Some(x) => x.1 += g * r.weight,
                         None => c.geometry.push((k, g * r.weight)),
+                    }
+                }
+                for (k, v) in r.noise {
+                    match c.noise.iter_mut().find(|x| x.0 == k) {
+                        Some(x) => x.1 += v * r.weight * r.weight,
+                        None => c.noise.push((k, v * r.weight * r.weight)),
                     }
                 }
             }
@@ -326,6 +341,9 @@ fn fit_light(
                     c.irradiance /= c.weight;
                     for x in &mut c.geometry {
                         x.1 /= c.weight;
+                    }
+                    for x in &mut c.noise {
+                        x.1 /= c.weight * c.weight;
                     }
                     c
                 })
@@ -449,6 +467,7 @@ fn fit_light(
             start = end;
         }
         // Normal equations of min |q + M L|^2, L >= 0.
+        let mut correction = vec![0.0f64; kk];
         let mut h = vec![0.0f64; kk * kk];
         let mut g = vec![0.0f64; kk];
         for i in 0..rows.len() {
@@ -461,6 +480,35 @@ fn fit_light(
                 for l in 0..kk {
                     h[j * kk + l] += row[j] * row[l];
                 }
+            }
+        }
+        // Errors in variables: a noisy geometry factor inflates the diagonal of M^T M by its
+        // noise variance (scaled like the row, shrunk by the projection) and pulls the
+        // light towards zero; that expected inflation is taken out (at most half the
+        // diagonal, so that the system stays well posed).
+        if clipped {
+            let mut start = 0;
+            while start < rows.len() {
+                let mut end = start;
+                while end < rows.len() && rows[end].object == rows[start].object {
+                    end += 1;
+                }
+                let aa: f64 = a[start..end].iter().map(|x| x * x).sum();
+                for i in start..end {
+                    let r = &rows[i];
+                    let sw2 = r.weight / (r.irradiance[c] * r.irradiance[c]);
+                    let keep = if aa > 0.0 { 1.0 - a[i] * a[i] / aa } else { 1.0 };
+                    for &(k, v) in &r.noise {
+                        if let Some(&j) = slot.get(&k) {
+                            correction[j] += sw2 * v * keep;
+                        }
+                    }
+                }
+                start = end;
+            }
+            for j in 0..kk {
+                h[j * kk + j] -= correction[j].min(0.5 * h[j * kk + j]);
+                correction[j] = 0.0;
             }
         }
         let q2: f64 = q.iter().map(|x| x * x).sum();

@@ -181,7 +181,7 @@ pub fn solve_unobserved(
     // Emitters whose pixels clipped: radiance unknown, at least the clip level; solved at
     // every iterate from the light they cast.
     let floors = field.clipped_objects();
-    let unit: BTreeMap<u32, Vec<f64>> = floors.keys().map(|&id| (id, op.unit_irradiance(id))).collect();
+    let unit: BTreeMap<u32, Vec<(f64, f64)>> = floors.keys().map(|&id| (id, op.unit_irradiance(id))).collect();
     let mut fills: BTreeMap<u32, Fill> = objects
         .iter()
         .map(|(id, o)| {

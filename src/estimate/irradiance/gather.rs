@@ -129,15 +129,22 @@ impl IrradianceOperator {
     /// (every element of the object at radiance 1, everything else dark), with the same
     /// estimator as [`Self::gather`], next-event samples towards the object included: the
     /// geometry factor of a light, far less noisy than its cosine hits alone
-    /// ([`Self::hit_counts`]) when the light is small. 0 for elements without samples.
-    pub fn unit_irradiance(&self, object: u32) -> Vec<f64> {
+    /// ([`Self::hit_counts`]) when the light is small; with the variance of that Monte
+    /// Carlo estimate. `(0, 0)` for elements without samples.
+    pub fn unit_irradiance(&self, object: u32) -> Vec<(f64, f64)> {
         let el = &*self.elements;
         let sources: Vec<Source> = (0..el.len() as u32)
             .map(|e| Source::Observed(if el.object(e) == object { Rgb::ONE } else { Rgb::ZERO }))
             .collect();
         self.gather_sources(&sources)
             .into_iter()
-            .map(|g| g.map_or(0.0, |g| g.irradiance.x as f64))
+            .map(|g| {
+                g.map_or((0.0, 0.0), |g| {
+                    let m = g.irradiance.x as f64;
+                    let sd = if g.rel_std_error.is_finite() { g.rel_std_error as f64 * m } else { 0.0 };
+                    (m, sd * sd)
+                })
+            })
             .collect()
     }
 
