@@ -116,7 +116,12 @@ impl Response {
             return Err(format!("code {i}: value {} is not a finite non-negative number", t[i]));
         }
         if let Some(i) = (1..256).find(|&i| t[i] < t[i - 1]) {
-            return Err(format!("code {i}: value {} is below code {}'s {}", t[i], i - 1, t[i - 1]));
+            return Err(format!(
+                "code {i}: value {} is below code {}'s {}",
+                t[i],
+                i - 1,
+                t[i - 1]
+            ));
         }
         if t[255] <= t[0] {
             return Err("the table is constant".into());

@@ -14,6 +14,7 @@ mod eval_command;
 mod evaluate_protocol;
 mod exports_up;
 mod flip_reference;
+mod ldr;
 mod live;
 mod live_python_client;
 mod online_vs_offline;

@@ -108,7 +108,9 @@ pub fn convert_to_ldr(seq: &Path, out: &Path, opts: &LdrOptions) -> Result<LdrRe
     let table = opts.response.table8();
     let (mut clipped, mut pixels) = (0u64, 0u64);
     for i in 0..reader.len() {
-        let info = reader.frame_info(i).ok_or_else(|| bad(format!("frame {i} has no metadata")))?;
+        let info = reader
+            .frame_info(i)
+            .ok_or_else(|| bad(format!("frame {i} has no metadata")))?;
         let frame = reader.read_frame(i)?;
         let img = &frame.image;
         let mut codes = Vec::with_capacity(img.pixels.len() * 3);
@@ -159,7 +161,11 @@ pub fn convert_to_ldr(seq: &Path, out: &Path, opts: &LdrOptions) -> Result<LdrRe
         response: opts.response.to_string(),
         jpeg_quality: opts.jpeg_quality,
         frames: reader.len(),
-        clipped_share: if pixels > 0 { clipped as f64 / pixels as f64 } else { 0.0 },
+        clipped_share: if pixels > 0 {
+            clipped as f64 / pixels as f64
+        } else {
+            0.0
+        },
     };
     let json = serde_json::to_string_pretty(&report).map_err(|e| bad(format!("ldr.json: {e}")))?;
     let path = top.join("ldr.json");
@@ -195,7 +201,9 @@ fn exposure_for_clip_share(reader: &dyn SequenceReader, p: f32) -> Result<f32> {
         );
     }
     if peaks.is_empty() {
-        return Err(Error::Invalid("matfusion ldr: the sequence has no finite pixels".into()));
+        return Err(Error::Invalid(
+            "matfusion ldr: the sequence has no finite pixels".into(),
+        ));
     }
     let k = (((1.0 - p as f64) * peaks.len() as f64) as usize).min(peaks.len() - 1);
     let (_, q, _) = peaks.select_nth_unstable_by(k, |a, b| a.total_cmp(b));

@@ -4,8 +4,8 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use crate::io::load_mesh;
 use crate::color::Response;
+use crate::io::load_mesh;
 use crate::io::sequence::{open_sequence_with, SequenceReader};
 use crate::mesh::Mesh;
 use crate::pipeline::{Pipeline, PipelineOptions, RunReport};
@@ -72,16 +72,22 @@ pub fn parse_response(text: &str) -> Result<Response> {
     let mut values = Vec::with_capacity(256);
     for (n, line) in body.lines().enumerate() {
         let line = line.split('#').next().unwrap_or("");
-        for tok in line.split(|c: char| c.is_whitespace() || c == ',').filter(|t| !t.is_empty()) {
+        for tok in line
+            .split(|c: char| c.is_whitespace() || c == ',')
+            .filter(|t| !t.is_empty())
+        {
             let v: f32 = tok
                 .parse()
                 .map_err(|_| bad(format!("line {}: {tok:?} is not a number", n + 1)))?;
             values.push(v);
         }
     }
-    let table: [f32; 256] = values
-        .try_into()
-        .map_err(|v: Vec<f32>| bad(format!("a response table has 256 values (codes 0-255), found {}", v.len())))?;
+    let table: [f32; 256] = values.try_into().map_err(|v: Vec<f32>| {
+        bad(format!(
+            "a response table has 256 values (codes 0-255), found {}",
+            v.len()
+        ))
+    })?;
     Response::from_table(table).map_err(bad)
 }
 

@@ -84,7 +84,8 @@ pub fn ldr(a: &LdrArgs) -> Result<()> {
         r.sequence.display(),
         r.exposure,
         r.response,
-        r.jpeg_quality.map_or("PNG".to_string(), |q| format!("JPEG quality {q}")),
+        r.jpeg_quality
+            .map_or("PNG".to_string(), |q| format!("JPEG quality {q}")),
         100.0 * r.clipped_share
     );
     Ok(())

@@ -310,10 +310,11 @@ pub fn print_summary(title: &str, report: &RunReport) {
     );
     println!(
         "work skipped: {} redundant frames observed lightly; BRDF fits stopped (found diffuse) for objects {:?}; \
-         {} flagged pixels cast no ray; {} snapshot states superseded",
+         {} invalid pixels cast no ray ({} clipped pixels kept as lower bounds); {} snapshot states superseded",
         f.redundant,
         m.diffuse_objects_frozen.keys().collect::<Vec<_>>(),
-        m.pixels.flagged,
+        m.pixels.flagged - m.pixels.clipped,
+        m.pixels.clipped,
         m.states_superseded
     );
     if let Some(g) = &m.ingest {
@@ -364,6 +365,48 @@ fn print_light(report: &RunReport) {
             l.f_statistic,
             100.0 * l.unexplained
         );
+    }
+    if !l.clipped.is_empty() {
+        let constrained = l.clipped.iter().filter(|c| c.constrained).count();
+        println!(
+            "{} emitters clipped (beyond the camera's range): radiance solved from the light they cast, {} of them \
+             constrained",
+            l.clipped.len(),
+            constrained
+        );
+        for c in &l.clipped {
+            let rel = (0..3)
+                .map(|k| c.emission_sigma[k] / c.emission[k].max(1e-12))
+                .fold(0.0f32, f32::max);
+            println!(
+                "  object {}{}: {:.0} % of its pixels clipped at {:.2}; radiance {:.2} {:.2} {:.2} (camera units), {}",
+                c.id,
+                c.name.as_deref().map(|n| format!(" ({n})")).unwrap_or_default(),
+                100.0 * c.clipped_share,
+                c.floor.iter().copied().fold(0.0f32, f32::max),
+                c.emission[0],
+                c.emission[1],
+                c.emission[2],
+                if c.constrained {
+                    format!("sigma {:.0} %", 100.0 * rel)
+                } else {
+                    "NOT constrained: a lower bound only, albedos lit by it read high".to_string()
+                }
+            );
+        }
+        let worst = report
+            .snapshot
+            .objects
+            .iter()
+            .map(|o| o.uncertainty.clipped_light_sigma)
+            .fold(0.0f32, f32::max);
+        if worst > 0.1 {
+            println!(
+                "warning: albedos resting on clipped emitters are uncertain by up to {:.0} % (per object: \
+                 uncertainty.clipped_light_sigma)",
+                100.0 * worst
+            );
+        }
     }
     if !l.assumed_ceilings.is_empty() {
         println!(

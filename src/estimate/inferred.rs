@@ -211,7 +211,16 @@ pub fn solve_clipped_emission(
     albedo_opts: &AlbedoOptions,
     opts: &InferOptions,
 ) -> LightBalance {
-    fit_light(op, field, irradiance, report, current, Some((floors, unit)), albedo_opts, opts)
+    fit_light(
+        op,
+        field,
+        irradiance,
+        report,
+        current,
+        Some((floors, unit)),
+        albedo_opts,
+        opts,
+    )
 }
 
 /// [`infer_light`] (`clipped` `None`) and [`solve_clipped_emission`] (`Some((floors,
@@ -269,7 +278,11 @@ fn fit_light(
                 .iter()
                 .enumerate()
                 .filter_map(|(k, id)| {
-                    let (g, var) = unit.get(id).and_then(|u| u.get(e as usize)).copied().unwrap_or((0.0, 0.0));
+                    let (g, var) = unit
+                        .get(id)
+                        .and_then(|u| u.get(e as usize))
+                        .copied()
+                        .unwrap_or((0.0, 0.0));
                     if var > 0.0 {
                         noise.push((k, var));
                     }

@@ -494,7 +494,11 @@ fn observe_pixel(
     let n = hit.map(|h| mesh.face_normal(h.triangle as usize));
     let cos_o = n.map_or(0.0, |n| -dir.dot(n));
     let Some(hit) = hit else {
-        return if clipped { PixelOutcome::Clipped(None) } else { PixelOutcome::Miss };
+        return if clipped {
+            PixelOutcome::Clipped(None)
+        } else {
+            PixelOutcome::Miss
+        };
     };
     let n = n.unwrap_or(Vec3::ZERO);
     // Also true for NaN (a degenerate triangle's zero normal gives 0, caught too).

@@ -281,6 +281,44 @@ pub struct Metrics {
     /// dropped and when, when each verdict was applied): `replay --decisions` on this file
     /// reproduces the estimate.
     pub decisions: crate::pipeline::budget::RunDecisions,
+    /// The final snapshot's emitters whose pixels clipped (8-bit captures).
+    pub clipped_emitters: ClippedEmitters,
+}
+
+/// What `metrics.json` says about emitters beyond the camera's range (`clipped_emitters`):
+/// the details are in `materials.json`, `light.clipped`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ClippedEmitters {
+    /// Emitters whose pixels clipped.
+    pub emitters: usize,
+    /// Of those, the ones whose radiance the light they cast determined.
+    pub constrained: usize,
+    /// The largest relative one-sigma uncertainty of a constrained one's radiance.
+    pub max_relative_sigma: f32,
+    /// The largest relative uncertainty this gives an object's albedo
+    /// (`uncertainty.clipped_light_sigma`).
+    pub max_albedo_sigma: f32,
+}
+
+impl ClippedEmitters {
+    /// The summary of a snapshot's clipped emitters.
+    pub fn of(snapshot: &crate::snapshot::MaterialSnapshot) -> Self {
+        let c = &snapshot.light.clipped;
+        ClippedEmitters {
+            emitters: c.len(),
+            constrained: c.iter().filter(|x| x.constrained).count(),
+            max_relative_sigma: c
+                .iter()
+                .filter(|x| x.constrained)
+                .flat_map(|x| (0..3).map(move |k| x.emission_sigma[k] / x.emission[k].max(1e-12)))
+                .fold(0.0, f32::max),
+            max_albedo_sigma: snapshot
+                .objects
+                .iter()
+                .map(|o| o.uncertainty.clipped_light_sigma)
+                .fold(0.0, f32::max),
+        }
+    }
 }
 
 /// Pixel outcomes over all integrated frames (see [`crate::estimate::ObserveCounts`]).
@@ -292,6 +330,8 @@ pub struct PixelMetrics {
     pub observed: u64,
     /// Dropped: clipped, invalid or non-finite.
     pub flagged: u64,
+    /// Of `flagged`, clipped (kept as censored observations: [`crate::estimate::ClippedHit`]).
+    pub clipped: u64,
     /// Dropped: missed the mesh.
     pub miss: u64,
     /// Dropped: back faces.

@@ -113,8 +113,8 @@ use glam::Vec3;
 
 pub use input::{LiveInput, LiveMessage, ReceivedFrame};
 pub use metrics::{
-    FrameCounts, IngestMetrics, LatencyMetrics, Metrics, Percentiles, PixelMetrics, Progress, RayMetrics, RunReport,
-    SkipReason, Timings,
+    ClippedEmitters, FrameCounts, IngestMetrics, LatencyMetrics, Metrics, Percentiles, PixelMetrics, Progress,
+    RayMetrics, RunReport, SkipReason, Timings,
 };
 pub use options::{
     is_held_out, Budget, FrameBudget, PipelineOptions, RedundancyOptions, StreamSeeds, THOROUGH_RESERVOIR,
@@ -256,13 +256,14 @@ impl Pipeline {
             Input::Sequence(_) => None,
         };
         let snapshot = results.published.last.clone().ok_or(Error::NoSnapshot)?;
-        let metrics = run_metrics(
+        let mut metrics = run_metrics(
             results,
             ingest,
             start.elapsed().as_secs_f64(),
             &opts,
             pool.current_num_threads(),
         );
+        metrics.clipped_emitters = ClippedEmitters::of(&snapshot);
         let text = serde_json::to_string_pretty(&metrics).expect("metrics serialise") + "\n";
         write_atomic(&out.join("metrics.json"), text.as_bytes())?;
         Ok(RunReport { metrics, snapshot })
@@ -419,7 +420,7 @@ fn run_metrics(
     };
     let skipped = skipped_by_reason.values().sum();
     let c = acc.counts;
-    let observe_centre = c.selected as u64 - (c.clipped + c.invalid + c.non_finite) as u64;
+    let observe_centre = c.selected as u64 - (c.invalid + c.non_finite) as u64;
     let observe_corner_max = 4 * (c.observed + c.edge) as u64;
     let rays = RayMetrics {
         observe_centre,
@@ -456,6 +457,7 @@ fn run_metrics(
             selected: c.selected as u64,
             observed: c.observed as u64,
             flagged: (c.clipped + c.invalid + c.non_finite) as u64,
+            clipped: c.clipped as u64,
             miss: c.miss as u64,
             back_facing: c.back_facing as u64,
             edge: c.edge as u64,
@@ -469,5 +471,6 @@ fn run_metrics(
         ingest,
         budget_scale,
         decisions,
+        clipped_emitters: ClippedEmitters::default(),
     }
 }

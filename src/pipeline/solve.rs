@@ -138,7 +138,10 @@ impl<'a> Solver<'a> {
                 .filter(|(_, o)| o.clipped_pixels > 0)
                 .map(|(id, o)| (id, o.clipped_pixels, o.clipped_share()))
                 .collect();
-            log::debug!("snapshot {}: clipped pixels (object, pixels, share) {clipped:?}", self.version);
+            log::debug!(
+                "snapshot {}: clipped pixels (object, pixels, share) {clipped:?}",
+                self.version
+            );
             log::debug!(
                 "snapshot {}: clipped emitters {:?}, floors {:?}, unconstrained {:?}, share {:.3}",
                 self.version,

@@ -141,7 +141,11 @@ impl IrradianceOperator {
             .map(|g| {
                 g.map_or((0.0, 0.0), |g| {
                     let m = g.irradiance.x as f64;
-                    let sd = if g.rel_std_error.is_finite() { g.rel_std_error as f64 * m } else { 0.0 };
+                    let sd = if g.rel_std_error.is_finite() {
+                        g.rel_std_error as f64 * m
+                    } else {
+                        0.0
+                    };
                     (m, sd * sd)
                 })
             })

@@ -42,8 +42,8 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 use crate::camera::{Intrinsics, Pose};
-use crate::frame::Frame;
 use crate::color::Response;
+use crate::frame::Frame;
 use crate::io::image::{read_depth_png, read_frame_image_with};
 use crate::{Error, Result};
 
