@@ -82,6 +82,9 @@ impl Response {
     /// the inverse of [`Self::decode`].
     pub fn encode(&self, l: f32) -> f32 {
         let l = if l.is_finite() { l.max(0.0) } else { 0.0 };
+        if l >= 1.0 && !matches!(self, Response::Table(_)) {
+            return 1.0;
+        }
         match self {
             Response::Srgb => linear_to_srgb(l.min(1.0)),
             Response::Gamma(g) => l.min(1.0).powf(1.0 / *g),

@@ -122,3 +122,32 @@ pub fn read_names(path: &Path) -> Result<BTreeMap<u32, String>> {
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn responses_parse_and_bad_tables_are_named() {
+        assert_eq!(parse_response("srgb").unwrap(), Response::Srgb);
+        assert_eq!(parse_response("linear").unwrap(), Response::Linear);
+        assert_eq!(parse_response("gamma:2.2").unwrap(), Response::Gamma(2.2));
+        assert!(parse_response("gamma:-1").unwrap_err().to_string().contains("positive"));
+        assert!(parse_response("nonsense")
+            .unwrap_err()
+            .to_string()
+            .contains("no such table file"));
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("response.txt");
+        let values: Vec<String> = (0..256).map(|i| format!("{}", (i as f32 / 255.0).powf(2.0))).collect();
+        std::fs::write(&path, format!("# measured\n{}\n", values.join(", "))).unwrap();
+        let r = parse_response(path.to_str().unwrap()).unwrap();
+        assert!((r.decode(0.5) - 0.25).abs() < 1e-3);
+        std::fs::write(&path, values[..200].join(" ")).unwrap();
+        let e = parse_response(path.to_str().unwrap()).unwrap_err().to_string();
+        assert!(e.contains("response.txt") && e.contains("found 200"), "{e}");
+        std::fs::write(&path, format!("{} x", values[..255].join(" "))).unwrap();
+        let e = parse_response(path.to_str().unwrap()).unwrap_err().to_string();
+        assert!(e.contains("line 1") && e.contains("\"x\""), "{e}");
+    }
+}

@@ -547,6 +547,39 @@ mod tests {
         }
     }
 
+    /// Clipped pixels count per element and object; an object is a clipped emitter from
+    /// 16 clipped pixels making up half of its pixels, with their mean value as floor.
+    #[test]
+    fn clipped_pixels_make_a_clipped_emitter_from_half_of_its_pixels() {
+        use crate::estimate::ClippedHit;
+        let mut f = one_triangle_field();
+        let clipped = |n: usize| -> Vec<ClippedHit> {
+            (0..n)
+                .map(|i| ClippedHit {
+                    triangle: 0,
+                    bary: [0.2, 0.2],
+                    radiance: Rgb::new(1.0, 1.0, if i % 2 == 0 { 0.8 } else { 1.0 }),
+                })
+                .collect()
+        };
+        let mut obs = frame(0, &vec![(Rgb::splat(0.5), 0.9); 20]);
+        obs.clipped = clipped(15);
+        f.add_frame(&obs);
+        let o = f.objects()[&2];
+        assert_eq!((o.pixels, o.clipped_pixels), (20, 15));
+        assert_eq!(f.clipped_pixels(0), 15);
+        // 15 clipped pixels: below the 16 needed.
+        assert!(f.clipped_objects().is_empty());
+        let mut obs = frame(1, &[]);
+        obs.clipped = clipped(6);
+        f.add_frame(&obs);
+        // 21 of 41 clipped: an emitter, floor the mean clipped value.
+        let c = f.clipped_objects();
+        let floor = c[&2];
+        assert!((floor.z - (11.0 * 0.8 + 10.0) / 21.0).abs() < 1e-6, "{floor:?}");
+        assert!((f.objects()[&2].clipped_share() - 21.0 / 41.0).abs() < 1e-12);
+    }
+
     #[test]
     fn unobserved_is_none_and_frames_count_once() {
         let mut f = one_triangle_field();
