@@ -497,8 +497,9 @@ fn fit_light(
         }
         // Errors in variables: a noisy geometry factor inflates the diagonal of M^T M by its
         // noise variance (scaled like the row, shrunk by the projection) and pulls the
-        // light towards zero; that expected inflation is taken out (at most half the
-        // diagonal, so that the system stays well posed).
+        // light towards zero; that expected inflation is taken out (at most 0.9 of the
+        // diagonal, so that the system stays positive definite; on the LDR zoo a cap of
+        // half moved only z10, whose lamp it left at 64 % of its radiance, 85 % with 0.9).
         if clipped {
             let mut start = 0;
             while start < rows.len() {
@@ -520,7 +521,7 @@ fn fit_light(
                 start = end;
             }
             for j in 0..kk {
-                h[j * kk + j] -= correction[j].min(0.5 * h[j * kk + j]);
+                h[j * kk + j] -= correction[j].min(0.9 * h[j * kk + j]);
                 correction[j] = 0.0;
             }
         }
