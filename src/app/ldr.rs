@@ -207,7 +207,7 @@ fn exposure_for_clip_share(reader: &dyn SequenceReader, p: f32) -> Result<f32> {
     }
     let k = (((1.0 - p as f64) * peaks.len() as f64) as usize).min(peaks.len() - 1);
     let (_, q, _) = peaks.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
-    if !(*q > 0.0) {
+    if q.is_nan() || *q <= 0.0 {
         return Err(Error::Invalid(format!(
             "matfusion ldr: the {:.1} % brightest pixels are black",
             100.0 * p

@@ -223,6 +223,9 @@ pub fn solve_clipped_emission(
     )
 }
 
+/// A clipped emitter's geometry factor per element: mean and variance of its unit gather.
+type UnitGathers = BTreeMap<u32, Vec<(f64, f64)>>;
+
 /// [`infer_light`] (`clipped` `None`) and [`solve_clipped_emission`] (`Some((floors,
 /// unit irradiance per object))`).
 #[allow(clippy::too_many_arguments)]
@@ -232,7 +235,7 @@ fn fit_light(
     irradiance: &[Option<ElementIrradiance>],
     report: &AlbedoReport,
     regions: &BTreeMap<u32, Rgb>,
-    clipped: Option<(&BTreeMap<u32, Rgb>, &BTreeMap<u32, Vec<(f64, f64)>>)>,
+    clipped: Option<(&BTreeMap<u32, Rgb>, &UnitGathers)>,
     albedo_opts: &AlbedoOptions,
     opts: &InferOptions,
 ) -> LightBalance {

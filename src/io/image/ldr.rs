@@ -45,17 +45,30 @@ pub fn read_ldr_srgb(path: impl AsRef<Path>) -> Result<HdrImage> {
 /// [`read_ldr_srgb`] with the camera response `response` instead of sRGB (8-bit codes through
 /// its 256-entry table, 16-bit values through [`Response::decode`]).
 pub fn read_ldr(path: impl AsRef<Path>, response: &Response) -> Result<HdrImage> {
+    read_ldr_rows(path, response, None)
+}
+
+/// [`read_ldr`] that linearises only the rows `rows` (ascending or not; out-of-range rows
+/// ignored) and flags every pixel of the others [`pixel_flags::NOT_DECODED`]: the
+/// compressed image is decoded whole (JPEG and PNG have no independent blocks), but the
+/// per-pixel work is spent only where the frame's pixel plan looks.
+pub fn read_ldr_rows(path: impl AsRef<Path>, response: &Response, rows: Option<&[u32]>) -> Result<HdrImage> {
     let path = path.as_ref();
     let img = decode_image(path)?;
     let (width, height) = (img.width(), img.height());
-    let n = width as usize * height as usize;
-    let mut pixels = Vec::with_capacity(n);
-    let mut flags = Vec::new();
-    let mark = |i: usize, flags: &mut Vec<u8>| {
-        if flags.is_empty() {
-            *flags = vec![0u8; n];
+    let (w, n) = (width as usize, width as usize * height as usize);
+    let mut pixels = vec![Rgb::ZERO; n];
+    let mut flags = match rows {
+        Some(_) => vec![pixel_flags::NOT_DECODED; n],
+        None => Vec::new(),
+    };
+    let all: Vec<u32>;
+    let rows = match rows {
+        Some(r) => r,
+        None => {
+            all = (0..height).collect();
+            &all
         }
-        flags[i] |= pixel_flags::CLIPPED;
     };
     use image::DynamicImage as D;
     match img {
@@ -68,24 +81,26 @@ pub fn read_ldr(path: impl AsRef<Path>, response: &Response) -> Result<HdrImage>
                 &own
             };
             let rgb = img.into_rgb8();
-            for (i, p) in rgb.pixels().enumerate() {
-                let [r, g, b] = p.0;
-                pixels.push(Rgb::new(t[r as usize], t[g as usize], t[b as usize]));
-                if r == 255 || g == 255 || b == 255 {
-                    mark(i, &mut flags);
-                }
-            }
+            let raw = rgb.as_raw();
+            convert_rows(rows, w, height, &mut pixels, &mut flags, |i| {
+                let (r, g, b) = (raw[3 * i], raw[3 * i + 1], raw[3 * i + 2]);
+                (
+                    Rgb::new(t[r as usize], t[g as usize], t[b as usize]),
+                    r == 255 || g == 255 || b == 255,
+                )
+            });
         }
         D::ImageLuma16(_) | D::ImageLumaA16(_) | D::ImageRgb16(_) | D::ImageRgba16(_) => {
             let rgb = img.into_rgb16();
+            let raw = rgb.as_raw();
             let f = |v: u16| response.decode(v as f32 / 65535.0);
-            for (i, p) in rgb.pixels().enumerate() {
-                let [r, g, b] = p.0;
-                pixels.push(Rgb::new(f(r), f(g), f(b)));
-                if r == u16::MAX || g == u16::MAX || b == u16::MAX {
-                    mark(i, &mut flags);
-                }
-            }
+            convert_rows(rows, w, height, &mut pixels, &mut flags, |i| {
+                let (r, g, b) = (raw[3 * i], raw[3 * i + 1], raw[3 * i + 2]);
+                (
+                    Rgb::new(f(r), f(g), f(b)),
+                    r == u16::MAX || g == u16::MAX || b == u16::MAX,
+                )
+            });
         }
         other => {
             return Err(image_err(
@@ -100,6 +115,31 @@ pub fn read_ldr(path: impl AsRef<Path>, response: &Response) -> Result<HdrImage>
         pixels,
         flags,
     })
+}
+
+/// Linearises the pixels of `rows` (of width `w`, below `height`) with `px(i) -> (linear,
+/// clipped)`; `flags` is empty (allocated at the first clipped pixel) or holds every pixel.
+fn convert_rows(
+    rows: &[u32],
+    w: usize,
+    height: u32,
+    pixels: &mut [Rgb],
+    flags: &mut Vec<u8>,
+    px: impl Fn(usize) -> (Rgb, bool),
+) {
+    for &y in rows.iter().filter(|&&y| y < height) {
+        let row = y as usize * w;
+        for i in row..row + w {
+            let (c, clipped) = px(i);
+            pixels[i] = c;
+            if !flags.is_empty() {
+                flags[i] = if clipped { pixel_flags::CLIPPED } else { 0 };
+            } else if clipped {
+                *flags = vec![0u8; pixels.len()];
+                flags[i] = pixel_flags::CLIPPED;
+            }
+        }
+    }
 }
 
 /// Reads a 16-bit single-channel PNG depth map; depth in metres is `value / units_per_metre`
@@ -165,5 +205,28 @@ mod tests {
         assert_eq!(dm.depth_m, vec![0.0, 1.0]);
         // An 8-bit PNG is not a depth map.
         assert!(matches!(read_depth_png(&p, 5000.0), Err(Error::Image { .. })));
+    }
+
+    /// Only the planned rows are linearised; the others are flagged not decoded, and the
+    /// planned ones equal a whole read (a gamma response, to leave the sRGB table's path).
+    #[test]
+    fn planned_rows_only() {
+        let dir = tmpdir();
+        let p = dir.path().join("r.png");
+        let mut codes: Vec<u8> = (0..18).map(|i| (i * 14) as u8).collect();
+        codes[15] = 255;
+        image::RgbImage::from_raw(2, 3, codes).unwrap().save(&p).unwrap();
+        let g = Response::Gamma(2.2);
+        let whole = read_ldr(&p, &g).unwrap();
+        let part = read_ldr_rows(&p, &g, Some(&[2, 7])).unwrap();
+        for x in 0..2 {
+            assert_eq!(part.get(x, 2), whole.get(x, 2));
+            assert_eq!(part.flag(x, 2), whole.flag(x, 2));
+            for y in 0..2 {
+                assert_eq!(part.flag(x, y), pixel_flags::NOT_DECODED);
+            }
+        }
+        assert_eq!(whole.flag(1, 2), pixel_flags::CLIPPED);
+        assert!((whole.get(0, 0).y - (14.0f32 / 255.0).powf(2.2)).abs() < 1e-6);
     }
 }

@@ -33,7 +33,7 @@ pub use self::exr::{
 };
 pub use crate::color::srgb_to_linear;
 pub(crate) use ldr::srgb8_table;
-pub use ldr::{read_depth_png, read_ldr, read_ldr_srgb};
+pub use ldr::{read_depth_png, read_ldr, read_ldr_rows, read_ldr_srgb};
 pub use png::{write_error_map_png, write_rgb8_png};
 
 /// An [`Error::Image`] for `path`.
@@ -51,7 +51,8 @@ pub fn read_frame_image(path: impl AsRef<Path>) -> Result<HdrImage> {
 }
 
 /// [`read_frame_image`] that may skip rows: an EXR decodes only the blocks holding one of
-/// `rows` ([`read_exr_rows`]); other formats are decoded whole.
+/// `rows` ([`read_exr_rows`]); 8-bit frames are decoded whole and linearised in `rows`
+/// only ([`read_ldr_rows`]).
 pub fn read_frame_image_rows(path: impl AsRef<Path>, rows: Option<&[u32]>) -> Result<HdrImage> {
     read_frame_image_with(path, rows, &crate::color::Response::Srgb)
 }
@@ -78,7 +79,7 @@ pub fn read_frame_image_with(
             };
             read_exr_rows(path, threads, rows)
         }
-        Some("png" | "jpg" | "jpeg") => read_ldr(path, response),
+        Some("png" | "jpg" | "jpeg") => read_ldr_rows(path, response, rows),
         _ => Err(image_err(
             path,
             "unknown frame image extension (expected .exr, .png, .jpg or .jpeg)",
