@@ -351,6 +351,12 @@ pub enum BenchCommand {
         /// albedo bias that the inference removes, side by side with a default run).
         #[arg(long)]
         no_infer_light: bool,
+        /// Replay 8-bit captures of the scenes (`matfusion ldr` with its defaults: the
+        /// exposure that clips 3 % of the pixels, sRGB, JPEG quality 92), written to
+        /// OUT/ldr/SCENE; emission errors against the truth times the exposure; no
+        /// held-out FLIP (the held-out views are the HDR truth's).
+        #[arg(long)]
+        ldr: bool,
     },
     /// Time per frame and resident memory as a run goes on, for the sequence's mesh
     /// subdivided to each --faces count and its frames cycled to --frames (real-time

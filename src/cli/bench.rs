@@ -57,6 +57,7 @@ pub fn bench(b: BenchCommand, threads: Option<usize>) -> Result<()> {
             spp,
             min_visible,
             no_infer_light,
+            ldr,
         } => {
             let scenes = if scenes.is_empty() {
                 zoo_scenes(Path::new("replay/zoo"))?
@@ -81,6 +82,7 @@ pub fn bench(b: BenchCommand, threads: Option<usize>) -> Result<()> {
                 threads,
                 min_visible,
                 infer_light: !no_infer_light,
+                ldr: ldr.then(Default::default),
             };
             run_zoo(&o)
         }

@@ -71,6 +71,9 @@ pub struct ZooOptions {
     /// Infer light no frame saw and give never-observed ceilings the ceiling prior (the
     /// defaults, [`crate::estimate::unobserved`]); false replays without both.
     pub infer_light: bool,
+    /// Replay 8-bit captures of the scenes instead of their HDR frames: each scene is
+    /// converted first ([`crate::app::ldr`], these options) into `OUT/ldr/SCENE`.
+    pub ldr: Option<crate::app::ldr::LdrOptions>,
 }
 
 /// One true object of a zoo scene.
@@ -546,6 +549,21 @@ pub fn zoo(o: &ZooOptions, progress: &mut dyn FnMut(usize, usize, &RunRow)) -> R
     let total = o.scenes.len() * o.seeds.len();
     let (mut objects, mut runs, mut vertex) = (Vec::new(), Vec::new(), Vec::new());
     for scene in &o.scenes {
+        let converted;
+        let scene = match &o.ldr {
+            Some(l) => {
+                let name = scene
+                    .file_name()
+                    .map_or("scene".into(), |n| n.to_string_lossy().into_owned());
+                let dir = o.out.join("ldr").join(name);
+                if dir.exists() {
+                    std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+                }
+                converted = crate::app::ldr::convert_to_ldr(scene, &dir, l)?.sequence;
+                &converted
+            }
+            None => scene,
+        };
         let truth = read_zoo_truth(scene)?;
         let (mesh, _) = load_mesh(&scene.join("mesh.ply"))?;
         for &seed in &o.seeds {
@@ -579,8 +597,10 @@ pub fn zoo(o: &ZooOptions, progress: &mut dyn FnMut(usize, usize, &RunRow)) -> R
                 seed,
                 progressive: false,
             };
+            // The held-out views of an 8-bit capture are the HDR truth's, in other units
+            // than the capture's estimate: no FLIP for them.
             let flip = |which| {
-                if o.spp == 0 {
+                if o.spp == 0 || o.ldr.is_some() {
                     Ok(f64::NAN)
                 } else {
                     held_out_flip(scene, snap, which, &view)
