@@ -181,7 +181,18 @@ fn bad_exr_pixels_are_counted_and_not_used() {
     );
     assert_eq!(with_bad.metrics.pixels.flagged, expected);
     assert_eq!(without.metrics.pixels.flagged, expected);
-    assert_eq!(with_bad.metrics.pixels, without.metrics.pixels);
+    // Saturated halves are clipped pixels (kept as lower bounds, too few anywhere to make an
+    // emitter or censor an element); the removed run flags them invalid instead.
+    let clipped = with_bad.metrics.pixels.clipped;
+    println!("clipped {clipped}");
+    assert!(clipped > 0 && without.metrics.pixels.clipped == 0);
+    assert_eq!(
+        matfusion::pipeline::PixelMetrics {
+            clipped: 0,
+            ..with_bad.metrics.pixels.clone()
+        },
+        without.metrics.pixels
+    );
     assert_bounded(&with_bad.snapshot);
     assert_same_estimate(&with_bad, &without, "bad EXR pixels");
 }
@@ -434,7 +445,15 @@ fn black_and_saturated_frames() {
     eprintln!("black and saturated: pixels {:?}", r.metrics.pixels);
     assert_eq!(r.metrics.frames.used, (N + 2) as u64);
     assert_eq!(r.metrics.pixels.flagged, (sat.len() * px) as u64);
-    assert_eq!(r.metrics.pixels, m.metrics.pixels);
+    // The saturated frames' pixels are clipped (overexposed frames: not kept as bounds).
+    assert_eq!(r.metrics.pixels.clipped, (sat.len() * px) as u64);
+    assert_eq!(
+        matfusion::pipeline::PixelMetrics {
+            clipped: 0,
+            ..r.metrics.pixels.clone()
+        },
+        m.metrics.pixels
+    );
     assert_bounded(&r.snapshot);
     assert_same_estimate(&r, &m, "black and saturated frames");
 

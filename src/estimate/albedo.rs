@@ -259,7 +259,7 @@ pub fn estimate_albedo(
         }));
         // An element some of whose pixels clipped has lost its brightest views: its radiance
         // is biased low, so it stays out of its object's albedo.
-        let taper = if field.clipped_pixels(e) > 0 {
+        let taper = if field.censored(e) {
             0.0
         } else {
             confidence_taper(conf, opts)

@@ -267,7 +267,7 @@ fn fit_light(
         };
         let taper = confidence_taper(g.observed_fraction, albedo_opts);
         // An element some of whose pixels clipped has lost its brightest views.
-        if field.clipped_pixels(e) > 0 {
+        if field.censored(e) {
             continue;
         }
         if taper <= 0.0 || !d.radiance.is_finite() || !g.irradiance.is_finite() || g.irradiance.min_element() <= 0.0 {

@@ -461,6 +461,11 @@ pub fn observe_planned_mixed(
             }
         }
     }
+    // A frame more than half of whose pixels clipped is overexposed (or broken): its
+    // clipped pixels say nothing about where the light is brighter than the camera's range.
+    if 2 * out.counts.clipped > out.counts.selected {
+        out.clipped.clear();
+    }
     out
 }
 

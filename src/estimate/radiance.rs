@@ -477,10 +477,19 @@ impl RadianceField {
             .collect()
     }
 
-    /// Clipped pixels that hit element `e`: where some did, the element's observed radiance
-    /// is censored (its brightest views are missing) and biased low.
+    /// Clipped pixels that hit element `e`.
     pub fn clipped_pixels(&self, e: u32) -> u32 {
         self.clipped.get(e as usize).copied().unwrap_or(0)
+    }
+
+    /// True when at least 4 of element `e`'s pixels, and at least a quarter of them,
+    /// clipped: its observed radiance is censored (its brightest views are missing) and
+    /// biased low, so the albedo and the light fits leave it out. Stray saturated pixels do
+    /// not (a few hundred scattered over a capture censor nothing).
+    pub fn censored(&self, e: u32) -> bool {
+        let c = self.clipped_pixels(e) as u64;
+        let seen = self.get(e).map_or(0, |s| s.pixels);
+        c >= 4 && 4 * c >= c + seen
     }
 
     /// The observed elements in the order they were first seen.
