@@ -186,7 +186,9 @@ fn encode8(response: &Response, table: &[f32; 256], linear: f32) -> u8 {
 }
 
 /// The exposure at which a share `p` of the sequence's pixels has its largest channel above
-/// the top code: over every frame, every 4th pixel.
+/// the top code: over every frame, every 4th pixel. A pass of its own before the
+/// conversion's: the exposure is one for the whole sequence, and holding its frames in
+/// memory instead of reading them twice would not fit at Replica scale.
 fn exposure_for_clip_share(reader: &dyn SequenceReader, p: f32) -> Result<f32> {
     let mut peaks: Vec<f32> = Vec::new();
     for i in 0..reader.len() {

@@ -375,9 +375,7 @@ fn print_light(report: &RunReport) {
             constrained
         );
         for c in &l.clipped {
-            let rel = (0..3)
-                .map(|k| c.emission_sigma[k] / c.emission[k].max(1e-12))
-                .fold(0.0f32, f32::max);
+            let rel = c.relative_sigma();
             println!(
                 "  object {}{}: {:.0} % of its pixels clipped at {:.2}; radiance {:.2} {:.2} {:.2} (camera units), {}",
                 c.id,

@@ -19,7 +19,8 @@
 //! It is linear in `(t_o, L_k)`. Each residual is relative (divided by the element's
 //! current irradiance) and weighted by the albedo weights (area x confidence x taper,
 //! [`super::albedo`]), normalised to the same total per object, so that a floor of a
-//! thousand elements does not outvote a wall of fifty. The `t_o` are eliminated in closed
+//! thousand elements does not outvote a wall of fifty (clipped emitters' rows weigh by
+//! area alone: [`solve_clipped_emission`]). The `t_o` are eliminated in closed
 //! form (per object the residual is projected orthogonally to its `a`), leaving a small
 //! non-negative least-squares problem in the `L_k` (one per region and channel), solved by
 //! projected coordinate descent on its normal equations.
@@ -192,7 +193,10 @@ pub fn infer_light(
 /// The emission of the emitters whose pixels clipped ([`RadianceField::clipped_objects`]),
 /// from the light they cast: the model of [`infer_light`] with each clipped object as a
 /// region over all its elements (observed or not), its radiance `L_k = f_k + x_k` with
-/// `f_k` the clip level (`floors`) and `x_k >= 0`. `current` is the emission the
+/// `f_k` the clip level (`floors`) and `x_k >= 0`, its rows weighted by area alone (not
+/// normalised per object: a small object's few cells would carry a whole object's weight,
+/// and with its albedo eliminated one noisy cell sets the lamp; on the zoo's z35 a handle of
+/// two cells took a lamp from 424 to 345 of its 423). `current` is the emission the
 /// `irradiance` was gathered with. Always applied (the light is known to be there; the
 /// solve only says how bright): [`LightBalance::emitters`] holds every clipped object with
 /// its emission (its floor where the fit cannot reach it, sigma 0 and
@@ -368,13 +372,18 @@ fn fit_light(
         by_object.retain(|_, rows| rows.len() >= 2);
     }
     let mut rows: Vec<Row> = Vec::new();
+    let all: f64 = by_object.values().flatten().map(|x| x.weight).sum();
     for (_, mut r) in by_object {
         let total: f64 = r.iter().map(|x| x.weight).sum();
         if total <= 0.0 {
             continue;
         }
+        // Each object alike for unseen light (module docs), each square metre alike for
+        // clipped emitters (their fit leans on a lamp's near surroundings, where small
+        // objects stand).
+        let norm = if clipped { all } else { total };
         for x in &mut r {
-            x.weight /= total;
+            x.weight /= norm;
         }
         rows.extend(r);
     }
@@ -442,6 +451,14 @@ fn fit_light(
     let mut sigma = vec![DVec3::ZERO; kk];
     let (mut rss0, mut rss1, mut unknowns) = (0.0f64, 0.0f64, 0usize);
     let mut per_channel = Vec::with_capacity(3);
+    // The rows come grouped by object: each object's run of rows.
+    let mut spans: Vec<std::ops::Range<usize>> = Vec::new();
+    for (i, r) in rows.iter().enumerate() {
+        match spans.last_mut() {
+            Some(s) if rows[s.start].object == r.object => s.end = i + 1,
+            _ => spans.push(i..i + 1),
+        }
+    }
     for c in 0..3 {
         // Scaled rows: q (the known light's part) and M (the regions' geometry), projected
         // per object orthogonally to its radiance column.
@@ -461,29 +478,23 @@ fn fit_light(
             q[i] = sw * b;
             a[i] = sw * pi * r.radiance[c];
         }
-        let mut start = 0;
-        while start < rows.len() {
-            let mut end = start;
-            while end < rows.len() && rows[end].object == rows[start].object {
-                end += 1;
-            }
-            let aa: f64 = a[start..end].iter().map(|x| x * x).sum();
+        // |a|^2 over each object's rows: the norm its projection divides by.
+        let norms: Vec<f64> = spans.iter().map(|s| a[s.clone()].iter().map(|x| x * x).sum()).collect();
+        for (span, &aa) in spans.iter().zip(&norms) {
             if aa > 0.0 {
-                let dot: f64 = (start..end).map(|i| a[i] * q[i]).sum::<f64>() / aa;
-                for i in start..end {
+                let dot: f64 = span.clone().map(|i| a[i] * q[i]).sum::<f64>() / aa;
+                for i in span.clone() {
                     q[i] -= a[i] * dot;
                 }
                 for j in 0..kk {
-                    let dot: f64 = (start..end).map(|i| a[i] * m[i * kk + j]).sum::<f64>() / aa;
-                    for i in start..end {
+                    let dot: f64 = span.clone().map(|i| a[i] * m[i * kk + j]).sum::<f64>() / aa;
+                    for i in span.clone() {
                         m[i * kk + j] -= a[i] * dot;
                     }
                 }
             }
-            start = end;
         }
         // Normal equations of min |q + M L|^2, L >= 0.
-        let mut correction = vec![0.0f64; kk];
         let mut h = vec![0.0f64; kk * kk];
         let mut g = vec![0.0f64; kk];
         for i in 0..rows.len() {
@@ -504,14 +515,9 @@ fn fit_light(
         // diagonal, so that the system stays positive definite; on the LDR zoo a cap of
         // half moved only z10, whose lamp it left at 64 % of its radiance, 85 % with 0.9).
         if clipped {
-            let mut start = 0;
-            while start < rows.len() {
-                let mut end = start;
-                while end < rows.len() && rows[end].object == rows[start].object {
-                    end += 1;
-                }
-                let aa: f64 = a[start..end].iter().map(|x| x * x).sum();
-                for i in start..end {
+            let mut correction = vec![0.0f64; kk];
+            for (span, &aa) in spans.iter().zip(&norms) {
+                for i in span.clone() {
                     let r = &rows[i];
                     let sw2 = r.weight / (r.irradiance[c] * r.irradiance[c]);
                     let keep = if aa > 0.0 { 1.0 - a[i] * a[i] / aa } else { 1.0 };
@@ -521,11 +527,9 @@ fn fit_light(
                         }
                     }
                 }
-                start = end;
             }
             for j in 0..kk {
                 h[j * kk + j] -= correction[j].min(0.9 * h[j * kk + j]);
-                correction[j] = 0.0;
             }
         }
         let q2: f64 = q.iter().map(|x| x * x).sum();
@@ -625,24 +629,16 @@ fn fit_light(
     balance.accepted =
         opts.enabled && unknowns > 0 && balance.gain as f64 >= min_gain && balance.f_statistic as f64 >= opts.min_f;
     if balance.accepted {
-        let mut area = vec![0.0f64; kk];
-        for e in 0..el.len() as u32 {
-            if field.is_observed(e) {
-                continue;
-            }
-            if let Some(&j) = column_of.get(&el.object(e)).and_then(|k| slot.get(k)) {
-                area[j] += el.area(e) as f64;
-            }
-        }
         balance.emitters = (0..kk)
             .filter(|&j| emission[j].max_element() > 0.0)
             .map(|j| InferredEmitter {
                 object: columns[active[j]],
                 emission: emission[j].as_vec3(),
                 sigma: sigma[j].as_vec3(),
-                area: area[j],
+                area: 0.0,
             })
             .collect();
+        fill_areas(&mut balance.emitters, field, false);
     }
     balance
 }

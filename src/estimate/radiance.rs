@@ -209,6 +209,14 @@ impl ObjectRadiance {
 /// radiance ([`RadianceField::clipped_objects`]).
 pub const MIN_CLIPPED_PIXELS: u64 = 16;
 
+/// Share of a clipped emitter's seen area that must lie on elements most of whose pixels
+/// clipped ([`RadianceField::clipped_objects`]).
+pub const CLIPPED_EMITTER_AREA: f64 = 0.9;
+
+/// Share of the clip level from which an element's mean radiance makes a clipped pixel on it
+/// censor it ([`RadianceField::censored`]).
+pub const CENSOR_NEAR_CLIP: f32 = 0.5;
+
 /// Share of an object's pixels that must clip for it to be a clipped emitter: a lamp or a
 /// window clips over nearly all of its pixels, a glossy object over its highlight only.
 pub const CLIPPED_EMITTER_SHARE: f64 = 0.5;
@@ -231,8 +239,19 @@ pub struct RadianceField {
     /// area-weighted sum of its observed elements' means, observed area and count, kept
     /// up to date frame by frame so that [`Self::objects`] costs nothing per element.
     objects: BTreeMap<u32, ObjectAggregate>,
-    /// Per element, the clipped pixels that hit it (empty until the first one).
-    clipped: Arc<Vec<u32>>,
+    /// Per element, the clipped pixels that hit it and their clip level (empty until the
+    /// first one).
+    clipped: Arc<Vec<ElementClip>>,
+    /// The elements with a clipped pixel, in the order they got their first.
+    clipped_elements: Arc<Vec<u32>>,
+}
+
+/// The clipped pixels of one element.
+#[derive(Clone, Copy, Debug, Default)]
+struct ElementClip {
+    pixels: u32,
+    /// The largest channel of the brightest clipped value: the camera's clip level there.
+    level: f32,
 }
 
 /// The running per-object aggregate behind [`RadianceField::objects`].
@@ -269,6 +288,7 @@ impl RadianceField {
             first_seen: Arc::new(Vec::new()),
             objects,
             clipped: Arc::new(Vec::new()),
+            clipped_elements: Arc::new(Vec::new()),
         }
     }
 
@@ -301,11 +321,16 @@ impl RadianceField {
         self.frames += 1;
         let el = &self.elements;
         if !obs.clipped.is_empty() && self.clipped.is_empty() {
-            self.clipped = Arc::new(vec![0; el.len()]);
+            self.clipped = Arc::new(vec![ElementClip::default(); el.len()]);
         }
         for c in &obs.clipped {
             let e = el.element_of(c.triangle, c.bary[0], c.bary[1]);
-            Arc::make_mut(&mut self.clipped)[e as usize] += 1;
+            let slot = &mut Arc::make_mut(&mut self.clipped)[e as usize];
+            if slot.pixels == 0 {
+                Arc::make_mut(&mut self.clipped_elements).push(e);
+            }
+            slot.pixels += 1;
+            slot.level = slot.level.max(c.radiance.max_element());
             let agg = self.objects.entry(el.object(e)).or_default();
             agg.clipped_pixels += 1;
             agg.clipped_sum += c.radiance.as_dvec3();
@@ -462,34 +487,75 @@ impl RadianceField {
     }
 
     /// The objects whose pixels clipped: at least [`MIN_CLIPPED_PIXELS`] of them, making up
-    /// at least [`CLIPPED_EMITTER_SHARE`] of the object's pixels. Their radiance is unknown
+    /// at least [`CLIPPED_EMITTER_SHARE`] of the object's pixels, on elements most of whose
+    /// pixels clipped over at least [`CLIPPED_EMITTER_AREA`] of its seen area (an emitter
+    /// brighter than the camera's range clips wherever it is seen; a reflector beside a lamp
+    /// clips where its light is strongest: on the zoo's 8-bit captures the emitters' share
+    /// is 1.0 and the reflectors' 0.52-0.78 where their pixel share passed). Their radiance is unknown
     /// and at least the value returned (the mean clipped value, per channel): emitters
     /// brighter than the camera's range, whose emission the solve infers from the light
     /// they cast ([`super::unobserved`]).
     pub fn clipped_objects(&self) -> BTreeMap<u32, Rgb> {
-        self.objects
+        let cand: BTreeMap<u32, Rgb> = self
+            .objects
             .iter()
             .filter(|(_, a)| {
                 let n = a.pixels + a.clipped_pixels;
                 a.clipped_pixels >= MIN_CLIPPED_PIXELS && a.clipped_pixels as f64 >= CLIPPED_EMITTER_SHARE * n as f64
             })
             .map(|(&id, a)| (id, (a.clipped_sum / a.clipped_pixels as f64).as_vec3()))
+            .collect();
+        if cand.is_empty() {
+            return cand;
+        }
+        // Per candidate: the area of its elements most of whose pixels clipped, and the area
+        // seen (observed, or seen only clipped).
+        let el = &self.elements;
+        let mut area: BTreeMap<u32, (f64, f64)> = cand
+            .keys()
+            .map(|&id| (id, (0.0, self.objects[&id].observed_area)))
+            .collect();
+        for &e in self.clipped_elements.iter() {
+            let Some(a) = area.get_mut(&el.object(e)) else { continue };
+            let c = self.clipped_pixels(e) as u64;
+            let seen = self.get(e).map_or(0, |s| s.pixels);
+            let ea = el.area(e) as f64;
+            if c >= seen {
+                a.0 += ea;
+            }
+            if seen == 0 {
+                a.1 += ea;
+            }
+        }
+        cand.into_iter()
+            .filter(|(id, _)| {
+                let (clipped, seen) = area[id];
+                seen > 0.0 && clipped >= CLIPPED_EMITTER_AREA * seen
+            })
             .collect()
     }
 
     /// Clipped pixels that hit element `e`.
     pub fn clipped_pixels(&self, e: u32) -> u32 {
-        self.clipped.get(e as usize).copied().unwrap_or(0)
+        self.clipped.get(e as usize).map_or(0, |c| c.pixels)
     }
 
-    /// True when at least 4 of element `e`'s pixels, and at least a quarter of them,
-    /// clipped: its observed radiance is censored (its brightest views are missing) and
-    /// biased low, so the albedo and the light fits leave it out. Stray saturated pixels do
-    /// not (a few hundred scattered over a capture censor nothing).
+    /// True when element `e`'s observed radiance is censored by clipping (its brightest
+    /// views are missing, so it is biased low and the albedo and the light fits leave it
+    /// out): a clipped pixel hit it while its mean radiance reaches [`CENSOR_NEAR_CLIP`] of
+    /// the clip level (a surface that bright clips in its brighter views or parts: the
+    /// boundary of a clipped region), or at least 4 of its pixels and a quarter of them
+    /// clipped. A stray saturated pixel on a surface far below the camera's range (a fault, a
+    /// glint, an emitter's edge inside the pixel) censors nothing.
     pub fn censored(&self, e: u32) -> bool {
-        let c = self.clipped_pixels(e) as u64;
-        let seen = self.get(e).map_or(0, |s| s.pixels);
-        c >= 4 && 4 * c >= c + seen
+        let Some(clip) = self.clipped.get(e as usize).filter(|c| c.pixels > 0) else {
+            return false;
+        };
+        let Some(s) = self.get(e) else {
+            return true;
+        };
+        let c = clip.pixels as u64;
+        (c >= 4 && 4 * c >= c + s.pixels) || s.mean().max_element() >= CENSOR_NEAR_CLIP * clip.level
     }
 
     /// The observed elements in the order they were first seen.

@@ -25,7 +25,7 @@ use glam::DVec3;
 
 use crate::estimate::brdf_fit::{BrdfFit, ObjectBrdfFit};
 use crate::estimate::LightBalance;
-use crate::estimate::{AlbedoReport, ElementIrradiance, RadianceField, SurfaceElements};
+use crate::estimate::{AlbedoReport, ElementIrradiance, ObjectRadiance, SurfaceElements};
 use crate::mesh::Mesh;
 use crate::snapshot::{ClippedLight, InferredLight, LightReport, MaterialUncertainty, ObjectEstimate};
 use crate::Rgb;
@@ -68,8 +68,9 @@ pub fn lobe_corrected_albedo(
 pub struct SnapshotInputs<'a> {
     /// The albedo report of the snapshot's fixed point.
     pub report: &'a AlbedoReport,
-    /// The radiance field (per-object area, observed area and mean radiance).
-    pub field: &'a RadianceField,
+    /// The radiance field's per-object summary ([`crate::estimate::RadianceField::objects`]: area, observed
+    /// area, mean radiance, clipped pixels).
+    pub radiance: &'a BTreeMap<u32, ObjectRadiance>,
     /// The snapshot's emitters ([`emitters`]).
     pub emitters: &'a BTreeSet<u32>,
     /// Lobe-corrected albedo of glossy objects ([`lobe_corrected_albedo`]).
@@ -111,7 +112,7 @@ pub fn object_estimates(
     results: &[Option<BrdfFit>],
     inp: &SnapshotInputs,
 ) -> Vec<ObjectEstimate> {
-    let objects = inp.field.objects();
+    let objects = inp.radiance;
     let rel_sigma = clipped_rel_sigma(inp.clipped);
     fits.iter()
         .zip(results)
@@ -183,10 +184,9 @@ pub fn light_report(
     light: &LightBalance,
     assumed_ceilings: &[u32],
     clipped: &LightBalance,
-    field: &RadianceField,
+    objects: &BTreeMap<u32, ObjectRadiance>,
     names: Option<&BTreeMap<u32, String>>,
 ) -> LightReport {
-    let objects = field.objects();
     LightReport {
         clipped: clipped
             .emitters

@@ -310,7 +310,7 @@ impl ClippedEmitters {
             max_relative_sigma: c
                 .iter()
                 .filter(|x| x.constrained)
-                .flat_map(|x| (0..3).map(move |k| x.emission_sigma[k] / x.emission[k].max(1e-12)))
+                .map(|x| x.relative_sigma())
                 .fold(0.0, f32::max),
             max_albedo_sigma: snapshot
                 .objects

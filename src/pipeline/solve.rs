@@ -185,12 +185,13 @@ impl<'a> Solver<'a> {
             }
         }
         let corrected = snapshot::lobe_corrected_albedo(&st.fits, &fits, &radiance, &solved.irradiance);
+        let radiance_summary = st.field.objects();
         let objects = snapshot::object_estimates(
             &st.fits,
             &fits,
             &snapshot::SnapshotInputs {
                 report: &solved.albedo,
-                field: &st.field,
+                radiance: &radiance_summary,
                 emitters,
                 corrected: &corrected,
                 observations: &st.observations,
@@ -220,7 +221,7 @@ impl<'a> Solver<'a> {
                 &solved.light,
                 &solved.assumed_ceilings,
                 &solved.clipped,
-                &st.field,
+                &radiance_summary,
                 self.opts.names.as_ref(),
             ),
             mesh: self.mesh.clone(),

@@ -126,7 +126,10 @@ impl IrradianceOperator {
 
     /// Tops up the next-event samples of the observed elements (all of them, or those of
     /// `only`) towards the active lights, in element order while they fit in `max_rays`.
-    /// Elements of a light object sample no light. Returns the rays cast.
+    /// An element samples every light but its own object: an object taken for a light
+    /// still needs the others' light (the light test reads its irradiance, and a surface
+    /// whose irradiance lacks a small bright lamp's light looks like a light itself).
+    /// Returns the rays cast.
     pub(super) fn add_light_samples_within(
         &mut self,
         caster: &RayCaster,
@@ -159,11 +162,12 @@ impl IrradianceOperator {
             if !field.is_observed(e) || self.hits[e as usize].is_empty() {
                 continue;
             }
-            if self.active_lights.binary_search(&el.object(e)).is_ok() {
-                continue;
-            }
+            let own = el.object(e);
             let mut want = Vec::new();
             for &l in &self.active_lights {
+                if l == own {
+                    continue;
+                }
                 let have = self.lights[e as usize].samples_towards(l);
                 if have < k {
                     let need = (k - have) as u64;
@@ -352,5 +356,57 @@ mod tests {
             rms_nee * 2.0 < rms_cos,
             "rms relative error: NEE {rms_nee}, cosine only {rms_cos}"
         );
+    }
+
+    /// Two lights in the sphere: the top cap (object 1) at 50 and the bottom cap (object 3)
+    /// at 40, the band between at 0.1 (both caps send more than 1.2 times what they receive
+    /// in this closed sphere, the light test's threshold here). An element of a light samples the other light and not
+    /// its own object (a surface taken for a light still receives the lamp's light: without
+    /// those samples its irradiance would come from its cosine samples alone); the band
+    /// samples both. The irradiance of the bottom cap is unbiased against the analytic
+    /// enclosure value `pi sum_k L_k a_k` (mean within 1 %).
+    #[test]
+    fn an_element_of_a_light_samples_the_other_lights() {
+        let (_mesh, caster, el) = inward_sphere();
+        let radiance = |o: u32| match o {
+            1 => 50.0,
+            3 => 40.0,
+            _ => 0.1,
+        };
+        let seen: Vec<(u32, Rgb)> = (0..el.len() as u32)
+            .map(|e| (e, Rgb::splat(radiance(el.object(e)))))
+            .collect();
+        let field = observed(&el, &seen);
+        let expect: f64 = std::f64::consts::PI * area_mean(&el, |_| true, |e| radiance(el.object(e)) as f64);
+        let mut op = IrradianceOperator::new(
+            el.clone(),
+            IrradianceOptions {
+                initial_samples: 32,
+                light_samples: 16,
+                light_min_apparent_albedo: 1.2,
+                ..Default::default()
+            },
+            0,
+        );
+        op.add_new_elements(&caster, &field);
+        assert_eq!(op.lights(), &[1, 3]);
+        for e in 0..el.len() as u32 {
+            let o = el.object(e);
+            for l in [1u32, 3] {
+                let want = if l == o { 0 } else { 16 };
+                assert_eq!(
+                    op.light_samples(e, l),
+                    want,
+                    "element {e} of object {o} towards light {l}"
+                );
+            }
+        }
+        let g = op.gather(&field);
+        let errs: Vec<f64> = (0..el.len() as u32)
+            .filter(|&e| el.object(e) == 3)
+            .map(|e| g[e as usize].unwrap().irradiance.x as f64 / expect - 1.0)
+            .collect();
+        let mean = errs.iter().sum::<f64>() / errs.len() as f64;
+        assert!(mean.abs() < 0.01, "bottom cap's irradiance: mean relative error {mean}");
     }
 }

@@ -25,18 +25,28 @@ pub(crate) fn srgb8_table() -> &'static [f32; 256] {
     })
 }
 
-fn decode_image(path: &Path) -> Result<image::DynamicImage> {
+/// The smallest 8-bit code of a JPEG frame that counts as clipped. JPEG's block quantisation
+/// moves the codes of a saturated region by a few steps around its edges: on the zoo's 8-bit
+/// captures (quality 92, 3 % of the pixels clipped before compression) 8.5 % of the clipped
+/// pixels decode below 255 but only 0.2 % below 245, and of the pixels decoding at 245 or
+/// above 99 % were clipped. Such a pixel kept as an observation reads a lamp's surroundings
+/// at a fraction of their radiance. Lossless frames (PNG) clip at 255 only.
+pub const JPEG_CLIP_CODE: u8 = 245;
+
+fn decode_image(path: &Path) -> Result<(image::DynamicImage, Option<image::ImageFormat>)> {
     let reader = image::ImageReader::open(path).map_err(|e| Error::io(path, e))?;
     let reader = reader.with_guessed_format().map_err(|e| Error::io(path, e))?;
-    reader.decode().map_err(|e| match e {
+    let format = reader.format();
+    let img = reader.decode().map_err(|e| match e {
         image::ImageError::IoError(io) => Error::io(path, io),
         other => image_err(path, format!("cannot decode: {other}")),
-    })
+    })?;
+    Ok((img, format))
 }
 
 /// Reads an 8-bit PNG or JPEG (grey, grey+alpha, RGB or RGBA; alpha ignored) as sRGB and
-/// linearises it exactly with the sRGB EOTF. Pixels with any channel at 255 are flagged
-/// [`pixel_flags::CLIPPED`]. 16-bit PNGs are accepted too (EOTF evaluated per value,
+/// linearises it exactly with the sRGB EOTF. Pixels with any channel at 255 (a PNG) or at
+/// [`JPEG_CLIP_CODE`] or above (a JPEG) are flagged [`pixel_flags::CLIPPED`]. 16-bit PNGs are accepted too (EOTF evaluated per value,
 /// clipped at 65535).
 pub fn read_ldr_srgb(path: impl AsRef<Path>) -> Result<HdrImage> {
     read_ldr(path, &Response::Srgb)
@@ -54,7 +64,7 @@ pub fn read_ldr(path: impl AsRef<Path>, response: &Response) -> Result<HdrImage>
 /// per-pixel work is spent only where the frame's pixel plan looks.
 pub fn read_ldr_rows(path: impl AsRef<Path>, response: &Response, rows: Option<&[u32]>) -> Result<HdrImage> {
     let path = path.as_ref();
-    let img = decode_image(path)?;
+    let (img, format) = decode_image(path)?;
     let (width, height) = (img.width(), img.height());
     let (w, n) = (width as usize, width as usize * height as usize);
     let mut pixels = vec![Rgb::ZERO; n];
@@ -82,11 +92,16 @@ pub fn read_ldr_rows(path: impl AsRef<Path>, response: &Response, rows: Option<&
             };
             let rgb = img.into_rgb8();
             let raw = rgb.as_raw();
+            let top = if format == Some(image::ImageFormat::Jpeg) {
+                JPEG_CLIP_CODE
+            } else {
+                255
+            };
             convert_rows(rows, w, height, &mut pixels, &mut flags, |i| {
                 let (r, g, b) = (raw[3 * i], raw[3 * i + 1], raw[3 * i + 2]);
                 (
                     Rgb::new(t[r as usize], t[g as usize], t[b as usize]),
-                    r == 255 || g == 255 || b == 255,
+                    r >= top || g >= top || b >= top,
                 )
             });
         }
@@ -152,7 +167,7 @@ pub fn read_depth_png(path: impl AsRef<Path>, units_per_metre: f32) -> Result<De
             format!("depth units per metre must be positive, got {units_per_metre}"),
         ));
     }
-    let img = decode_image(path)?;
+    let (img, _) = decode_image(path)?;
     let image::DynamicImage::ImageLuma16(buf) = img else {
         return Err(image_err(
             path,
@@ -205,6 +220,63 @@ mod tests {
         assert_eq!(dm.depth_m, vec![0.0, 1.0]);
         // An 8-bit PNG is not a depth map.
         assert!(matches!(read_depth_png(&p, 5000.0), Err(Error::Image { .. })));
+    }
+
+    /// A JPEG of a saturated disc (code 255) on a grey ground (128), quality 92: the
+    /// compression moves the disc's codes near its rim below 255, and the JPEG threshold
+    /// flags them; the ground stays unflagged. The same image as a PNG flags the disc exactly.
+    #[test]
+    fn jpeg_clips_below_the_top_code() {
+        let dir = tmpdir();
+        let (w, h) = (64u32, 64u32);
+        let inside = |x: u32, y: u32| (x as f32 - 31.5).powi(2) + (y as f32 - 31.5).powi(2) < 16.0f32.powi(2);
+        let far = |x: u32, y: u32| (x as f32 - 31.5).powi(2) + (y as f32 - 31.5).powi(2) > 24.0f32.powi(2);
+        let buf = image::RgbImage::from_fn(w, h, |x, y| image::Rgb(if inside(x, y) { [255; 3] } else { [128; 3] }));
+        let jpg = dir.path().join("disc.jpg");
+        let mut out = std::fs::File::create(&jpg).unwrap();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 92)
+            .encode_image(&buf)
+            .unwrap();
+        drop(out);
+        let decoded = image::open(&jpg).unwrap().into_rgb8();
+        let below_top = (0..h)
+            .flat_map(|y| (0..w).map(move |x| (x, y)))
+            .filter(|&(x, y)| inside(x, y) && decoded.get_pixel(x, y).0.iter().all(|&c| c < 255))
+            .count();
+        assert!(
+            below_top > 0,
+            "the encoder left every disc pixel at 255: nothing to test"
+        );
+        let img = read_ldr(&jpg, &Response::Srgb).unwrap();
+        let (mut disc, mut flagged, mut ground_flagged) = (0, 0, 0);
+        for y in 0..h {
+            for x in 0..w {
+                let f = img.flag(x, y) == pixel_flags::CLIPPED;
+                if inside(x, y) {
+                    disc += 1;
+                    flagged += f as usize;
+                } else if far(x, y) {
+                    ground_flagged += f as usize;
+                }
+            }
+        }
+        assert!(
+            flagged * 100 >= disc * 99,
+            "{flagged} of {disc} disc pixels flagged ({below_top} below 255)"
+        );
+        assert_eq!(ground_flagged, 0);
+        let png = dir.path().join("disc.png");
+        buf.save(&png).unwrap();
+        let img = read_ldr(&png, &Response::Srgb).unwrap();
+        for y in 0..h {
+            for x in 0..w {
+                assert_eq!(
+                    img.flag(x, y) == pixel_flags::CLIPPED,
+                    inside(x, y),
+                    "PNG pixel {x} {y}"
+                );
+            }
+        }
     }
 
     /// Only the planned rows are linearised; the others are flagged not decoded, and the

@@ -6,7 +6,8 @@
 //! - EXR: NaN, negative or `-inf` samples are [`pixel_flags::INVALID`]; `+inf` (an overflow) is
 //!   [`pixel_flags::CLIPPED`] | [`pixel_flags::INVALID`]; a half-float sample at the largest
 //!   finite half (65504) is [`pixel_flags::CLIPPED`] (a saturated half).
-//! - 8-bit PNG/JPEG: a pixel with any channel at 255 is [`pixel_flags::CLIPPED`]; 16-bit PNG: at
+//! - 8-bit PNG: a pixel with any channel at 255 is [`pixel_flags::CLIPPED`]; 8-bit JPEG: at
+//!   [`JPEG_CLIP_CODE`] (245) or above (compression moves saturated codes); 16-bit PNG: at
 //!   65535.
 
 //!
@@ -33,7 +34,7 @@ pub use self::exr::{
 };
 pub use crate::color::srgb_to_linear;
 pub(crate) use ldr::srgb8_table;
-pub use ldr::{read_depth_png, read_ldr, read_ldr_rows, read_ldr_srgb};
+pub use ldr::{read_depth_png, read_ldr, read_ldr_rows, read_ldr_srgb, JPEG_CLIP_CODE};
 pub use png::{write_error_map_png, write_rgb8_png};
 
 /// An [`Error::Image`] for `path`.
