@@ -48,7 +48,9 @@ fn p90(mut v: Vec<f64>) -> f64 {
 /// z02 (an L-shaped room lit by a lamp and three windows, 22:1) as a JPEG capture (quality
 /// 92, sRGB, 3 % of the pixels clipped): every emitter clips. Without the solve of clipped
 /// emitters their radiance was the clip level, 8 objects were reported emitters that are
-/// not, and the albedos read 28 % high at the median (up to 1.0).
+/// not, and the albedos read 28 % high at the median (up to 1.0). Held to: every emitter
+/// found, none false, the constrained ones' radiance within 12 % (measured 2-4 %), the
+/// Lambertian p90 within 8 % (measured 3.4 %).
 #[test]
 fn every_emitter_clipped_still_gives_the_albedos() {
     let dir = tempfile::tempdir().unwrap();
@@ -72,7 +74,7 @@ fn every_emitter_clipped_still_gives_the_albedos() {
         let c = c.unwrap_or_else(|| panic!("emitter {} did not clip", r.name));
         if c.constrained {
             assert!(
-                r.emission_error <= 0.25,
+                r.emission_error <= 0.12,
                 "{}: emission error {}",
                 r.name,
                 r.emission_error

@@ -55,8 +55,10 @@
 //! ratios of sums over many elements average out only part of it. So once an object is
 //! detected as a light (apparent albedo `pi sum a L / sum a E` over its elements lit with
 //! confidence at least 0.5 above [`IrradianceOptions::light_min_apparent_albedo`], any
-//! channel), every observed element (except those of lights) also gets
-//! [`IrradianceOptions::light_samples`] next-event samples towards it: a point uniform on
+//! channel), every observed element (except its own) also gets
+//! [`IrradianceOptions::light_samples`] next-event samples towards it (the elements of
+//! other lights included: a ceiling over a small bright lamp, its irradiance short of the
+//! lamp's light, reads as a light itself, and without the samples would stay so): a point uniform on
 //! the element, a point uniform in area on the light (density `1 / A` in area,
 //! `p_L = d^2 / (cos_y A)` in solid angle), one shadow ray; the element of the light reached
 //! is cached like a cosine hit, with `cos_x` and `p_L`. The two strategies are combined by
