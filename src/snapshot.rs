@@ -84,9 +84,7 @@ impl ClippedLight {
     /// The largest relative one-sigma uncertainty of its emission over the channels
     /// (`emission_sigma / emission`; meaningful when `constrained`).
     pub fn relative_sigma(&self) -> f32 {
-        (0..3)
-            .map(|k| self.emission_sigma[k] / self.emission[k].max(1e-12))
-            .fold(0.0f32, f32::max)
+        crate::stats::max_relative_sigma(self.emission_sigma, self.emission)
     }
 }
 

@@ -96,10 +96,7 @@ fn clipped_rel_sigma(clipped: &LightBalance) -> f32 {
             if clipped.unconstrained.contains(&x.object) {
                 1.0
             } else {
-                (0..3)
-                    .map(|c| x.sigma[c] / x.emission[c].max(1e-12))
-                    .fold(0.0f32, f32::max)
-                    .min(1.0)
+                crate::stats::max_relative_sigma(x.sigma.to_array(), x.emission.to_array()).min(1.0)
             }
         })
         .fold(0.0f32, f32::max)
