@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use matfusion::app::batch::{read_manifest, run_batch, EntryStatus};
+use matfusion::app::batch::{read_manifest, run_batch, run_entries, summarize, EntryStatus};
 use matfusion::pipeline::PipelineOptions;
 
 fn sample() -> PathBuf {
@@ -46,7 +46,7 @@ fn a_manifest_runs_two_at_a_time_records_failures_and_resumes() {
     assert_eq!(names, ["sample_room", "sample_room-2", "broken"]);
 
     let out = tmp.path().join("out");
-    let s = run_batch(&entries, &out, 2, &|_| {}).unwrap();
+    let s = run_batch(&entries, &out, 2, None, &|_| {}).unwrap();
     assert_eq!((s.done, s.reused, s.failed), (2, 0, 1), "{:?}", s.entries);
     let bad = &s.entries[2];
     assert_eq!(bad.status, EntryStatus::Failed);
@@ -75,9 +75,12 @@ fn a_manifest_runs_two_at_a_time_records_failures_and_resumes() {
     std::fs::write(broken.join("mesh.ply"), &mesh).unwrap();
     let kept = materials(&out.join("sample_room"));
     std::fs::remove_dir_all(out.join("sample_room-2")).unwrap();
-    std::fs::create_dir_all(out.join(".partial/sample_room-2")).unwrap();
-    std::fs::write(out.join(".partial/sample_room-2/materials.json"), "{").unwrap();
-    let s = run_batch(&entries, &out, 2, &|_| {}).unwrap();
+    // (the folder of a process that is gone: no such pid)
+    let stale = out.join(".partial/sample_room-2.4294967000");
+    std::fs::create_dir_all(&stale).unwrap();
+    std::fs::write(stale.join("materials.json"), "{").unwrap();
+    let s = run_batch(&entries, &out, 2, None, &|_| {}).unwrap();
+    assert!(!stale.exists(), "a lost run's partial folder is removed");
     let st: Vec<_> = s.entries.iter().map(|r| r.status).collect();
     assert_eq!(
         st,
@@ -99,7 +102,7 @@ fn a_manifest_runs_two_at_a_time_records_failures_and_resumes() {
         ),
     )
     .unwrap();
-    let s = run_batch(&read_manifest(&manifest).unwrap(), &out, 1, &|_| {}).unwrap();
+    let s = run_batch(&read_manifest(&manifest).unwrap(), &out, 1, None, &|_| {}).unwrap();
     assert_eq!(s.entries[0].status, EntryStatus::Done);
 }
 
@@ -117,4 +120,64 @@ fn bad_manifests_are_named() {
     assert!(read_manifest(&j).unwrap_err().to_string().contains("fast"));
     std::fs::write(&j, r#"[{"sequence": "a", "colour": 1}]"#).unwrap();
     assert!(read_manifest(&j).unwrap_err().to_string().contains("colour"));
+}
+
+/// What a cluster's tasks do (scripts/ray/): each entry run on its own (`batch --only NAME`),
+/// then the summary written from the lines they recorded. The same statuses and bytes as a
+/// local batch; an entry whose task left no line is recorded failed.
+#[test]
+fn entries_run_apart_are_summarised_as_a_batch() {
+    let tmp = tempfile::tempdir().unwrap();
+    let manifest = tmp.path().join("m.json");
+    std::fs::write(
+        &manifest,
+        format!(
+            r#"[{{"sequence": "{s}", "frames": 4, "seed": 1, "name": "a"}},
+               {{"sequence": "{s}", "frames": 4, "seed": 2, "name": "b"}},
+               {{"sequence": "missing", "frames": 4, "name": "c"}},
+               {{"sequence": "{s}", "frames": 4, "seed": 3, "name": "d"}}]"#,
+            s = sample().display()
+        ),
+    )
+    .unwrap();
+    let entries = read_manifest(&manifest).unwrap();
+    let local = tmp.path().join("local");
+    let whole = run_batch(&entries, &local, 1, Some(1), &|_| {}).unwrap();
+    assert_eq!((whole.done, whole.failed), (3, 1));
+
+    let apart = tmp.path().join("apart");
+    // a, b and c each by a "task" of its own; d's task is lost before it records anything.
+    for e in &entries[..3] {
+        let (rows, _, _) = run_entries(std::slice::from_ref(e), &apart, 1, Some(1), &|_| {}).unwrap();
+        assert_eq!(rows.len(), 1);
+        assert!(!apart.join("batch.json").exists(), "a single entry writes no summary");
+    }
+    let s = summarize(&entries, &apart, 2, 1).unwrap();
+    let st: Vec<_> = s.entries.iter().map(|r| r.status).collect();
+    assert_eq!(
+        st,
+        [
+            EntryStatus::Done,
+            EntryStatus::Done,
+            EntryStatus::Failed,
+            EntryStatus::Failed
+        ]
+    );
+    assert_eq!(s.entries[2].reason, whole.entries[2].reason);
+    assert!(s.entries[2].reason.contains("missing"), "{}", s.entries[2].reason);
+    assert_eq!(s.entries[3].reason, "no result recorded");
+    assert_eq!((s.jobs, s.threads_per_job), (2, 1));
+    assert!(s.wall_s > 0.0 && s.entries[0].wall_s > 0.0);
+    for n in ["a", "b"] {
+        assert_eq!(materials(&apart.join(n)), materials(&local.join(n)), "{n}");
+    }
+    // The summary is a file like the local batch's.
+    let text = std::fs::read_to_string(apart.join("batch.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["entries"].as_array().unwrap().len(), 4);
+    let header = |p: &Path| std::fs::read_to_string(p).unwrap().lines().next().unwrap().to_string();
+    assert_eq!(header(&apart.join("batch.csv")), header(&local.join("batch.csv")));
+    // Run again apart: the finished entries are reused.
+    let (rows, _, _) = run_entries(&entries[..1], &apart, 1, Some(1), &|_| {}).unwrap();
+    assert_eq!(rows[0].status, EntryStatus::Reused);
 }

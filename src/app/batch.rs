@@ -11,9 +11,12 @@
 //! `-2`, `-3`, ... when names repeat). Relative paths are relative to the manifest's folder.
 //!
 //! **Outputs**: `OUT/NAME/` holds what `replay` writes and `batch_entry.json` (the entry, its
-//! content hash, the matfusion version). A run writes into `OUT/.partial/NAME/` and renames
+//! content hash, the matfusion version). A run writes into `OUT/.partial/NAME.PID/` (PID the process's id) and renames
 //! it into place only when it succeeded, so `OUT/NAME/` is always a finished run.
-//! `OUT/batch.json` and `OUT/batch.csv` summarise every entry.
+//! `OUT/batch.json` and `OUT/batch.csv` summarise every entry; each entry's line is also
+//! recorded in `OUT/.rows/NAME.json` when it ends, so that entries run elsewhere (one per
+//! task of a Ray cluster, `scripts/ray/`, each `matfusion batch --only NAME`) are summarised
+//! by [`summarize`] as a local batch is.
 //!
 //! **Determinism**: each replay is a replay like any other (offline, keyed by its seed), so a
 //! sequence's materials do not depend on `jobs`, on the threads each job gets or on the
@@ -158,7 +161,7 @@ fn read_csv(text: &str) -> std::result::Result<Vec<BatchEntry>, String> {
 }
 
 /// How an entry ended.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum EntryStatus {
     /// Replayed now.
@@ -169,8 +172,9 @@ pub enum EntryStatus {
     Failed,
 }
 
-/// One entry's line of `batch.json` / `batch.csv`.
-#[derive(Clone, Debug, Serialize)]
+/// One entry's line of `batch.json` / `batch.csv`, also recorded on its own in
+/// `OUT/.rows/NAME.json` when the entry ends (what [`summarize`] reads).
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct BatchRow {
     /// The output folder's name.
     pub name: String,
@@ -190,6 +194,8 @@ pub struct BatchRow {
     pub warnings: String,
     /// Wall time of the replay (0 when reused), seconds.
     pub wall_s: f64,
+    /// When the entry's processing began, seconds since the Unix epoch.
+    pub started_unix: f64,
     /// With a `truth/materials.json`: errors of the materials ([`crate::app::bench::MaterialErrors`]).
     pub albedo_error: Option<f64>,
     /// Mean roughness error of the glossy objects.
@@ -277,27 +283,50 @@ pub struct BatchSummary {
 }
 
 /// Runs `entries` into `out`, `jobs` at a time (each replay with `cores / jobs` rayon
-/// threads, at least 1), calling `progress` as each entry ends; writes `batch.json` and
-/// `batch.csv`. Fails only when `out` cannot be written; entries that fail are recorded.
+/// threads, at least 1; `cores` default the machine's), calling `progress` as each entry
+/// ends; writes `batch.json` and `batch.csv`. Fails only when `out` cannot be written;
+/// entries that fail are recorded.
 pub fn run_batch(
     entries: &[BatchEntry],
     out: &Path,
     jobs: usize,
+    cores: Option<usize>,
     progress: &(dyn Fn(&BatchRow) + Sync),
 ) -> Result<BatchSummary> {
     let start = Instant::now();
+    let (rows, jobs, threads) = run_entries(entries, out, jobs, cores, progress)?;
+    write_summary(out, rows, jobs, threads, start.elapsed().as_secs_f64())
+}
+
+/// Runs `entries` into `out` as [`run_batch`] does, without writing the summary (another
+/// runner, such as a task of a cluster, ran them: [`summarize`] writes it from the rows each
+/// entry recorded). Returns the rows in order, the jobs and the threads per job.
+pub fn run_entries(
+    entries: &[BatchEntry],
+    out: &Path,
+    jobs: usize,
+    cores: Option<usize>,
+    progress: &(dyn Fn(&BatchRow) + Sync),
+) -> Result<(Vec<BatchRow>, usize, usize)> {
     std::fs::create_dir_all(out.join(".partial")).map_err(|e| Error::io(out, e))?;
+    std::fs::create_dir_all(out.join(ROWS)).map_err(|e| Error::io(out, e))?;
     let jobs = jobs.clamp(1, entries.len().max(1));
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let cores = cores.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let threads = (cores / jobs).max(1);
     let next = AtomicUsize::new(0);
     let rows: Mutex<Vec<Option<BatchRow>>> = Mutex::new(vec![None; entries.len()]);
+    let record_error: Mutex<Option<Error>> = Mutex::new(None);
     std::thread::scope(|s| {
         for _ in 0..jobs {
             s.spawn(|| loop {
                 let i = next.fetch_add(1, Ordering::Relaxed);
                 let Some(e) = entries.get(i) else { break };
                 let row = run_entry(e, out, threads);
+                if let Err(err) = record_row(out, &row) {
+                    if let Ok(mut r) = record_error.lock() {
+                        r.get_or_insert(err);
+                    }
+                }
                 progress(&row);
                 if let Ok(mut r) = rows.lock() {
                     r[i] = Some(row);
@@ -305,17 +334,75 @@ pub fn run_batch(
             });
         }
     });
-    let entries: Vec<BatchRow> = rows
+    if let Some(err) = record_error.into_inner().ok().flatten() {
+        return Err(err);
+    }
+    let rows = rows
         .into_inner()
         .map_err(|_| Error::Invalid("batch: a job panicked while recording".into()))?
         .into_iter()
         .flatten()
         .collect();
+    Ok((rows, jobs, threads))
+}
+
+/// The folder of `OUT` where each entry's row is recorded when it ends.
+const ROWS: &str = ".rows";
+
+/// Records `row` in `OUT/.rows/NAME.json`.
+fn record_row(out: &Path, row: &BatchRow) -> Result<()> {
+    let text = serde_json::to_string_pretty(row).map_err(|e| Error::Invalid(format!("batch row: {e}")))? + "\n";
+    write_atomic(&out.join(ROWS).join(format!("{}.json", row.name)), text.as_bytes())
+}
+
+/// Writes `batch.json` and `batch.csv` from the rows the entries recorded in `OUT/.rows/`
+/// (by whatever ran them), in manifest order, running nothing. An entry without a row is
+/// recorded failed ("no result recorded"); `jobs` and `threads_per_job` are the runner's,
+/// the wall time is the span from the first entry's start to the last one's end.
+pub fn summarize(entries: &[BatchEntry], out: &Path, jobs: usize, threads_per_job: usize) -> Result<BatchSummary> {
+    let mut rows = Vec::with_capacity(entries.len());
+    for e in entries {
+        let name = e.name.clone().unwrap_or_else(|| "sequence".into());
+        let path = out.join(ROWS).join(format!("{name}.json"));
+        let row = match std::fs::read(&path) {
+            Ok(bytes) => serde_json::from_slice::<BatchRow>(&bytes)
+                .map_err(|err| Error::Invalid(format!("{}: {err}", path.display())))?,
+            Err(_) => BatchRow {
+                name,
+                sequence: e.sequence.display().to_string(),
+                status: EntryStatus::Failed,
+                reason: "no result recorded".into(),
+                frames_in: 0,
+                frames_used: 0,
+                frames_skipped: 0,
+                warnings: String::new(),
+                wall_s: 0.0,
+                started_unix: 0.0,
+                albedo_error: None,
+                roughness_error: None,
+                specular_error: None,
+                hash: String::new(),
+            },
+        };
+        rows.push(row);
+    }
+    let timed: Vec<&BatchRow> = rows.iter().filter(|r| r.started_unix > 0.0).collect();
+    let first = timed.iter().map(|r| r.started_unix).fold(f64::INFINITY, f64::min);
+    let last = timed
+        .iter()
+        .map(|r| r.started_unix + r.wall_s)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let wall = if timed.is_empty() { 0.0 } else { last - first };
+    write_summary(out, rows, jobs, threads_per_job, wall)
+}
+
+/// Writes `batch.json` and `batch.csv` of `rows`.
+fn write_summary(out: &Path, entries: Vec<BatchRow>, jobs: usize, threads: usize, wall_s: f64) -> Result<BatchSummary> {
     let count = |st: EntryStatus| entries.iter().filter(|r| r.status == st).count();
     let summary = BatchSummary {
         jobs,
         threads_per_job: threads,
-        wall_s: start.elapsed().as_secs_f64(),
+        wall_s,
         done: count(EntryStatus::Done),
         reused: count(EntryStatus::Reused),
         failed: count(EntryStatus::Failed),
@@ -328,7 +415,7 @@ pub fn run_batch(
 }
 
 /// One entry: reused when its finished run has the same hash, else replayed into
-/// `.partial/NAME` and renamed into place.
+/// `.partial/NAME.PID` and renamed into place.
 fn run_entry(e: &BatchEntry, out: &Path, threads: usize) -> BatchRow {
     let name = e.name.clone().unwrap_or_else(|| "sequence".into());
     let mut row = BatchRow {
@@ -341,6 +428,9 @@ fn run_entry(e: &BatchEntry, out: &Path, threads: usize) -> BatchRow {
         frames_skipped: 0,
         warnings: String::new(),
         wall_s: 0.0,
+        started_unix: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64()),
         albedo_error: None,
         roughness_error: None,
         specular_error: None,
@@ -362,7 +452,10 @@ fn run_entry(e: &BatchEntry, out: &Path, threads: usize) -> BatchRow {
             return row;
         }
     }
-    let partial = out.join(".partial").join(&name);
+    // A folder of this process's own: a run of the same entry that a lost worker left
+    // behind may still be writing its own (until it is killed with its worker).
+    remove_stale_partials(out, &name);
+    let partial = out.join(".partial").join(format!("{name}.{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&partial);
     let t = Instant::now();
     let budget = e.budget.parse::<Budget>().unwrap_or_default();
@@ -394,7 +487,48 @@ fn run_entry(e: &BatchEntry, out: &Path, threads: usize) -> BatchRow {
             let _ = std::fs::remove_dir_all(&partial);
         }
     }
+    // Again at the end: a lost run that was still dying when this one began.
+    remove_stale_partials(out, &name);
     row
+}
+
+/// True when process `pid` has ended (no `/proc/PID`, or a zombie not yet reaped).
+fn process_gone(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        // The state follows the parenthesised command name, which may hold spaces.
+        Ok(stat) => stat
+            .rsplit_once(')')
+            .is_some_and(|(_, rest)| rest.trim_start().starts_with('Z')),
+        Err(_) => true,
+    }
+}
+
+/// Removes `OUT/.partial/NAME.PID` folders of processes that no longer run (on Linux, by
+/// `/proc`; elsewhere those of this process only).
+fn remove_stale_partials(out: &Path, name: &str) {
+    let Ok(rd) = std::fs::read_dir(out.join(".partial")) else {
+        return;
+    };
+    let proc_fs = Path::new("/proc/self").exists();
+    for ent in rd.flatten() {
+        let file = ent.file_name();
+        let Some(pid) = file
+            .to_str()
+            .and_then(|f| f.strip_prefix(name))
+            .and_then(|f| f.strip_prefix('.'))
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        let gone = if proc_fs {
+            process_gone(pid)
+        } else {
+            pid == std::process::id()
+        };
+        if gone {
+            let _ = std::fs::remove_dir_all(ent.path());
+        }
+    }
 }
 
 fn write_entry(dir: &Path, e: &BatchEntry, hash: &str) -> Result<()> {

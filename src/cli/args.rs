@@ -281,6 +281,19 @@ pub struct BatchArgs {
     /// Sequences replayed at once (each gets cores / JOBS threads).
     #[arg(long, default_value_t = 1)]
     pub jobs: usize,
+    /// Run only the entry of this name (repeatable), leaving OUT/batch.json as it is: its
+    /// line goes to OUT/.rows/NAME.json. What a cluster's task runs (scripts/ray/).
+    #[arg(long, value_name = "NAME", conflicts_with_all = ["summarize", "list"])]
+    pub only: Vec<String>,
+    /// Run nothing: write OUT/batch.json and OUT/batch.csv from the lines the entries
+    /// recorded in OUT/.rows/ (an entry without one is recorded failed). JOBS and --threads
+    /// are recorded as the runner's.
+    #[arg(long, conflicts_with = "list")]
+    pub summarize: bool,
+    /// Run nothing: print the manifest's entries as resolved (output names, paths, seeds),
+    /// one JSON object per line.
+    #[arg(long)]
+    pub list: bool,
 }
 
 /// Arguments of `matfusion inspect`.

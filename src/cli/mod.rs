@@ -31,7 +31,7 @@ pub fn run() -> Result<()> {
         Command::Export(a) => misc::export(&a),
         Command::Render(a) => render::render(&a),
         Command::Replay(a) => replay::replay(&a, cli.threads),
-        Command::Batch(a) => replay::batch(&a),
+        Command::Batch(a) => replay::batch(&a, cli.threads),
         Command::Inspect(a) => misc::inspect(&a),
         Command::Ldr(a) => misc::ldr(&a),
         Command::Live(a) => replay::live(&a, cli.threads),

@@ -96,12 +96,43 @@ pub fn replay(a: &ReplayArgs, threads: Option<usize>) -> Result<()> {
 }
 
 /// `matfusion batch`.
-pub fn batch(a: &BatchArgs) -> Result<()> {
-    use matfusion::app::batch::{read_manifest, run_batch, EntryStatus};
+pub fn batch(a: &BatchArgs, threads: Option<usize>) -> Result<()> {
+    use matfusion::app::batch::{read_manifest, run_batch, run_entries, summarize, EntryStatus};
     if a.jobs == 0 {
         bail!("--jobs must be at least 1");
     }
-    let entries = read_manifest(&a.manifest)?;
+    let mut entries = read_manifest(&a.manifest)?;
+    if a.list {
+        for e in &entries {
+            println!("{}", serde_json::to_string(e)?);
+        }
+        return Ok(());
+    }
+    if a.summarize {
+        let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+        let s = summarize(&entries, &a.out, a.jobs, threads)?;
+        println!(
+            "batch {} -> {}: {} done, {} reused, {} failed (summarised from {})",
+            a.manifest.display(),
+            a.out.display(),
+            s.done,
+            s.reused,
+            s.failed,
+            a.out.join(".rows").display()
+        );
+        return Ok(());
+    }
+    if !a.only.is_empty() {
+        let known: Vec<String> = entries.iter().filter_map(|e| e.name.clone()).collect();
+        if let Some(unknown) = a.only.iter().find(|n| !known.contains(n)) {
+            bail!(
+                "--only {unknown}: {} has no entry of that name (names: {})",
+                a.manifest.display(),
+                known.join(", ")
+            );
+        }
+        entries.retain(|e| e.name.as_ref().is_some_and(|n| a.only.contains(n)));
+    }
     let pb = progress_bar(entries.len() as u64, "batch");
     let report = |r: &matfusion::app::batch::BatchRow| {
         pb.inc(1);
@@ -116,7 +147,20 @@ pub fn batch(a: &BatchArgs) -> Result<()> {
             pb.println(line);
         }
     };
-    let s = run_batch(&entries, &a.out, a.jobs, &report)?;
+    if !a.only.is_empty() {
+        let (rows, _, _) = run_entries(&entries, &a.out, a.jobs, threads, &report)?;
+        pb.finish_and_clear();
+        let failed = rows.iter().filter(|r| r.status == EntryStatus::Failed).count();
+        if failed > 0 {
+            bail!(
+                "{failed} of {} sequences failed (reasons in {})",
+                rows.len(),
+                a.out.join(".rows").display()
+            );
+        }
+        return Ok(());
+    }
+    let s = run_batch(&entries, &a.out, a.jobs, threads, &report)?;
     pb.finish_and_clear();
     println!(
         "batch {} -> {}: {} done, {} reused, {} failed, {} at a time ({} threads each), wall {:.1} s; {}",
