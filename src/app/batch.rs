@@ -206,6 +206,29 @@ pub struct BatchRow {
     pub hash: String,
 }
 
+impl BatchRow {
+    /// The line of entry `e` (output folder `name`) before anything is known of its run:
+    /// failed, no reason yet, nothing counted; begun at `started_unix`.
+    fn failed(name: String, e: &BatchEntry, started_unix: f64) -> Self {
+        BatchRow {
+            name,
+            sequence: e.sequence.display().to_string(),
+            status: EntryStatus::Failed,
+            reason: String::new(),
+            frames_in: 0,
+            frames_used: 0,
+            frames_skipped: 0,
+            warnings: String::new(),
+            wall_s: 0.0,
+            started_unix,
+            albedo_error: None,
+            roughness_error: None,
+            specular_error: None,
+            hash: String::new(),
+        }
+    }
+}
+
 /// The content hash of an entry: its options, the matfusion version, and the bytes of every
 /// file of the sequence folder (paths in sorted order, `truth/` and `holdout/` left out: the
 /// estimator never reads them) and of the mesh. FNV-1a, 64 bits.
@@ -368,20 +391,8 @@ pub fn summarize(entries: &[BatchEntry], out: &Path, jobs: usize, threads_per_jo
             Ok(bytes) => serde_json::from_slice::<BatchRow>(&bytes)
                 .map_err(|err| Error::Invalid(format!("{}: {err}", path.display())))?,
             Err(_) => BatchRow {
-                name,
-                sequence: e.sequence.display().to_string(),
-                status: EntryStatus::Failed,
                 reason: "no result recorded".into(),
-                frames_in: 0,
-                frames_used: 0,
-                frames_skipped: 0,
-                warnings: String::new(),
-                wall_s: 0.0,
-                started_unix: 0.0,
-                albedo_error: None,
-                roughness_error: None,
-                specular_error: None,
-                hash: String::new(),
+                ..BatchRow::failed(name, e, 0.0)
             },
         };
         rows.push(row);
@@ -418,24 +429,10 @@ fn write_summary(out: &Path, entries: Vec<BatchRow>, jobs: usize, threads: usize
 /// `.partial/NAME.PID` and renamed into place.
 fn run_entry(e: &BatchEntry, out: &Path, threads: usize) -> BatchRow {
     let name = e.name.clone().unwrap_or_else(|| "sequence".into());
-    let mut row = BatchRow {
-        name: name.clone(),
-        sequence: e.sequence.display().to_string(),
-        status: EntryStatus::Failed,
-        reason: String::new(),
-        frames_in: 0,
-        frames_used: 0,
-        frames_skipped: 0,
-        warnings: String::new(),
-        wall_s: 0.0,
-        started_unix: std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0.0, |d| d.as_secs_f64()),
-        albedo_error: None,
-        roughness_error: None,
-        specular_error: None,
-        hash: String::new(),
-    };
+    let started = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64());
+    let mut row = BatchRow::failed(name.clone(), e, started);
     let hash = match entry_hash(e) {
         Ok(h) => format!("{h:016x}"),
         Err(err) => {
@@ -570,4 +567,34 @@ fn fill_from_outputs(row: &mut BatchRow, e: &BatchEntry, dir: &Path) {
         }
     }
     row.warnings = warnings.join("; ");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_process_that_is_gone_is_told_from_one_that_runs() {
+        assert!(!process_gone(std::process::id()), "this process runs");
+        let mut child = std::process::Command::new("true").spawn().expect("spawn true");
+        let pid = child.id();
+        child.wait().expect("wait");
+        assert!(process_gone(pid), "a reaped child is gone");
+        assert!(process_gone(u32::MAX - 1), "no such pid");
+    }
+
+    #[test]
+    fn stale_partials_of_gone_processes_are_removed_and_live_ones_kept() {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let p = tmp.path().join(".partial");
+        let mine = p.join(format!("a.{}", std::process::id()));
+        let gone = p.join(format!("a.{}", u32::MAX - 1));
+        let other = p.join(format!("ab.{}", u32::MAX - 1));
+        for d in [&mine, &gone, &other] {
+            std::fs::create_dir_all(d).expect("mkdir");
+        }
+        remove_stale_partials(tmp.path(), "a");
+        assert!(mine.exists() && !gone.exists(), "only the gone process's folder of a");
+        assert!(other.exists(), "another entry's folder is not touched");
+    }
 }
