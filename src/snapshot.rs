@@ -84,8 +84,14 @@ impl ClippedLight {
     /// The largest relative one-sigma uncertainty of its emission over the channels
     /// (`emission_sigma / emission`; meaningful when `constrained`).
     pub fn relative_sigma(&self) -> f32 {
-        crate::stats::max_relative_sigma(self.emission_sigma, self.emission)
+        max_relative_sigma(self.emission_sigma, self.emission)
     }
+}
+
+/// The largest relative one-sigma uncertainty over the channels of a radiance,
+/// `sigma[c] / value[c]` (a zero channel counts as 1e-12, so an uncertain zero is large).
+pub fn max_relative_sigma(sigma: [f32; 3], value: [f32; 3]) -> f32 {
+    (0..3).map(|c| sigma[c] / value[c].max(1e-12)).fold(0.0f32, f32::max)
 }
 
 /// Light inferred on one object no frame saw ([`LightReport::inferred`]).

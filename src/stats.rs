@@ -28,12 +28,6 @@ impl OrderValue for f64 {
     }
 }
 
-/// The largest relative one-sigma uncertainty over the channels of a radiance,
-/// `sigma[c] / value[c]` (a zero channel counts as 1e-12, so an uncertain zero is large).
-pub fn max_relative_sigma(sigma: [f32; 3], value: [f32; 3]) -> f32 {
-    (0..3).map(|c| sigma[c] / value[c].max(1e-12)).fold(0.0f32, f32::max)
-}
-
 /// The median of values sorted ascending: the middle value, or the mean of the two middle
 /// values for an even count; `None` when there are none.
 pub fn median_of_sorted<T: OrderValue>(sorted: &[T]) -> Option<T> {

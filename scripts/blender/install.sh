@@ -5,12 +5,8 @@
 set -euo pipefail
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 REPO="$(cd "$HERE/../.." && pwd)"
-VENV="$REPO/.venv-blender"
-PY="${PYTHON:-$(command -v python3.11 || command -v python3)}"
-if [ ! -x "$VENV/bin/python" ]; then
-    "$PY" -c 'import sys; assert sys.version_info[:2] == (3, 11), f"bpy 4.2 needs Python 3.11, {sys.executable} is {sys.version.split()[0]}"'
-    echo "[blender/install] creating $VENV with $PY" >&2
-    "$PY" -m venv "$VENV"
-fi
-"$VENV/bin/python" -m pip install -q --disable-pip-version-check -r "$HERE/requirements.txt"
-"$VENV/bin/python" -c "import bpy; print('[blender/install] bpy', bpy.app.version_string)" >&2
+source "$HERE/../pinned_venv.sh"
+pinned_venv blender/install "$REPO/.venv-blender" "$HERE/requirements.txt" \
+    "${PYTHON:-$(command -v python3.11 || command -v python3)}" \
+    'import sys; assert sys.version_info[:2] == (3, 11), f"bpy 4.2 needs Python 3.11, {sys.executable} is {sys.version.split()[0]}"'
+"$REPO/.venv-blender/bin/python" -c "import bpy; print('[blender/install] bpy', bpy.app.version_string)" >&2

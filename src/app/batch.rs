@@ -11,8 +11,10 @@
 //! `-2`, `-3`, ... when names repeat). Relative paths are relative to the manifest's folder.
 //!
 //! **Outputs**: `OUT/NAME/` holds what `replay` writes and `batch_entry.json` (the entry, its
-//! content hash, the matfusion version). A run writes into `OUT/.partial/NAME.PID/` (PID the process's id) and renames
-//! it into place only when it succeeded, so `OUT/NAME/` is always a finished run.
+//! content hash, the matfusion version). A run writes into `OUT/.partial/NAME.PID/` (PID
+//! the process's id) and renames it into place only when it succeeded, so `OUT/NAME/` is
+//! always a finished run; partial folders of processes that are gone are removed when
+//! their entry runs again.
 //! `OUT/batch.json` and `OUT/batch.csv` summarise every entry; each entry's line is also
 //! recorded in `OUT/.rows/NAME.json` when it ends, so that entries run elsewhere (one per
 //! task of a Ray cluster, `scripts/ray/`, each `matfusion batch --only NAME`) are summarised

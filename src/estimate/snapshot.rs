@@ -96,7 +96,7 @@ fn clipped_rel_sigma(clipped: &LightBalance) -> f32 {
             if clipped.unconstrained.contains(&x.object) {
                 1.0
             } else {
-                crate::stats::max_relative_sigma(x.sigma.to_array(), x.emission.to_array()).min(1.0)
+                crate::snapshot::max_relative_sigma(x.sigma.to_array(), x.emission.to_array()).min(1.0)
             }
         })
         .fold(0.0f32, f32::max)
