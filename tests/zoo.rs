@@ -226,3 +226,60 @@ fn z40_a_partly_seen_window_lights_the_room() {
         }
     }
 }
+
+/// Copies the frames, depth maps and metadata of zoo scene `name` into `dst`, every frame's
+/// pixels multiplied by `1 + s z` (`z` standard normal, keyed per pixel): a known relative
+/// pixel noise added to the renderer's own.
+fn copy_with_noise(name: &str, dst: &Path, s: f32) {
+    use matfusion::io::image::{read_exr, write_exr, ExrCompression, ExrPrecision};
+    let src = scene(name);
+    std::fs::create_dir_all(dst.join("results")).unwrap();
+    for f in ["cam_params.json", "traj.txt"] {
+        std::fs::copy(src.join(f), dst.join(f)).unwrap();
+    }
+    for entry in std::fs::read_dir(src.join("results")).unwrap() {
+        let p = entry.unwrap().path();
+        let file = p.file_name().unwrap().to_string_lossy().into_owned();
+        if !file.ends_with(".exr") {
+            std::fs::copy(&p, dst.join("results").join(&file)).unwrap();
+            continue;
+        }
+        let mut img = read_exr(&p).unwrap();
+        let frame: u64 = file
+            .trim_start_matches("frame")
+            .trim_end_matches(".exr")
+            .parse()
+            .unwrap();
+        let mut rng = matfusion::rng::Pcg32::keyed(7, &[frame]);
+        for px in img.pixels.iter_mut() {
+            let (u1, u2) = (rng.next_f32().max(1e-7), rng.next_f32());
+            let z = (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos();
+            *px *= 1.0 + s * z;
+        }
+        write_exr(
+            dst.join("results").join(&file),
+            &img,
+            ExrPrecision::Float,
+            ExrCompression::ZIP16,
+        )
+        .unwrap();
+    }
+}
+
+/// The frames' pixel noise that `bench zoo` reports (and `inspect` prints) is measured
+/// from the frames alone: on a zoo scene with a known relative noise added to every pixel,
+/// it reads the quadrature sum of the renderer's and the added noise.
+#[test]
+fn pixel_noise_measures_noise_added_to_a_zoo_scene() {
+    use matfusion::app::bench::zoo::frame_noise;
+    let own = frame_noise(&*open_sequence(scene("z40")).unwrap(), 4).unwrap();
+    assert!(own > 0.0 && own < 0.1, "z40's own noise {own}");
+    for s in [0.05f32, 0.2] {
+        let dir = tempfile::tempdir().unwrap();
+        copy_with_noise("z40", dir.path(), s);
+        let got = frame_noise(&*open_sequence(dir.path()).unwrap(), 4).unwrap();
+        let want = (own * own + (s * s) as f64).sqrt();
+        println!("z40 noise {own:.4} + {s}: measured {got:.4}, expected {want:.4}");
+        assert!((got / want - 1.0).abs() < 0.15, "measured {got}, expected {want}");
+    }
+}

@@ -53,6 +53,9 @@ pub struct SequenceSummary {
     pub first_frames: Vec<FrameSummary>,
     /// `SEQ/mesh.ply`'s triangles and objects, when it exists.
     pub mesh: Option<(usize, usize)>,
+    /// The relative pixel noise of the first frames ([`crate::eval::noise`]), when they have
+    /// depth maps of their own size.
+    pub pixel_noise: Option<f64>,
 }
 
 /// Describes the sequence in `seq`: layout, frames, intrinsics, poses, the first frames.
@@ -65,11 +68,17 @@ pub fn inspect(seq: &Path) -> Result<SequenceSummary> {
             hi = hi.max(p.centre());
         }
     }
+    let mut residuals = Vec::new();
     let first_frames = (0..reader.len().min(3))
         .map(|i| {
             let t = Instant::now();
             let decoded = reader
                 .read_frame(i)
+                .inspect(|f| {
+                    if let Some(d) = &f.depth {
+                        residuals.extend(crate::eval::noise::smooth_residuals(&f.image, d, 0.1));
+                    }
+                })
                 .map(|f| DecodedFrame {
                     timestamp: f.timestamp,
                     mean_radiance: f.image.mean(),
@@ -97,5 +106,6 @@ pub fn inspect(seq: &Path) -> Result<SequenceSummary> {
         centres: (lo, hi),
         first_frames,
         mesh,
+        pixel_noise: crate::eval::noise::relative_noise(&mut residuals),
     })
 }

@@ -251,4 +251,5 @@ pub fn print_zoo_summary(s: &ZooSummary) {
     sh("runs with unseen emitters, light accepted", &s.unseen_light_accepted);
     d("unexplained light (unseen emitters)", &s.unexplained_unseen);
     sh("runs with all light seen, light inferred", &s.false_inferred_light);
+    d("frames' relative pixel noise", &s.pixel_noise);
 }

@@ -65,7 +65,7 @@ pub fn export_scene(a: &ExportSceneArgs) -> Result<()> {
     Ok(())
 }
 
-/// `matfusion inspect`.
+/// `matfusion ldr`.
 pub fn ldr(a: &LdrArgs) -> Result<()> {
     use matfusion::app::ldr::{convert_to_ldr, Exposure, LdrOptions};
     let opts = LdrOptions {
@@ -91,6 +91,7 @@ pub fn ldr(a: &LdrArgs) -> Result<()> {
     Ok(())
 }
 
+/// `matfusion inspect`.
 pub fn inspect(a: &InspectArgs) -> Result<()> {
     let s = matfusion::app::inspect::inspect(&a.seq)?;
     let k = s.intrinsics;
@@ -119,6 +120,13 @@ pub fn inspect(a: &InspectArgs) -> Result<()> {
             ),
             Err(e) => println!("  frame {}: {e}", f.index),
         }
+    }
+    if let Some(n) = s.pixel_noise {
+        println!(
+            "  pixel noise: {:.1} % of the radiance (smooth surfaces of these frames; a lobe's view dependence \
+             much below it is hard to tell from noise)",
+            100.0 * n
+        );
     }
     if let Some((triangles, objects)) = s.mesh {
         println!("  mesh: {triangles} triangles, {objects} objects");

@@ -10,11 +10,13 @@
 //!   improvements and deteriorations).
 //! - [`display`]: tone mapping for display, normalisation of L2 maps, side-by-side strips.
 //! - [`magma`]: the magma colour map for showing error maps.
+//! - [`noise`]: the relative pixel noise of captured frames, from the frames alone.
 
 pub mod display;
 pub mod flip;
 pub mod magma;
 pub mod metrics;
+pub mod noise;
 
 pub use flip::{
     hdr_flip, ldr_flip, EvalError, ExposureRange, FlipOptions, FlipResult, ToneMapper, DEFAULT_PIXELS_PER_DEGREE,

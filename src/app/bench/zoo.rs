@@ -365,6 +365,9 @@ pub struct RunRow {
     pub light_accepted: bool,
     /// The snapshot's unexplained-light share.
     pub unexplained_light: f64,
+    /// The frames' relative pixel noise ([`crate::eval::noise`]; every 4th frame): what bounds
+    /// how weak a lobe can be told from noise. NaN without depth maps.
+    pub pixel_noise: f64,
 }
 
 /// Median, 90th percentile and maximum of a set of values (nearest rank), and its size.
@@ -450,6 +453,8 @@ pub struct ZooSummary {
     pub unexplained_unseen: Distribution,
     /// Runs of scenes whose every emitter some frame sees that inferred light anyway.
     pub false_inferred_light: Share,
+    /// The frames' relative pixel noise over the runs ([`RunRow::pixel_noise`]).
+    pub pixel_noise: Distribution,
 }
 
 /// The summary of `rows` (every object of every run) and `runs`; `vertex` the textured
@@ -512,7 +517,21 @@ pub fn summarise(rows: &[ObjectRow], runs: &[RunRow], vertex: &[f64]) -> ZooSumm
             hits: seen().filter(|r| r.light_accepted).count(),
             of: seen().count(),
         },
+        pixel_noise: Distribution::of(runs.iter().map(|r| r.pixel_noise)),
     }
+}
+
+/// The relative pixel noise of every `every`-th frame of `seq` ([`crate::eval::noise`]),
+/// pixels darker than a tenth of their frame's mean left out; NaN without depth maps.
+pub fn frame_noise(seq: &dyn crate::io::sequence::SequenceReader, every: usize) -> Result<f64> {
+    let mut residuals = Vec::new();
+    for i in (0..seq.len()).step_by(every.max(1)) {
+        let f = seq.read_frame(i)?;
+        if let Some(d) = &f.depth {
+            residuals.extend(crate::eval::noise::smooth_residuals(&f.image, d, 0.1));
+        }
+    }
+    Ok(crate::eval::noise::relative_noise(&mut residuals).unwrap_or(f64::NAN))
 }
 
 /// Mean HDR-FLIP of `scene`'s held-out views rendered with `snap` as `which`.
@@ -566,6 +585,7 @@ pub fn zoo(o: &ZooOptions, progress: &mut dyn FnMut(usize, usize, &RunRow)) -> R
         };
         let truth = read_zoo_truth(scene)?;
         let (mesh, _) = load_mesh(&scene.join("mesh.ply"))?;
+        let pixel_noise = frame_noise(&*open_sequence(scene)?, 4)?;
         for &seed in &o.seeds {
             let tmp = o.out.join("runs").join(format!("{}-{seed}", truth.scene));
             let opts = PipelineOptions {
@@ -632,6 +652,7 @@ pub fn zoo(o: &ZooOptions, progress: &mut dyn FnMut(usize, usize, &RunRow)) -> R
                     .sum(),
                 light_accepted: snap.light.accepted,
                 unexplained_light: snap.light.unexplained as f64,
+                pixel_noise,
             };
             objects.extend(rows);
             vertex.extend(v);
