@@ -26,6 +26,7 @@ import json
 import math
 import os
 import struct
+import shutil
 import subprocess
 import sys
 import time
@@ -303,7 +304,8 @@ def main():
 
 if __name__ == "__main__":
     # bpy 4.2 crashes in its interpreter shutdown after an import (signal 11 whatever the
-    # outcome): leave with the checks' status without running it.
+    # outcome): leave with the checks' status without running it, removing the temporary
+    # folder that the shutdown would have removed (/tmp/blender_XXXXXX).
     code = 0
     try:
         main()
@@ -315,4 +317,5 @@ if __name__ == "__main__":
         code = 1
     sys.stdout.flush()
     sys.stderr.flush()
+    shutil.rmtree(bpy.app.tempdir, ignore_errors=True)
     os._exit(code)
