@@ -52,6 +52,12 @@ impl Pcg32 {
         (self.next_u32() >> 8) as f32 * (1.0 / 16_777_216.0)
     }
 
+    /// A standard normal float (Box-Muller from two uniforms, the first kept above 1e-7).
+    pub fn next_standard_normal(&mut self) -> f32 {
+        let (u1, u2) = (self.next_f32().max(1e-7), self.next_f32());
+        (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+    }
+
     /// A uniform double in [0, 1).
     #[inline]
     pub fn next_f64(&mut self) -> f64 {

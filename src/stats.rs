@@ -28,6 +28,10 @@ impl OrderValue for f64 {
     }
 }
 
+/// The median absolute deviation's scale to a normal distribution's standard deviation
+/// (`1 / Phi^-1(3/4)`): `sigma = MAD_TO_SIGMA * MAD` for normal samples.
+pub const MAD_TO_SIGMA: f64 = 1.4826;
+
 /// The median of values sorted ascending: the middle value, or the mean of the two middle
 /// values for an even count; `None` when there are none.
 pub fn median_of_sorted<T: OrderValue>(sorted: &[T]) -> Option<T> {

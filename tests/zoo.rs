@@ -252,9 +252,7 @@ fn copy_with_noise(name: &str, dst: &Path, s: f32) {
             .unwrap();
         let mut rng = matfusion::rng::Pcg32::keyed(7, &[frame]);
         for px in img.pixels.iter_mut() {
-            let (u1, u2) = (rng.next_f32().max(1e-7), rng.next_f32());
-            let z = (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos();
-            *px *= 1.0 + s * z;
+            *px *= 1.0 + s * rng.next_standard_normal();
         }
         write_exr(
             dst.join("results").join(&file),

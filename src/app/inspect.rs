@@ -76,7 +76,11 @@ pub fn inspect(seq: &Path) -> Result<SequenceSummary> {
                 .read_frame(i)
                 .inspect(|f| {
                     if let Some(d) = &f.depth {
-                        residuals.extend(crate::eval::noise::smooth_residuals(&f.image, d, 0.1));
+                        residuals.extend(crate::eval::noise::smooth_residuals(
+                            &f.image,
+                            d,
+                            crate::eval::noise::MIN_LUMINANCE,
+                        ));
                     }
                 })
                 .map(|f| DecodedFrame {

@@ -438,7 +438,8 @@ impl RadianceField {
         let mut dev: Vec<f32> = ys.iter().map(|y| (y - med).abs()).collect();
         let mad = crate::stats::median(&mut dev).unwrap_or(0.0);
         let n = ys.len();
-        let sigma = (1.4826 * mad_small_sample_factor(n) * mad).max(o.rel_noise_floor * med.abs());
+        let sigma =
+            (crate::stats::MAD_TO_SIGMA as f32 * mad_small_sample_factor(n) * mad).max(o.rel_noise_floor * med.abs());
         // Below `MIN_TRIM_SAMPLES` nothing tells an outlier from noise: keep every sample.
         let cut = if n < MIN_TRIM_SAMPLES {
             f32::INFINITY

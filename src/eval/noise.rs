@@ -19,13 +19,22 @@ use crate::frame::{DepthMap, HdrImage};
 /// depth): 0.2 %, a plane tilted up to some 80 degrees at the zoo's pixel pitch.
 pub const SMOOTH_DEPTH: f32 = 0.002;
 
+/// The darkest neighbourhood [`smooth_residuals`] takes by default, relative to its frame's
+/// mean luminance: a tenth.
+pub const MIN_LUMINANCE: f32 = 0.1;
+
 /// Relative residuals `(L - mean of 4 neighbours) / mean` of the smooth pixels of one frame
-/// (module docs); empty when `depth` is missing or of another size than `image`. Pixels
-/// darker than `min_luminance` (relative to the frame's mean) are left out: their relative
-/// noise says little about lit surfaces.
+/// (module docs); empty when `depth` is of another size than `image` (or either holds
+/// another number of values than its size says). Neighbourhoods darker than
+/// `min_luminance` (relative to the frame's mean) are left out: their relative noise says
+/// little about lit surfaces.
 pub fn smooth_residuals(image: &HdrImage, depth: &DepthMap, min_luminance: f32) -> Vec<f32> {
     let (w, h) = (image.width as usize, image.height as usize);
-    if depth.width as usize != w || depth.height as usize != h || w < 3 || h < 3 {
+    let sizes_agree = depth.width as usize == w
+        && depth.height as usize == h
+        && depth.depth_m.len() == w * h
+        && image.pixels.len() == w * h;
+    if !sizes_agree || w < 3 || h < 3 {
         return Vec::new();
     }
     let lum: Vec<f32> = image.pixels.iter().map(|&p| luminance(p)).collect();
@@ -55,14 +64,11 @@ pub fn smooth_residuals(image: &HdrImage, depth: &DepthMap, min_luminance: f32) 
 }
 
 /// The relative pixel noise (module docs) from the residuals of [`smooth_residuals`], over
-/// any number of frames; `None` without residuals.
+/// any number of frames (replaced by their absolute values); `None` without residuals.
 pub fn relative_noise(residuals: &mut [f32]) -> Option<f64> {
-    if residuals.is_empty() {
-        return None;
-    }
-    let mid = residuals.len() / 2;
-    let (_, m, _) = residuals.select_nth_unstable_by(mid, |a, b| a.abs().total_cmp(&b.abs()));
-    Some(1.4826 * m.abs() as f64 / 1.25f64.sqrt())
+    residuals.iter_mut().for_each(|r| *r = r.abs());
+    let mad = crate::stats::median(residuals)?;
+    Some(crate::stats::MAD_TO_SIGMA * mad as f64 / 1.25f64.sqrt())
 }
 
 #[cfg(test)]
@@ -81,9 +87,7 @@ mod tests {
         for y in 0..h {
             for x in 0..w {
                 let base = 0.2 + 0.3 * x as f32 / w as f32 + 0.1 * y as f32 / h as f32;
-                // Box-Muller.
-                let (u1, u2) = (rng.next_f32().max(1e-7), rng.next_f32());
-                let z = (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos();
+                let z = rng.next_standard_normal();
                 img.pixels[(y * w + x) as usize] = Rgb::splat(base * (1.0 + s * z));
                 depth.push(2.0 + 0.01 * x as f32 + 0.005 * y as f32);
             }

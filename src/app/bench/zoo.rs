@@ -522,13 +522,18 @@ pub fn summarise(rows: &[ObjectRow], runs: &[RunRow], vertex: &[f64]) -> ZooSumm
 }
 
 /// The relative pixel noise of every `every`-th frame of `seq` ([`crate::eval::noise`]),
-/// pixels darker than a tenth of their frame's mean left out; NaN without depth maps.
+/// pixels darker than [`crate::eval::noise::MIN_LUMINANCE`] left out; NaN without depth
+/// maps.
 pub fn frame_noise(seq: &dyn crate::io::sequence::SequenceReader, every: usize) -> Result<f64> {
     let mut residuals = Vec::new();
     for i in (0..seq.len()).step_by(every.max(1)) {
         let f = seq.read_frame(i)?;
         if let Some(d) = &f.depth {
-            residuals.extend(crate::eval::noise::smooth_residuals(&f.image, d, 0.1));
+            residuals.extend(crate::eval::noise::smooth_residuals(
+                &f.image,
+                d,
+                crate::eval::noise::MIN_LUMINANCE,
+            ));
         }
     }
     Ok(crate::eval::noise::relative_noise(&mut residuals).unwrap_or(f64::NAN))
