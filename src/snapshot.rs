@@ -280,8 +280,39 @@ pub struct MaterialSnapshot {
     /// Whether the light seen accounts for the observed radiance, and the light inferred
     /// where it does not.
     pub light: LightReport,
+    /// What the end-of-stream completion spent before this snapshot (the final snapshot
+    /// of a stream; `None` for the snapshots during it).
+    pub finish: Option<FinishSummary>,
     /// The mesh the estimate is defined on (shared, never copied).
     pub mesh: Arc<Mesh>,
+}
+
+/// What the completion at the end of a stream spent, in the order it spends it (the
+/// pipeline's finish phase, `crate::pipeline`): initial irradiance samples of observed
+/// elements the per-frame budget deferred, top-ups of the glossy objects' BRDF
+/// observations, radiosity rays of unobserved elements, then refinement of the irradiance
+/// where it is most uncertain. Counts only, no timing (`metrics.json` has the times), so
+/// that a replay of a run's recorded decisions reproduces it.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FinishSummary {
+    /// Steps done (each casts a bounded number of rays; a time-bounded finish stops between
+    /// two).
+    pub steps: u64,
+    /// Whether it ran to the end: every deferred piece of work done (and, time-bounded, the
+    /// refinement at its target or at the cache's bound). False: stopped by its time budget.
+    pub complete: bool,
+    /// Rays cast for initial samples (cosine and next-event) of observed elements.
+    pub initial_rays: u64,
+    /// Rays cast for glossy objects' BRDF top-ups.
+    pub brdf_rays: u64,
+    /// Radiosity rays cast for unobserved elements.
+    pub unobserved_rays: u64,
+    /// Rays cast refining the irradiance of observed elements.
+    pub refine_rays: u64,
+    /// Observed elements still without their initial samples (no albedo) after it.
+    pub elements_pending: u64,
+    /// Glossy objects whose BRDF observations could take more top-ups after it.
+    pub glossy_pending: u64,
 }
 
 #[derive(Serialize)]
@@ -294,6 +325,8 @@ struct MaterialsDoc<'a> {
     #[serde(skip_serializing_if = "Option::is_none")]
     up: Option<UpDirection>,
     light: &'a LightReport,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    finish: Option<&'a FinishSummary>,
     objects: &'a [ObjectEstimate],
 }
 
@@ -307,6 +340,7 @@ impl MaterialSnapshot {
             view: self.view,
             up: self.up,
             light: &self.light,
+            finish: self.finish.as_ref(),
             objects: &self.objects,
         };
         serde_json::to_string_pretty(&doc).expect("materials serialise") + "\n"

@@ -344,9 +344,17 @@ fn a_realtime_run_is_reproduced_from_its_recorded_decisions() {
     opts.realtime = true;
     opts.channel_capacity = 1;
     opts.extra_delay_per_frame = Duration::from_millis(45);
+    // A finish long enough to take steps (bounded by time, so they are recorded).
+    opts.finish = Some(Duration::from_secs(5));
     let r = replay(&sample(), live.path(), opts.clone());
     let d = &r.metrics.decisions;
     assert!(d.adaptive);
+    assert_eq!(d.finish.len(), 1, "one end of stream, one finish: {:?}", d.finish);
+    assert!(d.finish[0] > 0, "the finish took no step");
+    assert_eq!(
+        json(&live.path().join("materials.json"))["finish"]["steps"],
+        d.finish[0]
+    );
     assert!(d.scale.iter().any(|c| c.scale < 1.0), "{:?}", d.scale);
     assert!(!d.dropped.is_empty(), "{:?}", r.metrics.frames);
     let verdicts = d.verdicts.as_ref().expect("real time records its verdicts");
@@ -386,6 +394,71 @@ fn a_realtime_run_is_reproduced_from_its_recorded_decisions() {
         d.scale.iter().map(|c| (c.frame, c.scale)).collect::<Vec<_>>()
     );
     assert_eq!(d2.verdicts, d.verdicts);
+    assert_eq!(d2.finish, d.finish);
+}
+
+/// The end of a real-time stream: without a finish the deferred work stays undone and
+/// the final snapshot says how much; a complete finish leaves nothing undone; a finish
+/// bounded by a generous time does everything a complete one does and then refines, and
+/// says so. What each spent is in materials.json and metrics.json.
+#[test]
+fn the_finish_phase_does_the_deferred_work_and_says_what_it_left() {
+    let run = |finish: Option<Duration>| {
+        let out = tempfile::tempdir().unwrap();
+        let opts = PipelineOptions {
+            realtime: true,
+            max_frames: Some(30),
+            adaptive: None,
+            finish,
+            seed: 3,
+            ..PipelineOptions::preset(matfusion::pipeline::Budget::Realtime)
+        };
+        let r = replay(&sample(), out.path(), opts);
+        let m = json(&out.path().join("materials.json"));
+        (r, m, out)
+    };
+    let (none, _, _d0) = run(Some(Duration::ZERO));
+    let f0 = none.metrics.finish.as_ref().expect("metrics.json has the finish");
+    assert_eq!(f0.spent.steps, 0);
+    assert!(!f0.spent.complete);
+    assert!(
+        f0.spent.elements_pending > 0,
+        "the real-time budget deferred no element's initial samples: {f0:?}"
+    );
+    assert_eq!(f0.budget_s, Some(0.0));
+
+    let (all, m1, _d1) = run(None);
+    let f1 = &all.metrics.finish.as_ref().unwrap().spent;
+    assert!(
+        f1.complete && f1.elements_pending == 0 && f1.glossy_pending == 0,
+        "{f1:?}"
+    );
+    assert!(f1.initial_rays > 0, "{f1:?}");
+    assert_eq!(m1["finish"]["complete"], true);
+    assert!(
+        all.metrics.decisions.finish.is_empty(),
+        "a complete finish has nothing to record"
+    );
+
+    let (long, m2, _d2) = run(Some(Duration::from_secs(60)));
+    let f2 = &long.metrics.finish.as_ref().unwrap().spent;
+    assert!(
+        f2.complete && f2.elements_pending == 0 && f2.glossy_pending == 0,
+        "{f2:?}"
+    );
+    assert!(f2.steps > 0 && f2.initial_rays > 0, "{f2:?}");
+    assert_eq!(long.metrics.decisions.finish, vec![f2.steps]);
+    assert_eq!(m2["finish"]["steps"], f2.steps);
+    // Every element has an albedo in both complete finishes, none missing.
+    for m in [&m1, &m2] {
+        let missing = m["objects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|o| o["albedo"].is_null() && o["emitter"] == false)
+            .count();
+        assert_eq!(missing, 0, "{m}");
+    }
 }
 
 #[test]

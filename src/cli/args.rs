@@ -248,6 +248,15 @@ pub struct ReplayArgs {
     /// the last (e.g. 0.5); with it, --publish-every defaults to 0 (by time only).
     #[arg(long, value_name = "SECONDS", requires = "realtime")]
     pub publish_interval: Option<f64>,
+    /// With --realtime: when the stream ends, spend at most this long, from the last frame's
+    /// arrival to the final snapshot on disk, on what the per-frame budget left undone
+    /// (initial irradiance samples of elements seen late, glossy objects' BRDF top-ups,
+    /// radiosity of unseen surfaces, refinement where the irradiance is least certain),
+    /// keeping back what the last snapshot took to solve and publish. 0: none; inf: all of
+    /// it, however long. metrics.json and materials.json say what it spent. Offline runs
+    /// always do all of it.
+    #[arg(long, value_name = "SECONDS", default_value_t = 2.0, requires = "realtime")]
+    pub finish: f64,
     /// Replay only the first N frames.
     #[arg(long)]
     pub frames: Option<usize>,
@@ -428,6 +437,16 @@ pub struct LiveArgs {
     /// not with --deterministic, where snapshots are fixed points of the result).
     #[arg(long, value_name = "SECONDS", conflicts_with = "deterministic")]
     pub publish_interval: Option<f64>,
+    /// When a producer's stream ends, spend at most this long, from its last frame's arrival
+    /// to the final snapshot on disk, on what the per-frame budget left undone (see `replay
+    /// --help`, --finish). 0: none; inf: all of it. With --deterministic all of it, always.
+    #[arg(
+        long,
+        value_name = "SECONDS",
+        default_value_t = 2.0,
+        conflicts_with = "deterministic"
+    )]
+    pub finish: f64,
     /// Offline semantics: every snapshot solved in order and diffuse verdicts applied at
     /// fixed points, so that frames sent losslessly (`send` without --realtime) give the
     /// materials of `replay` with the same seed and budget, bit for bit. Without it (live

@@ -38,6 +38,7 @@ pub fn replay(a: &ReplayArgs, threads: Option<usize>) -> Result<()> {
         opts.publish_interval = Some(publish_interval(t)?);
         opts.budget.publish_every = 0;
     }
+    opts.finish = finish(a.finish)?;
     if let Some(n) = a.publish_every {
         opts.budget.publish_every = n;
     }
@@ -199,6 +200,7 @@ pub fn live(a: &LiveArgs, threads: Option<usize>) -> Result<()> {
         opts.publish_interval = Some(publish_interval(t)?);
         opts.budget.publish_every = 0;
     }
+    opts.finish = finish(a.finish)?;
     if let Some(n) = a.publish_every {
         opts.budget.publish_every = n;
     }
@@ -262,6 +264,43 @@ pub fn live(a: &LiveArgs, threads: Option<usize>) -> Result<()> {
     let report = report?;
     print_summary(&format!("live {} -> {}", a.listen, a.out.display()), &report);
     Ok(())
+}
+
+/// The finish phase's line of the summary.
+fn print_finish(f: &matfusion::pipeline::FinishMetrics) {
+    let s = &f.spent;
+    let outcome = if s.complete {
+        "everything the frames deferred was done".to_string()
+    } else {
+        format!(
+            "stopped by its budget with {} elements still without irradiance and {} glossy objects not fully topped up",
+            s.elements_pending, s.glossy_pending
+        )
+    };
+    let to_snapshot = f
+        .last_frame_to_snapshot_s
+        .map_or(String::new(), |t| format!("; last frame to final snapshot {t:.2} s"));
+    println!(
+        "finish: {:.2} s of {:.2} s ({:.2} s kept for the final snapshot){to_snapshot}; {} steps, {:.3} M rays \
+         (initial samples {}, BRDF top-ups {}, unobserved {}, refinement {}): {outcome}",
+        f.work_s,
+        f.budget_s.unwrap_or(f64::INFINITY),
+        f.reserve_s,
+        s.steps,
+        (s.initial_rays + s.brdf_rays + s.unobserved_rays + s.refine_rays) as f64 / 1e6,
+        s.initial_rays,
+        s.brdf_rays,
+        s.unobserved_rays,
+        s.refine_rays
+    );
+}
+
+/// `--finish`: a non-negative number of seconds, `inf` for no bound (`None`).
+fn finish(seconds: f64) -> Result<Option<std::time::Duration>> {
+    if seconds.is_nan() || seconds < 0.0 {
+        bail!("--finish must be 0, a positive number of seconds or inf, not {seconds}");
+    }
+    Ok((seconds.is_finite()).then(|| std::time::Duration::from_secs_f64(seconds)))
 }
 
 /// `--publish-interval`: a positive, finite number of seconds.
@@ -352,6 +391,9 @@ pub fn print_summary(title: &str, report: &RunReport) {
         m.frames_per_second,
         m.threads
     );
+    if let Some(fin) = m.finish.as_ref().filter(|f| f.budget_s.is_some() || m.realtime) {
+        print_finish(fin);
+    }
     println!(
         "work skipped: {} redundant frames observed lightly; BRDF fits stopped (found diffuse) for objects {:?}; \
          {} invalid pixels cast no ray ({} clipped pixels kept as lower bounds); {} snapshot states superseded",

@@ -5,6 +5,8 @@
 //! (which objects are diffuse, which glossy) at fixed points offline, as they arrive in real
 //! time.
 
+mod finish;
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 use std::time::Instant;
@@ -18,6 +20,8 @@ use super::stages::{Associated, Work};
 use crate::estimate::brdf_fit::{ObjectBrdfFit, PixelFootprint, SpecularObservation};
 use crate::estimate::{FrameObservations, IrradianceOperator, ObserveCounts, RadianceField, SurfaceElements};
 use crate::mesh::Mesh;
+use finish::FinishBound;
+pub(super) use finish::FinishRecord;
 
 /// Clean (whole-pixel) observations below which an object takes observations unmixed from
 /// the pixels that straddle it ([`Accumulator::unmix`]).
@@ -52,6 +56,8 @@ pub(super) struct AccumulateStats {
     pub(super) verdicts: Vec<AppliedVerdict>,
     /// The budget scales the integrated frames ran at.
     pub(super) scales: ScaleSummary,
+    /// The finish phases, one per end of a stream, in order.
+    pub(super) finishes: Vec<FinishRecord>,
 }
 
 /// A snapshot's verdicts for accumulate: the objects whose fit may stop
@@ -78,6 +84,8 @@ pub(super) struct EstimatorState {
     pub(super) last_view: Option<CameraView>,
     /// The cameras of the frames integrated, for the capture's up direction.
     pub(super) camera_up: CameraUpSum,
+    /// What the finish phase spent, in the state handed over after it (`None` otherwise).
+    pub(super) finish: Option<crate::snapshot::FinishSummary>,
 }
 
 /// A state for solve, with the arrival times of the frames integrated since the previous
@@ -85,6 +93,9 @@ pub(super) struct EstimatorState {
 pub(super) struct HandOff {
     pub(super) state: Arc<EstimatorState>,
     pub(super) arrivals: Vec<Instant>,
+    /// The run's last state: nothing is integrated after it, so that solve may take every
+    /// core for it.
+    pub(super) last: bool,
 }
 
 pub(super) struct Accumulator<'a> {
@@ -112,6 +123,8 @@ pub(super) struct Accumulator<'a> {
     recorded: std::collections::VecDeque<AppliedVerdict>,
     /// The budget scale of the frame being integrated.
     scale: f32,
+    /// Arrival of the last frame integrated (the finish phase's budget starts there).
+    last_arrival: Option<Instant>,
 }
 
 impl<'a> Accumulator<'a> {
@@ -139,6 +152,7 @@ impl<'a> Accumulator<'a> {
                 frames_used: 0,
                 last_view: None,
                 camera_up: CameraUpSum::default(),
+                finish: None,
             },
             caster,
             elements,
@@ -159,6 +173,7 @@ impl<'a> Accumulator<'a> {
                 frozen: BTreeMap::new(),
                 verdicts: Vec::new(),
                 scales: ScaleSummary::default(),
+                finishes: Vec::new(),
             },
             verdicts,
             states_sent: 0,
@@ -169,6 +184,7 @@ impl<'a> Accumulator<'a> {
             points: 0,
             recorded: opts.recorded_verdicts().unwrap_or_default().iter().cloned().collect(),
             scale: 1.0,
+            last_arrival: None,
         }
     }
 
@@ -237,15 +253,14 @@ impl<'a> Accumulator<'a> {
                 Work::Flush => {
                     // A live stream ended: what it brought is published now (with the
                     // deferred irradiance work done), not at the next frame of another one.
-                    self.await_verdicts(0);
-                    self.scale = 1.0;
-                    let flushed = pool.install(|| self.complete_irradiance() + self.complete_brdf());
+                    let flushed = self.end_of_stream(pool, shared);
                     if dirty || flushed > 0 {
                         let state = self.handoff();
                         dirty = false;
                         sent = true;
                         let _ = tx.send(state);
                     }
+                    self.est.finish = None;
                     continue;
                 }
             };
@@ -269,6 +284,7 @@ impl<'a> Accumulator<'a> {
             let done = Instant::now();
             self.stats.latency.push(done - a.decoded_at);
             self.arrivals.push(a.decoded_at);
+            self.last_arrival = Some(a.decoded_at);
             // After the frame counts as integrated: this frame's share of irradiance work.
             pool.install(|| self.refine_irradiance());
             let s = &mut self.stats;
@@ -311,11 +327,12 @@ impl<'a> Accumulator<'a> {
         }
         // The last state must cover every surface: flush what the budgets deferred, and
         // hand over again if that cast rays (or frames came since the last hand-over).
-        self.await_verdicts(0);
-        self.scale = 1.0;
-        let flushed = pool.install(|| self.complete_irradiance() + self.complete_brdf());
+        let flushed = self.end_of_stream(pool, shared);
         if dirty || !sent || flushed > 0 {
-            let state = self.handoff();
+            let state = HandOff {
+                last: true,
+                ..self.handoff()
+            };
             let _ = tx.send(state);
         }
         self.stats.cached_samples = self.est.irradiance.cached_samples();
@@ -470,19 +487,42 @@ impl<'a> Accumulator<'a> {
         self.stats.irradiance_rays += new_rays + rays;
     }
 
+    /// The end of a stream (or of a live stream, at a flush): the verdicts that have arrived
+    /// (offline, all), then the finish phase ([`finish`]), recorded. Returns the rays it
+    /// cast; the state it leaves carries what it spent.
+    fn end_of_stream(&mut self, pool: &rayon::ThreadPool, shared: &super::stages::Shared) -> u64 {
+        self.await_verdicts(0);
+        self.scale = 1.0;
+        let t = Instant::now();
+        let (bound, budget, reserve) = self.finish_bound(self.stats.finishes.len(), shared);
+        let bounded = !matches!(bound, FinishBound::Complete);
+        let summary = pool.install(|| self.finish(bound));
+        let rays = summary.initial_rays + summary.brdf_rays + summary.unobserved_rays + summary.refine_rays;
+        self.est.finish = Some(summary.clone());
+        self.stats.finishes.push(FinishRecord {
+            summary,
+            budget,
+            reserve,
+            work: t.elapsed(),
+            bounded,
+        });
+        rays
+    }
+
     /// At the end of the stream: the observed elements still waiting for their initial
     /// samples and the unobserved elements still without radiosity rays get them, so that
-    /// the final snapshot covers every surface. Returns the rays cast.
-    fn complete_irradiance(&mut self) -> u64 {
-        let mut rays = self.est.irradiance.add_new_elements(self.caster, &self.est.field);
+    /// the final snapshot covers every surface. Returns the rays cast for each.
+    fn complete_irradiance(&mut self) -> (u64, u64) {
+        let initial = self.est.irradiance.add_new_elements(self.caster, &self.est.field);
+        let mut unobserved = 0;
         if self.opts.unobserved_samples > 0 {
-            rays +=
+            unobserved =
                 self.est
                     .irradiance
                     .add_unobserved_elements(self.caster, &self.est.field, self.opts.unobserved_samples);
         }
-        self.stats.irradiance_rays += rays;
-        rays
+        self.stats.irradiance_rays += initial + unobserved;
+        (initial, unobserved)
     }
 
     /// At the end of a stream: every glossy object's stored observations topped up to
@@ -492,6 +532,27 @@ impl<'a> Accumulator<'a> {
     /// real time those that have arrived), or, when no snapshot has been made yet, by the
     /// fits themselves. Returns the rays cast.
     fn complete_brdf(&mut self) -> u64 {
+        use rayon::prelude::*;
+        self.choose_glossy_for_finish();
+        let caster = self.caster;
+        let el = &*self.elements;
+        let element_of = |h: &crate::raycast::Hit| el.element_of(h.triangle, h.b1, h.b2);
+        let glossy = &self.glossy;
+        let frozen = &self.stats.frozen;
+        let rays: u64 = self
+            .est
+            .fits
+            .par_iter_mut()
+            .filter(|(id, _)| glossy.contains(id) && !frozen.contains_key(id))
+            .map(|(_, fit)| fit.top_up(u64::MAX, caster, &element_of))
+            .sum();
+        self.stats.brdf_rays += rays;
+        rays
+    }
+
+    /// The objects the end of a stream tops up: those found glossy by the verdicts applied
+    /// so far, or, when no snapshot has judged the objects yet, by the fits themselves.
+    fn choose_glossy_for_finish(&mut self) {
         use rayon::prelude::*;
         if self.verdicts_applied == 0 {
             // No snapshot has judged the objects yet (one snapshot at the end only): the
@@ -508,20 +569,6 @@ impl<'a> Accumulator<'a> {
                 .map(|(id, _)| *id)
                 .collect();
         }
-        let caster = self.caster;
-        let el = &*self.elements;
-        let element_of = |h: &crate::raycast::Hit| el.element_of(h.triangle, h.b1, h.b2);
-        let glossy = &self.glossy;
-        let frozen = &self.stats.frozen;
-        let rays: u64 = self
-            .est
-            .fits
-            .par_iter_mut()
-            .filter(|(id, _)| glossy.contains(id) && !frozen.contains_key(id))
-            .map(|(_, fit)| fit.top_up(u64::MAX, caster, &element_of))
-            .sum();
-        self.stats.brdf_rays += rays;
-        rays
     }
 
     /// The frame budget at the scale of the frame being integrated.
@@ -562,6 +609,7 @@ impl<'a> Accumulator<'a> {
         HandOff {
             state,
             arrivals: std::mem::take(&mut self.arrivals),
+            last: false,
         }
     }
 }

@@ -324,6 +324,10 @@ pub struct RunDecisions {
     /// The snapshot verdicts, in the order applied; `None` when they were applied at fixed
     /// points (an offline run, reproducible as it is).
     pub verdicts: Option<Vec<AppliedVerdict>>,
+    /// The steps each time-bounded finish phase did (one per end of a stream, in order;
+    /// [`crate::snapshot::FinishSummary::steps`]). Empty: the finishes were complete.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub finish: Vec<u64>,
 }
 
 impl RunDecisions {

@@ -283,6 +283,28 @@ pub struct Metrics {
     pub decisions: crate::pipeline::budget::RunDecisions,
     /// The final snapshot's emitters whose pixels clipped (8-bit captures).
     pub clipped_emitters: ClippedEmitters,
+    /// The last end of a stream's finish phase: what it spent and how long it took.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub finish: Option<FinishMetrics>,
+}
+
+/// The finish phase at the end of a stream ([`crate::pipeline::PipelineOptions::finish`]),
+/// as `metrics.json` reports it (`finish`): its budget and times, and what it spent (the
+/// final snapshot's `finish` in `materials.json`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct FinishMetrics {
+    /// Its time budget, seconds (`None`: complete, not bounded by time).
+    pub budget_s: Option<f64>,
+    /// Seconds kept back for the final snapshot's solve and publication (the last
+    /// snapshot's times, with a margin).
+    pub reserve_s: f64,
+    /// Seconds it worked.
+    pub work_s: f64,
+    /// Seconds from the last frame's arrival to its first snapshot on disk (the final one).
+    pub last_frame_to_snapshot_s: Option<f64>,
+    /// What it spent.
+    #[serde(flatten)]
+    pub spent: crate::snapshot::FinishSummary,
 }
 
 /// What `metrics.json` says about emitters beyond the camera's range (`clipped_emitters`):

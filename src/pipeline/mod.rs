@@ -113,8 +113,8 @@ use glam::Vec3;
 
 pub use input::{LiveInput, LiveMessage, ReceivedFrame};
 pub use metrics::{
-    ClippedEmitters, FrameCounts, IngestMetrics, LatencyMetrics, Metrics, Percentiles, PixelMetrics, Progress,
-    RayMetrics, RunReport, SkipReason, Timings,
+    ClippedEmitters, FinishMetrics, FrameCounts, IngestMetrics, LatencyMetrics, Metrics, Percentiles, PixelMetrics,
+    Progress, RayMetrics, RunReport, SkipReason, Timings,
 };
 pub use options::{
     is_held_out, Budget, FrameBudget, PipelineOptions, RedundancyOptions, StreamSeeds, THOROUGH_RESERVOIR,
@@ -351,12 +351,14 @@ impl Stages<'_> {
                 .spawn_scoped(s, move || state.run(pool, obs_rx, state_tx, progress, shared))
                 .expect("spawn accumulate");
             let solver = Solver::new(self.world_mesh.clone(), self.elements.clone(), o);
-            let solve_pool = self.solve_pool;
+            let (solve_pool, last_pool) = (self.solve_pool, self.pool);
             let solve = spawn("solve")
-                .spawn_scoped(s, move || solver.run(solve_pool, state_rx, snap_tx, verdict_tx))
+                .spawn_scoped(s, move || {
+                    solver.run(solve_pool, last_pool, state_rx, snap_tx, verdict_tx, shared)
+                })
                 .expect("spawn solve");
             let publ = spawn("publish")
-                .spawn_scoped(s, move || publish_stage(publisher, snap_rx))
+                .spawn_scoped(s, move || publish_stage(publisher, snap_rx, shared))
                 .expect("spawn publish");
             let panicked = |stage: &'static str| move |_| Error::StagePanicked { stage };
             associate.join().map_err(panicked("associate"))?;
@@ -403,7 +405,20 @@ fn run_metrics(
         scale: r.decode.scale.clone(),
         dropped: src.dropped.clone(),
         verdicts: opts.verdicts_at_sync_points().then(|| acc.verdicts.clone()),
+        finish: acc
+            .finishes
+            .iter()
+            .filter(|f| f.bounded)
+            .map(|f| f.summary.steps)
+            .collect(),
     };
+    let finish = acc.finishes.last().map(|f| FinishMetrics {
+        budget_s: f.budget.map(|b| b.as_secs_f64()),
+        reserve_s: f.reserve.as_secs_f64(),
+        work_s: f.work.as_secs_f64(),
+        last_frame_to_snapshot_s: r.published.last_frame_to_snapshot.map(|d| d.as_secs_f64()),
+        spent: f.summary.clone(),
+    });
     let budget_scale = acc.scales.clone();
     let mut skipped_by_reason = r.decode.skipped;
     if src.holdout > 0 {
@@ -472,5 +487,6 @@ fn run_metrics(
         budget_scale,
         decisions,
         clipped_emitters: ClippedEmitters::default(),
+        finish,
     }
 }

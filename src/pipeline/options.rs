@@ -43,6 +43,16 @@ pub struct PipelineOptions {
     /// overtakes is superseded. Ignored offline, where hand-overs are fixed points of the
     /// result. `None`: by frames only ([`FrameBudget::publish_every`]).
     pub publish_interval: Option<std::time::Duration>,
+    /// In real time (and live), the end of a stream's time budget: from the last frame's
+    /// arrival to its final snapshot on disk, the pipeline spends at most this long on
+    /// what the per-frame budget left undone (the finish phase,
+    /// [`crate::snapshot::FinishSummary`]: initial irradiance samples of observed elements
+    /// first, then glossy objects' BRDF top-ups, radiosity rays of unobserved elements,
+    /// irradiance refinement where it is most uncertain), keeping back the time the last
+    /// snapshot took to solve and publish. `Some(ZERO)`: no finish work; `None`: every
+    /// deferred piece done, however long it takes. Offline the finish is always complete
+    /// (deterministic). Default 2 s.
+    pub finish: Option<std::time::Duration>,
     /// Replay the timing-dependent decisions a real-time run recorded (its `metrics.json`'s
     /// `decisions`: the budget scale of each frame, the frames dropped, when each verdict
     /// was applied), offline and without a clock: the same frames with the same work give
@@ -114,6 +124,7 @@ impl Default for PipelineOptions {
             budget: FrameBudget::full(),
             adaptive: Some(AdaptiveBudget::default()),
             publish_interval: None,
+            finish: Some(std::time::Duration::from_secs(2)),
             decisions: None,
             reject_edges: true,
             elements: ElementOptions::default(),

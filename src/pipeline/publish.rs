@@ -70,15 +70,19 @@ pub(super) struct Published {
     /// Per integrated frame: its arrival to its first snapshot on disk.
     pub(super) to_snapshot: Timings,
     pub(super) last: Option<Arc<MaterialSnapshot>>,
+    /// The last frame's arrival to its first snapshot on disk.
+    pub(super) last_frame_to_snapshot: Option<std::time::Duration>,
 }
 
 pub(super) fn publish_stage(
     publisher: &mut Publisher,
     rx: Receiver<(Arc<MaterialSnapshot>, Vec<Instant>)>,
+    shared: &super::stages::Shared,
 ) -> Result<Published> {
     let mut times = Timings::default();
     let mut to_snapshot = Timings::default();
     let mut last = None;
+    let mut last_arrival: Option<(Instant, std::time::Duration)> = None;
     let mut first_err = None;
     for (snap, arrivals) in rx {
         let t = Instant::now();
@@ -86,6 +90,12 @@ pub(super) fn publish_stage(
             Ok(()) => {
                 let done = Instant::now();
                 times.push(done - t);
+                shared.set_publish_time(done - t);
+                if let Some(&a) = arrivals.iter().max() {
+                    if last_arrival.is_none_or(|(l, _)| a > l) {
+                        last_arrival = Some((a, done - a));
+                    }
+                }
                 to_snapshot.extend(arrivals.iter().map(|a| done - *a));
             }
             Err(e) => {
@@ -101,6 +111,7 @@ pub(super) fn publish_stage(
             times,
             to_snapshot,
             last,
+            last_frame_to_snapshot: last_arrival.map(|(_, d)| d),
         }),
     }
 }

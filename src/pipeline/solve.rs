@@ -18,6 +18,21 @@ use crate::snapshot::MaterialSnapshot;
 use crate::up::UpDirection;
 use crate::Rgb;
 
+/// The calling thread's CPU time (`None` where the platform has no per-thread clock).
+fn thread_cpu_time() -> Option<std::time::Duration> {
+    #[cfg(target_os = "linux")]
+    {
+        let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+        // SAFETY: `clock_gettime` writes the one `timespec` it is given and nothing else.
+        let ok = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) } == 0;
+        ok.then(|| std::time::Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32))
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        None
+    }
+}
+
 pub(super) struct SolveStats {
     pub(super) snapshot: Timings,
     pub(super) superseded: u64,
@@ -46,13 +61,16 @@ impl<'a> Solver<'a> {
 
     /// Solves every state in order (offline), or in real time the newest one waiting
     /// (states that a newer one overtook in the queue are superseded and counted; the
-    /// last state is always solved).
+    /// last state is always solved). States are solved on `pool`, the run's last one on
+    /// `last_pool` (in real time the pipeline's pool: no frame competes for it any more).
     pub(super) fn run(
         mut self,
         pool: &rayon::ThreadPool,
+        last_pool: &rayon::ThreadPool,
         rx: Receiver<HandOff>,
         tx: Sender<(Arc<MaterialSnapshot>, Vec<Instant>)>,
         verdicts: Sender<Verdict>,
+        shared: &super::stages::Shared,
     ) -> SolveStats {
         let mut st = SolveStats {
             snapshot: Timings::default(),
@@ -61,18 +79,29 @@ impl<'a> Solver<'a> {
         while let Ok(HandOff {
             mut state,
             mut arrivals,
+            mut last,
         }) = rx.recv()
         {
             if self.opts.realtime {
                 while let Ok(newer) = rx.try_recv() {
                     state = newer.state;
                     arrivals.extend(newer.arrivals);
+                    last = newer.last;
                     st.superseded += 1;
                 }
             }
             let t = Instant::now();
-            let snap = pool.install(|| self.snapshot(&state));
+            let on = if last { last_pool } else { pool };
+            // The solve's own CPU time (on a one-thread pool, what it would take alone): what
+            // the finish phase keeps back for the final snapshot, which it solves alone.
+            let (snap, cpu) = on.install(|| {
+                let c0 = thread_cpu_time();
+                let snap = self.snapshot(&state);
+                (snap, c0.zip(thread_cpu_time()).map(|(a, b)| b.saturating_sub(a)))
+            });
             st.snapshot.push(t.elapsed());
+            let single = on.current_num_threads() == 1;
+            shared.set_solve_time(cpu.filter(|_| single).unwrap_or_else(|| t.elapsed()));
             drop(state);
             let min = self.opts.skip_diffuse_after;
             let diffuse = if min == 0 {
@@ -224,6 +253,7 @@ impl<'a> Solver<'a> {
                 &radiance_summary,
                 self.opts.names.as_ref(),
             ),
+            finish: st.finish.clone(),
             mesh: self.mesh.clone(),
         })
     }

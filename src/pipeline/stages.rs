@@ -91,14 +91,19 @@ impl Pacer {
 }
 
 /// What the stages share besides their channels: the budget scale decode decided last and
-/// the frames dropped so far (for the source's drop reasons and the progress line; neither
-/// enters the estimate).
+/// the frames dropped so far (for the source's drop reasons and the progress line), the last
+/// snapshot's solve and publication times (for the finish phase's deadline; its steps are
+/// recorded). None of them enters the estimate.
 #[derive(Debug)]
 pub(super) struct Shared {
     /// The run's start, the origin of the recorded decision times.
     pub(super) start: Instant,
     scale_bits: AtomicU32,
     dropped: AtomicU64,
+    /// The last snapshot's solve time and publication time, nanoseconds (what the finish
+    /// phase keeps back for the final snapshot).
+    solve_ns: AtomicU64,
+    publish_ns: AtomicU64,
 }
 
 impl Shared {
@@ -107,7 +112,25 @@ impl Shared {
             start: Instant::now(),
             scale_bits: AtomicU32::new(1.0f32.to_bits()),
             dropped: AtomicU64::new(0),
+            solve_ns: AtomicU64::new(0),
+            publish_ns: AtomicU64::new(0),
         }
+    }
+
+    /// Records the time the last snapshot took to solve.
+    pub(super) fn set_solve_time(&self, t: std::time::Duration) {
+        self.solve_ns.store(t.as_nanos() as u64, Ordering::Relaxed);
+    }
+
+    /// Records the time the last snapshot took to publish.
+    pub(super) fn set_publish_time(&self, t: std::time::Duration) {
+        self.publish_ns.store(t.as_nanos() as u64, Ordering::Relaxed);
+    }
+
+    /// The last snapshot's solve time plus its publication time (zero before the first).
+    pub(super) fn last_solve_and_publish(&self) -> std::time::Duration {
+        let ns = self.solve_ns.load(Ordering::Relaxed) + self.publish_ns.load(Ordering::Relaxed);
+        std::time::Duration::from_nanos(ns)
     }
 
     /// The scale decided last.

@@ -68,6 +68,18 @@ impl ObjectBrdfFit {
         self.stored.iter().any(|s| s.batches < max)
     }
 
+    /// The share of the top-up batches the stored observations could take that they have
+    /// (1 when none is stored): how far [`Self::top_up`] is from done.
+    pub fn top_up_progress(&self) -> f32 {
+        let max = self.max_batches() as u64;
+        let total = self.stored.len() as u64 * max;
+        if total == 0 {
+            return 1.0;
+        }
+        let done: u64 = self.stored.iter().map(|s| (s.batches as u64).min(max)).sum();
+        done as f32 / total as f32
+    }
+
     /// Casts further batches of directions for stored observations, one batch per
     /// observation in turn (round robin, so every observation gains a batch before any gains
     /// two), within `budget` rays, until each has

@@ -91,6 +91,18 @@ impl IrradianceOperator {
         (rays, pending)
     }
 
+    /// Observed elements still without their initial samples: those the field has seen
+    /// that [`Self::add_new_elements_within`] has not taken in yet (a budget deferred them).
+    pub fn elements_awaiting_initial_samples(&self, field: &RadianceField) -> u64 {
+        let k = self.opts.initial_samples;
+        let seen = field.first_seen();
+        seen.get(self.new_done..)
+            .unwrap_or(&[])
+            .iter()
+            .filter(|&&e| (self.hits[e as usize].len() as u32) < k)
+            .count() as u64
+    }
+
     /// Adds up to `extra_samples` samples (rays) where the irradiance of observed elements
     /// is most uncertain (their `E` makes the albedo; unobserved elements keep the rays they
     /// were given), after giving newly observed elements their initial samples (not counted
