@@ -494,9 +494,9 @@ impl<'a> Accumulator<'a> {
         self.await_verdicts(0);
         self.scale = 1.0;
         let t = Instant::now();
-        let (bound, budget, reserve) = self.finish_bound(self.stats.finishes.len(), shared);
+        let (bound, budget) = self.finish_bound(self.stats.finishes.len(), shared, pool.current_num_threads());
         let bounded = !matches!(bound, FinishBound::Complete);
-        let summary = pool.install(|| self.finish(bound));
+        let (summary, reserve) = pool.install(|| self.finish(bound));
         let rays = summary.initial_rays + summary.brdf_rays + summary.unobserved_rays + summary.refine_rays;
         self.est.finish = Some(summary.clone());
         self.stats.finishes.push(FinishRecord {

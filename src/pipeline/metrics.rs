@@ -300,7 +300,7 @@ pub struct FinishMetrics {
     pub reserve_s: f64,
     /// Seconds it worked.
     pub work_s: f64,
-    /// Seconds from the last frame's arrival to its first snapshot on disk (the final one).
+    /// Seconds from the last frame's arrival to the final snapshot on disk.
     pub last_frame_to_snapshot_s: Option<f64>,
     /// What it spent.
     #[serde(flatten)]

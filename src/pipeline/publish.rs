@@ -70,7 +70,7 @@ pub(super) struct Published {
     /// Per integrated frame: its arrival to its first snapshot on disk.
     pub(super) to_snapshot: Timings,
     pub(super) last: Option<Arc<MaterialSnapshot>>,
-    /// The last frame's arrival to its first snapshot on disk.
+    /// The last frame's arrival to the last snapshot on disk (the final one).
     pub(super) last_frame_to_snapshot: Option<std::time::Duration>,
 }
 
@@ -82,7 +82,7 @@ pub(super) fn publish_stage(
     let mut times = Timings::default();
     let mut to_snapshot = Timings::default();
     let mut last = None;
-    let mut last_arrival: Option<(Instant, std::time::Duration)> = None;
+    let (mut latest_arrival, mut last_done): (Option<Instant>, Option<Instant>) = (None, None);
     let mut first_err = None;
     for (snap, arrivals) in rx {
         let t = Instant::now();
@@ -91,11 +91,8 @@ pub(super) fn publish_stage(
                 let done = Instant::now();
                 times.push(done - t);
                 shared.set_publish_time(done - t);
-                if let Some(&a) = arrivals.iter().max() {
-                    if last_arrival.is_none_or(|(l, _)| a > l) {
-                        last_arrival = Some((a, done - a));
-                    }
-                }
+                latest_arrival = latest_arrival.max(arrivals.iter().max().copied());
+                last_done = Some(done);
                 to_snapshot.extend(arrivals.iter().map(|a| done - *a));
             }
             Err(e) => {
@@ -111,7 +108,9 @@ pub(super) fn publish_stage(
             times,
             to_snapshot,
             last,
-            last_frame_to_snapshot: last_arrival.map(|(_, d)| d),
+            last_frame_to_snapshot: latest_arrival
+                .zip(last_done)
+                .map(|(a, d)| d.saturating_duration_since(a)),
         }),
     }
 }

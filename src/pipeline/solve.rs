@@ -100,8 +100,19 @@ impl<'a> Solver<'a> {
                 (snap, c0.zip(thread_cpu_time()).map(|(a, b)| b.saturating_sub(a)))
             });
             st.snapshot.push(t.elapsed());
+            log::debug!(
+                "snapshot {} solved in {:.0} ms (solve thread's CPU {:.0} ms) on {} threads, {} cached irradiance samples",
+                snap.version,
+                t.elapsed().as_secs_f64() * 1e3,
+                cpu.unwrap_or_default().as_secs_f64() * 1e3,
+                on.current_num_threads(),
+                state.irradiance.cached_samples()
+            );
             let single = on.current_num_threads() == 1;
-            shared.set_solve_time(cpu.filter(|_| single).unwrap_or_else(|| t.elapsed()));
+            shared.set_solve_time(
+                cpu.filter(|_| single).unwrap_or_else(|| t.elapsed()),
+                state.irradiance.cached_samples(),
+            );
             drop(state);
             let min = self.opts.skip_diffuse_after;
             let diffuse = if min == 0 {

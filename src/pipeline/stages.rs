@@ -103,6 +103,8 @@ pub(super) struct Shared {
     /// The last snapshot's solve time and publication time, nanoseconds (what the finish
     /// phase keeps back for the final snapshot).
     solve_ns: AtomicU64,
+    /// The irradiance samples cached in the state that snapshot solved.
+    solve_samples: AtomicU64,
     publish_ns: AtomicU64,
 }
 
@@ -113,13 +115,16 @@ impl Shared {
             scale_bits: AtomicU32::new(1.0f32.to_bits()),
             dropped: AtomicU64::new(0),
             solve_ns: AtomicU64::new(0),
+            solve_samples: AtomicU64::new(0),
             publish_ns: AtomicU64::new(0),
         }
     }
 
-    /// Records the time the last snapshot took to solve.
-    pub(super) fn set_solve_time(&self, t: std::time::Duration) {
+    /// Records the time the last snapshot took to solve a state holding `samples` cached
+    /// irradiance samples.
+    pub(super) fn set_solve_time(&self, t: std::time::Duration, samples: u64) {
         self.solve_ns.store(t.as_nanos() as u64, Ordering::Relaxed);
+        self.solve_samples.store(samples, Ordering::Relaxed);
     }
 
     /// Records the time the last snapshot took to publish.
@@ -127,10 +132,15 @@ impl Shared {
         self.publish_ns.store(t.as_nanos() as u64, Ordering::Relaxed);
     }
 
-    /// The last snapshot's solve time plus its publication time (zero before the first).
-    pub(super) fn last_solve_and_publish(&self) -> std::time::Duration {
-        let ns = self.solve_ns.load(Ordering::Relaxed) + self.publish_ns.load(Ordering::Relaxed);
-        std::time::Duration::from_nanos(ns)
+    /// The last snapshot's solve time, the cached irradiance samples of the state it solved
+    /// and its publication time (zeros before the first).
+    pub(super) fn last_solve_and_publish(&self) -> (std::time::Duration, u64, std::time::Duration) {
+        let ns = |a: &AtomicU64| std::time::Duration::from_nanos(a.load(Ordering::Relaxed));
+        (
+            ns(&self.solve_ns),
+            self.solve_samples.load(Ordering::Relaxed),
+            ns(&self.publish_ns),
+        )
     }
 
     /// The scale decided last.

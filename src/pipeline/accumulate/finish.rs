@@ -17,15 +17,19 @@
 //!    bound.
 //!
 //! It stops at the first step boundary past its deadline: the budget
-//! ([`PipelineOptions::finish`]) from the last frame's arrival, less the time the last
-//! snapshot took to solve and publish (times 1.25, so that the final snapshot, solved from
-//! a state with more samples, still lands within the budget). The steps done are recorded
+//! ([`PipelineOptions::finish`]) from the last frame's arrival, less the time the final
+//! snapshot will take to solve and publish, predicted before every step: the last
+//! snapshot's solve CPU time (on its one-thread pool) per cached irradiance sample, times
+//! the samples cached now, spread over the pipeline's pool at an efficiency of `(t+1)/2t`
+//! for `t` threads, plus the last publication, times 1.25. The steps done are recorded
 //! ([`crate::pipeline::budget::RunDecisions::finish`]); a replay of the record does as many.
 
 use std::time::{Duration, Instant};
 
 use super::super::stages::Shared;
 use super::Accumulator;
+#[cfg(doc)]
+use crate::pipeline::PipelineOptions;
 use crate::snapshot::FinishSummary;
 
 /// Rays a finish step casts at most: tens of milliseconds on 2 cores, so that the deadline
@@ -50,9 +54,35 @@ pub(in crate::pipeline) enum FinishBound {
     /// Everything (offline, or no time bound).
     Complete,
     /// Steps until the deadline.
-    Until(Instant),
+    Until(Deadline),
     /// Exactly these many steps (a recorded run's).
     Steps(u64),
+}
+
+/// A time-bounded finish's deadline: the final snapshot on disk by `end`, its solve
+/// predicted from the last one's cost per cached irradiance sample (the solve's gathers
+/// grow with them, and the finish adds them).
+#[derive(Clone, Copy, Debug)]
+pub(in crate::pipeline) struct Deadline {
+    /// The last frame's arrival plus the budget.
+    end: Instant,
+    /// Seconds of solve per cached irradiance sample on the pipeline's pool.
+    solve_per_sample: f64,
+    /// Seconds of publication.
+    publish: f64,
+}
+
+impl Deadline {
+    /// Time to keep back for the final snapshot of a state holding `samples` cached
+    /// irradiance samples.
+    fn reserve(&self, samples: u64) -> Duration {
+        Duration::from_secs_f64(RESERVE_MARGIN * (self.solve_per_sample * samples as f64 + self.publish))
+    }
+
+    /// Whether a further step may start now.
+    fn allows(&self, samples: u64) -> bool {
+        Instant::now() + self.reserve(samples) < self.end
+    }
 }
 
 /// A finish as the run's metrics report it.
@@ -62,7 +92,7 @@ pub(in crate::pipeline) struct FinishRecord {
     pub(in crate::pipeline) summary: FinishSummary,
     /// Its time budget, when it had one.
     pub(in crate::pipeline) budget: Option<Duration>,
-    /// Time kept back for the final snapshot's solve and publication.
+    /// Time kept back for the final snapshot's solve and publication when it stopped.
     pub(in crate::pipeline) reserve: Duration,
     /// Time it worked.
     pub(in crate::pipeline) work: Duration,
@@ -72,29 +102,37 @@ pub(in crate::pipeline) struct FinishRecord {
 }
 
 impl Accumulator<'_> {
-    /// The bound of the finish starting now (the `k`-th of the run).
-    pub(super) fn finish_bound(&self, k: usize, shared: &Shared) -> (FinishBound, Option<Duration>, Duration) {
+    /// The bound of the finish starting now (the `k`-th of the run), and its time budget.
+    pub(super) fn finish_bound(&self, k: usize, shared: &Shared, threads: usize) -> (FinishBound, Option<Duration>) {
         if let Some(d) = &self.opts.decisions {
             return match d.finish.get(k) {
-                Some(&n) => (FinishBound::Steps(n), None, Duration::ZERO),
-                None => (FinishBound::Complete, None, Duration::ZERO),
+                Some(&n) => (FinishBound::Steps(n), None),
+                None => (FinishBound::Complete, None),
             };
         }
         match self.opts.finish.filter(|_| self.opts.realtime) {
-            None => (FinishBound::Complete, None, Duration::ZERO),
+            None => (FinishBound::Complete, None),
             Some(budget) => {
-                let last = shared.last_solve_and_publish();
-                let reserve = last.mul_f64(RESERVE_MARGIN);
+                // The final state is solved on the pipeline's pool: `threads` threads for
+                // what one thread did in `solve`, counted at an efficiency of (t+1)/2t.
+                let (solve, samples, publish) = shared.last_solve_and_publish();
+                let alone = solve.as_secs_f64() * 2.0 / (threads.max(1) as f64 + 1.0);
                 let start = self.last_arrival.unwrap_or_else(Instant::now);
-                let deadline = start + budget.saturating_sub(reserve);
-                (FinishBound::Until(deadline), Some(budget), reserve)
+                let deadline = Deadline {
+                    end: start + budget,
+                    solve_per_sample: alone / samples.max(1) as f64,
+                    publish: publish.as_secs_f64(),
+                };
+                (FinishBound::Until(deadline), Some(budget))
             }
         }
     }
 
-    /// The finish phase (module docs): returns what it spent.
-    pub(super) fn finish(&mut self, bound: FinishBound) -> FinishSummary {
+    /// The finish phase (module docs): returns what it spent and, bounded by time, the
+    /// time it kept back for the final snapshot when it stopped.
+    pub(super) fn finish(&mut self, bound: FinishBound) -> (FinishSummary, Duration) {
         let mut s = FinishSummary::default();
+        let mut reserve = Duration::ZERO;
         let field_pending = |acc: &Self| acc.est.irradiance.elements_awaiting_initial_samples(&acc.est.field);
         match bound {
             FinishBound::Complete => {
@@ -108,9 +146,13 @@ impl Accumulator<'_> {
                 self.choose_glossy_for_finish();
                 let mut stage = Stage::Initial;
                 loop {
-                    let more = match bound {
-                        FinishBound::Until(deadline) => Instant::now() < deadline,
-                        FinishBound::Steps(n) => s.steps < n,
+                    let samples = self.est.irradiance.cached_samples();
+                    let more = match &bound {
+                        FinishBound::Until(d) => {
+                            reserve = d.reserve(samples);
+                            d.allows(samples)
+                        }
+                        FinishBound::Steps(n) => s.steps < *n,
                         FinishBound::Complete => unreachable!("matched above"),
                     };
                     if stage == Stage::Done || !more {
@@ -132,7 +174,7 @@ impl Accumulator<'_> {
             .iter()
             .filter(|(id, fit)| glossy.contains(id) && !frozen.contains_key(id) && fit.wants_top_up())
             .count() as u64;
-        s
+        (s, reserve)
     }
 
     /// One step of `stage`; returns the stage of the next step (the next stage when this
