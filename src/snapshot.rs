@@ -289,9 +289,9 @@ pub struct MaterialSnapshot {
 
 /// What the completion at the end of a stream spent, in the order it spends it (the
 /// pipeline's finish phase, `crate::pipeline`): initial irradiance samples of observed
-/// elements the per-frame budget deferred, top-ups of the glossy objects' BRDF
-/// observations, radiosity rays of unobserved elements, then refinement of the irradiance
-/// where it is most uncertain. Counts only, no timing (`metrics.json` has the times), so
+/// elements the per-frame budget deferred, the BRDF offers it deferred, top-ups of the
+/// glossy objects' BRDF observations, radiosity rays of unobserved elements, then
+/// refinement of the irradiance where it is most uncertain. Counts only, no timing (`metrics.json` has the times), so
 /// that a replay of a run's recorded decisions reproduces it.
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct FinishSummary {
@@ -303,8 +303,12 @@ pub struct FinishSummary {
     pub complete: bool,
     /// Rays cast for initial samples (cosine and next-event) of observed elements.
     pub initial_rays: u64,
-    /// Rays cast for glossy objects' BRDF top-ups.
+    /// Rays cast for BRDF offers the per-frame shares had deferred and for glossy objects'
+    /// top-ups.
     pub brdf_rays: u64,
+    /// Deferred BRDF offers made.
+    #[serde(default)]
+    pub offers: u64,
     /// Radiosity rays cast for unobserved elements.
     pub unobserved_rays: u64,
     /// Rays cast refining the irradiance of observed elements.
@@ -313,6 +317,9 @@ pub struct FinishSummary {
     pub elements_pending: u64,
     /// Glossy objects whose BRDF observations could take more top-ups after it.
     pub glossy_pending: u64,
+    /// Deferred BRDF offers not made.
+    #[serde(default)]
+    pub offers_pending: u64,
 }
 
 #[derive(Serialize)]

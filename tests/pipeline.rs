@@ -426,6 +426,7 @@ fn the_finish_phase_does_the_deferred_work_and_says_what_it_left() {
         "the real-time budget deferred no element's initial samples: {f0:?}"
     );
     assert_eq!(f0.budget_s, Some(0.0));
+    assert!(f0.spent.offers_pending > 0, "the shares deferred no BRDF offer: {f0:?}");
 
     let (all, m1, _d1) = run(None);
     let f1 = &all.metrics.finish.as_ref().unwrap().spent;
@@ -433,7 +434,7 @@ fn the_finish_phase_does_the_deferred_work_and_says_what_it_left() {
         f1.complete && f1.elements_pending == 0 && f1.glossy_pending == 0,
         "{f1:?}"
     );
-    assert!(f1.initial_rays > 0, "{f1:?}");
+    assert!(f1.initial_rays > 0 && f1.offers > 0 && f1.offers_pending == 0, "{f1:?}");
     assert_eq!(m1["finish"]["complete"], true);
     assert!(
         all.metrics.decisions.finish.is_empty(),
@@ -447,6 +448,7 @@ fn the_finish_phase_does_the_deferred_work_and_says_what_it_left() {
         "{f2:?}"
     );
     assert!(f2.steps > 0 && f2.initial_rays > 0, "{f2:?}");
+    assert_eq!((f2.offers, f2.offers_pending), (f1.offers, 0), "{f2:?}");
     assert_eq!(long.metrics.decisions.finish, vec![f2.steps]);
     assert_eq!(m2["finish"]["steps"], f2.steps);
     // Every element has an albedo in both complete finishes, none missing.

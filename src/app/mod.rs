@@ -23,4 +23,5 @@ pub mod protocol;
 pub mod render;
 pub mod replay;
 pub mod report;
+pub mod resample;
 pub mod views;

@@ -98,6 +98,41 @@ pub enum Command {
     /// estimate (the zoo's LDR variants); OUT/ldr.json records the settings and the share of
     /// clipped pixels.
     Ldr(LdrArgs),
+    /// Resample an HDR sequence to another frame size, as a camera of that size with the
+    /// same optical centre would see it: scaled to cover the size and cropped about the
+    /// centre, radiance interpolated bilinearly, depth by the nearest pixel, intrinsics
+    /// scaled; poses, mesh, truth and held-out views copied. For running the real-time
+    /// budget on small renders at capture resolution (`bench zoo --size`); the frames hold
+    /// no more detail than the originals. OUT/resample.json records what was done.
+    Resample(ResampleArgs),
+}
+
+/// Arguments of `matfusion resample`.
+#[derive(clap::Args)]
+pub struct ResampleArgs {
+    /// The HDR sequence folder (matfusion layout, EXR frames).
+    pub seq: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Frame size, WIDTHxHEIGHT.
+    #[arg(long, value_parser = parse_size, default_value = "1200x680")]
+    pub size: [u32; 2],
+}
+
+/// A frame size `WIDTHxHEIGHT`.
+pub fn parse_size(s: &str) -> Result<[u32; 2], String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("size {s:?} is not WIDTHxHEIGHT"))?;
+    let n = |v: &str| {
+        v.trim()
+            .parse::<u32>()
+            .ok()
+            .filter(|&n| n > 0)
+            .ok_or_else(|| format!("size {s:?}: {v:?} is not a positive integer"))
+    };
+    Ok([n(w)?, n(h)?])
 }
 
 /// Arguments of `matfusion ldr`.
@@ -379,6 +414,18 @@ pub enum BenchCommand {
         /// held-out FLIP (the held-out views are the HDR truth's).
         #[arg(long)]
         ldr: bool,
+        /// Replay the scenes resampled to this frame size, WIDTHxHEIGHT (`matfusion
+        /// resample`, written to OUT/resampled/SCENE and reused), e.g. 1200x680 for the
+        /// real-time budget at capture resolution.
+        #[arg(long, value_parser = parse_size)]
+        size: Option<[u32; 2]>,
+        /// Replay every scene and seed twice, offline (--budget) and in real time (at the
+        /// frames' rate, the realtime budget and its finish phase), and compare: both
+        /// summaries, real time's error ratios, whether the same emitters and glossy objects
+        /// were found, drops, latency, the final snapshot's delay and when the final
+        /// emitters and lobes were first held.
+        #[arg(long)]
+        realtime: bool,
     },
     /// Time per frame and resident memory as a run goes on, for the sequence's mesh
     /// subdivided to each --faces count and its frames cycled to --frames (real-time

@@ -1,7 +1,7 @@
 //! `bench sweep` and `bench scale`: the measurements with a progress bar and one line per run.
 
 use anyhow::{bail, Context, Result};
-use matfusion::app::bench::zoo::{is_zoo_scene, zoo, Distribution, Share, ZooOptions, ZooSummary};
+use matfusion::app::bench::zoo::{is_zoo_scene, zoo, Distribution, RealtimeComparison, Share, ZooOptions, ZooSummary};
 use matfusion::app::bench::{
     default_position, is_ground_truth, plot_sweep, read_sweep_csv, scale, sweep, ScaleOptions, SweepOptions, SweepRow,
     RETURNS_GAIN,
@@ -58,6 +58,8 @@ pub fn bench(b: BenchCommand, threads: Option<usize>) -> Result<()> {
             min_visible,
             no_infer_light,
             ldr,
+            size,
+            realtime,
         } => {
             let scenes = if scenes.is_empty() {
                 zoo_scenes(Path::new("replay/zoo"))?
@@ -83,6 +85,8 @@ pub fn bench(b: BenchCommand, threads: Option<usize>) -> Result<()> {
                 min_visible,
                 infer_light: !no_infer_light,
                 ldr: ldr.then(Default::default),
+                size,
+                realtime,
             };
             run_zoo(&o)
         }
@@ -200,16 +204,36 @@ fn zoo_scenes(dir: &Path) -> Result<Vec<PathBuf>> {
 /// The zoo bench with one line per run and the summary.
 fn run_zoo(o: &ZooOptions) -> Result<()> {
     println!(
-        "{:<16} {:>4} {:>7} {:>6} {:>9} {:>9} {:>9}",
-        "scene", "seed", "wall s", "frames", "FLIP ours", "FLIP base", "vtx p90"
+        "{:<16} {:>4} {:>8} {:>7} {:>6} {:>9} {:>9} {:>9} {:>7} {:>8} {:>8}",
+        "scene",
+        "seed",
+        "mode",
+        "wall s",
+        "frames",
+        "FLIP ours",
+        "FLIP base",
+        "vtx p90",
+        "dropped",
+        "p99 ms",
+        "final s"
     );
     let pb = progress_bar(0, "zoo");
     let report = zoo(o, &mut |done, total, r| {
         pb.set_length(total as u64);
         pb.set_position(done as u64);
         let line = format!(
-            "{:<16} {:>4} {:>7.1} {:>6} {:>9.4} {:>9.4} {:>9.4}",
-            r.scene, r.seed, r.wall_s, r.frames, r.flip_ours, r.flip_baseline, r.vertex_p90
+            "{:<16} {:>4} {:>8} {:>7.1} {:>6} {:>9.4} {:>9.4} {:>9.4} {:>7} {:>8.1} {:>8.2}",
+            r.scene,
+            r.seed,
+            r.mode,
+            r.wall_s,
+            r.frames,
+            r.flip_ours,
+            r.flip_baseline,
+            r.vertex_p90,
+            r.dropped,
+            r.latency_p99_ms,
+            r.final_snapshot_s
         );
         if pb.is_hidden() {
             println!("{line}");
@@ -218,12 +242,51 @@ fn run_zoo(o: &ZooOptions) -> Result<()> {
         }
     })?;
     pb.finish_and_clear();
-    print_zoo_summary(&report.summary);
+    match &report.comparison {
+        Some(c) => print_comparison(c),
+        None => print_zoo_summary(&report.summary),
+    }
     println!(
         "wrote {}, zoo_runs.csv and zoo.json",
         o.out.join("zoo_objects.csv").display()
     );
     Ok(())
+}
+
+/// Real time against offline: both summaries, then the comparison.
+fn print_comparison(c: &RealtimeComparison) {
+    println!("offline (full budget):");
+    print_zoo_summary(&c.full);
+    println!("real time (realtime budget, at the frames' rate, with its finish):");
+    print_zoo_summary(&c.realtime);
+    let d = |name: &str, d: &Distribution| {
+        println!(
+            "  {name:<34} n {:>4}  median {:>8.3}  p90 {:>8.3}  max {:>8.3}",
+            d.n, d.median, d.p90, d.max
+        )
+    };
+    println!("real time against offline on the same frames:");
+    println!(
+        "  Lambertian albedo error ratio      median {:.2}  p90 {:.2}",
+        c.albedo_ratio_median, c.albedo_ratio_p90
+    );
+    println!(
+        "  lobe error ratio (medians)         roughness {:.2}  specular {:.2}",
+        c.roughness_ratio_median, c.specular_ratio_median
+    );
+    println!(
+        "  same emitters found                {} / {} runs",
+        c.same_emitters.hits, c.same_emitters.of
+    );
+    println!(
+        "  same glossy objects found          {} / {} runs",
+        c.same_glossy.hits, c.same_glossy.of
+    );
+    println!("  frames dropped                     {}", c.dropped);
+    d("per-frame latency p99, ms", &c.latency_p99_ms);
+    d("last frame to final snapshot, s", &c.final_snapshot_s);
+    d("final emitters held from, s", &c.emitters_held_s);
+    d("final lobes held from, s", &c.lobes_held_s);
 }
 
 /// The zoo's distributions, one line each.

@@ -7,7 +7,7 @@ use matfusion::app::export::{export_published, export_scene as export_scene_file
 use matfusion::scene::Scene;
 use matfusion::synth::{synthesize, SynthOptions};
 
-use super::args::{ExportArgs, ExportSceneArgs, InspectArgs, LdrArgs, SendArgs, SynthArgs};
+use super::args::{ExportArgs, ExportSceneArgs, InspectArgs, LdrArgs, ResampleArgs, SendArgs, SynthArgs};
 use super::progress_bar;
 
 /// `matfusion synth`.
@@ -87,6 +87,22 @@ pub fn ldr(a: &LdrArgs) -> Result<()> {
         r.jpeg_quality
             .map_or("PNG".to_string(), |q| format!("JPEG quality {q}")),
         100.0 * r.clipped_share
+    );
+    Ok(())
+}
+
+/// `matfusion resample`.
+pub fn resample(a: &ResampleArgs) -> Result<()> {
+    let r = matfusion::app::resample::resample_sequence(&a.seq, &a.out, a.size)?;
+    println!(
+        "wrote {} frames of {}x{} to {} (from {}x{}, scale {:.4}, cropped about the centre)",
+        r.frames,
+        r.to[0],
+        r.to[1],
+        r.sequence.display(),
+        r.from[0],
+        r.from[1],
+        r.scale
     );
     Ok(())
 }

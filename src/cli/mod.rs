@@ -34,6 +34,7 @@ pub fn run() -> Result<()> {
         Command::Batch(a) => replay::batch(&a, cli.threads),
         Command::Inspect(a) => misc::inspect(&a),
         Command::Ldr(a) => misc::ldr(&a),
+        Command::Resample(a) => misc::resample(&a),
         Command::Live(a) => replay::live(&a, cli.threads),
         Command::Bench(b) => bench::bench(b, cli.threads),
         Command::Send(a) => misc::send(&a),

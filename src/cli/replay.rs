@@ -282,7 +282,7 @@ fn print_finish(f: &matfusion::pipeline::FinishMetrics) {
         .map_or(String::new(), |t| format!("; last frame to final snapshot {t:.2} s"));
     println!(
         "finish: {:.2} s of {:.2} s ({:.2} s kept for the final snapshot){to_snapshot}; {} steps, {:.3} M rays \
-         (initial samples {}, BRDF top-ups {}, unobserved {}, refinement {}): {outcome}",
+         (initial samples {}, BRDF offers and top-ups {} ({} deferred offers made, {} left), unobserved {}, refinement {}): {outcome}",
         f.work_s,
         f.budget_s.unwrap_or(f64::INFINITY),
         f.reserve_s,
@@ -290,6 +290,8 @@ fn print_finish(f: &matfusion::pipeline::FinishMetrics) {
         (s.initial_rays + s.brdf_rays + s.unobserved_rays + s.refine_rays) as f64 / 1e6,
         s.initial_rays,
         s.brdf_rays,
+        s.offers,
+        s.offers_pending,
         s.unobserved_rays,
         s.refine_rays
     );

@@ -125,6 +125,8 @@ pub(super) struct Accumulator<'a> {
     scale: f32,
     /// Arrival of the last frame integrated (the finish phase's budget starts there).
     last_arrival: Option<Instant>,
+    /// Per object, BRDF offers the per-frame shares could not afford, for the finish phase.
+    deferred: BTreeMap<u32, finish::DeferredOffers>,
 }
 
 impl<'a> Accumulator<'a> {
@@ -185,6 +187,7 @@ impl<'a> Accumulator<'a> {
             recorded: opts.recorded_verdicts().unwrap_or_default().iter().cloned().collect(),
             scale: 1.0,
             last_arrival: None,
+            deferred: BTreeMap::new(),
         }
     }
 
@@ -401,6 +404,9 @@ impl<'a> Accumulator<'a> {
         }
         let frozen = &self.stats.frozen;
         let cap = self.opts.budget.brdf_offers_per_object;
+        // Offers over the share are kept for the finish phase when it is bounded (real time,
+        // or a record's replay); offline shares hold every picked offer anyway.
+        let defer = self.opts.realtime || self.opts.decisions.is_some();
         // Objects whose fits stopped take no share.
         let fitted = by_object.keys().filter(|id| !frozen.contains_key(id)).count();
         let share = self.budget().brdf_rays / fitted.max(1) as u64;
@@ -412,14 +418,16 @@ impl<'a> Accumulator<'a> {
             let t = h.triangle as usize;
             (mesh.shading_normal(t, h.b1, h.b2), mesh.face_normal(t))
         };
-        let rays: Vec<u64> = self
+        let rays: Vec<(u64, (u32, Vec<SpecularObservation>))> = self
             .est
             .fits
             .par_iter_mut()
             .map(|(id, fit)| {
-                let Some(idx) = by_object.get(id) else { return 0 };
+                let Some(idx) = by_object.get(id) else {
+                    return (0, (*id, Vec::new()));
+                };
                 if cap == 0 || frozen.contains_key(id) {
-                    return 0;
+                    return (0, (*id, Vec::new()));
                 }
                 // A frame that offers nothing (redundant) still tops up (below).
                 let pick = if offer_brdf {
@@ -429,22 +437,17 @@ impl<'a> Accumulator<'a> {
                 };
                 let per_offer = fit.rays_per_observation();
                 let mut rays = 0;
+                let mut left = Vec::new();
                 for k in pick {
-                    if rays + per_offer > share {
-                        break;
-                    }
                     let o = &obs.observations[idx[k]];
-                    let [p0, p1, p2] = mesh.corners(o.triangle as usize);
-                    let [b1, b2] = o.bary;
-                    let so = SpecularObservation {
-                        element: el.element_of(o.triangle, b1, b2),
-                        position: p0 * (1.0 - b1 - b2) + p1 * b1 + p2 * b2,
-                        normal: mesh.shading_normal(o.triangle as usize, b1, b2),
-                        geometric_normal: mesh.face_normal(o.triangle as usize),
-                        wo: o.wo,
-                        radiance: o.radiance,
-                        footprint: obs.camera.map(|camera| PixelFootprint { camera, pixel: o.pixel }),
-                    };
+                    if rays + per_offer > share {
+                        // Over the share: kept for the finish phase (real time).
+                        if defer {
+                            left.push(specular_observation(el, mesh, o, obs.camera));
+                        }
+                        continue;
+                    }
+                    let so = specular_observation(el, mesh, o, obs.camera);
                     rays += fit.offer(&so, caster, &element_of, &normal_of);
                 }
                 // What the offers left of the share: more directions for the stored
@@ -452,10 +455,16 @@ impl<'a> Accumulator<'a> {
                 if glossy.contains(id) {
                     rays += fit.top_up(share.saturating_sub(rays), caster, &element_of);
                 }
-                rays
+                (rays, (*id, left))
             })
             .collect();
-        self.stats.brdf_rays += rays.iter().sum::<u64>();
+        self.stats.brdf_rays += rays.iter().map(|r| r.0).sum::<u64>();
+        let seed = self.opts.seeds().offers;
+        for (_, (id, left)) in rays {
+            if !left.is_empty() {
+                self.deferred.entry(id).or_default().add(left, seed, id);
+            }
+        }
     }
 
     /// This frame's irradiance work: initial samples of newly observed elements within
@@ -494,9 +503,9 @@ impl<'a> Accumulator<'a> {
         self.await_verdicts(0);
         self.scale = 1.0;
         let t = Instant::now();
-        let (bound, budget) = self.finish_bound(self.stats.finishes.len(), shared, pool.current_num_threads());
+        let (bound, budget) = self.finish_bound(self.stats.finishes.len(), pool.current_num_threads());
         let bounded = !matches!(bound, FinishBound::Complete);
-        let (summary, reserve) = pool.install(|| self.finish(bound));
+        let (summary, reserve) = pool.install(|| self.finish(bound, shared));
         let rays = summary.initial_rays + summary.brdf_rays + summary.unobserved_rays + summary.refine_rays;
         self.est.finish = Some(summary.clone());
         self.stats.finishes.push(FinishRecord {
@@ -611,6 +620,26 @@ impl<'a> Accumulator<'a> {
             arrivals: std::mem::take(&mut self.arrivals),
             last: false,
         }
+    }
+}
+
+/// The BRDF fit's view of observation `o` of a frame seen by `camera`.
+fn specular_observation(
+    el: &SurfaceElements,
+    mesh: &Mesh,
+    o: &crate::estimate::Observation,
+    camera: Option<crate::camera::Camera>,
+) -> SpecularObservation {
+    let [p0, p1, p2] = mesh.corners(o.triangle as usize);
+    let [b1, b2] = o.bary;
+    SpecularObservation {
+        element: el.element_of(o.triangle, b1, b2),
+        position: p0 * (1.0 - b1 - b2) + p1 * b1 + p2 * b2,
+        normal: mesh.shading_normal(o.triangle as usize, b1, b2),
+        geometric_normal: mesh.face_normal(o.triangle as usize),
+        wo: o.wo,
+        radiance: o.radiance,
+        footprint: camera.map(|camera| PixelFootprint { camera, pixel: o.pixel }),
     }
 }
 

@@ -25,6 +25,7 @@
 //! the estimator.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use serde::Serialize;
 
@@ -74,6 +75,13 @@ pub struct ZooOptions {
     /// Replay 8-bit captures of the scenes instead of their HDR frames: each scene is
     /// converted first ([`crate::app::ldr`], these options) into `OUT/ldr/SCENE`.
     pub ldr: Option<crate::app::ldr::LdrOptions>,
+    /// Replay the scenes at this frame size ([`crate::app::resample`]; written to
+    /// `OUT/resampled/SCENE` and reused while its `resample.json` says this size).
+    pub size: Option<[u32; 2]>,
+    /// Replay every scene and seed twice, offline with [`Self::budget`] and in real time
+    /// (at the frames' rate, the `realtime` budget, its finish phase), and compare the two
+    /// ([`RealtimeComparison`]).
+    pub realtime: bool,
 }
 
 /// One true object of a zoo scene.
@@ -216,6 +224,8 @@ pub struct ObjectRow {
     pub scene: String,
     /// Seed of the run.
     pub seed: u64,
+    /// `full` (offline) or `realtime`.
+    pub mode: String,
     /// Object id.
     pub id: u32,
     /// Name.
@@ -288,6 +298,7 @@ pub fn compare_run(
         rows.push(ObjectRow {
             scene: truth.scene.clone(),
             seed,
+            mode: "full".into(),
             id: t.id,
             name: t.name.clone(),
             model: t.model.clone(),
@@ -368,6 +379,23 @@ pub struct RunRow {
     /// The frames' relative pixel noise ([`crate::eval::noise`]; every 4th frame): what bounds
     /// how weak a lobe can be told from noise. NaN without depth maps.
     pub pixel_noise: f64,
+    /// `full` (offline) or `realtime`.
+    pub mode: String,
+    /// Frames dropped (real time).
+    pub dropped: u64,
+    /// Per-frame latency, median and 99th percentile, milliseconds.
+    pub latency_p50_ms: f64,
+    /// 99th percentile of the per-frame latency.
+    pub latency_p99_ms: f64,
+    /// Real time: seconds from the last frame's arrival to the final snapshot on disk (NaN
+    /// offline).
+    pub final_snapshot_s: f64,
+    /// Real time: seconds from the first frame's arrival until a snapshot on disk holds
+    /// every emitter of the final one, and from then on keeps them (NaN offline, or when
+    /// the final snapshot has none).
+    pub emitters_held_s: f64,
+    /// The same for the final snapshot's glossy objects.
+    pub lobes_held_s: f64,
 }
 
 /// Median, 90th percentile and maximum of a set of values (nearest rank), and its size.
@@ -555,6 +583,81 @@ fn held_out_flip(scene: &Path, snap: &MaterialSnapshot, which: Reconstruction, v
     Ok(sum / views.len() as f64)
 }
 
+/// Real time against offline on the same frames ([`ZooOptions::realtime`]): each mode's
+/// figures, the ratios of real time's errors to offline's, whether the same emitters and
+/// glossy objects were found, and real time's own figures (drops, latency, the final
+/// snapshot's delay, when an operator first sees the final emitters and lobes).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct RealtimeComparison {
+    /// The offline runs.
+    pub full: ZooSummary,
+    /// The real-time runs.
+    pub realtime: ZooSummary,
+    /// Real time's over offline's Lambertian albedo error, at the median and at p90.
+    pub albedo_ratio_median: f64,
+    /// At p90.
+    pub albedo_ratio_p90: f64,
+    /// Real time's over offline's roughness error of detected lobes (medians).
+    pub roughness_ratio_median: f64,
+    /// The same for the specular error.
+    pub specular_ratio_median: f64,
+    /// Runs whose real-time emitters are offline's.
+    pub same_emitters: Share,
+    /// Runs whose real-time glossy objects are offline's.
+    pub same_glossy: Share,
+    /// Frames dropped over the real-time runs.
+    pub dropped: u64,
+    /// Per-frame latency p99 over the real-time runs, milliseconds.
+    pub latency_p99_ms: Distribution,
+    /// Last frame to the final snapshot on disk over the real-time runs, seconds.
+    pub final_snapshot_s: Distribution,
+    /// First frame to a snapshot that holds (and keeps) the final emitters, seconds.
+    pub emitters_held_s: Distribution,
+    /// The same for the final glossy objects.
+    pub lobes_held_s: Distribution,
+}
+
+/// The comparison of `rows`/`runs` of both modes ([`RealtimeComparison`]).
+pub fn compare_modes(rows: &[ObjectRow], runs: &[RunRow], vertex: &[(String, f64)]) -> RealtimeComparison {
+    let of = |mode: &str| {
+        let r: Vec<ObjectRow> = rows.iter().filter(|r| r.mode == mode).cloned().collect();
+        let u: Vec<RunRow> = runs.iter().filter(|r| r.mode == mode).cloned().collect();
+        let v: Vec<f64> = vertex.iter().filter(|v| v.0 == mode).map(|v| v.1).collect();
+        summarise(&r, &u, &v)
+    };
+    let (full, realtime) = (of("full"), of("realtime"));
+    let set = |mode: &str, scene: &str, seed: u64, pick: &dyn Fn(&ObjectRow) -> bool| {
+        rows.iter()
+            .filter(|r| r.mode == mode && r.scene == scene && r.seed == seed && pick(r))
+            .map(|r| r.id)
+            .collect::<std::collections::BTreeSet<u32>>()
+    };
+    let rt: Vec<&RunRow> = runs.iter().filter(|r| r.mode == "realtime").collect();
+    let same = |pick: &dyn Fn(&ObjectRow) -> bool| Share {
+        hits: rt
+            .iter()
+            .filter(|r| set("realtime", &r.scene, r.seed, pick) == set("full", &r.scene, r.seed, pick))
+            .count(),
+        of: rt.len(),
+    };
+    let ratio = |a: f64, b: f64| a / b;
+    RealtimeComparison {
+        albedo_ratio_median: ratio(realtime.lambertian_albedo.median, full.lambertian_albedo.median),
+        albedo_ratio_p90: ratio(realtime.lambertian_albedo.p90, full.lambertian_albedo.p90),
+        roughness_ratio_median: ratio(realtime.roughness_error.median, full.roughness_error.median),
+        specular_ratio_median: ratio(realtime.specular_error.median, full.specular_error.median),
+        same_emitters: same(&|r| r.est_emitter),
+        same_glossy: same(&|r| r.est_glossy),
+        dropped: rt.iter().map(|r| r.dropped).sum(),
+        latency_p99_ms: Distribution::of(rt.iter().map(|r| r.latency_p99_ms)),
+        final_snapshot_s: Distribution::of(rt.iter().map(|r| r.final_snapshot_s)),
+        emitters_held_s: Distribution::of(rt.iter().map(|r| r.emitters_held_s)),
+        lobes_held_s: Distribution::of(rt.iter().map(|r| r.lobes_held_s)),
+        full,
+        realtime,
+    }
+}
+
 /// What [`zoo`] measured.
 #[derive(Clone, Debug)]
 pub struct ZooReport {
@@ -562,115 +665,234 @@ pub struct ZooReport {
     pub objects: Vec<ObjectRow>,
     /// Every run.
     pub runs: Vec<RunRow>,
-    /// The figures over all runs.
+    /// The figures over all runs (with [`ZooOptions::realtime`], over the real-time ones).
     pub summary: ZooSummary,
+    /// With [`ZooOptions::realtime`]: real time against offline.
+    pub comparison: Option<RealtimeComparison>,
+}
+
+/// A scene as the bench replays it: resampled and/or made 8-bit first when asked.
+fn prepared_scene(scene: &Path, o: &ZooOptions) -> Result<PathBuf> {
+    let name = scene
+        .file_name()
+        .map_or("scene".into(), |n| n.to_string_lossy().into_owned());
+    let mut path = scene.to_path_buf();
+    if let Some(size) = o.size {
+        let dir = o.out.join("resampled").join(&name);
+        let done = read_json(&dir.join("resample.json"))
+            .ok()
+            .is_some_and(|j| j["to"] == serde_json::json!(size) && j["source"] == serde_json::json!(scene));
+        if !done {
+            if dir.exists() {
+                std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+            }
+            crate::app::resample::resample_sequence(scene, &dir, size)?;
+        }
+        path = dir;
+    }
+    if let Some(l) = &o.ldr {
+        let dir = o.out.join("ldr").join(&name);
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        }
+        path = crate::app::ldr::convert_to_ldr(&path, &dir, l)?.sequence;
+    }
+    Ok(path)
+}
+
+/// When, after the run's start, the published snapshots first held each final emitter
+/// and lobe for good: `(emitters, lobes)` seconds, NaN where the final snapshot has none.
+fn held_since(published: &[(f64, Arc<MaterialSnapshot>)]) -> (f64, f64) {
+    let Some((_, last)) = published.last() else {
+        return (f64::NAN, f64::NAN);
+    };
+    let emitters = |s: &MaterialSnapshot| s.objects.iter().filter(|o| o.emitter).map(|o| o.id).collect::<Vec<_>>();
+    let lobes = |s: &MaterialSnapshot| {
+        s.objects
+            .iter()
+            .filter(|o| !o.emitter && !o.diffuse_only)
+            .map(|o| o.id)
+            .collect::<Vec<_>>()
+    };
+    let since = |pick: &dyn Fn(&MaterialSnapshot) -> Vec<u32>| {
+        let want = pick(last);
+        if want.is_empty() {
+            return f64::NAN;
+        }
+        // The earliest snapshot from which on every later one holds all of them.
+        let mut t = published.last().map_or(f64::NAN, |p| p.0);
+        for (at, s) in published.iter().rev() {
+            let have = pick(s);
+            if want.iter().all(|id| have.contains(id)) {
+                t = *at;
+            } else {
+                break;
+            }
+        }
+        t
+    };
+    (since(&emitters), since(&lobes))
 }
 
 /// Runs the bench: every scene at every seed; writes `zoo_objects.csv`, `zoo_runs.csv` and
 /// `zoo.json` into the output folder. `progress(done, total, run)` after each run.
 pub fn zoo(o: &ZooOptions, progress: &mut dyn FnMut(usize, usize, &RunRow)) -> Result<ZooReport> {
     std::fs::create_dir_all(&o.out).map_err(|e| Error::io(&o.out, e))?;
-    let total = o.scenes.len() * o.seeds.len();
+    let modes: &[&str] = if o.realtime { &["full", "realtime"] } else { &["full"] };
+    let total = o.scenes.len() * o.seeds.len() * modes.len();
     let (mut objects, mut runs, mut vertex) = (Vec::new(), Vec::new(), Vec::new());
     for scene in &o.scenes {
-        let converted;
-        let scene = match &o.ldr {
-            Some(l) => {
-                let name = scene
-                    .file_name()
-                    .map_or("scene".into(), |n| n.to_string_lossy().into_owned());
-                let dir = o.out.join("ldr").join(name);
-                if dir.exists() {
-                    std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-                }
-                converted = crate::app::ldr::convert_to_ldr(scene, &dir, l)?.sequence;
-                &converted
-            }
-            None => scene,
-        };
+        let prepared = prepared_scene(scene, o)?;
+        let scene = prepared.as_path();
         let truth = read_zoo_truth(scene)?;
         let (mesh, _) = load_mesh(&scene.join("mesh.ply"))?;
         let pixel_noise = frame_noise(&*open_sequence(scene)?, 4)?;
         for &seed in &o.seeds {
-            let tmp = o.out.join("runs").join(format!("{}-{seed}", truth.scene));
-            let opts = PipelineOptions {
-                seed,
-                threads: o.threads,
-                ..PipelineOptions::preset(o.budget)
-            };
-            let opts = if o.infer_light {
-                opts
-            } else {
-                PipelineOptions {
-                    unobserved: UnobservedOptions {
-                        infer: InferOptions {
-                            enabled: false,
-                            ..opts.unobserved.infer
-                        },
-                        ceiling_albedo: None,
-                        ..opts.unobserved
-                    },
-                    ..opts
-                }
-            };
-            let report = Pipeline::replay(open_sequence(scene)?, mesh.clone(), &tmp, opts).run()?;
-            let snap = &report.snapshot;
-            let (rows, v) = compare_run(&truth, snap, seed, o.min_visible);
-            let view = ViewSettings {
-                spp: o.spp,
-                max_depth: o.max_depth,
-                seed,
-                progressive: false,
-            };
-            // The held-out views of an 8-bit capture are the HDR truth's, in other units
-            // than the capture's estimate: no FLIP for them.
-            let flip = |which| {
-                if o.spp == 0 || o.ldr.is_some() {
-                    Ok(f64::NAN)
+            for &mode in modes {
+                let rt = mode == "realtime";
+                let tmp = o
+                    .out
+                    .join("runs")
+                    .join(format!("{}-{seed}{}", truth.scene, if rt { "-rt" } else { "" }));
+                let opts = if rt {
+                    PipelineOptions {
+                        realtime: true,
+                        seed,
+                        threads: o.threads,
+                        ..PipelineOptions::preset(Budget::Realtime)
+                    }
                 } else {
-                    held_out_flip(scene, snap, which, &view)
+                    PipelineOptions {
+                        seed,
+                        threads: o.threads,
+                        ..PipelineOptions::preset(o.budget)
+                    }
+                };
+                let opts = if o.infer_light {
+                    opts
+                } else {
+                    PipelineOptions {
+                        unobserved: UnobservedOptions {
+                            infer: InferOptions {
+                                enabled: false,
+                                ..opts.unobserved.infer
+                            },
+                            ceiling_albedo: None,
+                            ..opts.unobserved
+                        },
+                        ..opts
+                    }
+                };
+                let mut pipeline = Pipeline::replay(open_sequence(scene)?, mesh.clone(), &tmp, opts);
+                let snapshots = pipeline.subscribe();
+                let start = std::time::Instant::now();
+                // Real time: when each snapshot reached the bench (for when the final
+                // emitters and lobes were first held).
+                let (report, published) = std::thread::scope(|s| {
+                    let watcher = s.spawn(move || {
+                        snapshots
+                            .iter()
+                            .map(|snap| (start.elapsed().as_secs_f64(), snap))
+                            .collect::<Vec<_>>()
+                    });
+                    let report = pipeline.run();
+                    (report, watcher.join().unwrap_or_default())
+                });
+                let report = report?;
+                let snap = &report.snapshot;
+                let (mut rows, v) = compare_run(&truth, snap, seed, o.min_visible);
+                for r in &mut rows {
+                    r.mode = mode.into();
                 }
-            };
-            let run = RunRow {
-                scene: truth.scene.clone(),
-                seed,
-                wall_s: report.metrics.wall_time_s,
-                frames: report.metrics.frames.used,
-                flip_ours: flip(Reconstruction::Full)?,
-                flip_baseline: flip(Reconstruction::DiffuseOnly)?,
-                has_glossy: truth.objects.iter().any(|t| t.glossy() && t.visible_fraction > 0.0),
-                vertex_p90: Distribution::of(v.iter().copied()).p90,
-                unseen_emitter_power: truth
-                    .objects
-                    .iter()
-                    .filter(|t| t.visible_fraction <= 0.0)
-                    .filter_map(|t| {
-                        t.emission
-                            .map(|l| luminance(l) as f64 * std::f64::consts::PI * t.area_m2)
-                    })
-                    .sum(),
-                inferred_power: snap
-                    .light
-                    .inferred
-                    .iter()
-                    .map(|x| luminance(DVec3::from_array(x.power).as_vec3()) as f64)
-                    .sum(),
-                light_accepted: snap.light.accepted,
-                unexplained_light: snap.light.unexplained as f64,
-                pixel_noise,
-            };
-            objects.extend(rows);
-            vertex.extend(v);
-            runs.push(run);
-            progress(runs.len(), total, runs.last().expect("run"));
+                let view = ViewSettings {
+                    spp: o.spp,
+                    max_depth: o.max_depth,
+                    seed,
+                    progressive: false,
+                };
+                // The held-out views of an 8-bit capture are the HDR truth's, in other units
+                // than the capture's estimate: no FLIP for them.
+                let flip = |which| {
+                    if o.spp == 0 || o.ldr.is_some() {
+                        Ok(f64::NAN)
+                    } else {
+                        held_out_flip(scene, snap, which, &view)
+                    }
+                };
+                let m = &report.metrics;
+                // The first frame's arrival is about the run's start plus one frame's decode.
+                let (emitters_held_s, lobes_held_s) = if rt {
+                    held_since(&published)
+                } else {
+                    (f64::NAN, f64::NAN)
+                };
+                let run = RunRow {
+                    scene: truth.scene.clone(),
+                    seed,
+                    wall_s: m.wall_time_s,
+                    frames: m.frames.used,
+                    flip_ours: flip(Reconstruction::Full)?,
+                    flip_baseline: flip(Reconstruction::DiffuseOnly)?,
+                    has_glossy: truth.objects.iter().any(|t| t.glossy() && t.visible_fraction > 0.0),
+                    vertex_p90: Distribution::of(v.iter().copied()).p90,
+                    unseen_emitter_power: truth
+                        .objects
+                        .iter()
+                        .filter(|t| t.visible_fraction <= 0.0)
+                        .filter_map(|t| {
+                            t.emission
+                                .map(|l| luminance(l) as f64 * std::f64::consts::PI * t.area_m2)
+                        })
+                        .sum(),
+                    inferred_power: snap
+                        .light
+                        .inferred
+                        .iter()
+                        .map(|x| luminance(DVec3::from_array(x.power).as_vec3()) as f64)
+                        .sum(),
+                    light_accepted: snap.light.accepted,
+                    unexplained_light: snap.light.unexplained as f64,
+                    pixel_noise,
+                    mode: mode.into(),
+                    dropped: m.frames.dropped,
+                    latency_p50_ms: m.latency_ms.overall.p50,
+                    latency_p99_ms: m.latency_ms.overall.p99,
+                    final_snapshot_s: m
+                        .finish
+                        .as_ref()
+                        .filter(|_| rt)
+                        .and_then(|f| f.last_frame_to_snapshot_s)
+                        .unwrap_or(f64::NAN),
+                    emitters_held_s,
+                    lobes_held_s,
+                };
+                objects.extend(rows);
+                vertex.extend(v.into_iter().map(|x| (mode.to_string(), x)));
+                runs.push(run);
+                progress(runs.len(), total, runs.last().expect("run"));
+            }
         }
     }
-    let summary = summarise(&objects, &runs, &vertex);
+    let comparison = o.realtime.then(|| compare_modes(&objects, &runs, &vertex));
+    let summary = match &comparison {
+        Some(c) => c.realtime.clone(),
+        None => summarise(&objects, &runs, &vertex.iter().map(|v| v.1).collect::<Vec<_>>()),
+    };
     write_csv(&o.out.join("zoo_objects.csv"), &objects)?;
     write_csv(&o.out.join("zoo_runs.csv"), &runs)?;
-    let text = serde_json::to_string_pretty(&summary).map_err(|e| Error::Invalid(e.to_string()))? + "\n";
+    let text = match &comparison {
+        Some(c) => serde_json::to_string_pretty(c),
+        None => serde_json::to_string_pretty(&summary),
+    }
+    .map_err(|e| Error::Invalid(e.to_string()))?
+        + "\n";
     write_atomic(&o.out.join("zoo.json"), text.as_bytes())?;
-    Ok(ZooReport { objects, runs, summary })
+    Ok(ZooReport {
+        objects,
+        runs,
+        summary,
+        comparison,
+    })
 }
 
 #[cfg(test)]

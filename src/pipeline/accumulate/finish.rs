@@ -8,11 +8,14 @@
 //!
 //! 1. initial samples of observed elements that have none: without them an element has no
 //!    irradiance, hence no albedo at all;
-//! 2. BRDF top-ups of the objects found glossy, all of them in parallel each step, the least
-//!    topped-up first when there are more than the pool's threads: their lobes decide
-//!    their albedo correction and whether they stay glossy;
-//! 3. radiosity rays of unobserved elements (their light lights the observed ones);
-//! 4. refinement of the irradiance where its relative error is largest
+//! 2. the BRDF offers the per-frame shares could not afford (a keyed sample of at most
+//!    [`DEFERRED_OFFERS_PER_OBJECT`] per object, kept as the frames came), the objects with
+//!    the fewest observations first: on a short walk the shares leave most objects' fits
+//!    too few observations to tell a weak lobe from noise;
+//! 3. BRDF top-ups of the objects found glossy, the least topped-up first: their lobes
+//!    decide their albedo correction and whether they stay glossy;
+//! 4. radiosity rays of unobserved elements (their light lights the observed ones);
+//! 5. refinement of the irradiance where its relative error is largest
 //!    ([`crate::estimate::IrradianceOperator::refine`]), until the target or the cache's
 //!    bound.
 //!
@@ -28,13 +31,45 @@ use std::time::{Duration, Instant};
 
 use super::super::stages::Shared;
 use super::Accumulator;
+use crate::estimate::brdf_fit::SpecularObservation;
 #[cfg(doc)]
 use crate::pipeline::PipelineOptions;
+use crate::rng::Pcg32;
 use crate::snapshot::FinishSummary;
 
 /// Rays a finish step casts at most: tens of milliseconds on 2 cores, so that the deadline
 /// is overrun by at most one step.
 pub(in crate::pipeline) const FINISH_STEP_RAYS: u64 = 32_768;
+
+/// BRDF offers kept per object at most for the finish (a uniform keyed sample of those the
+/// per-frame shares could not afford): about a second of 2 cores for a room's objects.
+pub(in crate::pipeline) const DEFERRED_OFFERS_PER_OBJECT: usize = 256;
+
+/// An object's BRDF offers that the per-frame shares could not afford: a keyed reservoir
+/// sample of at most [`DEFERRED_OFFERS_PER_OBJECT`], in stream order, deterministic.
+#[derive(Clone, Debug, Default)]
+pub(in crate::pipeline) struct DeferredOffers {
+    seen: u64,
+    kept: Vec<SpecularObservation>,
+}
+
+impl DeferredOffers {
+    /// Adds a frame's unafforded offers of `object`.
+    pub(in crate::pipeline) fn add(&mut self, offers: Vec<SpecularObservation>, seed: u64, object: u32) {
+        for o in offers {
+            let i = self.seen;
+            self.seen += 1;
+            if self.kept.len() < DEFERRED_OFFERS_PER_OBJECT {
+                self.kept.push(o);
+            } else {
+                let j = (Pcg32::keyed(seed, &[0xDEF0, object as u64, i]).next_f64() * (i + 1) as f64) as usize;
+                if j < DEFERRED_OFFERS_PER_OBJECT {
+                    self.kept[j] = o;
+                }
+            }
+        }
+    }
+}
 
 /// Margin on the last snapshot's solve and publish times kept back from the finish budget.
 const RESERVE_MARGIN: f64 = 1.25;
@@ -43,6 +78,7 @@ const RESERVE_MARGIN: f64 = 1.25;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Stage {
     Initial,
+    Offers,
     Brdf,
     Unobserved,
     Refine,
@@ -60,28 +96,32 @@ pub(in crate::pipeline) enum FinishBound {
 }
 
 /// A time-bounded finish's deadline: the final snapshot on disk by `end`, its solve
-/// predicted from the last one's cost per cached irradiance sample (the solve's gathers
-/// grow with them, and the finish adds them).
+/// predicted before every step from the last solve's cost per cached irradiance sample (the
+/// solve's gathers grow with them, and the finish adds them; a solve still running when the
+/// stream ended reports its cost as it ends).
 #[derive(Clone, Copy, Debug)]
 pub(in crate::pipeline) struct Deadline {
     /// The last frame's arrival plus the budget.
     end: Instant,
-    /// Seconds of solve per cached irradiance sample on the pipeline's pool.
-    solve_per_sample: f64,
-    /// Seconds of publication.
-    publish: f64,
+    /// The budget.
+    budget: Duration,
+    /// Threads of the pool the final state is solved on.
+    threads: usize,
 }
 
 impl Deadline {
     /// Time to keep back for the final snapshot of a state holding `samples` cached
-    /// irradiance samples.
-    fn reserve(&self, samples: u64) -> Duration {
-        Duration::from_secs_f64(RESERVE_MARGIN * (self.solve_per_sample * samples as f64 + self.publish))
-    }
-
-    /// Whether a further step may start now.
-    fn allows(&self, samples: u64) -> bool {
-        Instant::now() + self.reserve(samples) < self.end
+    /// irradiance samples: the last solve's CPU time per sample (on its one-thread pool)
+    /// spread over `threads` at an efficiency of `(t+1)/2t`, plus the last publication,
+    /// times 1.25; half the budget while no solve has ended.
+    fn reserve(&self, samples: u64, shared: &Shared) -> Duration {
+        let (solve, solved_samples, publish) = shared.last_solve_and_publish();
+        if solved_samples == 0 {
+            return self.budget / 2;
+        }
+        let alone = solve.as_secs_f64() * 2.0 / (self.threads.max(1) as f64 + 1.0);
+        let per_sample = alone / solved_samples as f64;
+        Duration::from_secs_f64(RESERVE_MARGIN * (per_sample * samples as f64 + publish.as_secs_f64()))
     }
 }
 
@@ -103,7 +143,7 @@ pub(in crate::pipeline) struct FinishRecord {
 
 impl Accumulator<'_> {
     /// The bound of the finish starting now (the `k`-th of the run), and its time budget.
-    pub(super) fn finish_bound(&self, k: usize, shared: &Shared, threads: usize) -> (FinishBound, Option<Duration>) {
+    pub(super) fn finish_bound(&self, k: usize, threads: usize) -> (FinishBound, Option<Duration>) {
         if let Some(d) = &self.opts.decisions {
             return match d.finish.get(k) {
                 Some(&n) => (FinishBound::Steps(n), None),
@@ -113,15 +153,11 @@ impl Accumulator<'_> {
         match self.opts.finish.filter(|_| self.opts.realtime) {
             None => (FinishBound::Complete, None),
             Some(budget) => {
-                // The final state is solved on the pipeline's pool: `threads` threads for
-                // what one thread did in `solve`, counted at an efficiency of (t+1)/2t.
-                let (solve, samples, publish) = shared.last_solve_and_publish();
-                let alone = solve.as_secs_f64() * 2.0 / (threads.max(1) as f64 + 1.0);
                 let start = self.last_arrival.unwrap_or_else(Instant::now);
                 let deadline = Deadline {
                     end: start + budget,
-                    solve_per_sample: alone / samples.max(1) as f64,
-                    publish: publish.as_secs_f64(),
+                    budget,
+                    threads,
                 };
                 (FinishBound::Until(deadline), Some(budget))
             }
@@ -130,7 +166,7 @@ impl Accumulator<'_> {
 
     /// The finish phase (module docs): returns what it spent and, bounded by time, the
     /// time it kept back for the final snapshot when it stopped.
-    pub(super) fn finish(&mut self, bound: FinishBound) -> (FinishSummary, Duration) {
+    pub(super) fn finish(&mut self, bound: FinishBound, shared: &Shared) -> (FinishSummary, Duration) {
         let mut s = FinishSummary::default();
         let mut reserve = Duration::ZERO;
         let field_pending = |acc: &Self| acc.est.irradiance.elements_awaiting_initial_samples(&acc.est.field);
@@ -139,7 +175,10 @@ impl Accumulator<'_> {
                 let (initial, unobserved) = self.complete_irradiance();
                 s.initial_rays = initial;
                 s.unobserved_rays = unobserved;
-                s.brdf_rays = self.complete_brdf();
+                // Deferred offers (real time only: offline shares defer none).
+                while self.finish_step(Stage::Offers, &mut s) == Stage::Offers {}
+                self.stats.brdf_rays += s.brdf_rays;
+                s.brdf_rays += self.complete_brdf();
                 s.complete = true;
             }
             FinishBound::Until(_) | FinishBound::Steps(_) => {
@@ -149,8 +188,8 @@ impl Accumulator<'_> {
                     let samples = self.est.irradiance.cached_samples();
                     let more = match &bound {
                         FinishBound::Until(d) => {
-                            reserve = d.reserve(samples);
-                            d.allows(samples)
+                            reserve = d.reserve(samples, shared);
+                            Instant::now() + reserve < d.end
                         }
                         FinishBound::Steps(n) => s.steps < *n,
                         FinishBound::Complete => unreachable!("matched above"),
@@ -167,6 +206,7 @@ impl Accumulator<'_> {
             }
         }
         s.elements_pending = field_pending(self);
+        s.offers_pending = self.deferred.values().map(|d| d.kept.len() as u64).sum();
         let (glossy, frozen) = (&self.glossy, &self.stats.frozen);
         s.glossy_pending = self
             .est
@@ -192,8 +232,57 @@ impl Accumulator<'_> {
                 if pending && rays > 0 {
                     Stage::Initial
                 } else {
-                    Stage::Brdf
+                    Stage::Offers
                 }
+            }
+            Stage::Offers => {
+                let frozen = &self.stats.frozen;
+                self.deferred
+                    .retain(|id, d| !d.kept.is_empty() && !frozen.contains_key(id));
+                let kept = |id: &u32| self.est.fits.iter().find(|f| f.0 == *id).map_or(0, |f| f.1.kept());
+                let mut order: Vec<(usize, u32)> = self.deferred.keys().map(|id| (kept(id), *id)).collect();
+                if order.is_empty() {
+                    return Stage::Brdf;
+                }
+                // The objects with the fewest observations first, as many as the pool has
+                // threads, each its share of the step in offers.
+                order.sort_unstable();
+                order.truncate(rayon::current_num_threads().max(1));
+                let share = FINISH_STEP_RAYS / order.len() as u64;
+                let mut chunks = std::collections::BTreeMap::new();
+                for &(_, id) in &order {
+                    let per = self
+                        .est
+                        .fits
+                        .iter()
+                        .find(|f| f.0 == id)
+                        .map_or(1, |f| f.1.rays_per_observation().max(1));
+                    let d = self.deferred.get_mut(&id).expect("listed");
+                    let n = ((share / per) as usize).clamp(1, d.kept.len());
+                    let at = d.kept.len() - n;
+                    chunks.insert(id, d.kept.split_off(at));
+                }
+                let (el, mesh) = (&*self.elements, &*self.mesh);
+                let element_of = |h: &crate::raycast::Hit| el.element_of(h.triangle, h.b1, h.b2);
+                let normal_of = |h: &crate::raycast::Hit| {
+                    let t = h.triangle as usize;
+                    (mesh.shading_normal(t, h.b1, h.b2), mesh.face_normal(t))
+                };
+                let rays: u64 = self
+                    .est
+                    .fits
+                    .par_iter_mut()
+                    .filter_map(|(id, fit)| Some((chunks.get(id)?, fit)))
+                    .map(|(offers, fit)| {
+                        offers
+                            .iter()
+                            .map(|o| fit.offer(o, caster, &element_of, &normal_of))
+                            .sum::<u64>()
+                    })
+                    .sum();
+                s.offers += chunks.values().map(|c| c.len() as u64).sum::<u64>();
+                s.brdf_rays += rays;
+                Stage::Offers
             }
             Stage::Brdf => {
                 let el = &*self.elements;
