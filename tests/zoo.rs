@@ -281,3 +281,60 @@ fn pixel_noise_measures_noise_added_to_a_zoo_scene() {
         assert!((got / want - 1.0).abs() < 0.15, "measured {got}, expected {want}");
     }
 }
+
+/// The share of every 7th pixel of frame `i` of `seq`, where its depth map is smooth (the
+/// four neighbours within 1 %), whose depth agrees within 2 % with the z-distance of the
+/// mesh hit of the ray the sequence's camera casts through it: what ties the intrinsics,
+/// the pose and the depth map to the geometry.
+fn depth_agreement(seq: &Path, i: usize) -> f64 {
+    use matfusion::camera::Camera;
+    use matfusion::raycast::RayCaster;
+    let (mesh, _) = load_mesh(&seq.join("mesh.ply")).unwrap();
+    let caster = RayCaster::new(&mesh);
+    let reader = open_sequence(seq).unwrap();
+    let f = reader.read_frame(i).unwrap();
+    let d = f.depth.as_ref().expect("zoo frames have depth");
+    let (w, h) = (f.image.width as usize, f.image.height as usize);
+    let cam = Camera {
+        pose: f.pose,
+        intrinsics: f.intrinsics,
+    };
+    let forward = f.pose.dir_to_world(glam::Vec3::Z);
+    let (mut agree, mut n) = (0usize, 0usize);
+    for y in (1..h - 1).step_by(7) {
+        for x in (1..w - 1).step_by(7) {
+            let z = d.depth_m[y * w + x];
+            let smooth = [(x - 1, y), (x + 1, y), (x, y - 1), (x, y + 1)]
+                .iter()
+                .all(|&(a, b)| (d.depth_m[b * w + a] - z).abs() <= 0.01 * z);
+            if !(z > 0.0 && smooth) {
+                continue;
+            }
+            let (o, dir) = cam.ray(x as f32, y as f32);
+            let Some(hit) = caster.closest_hit(o, dir, 1e-4, f32::INFINITY) else {
+                continue;
+            };
+            n += 1;
+            agree += ((hit.t * dir.dot(forward) - z).abs() <= 0.02 * z) as usize;
+        }
+    }
+    assert!(n > 100, "{n} smooth pixels");
+    agree as f64 / n as f64
+}
+
+/// `matfusion resample`: a zoo scene at another size and aspect (scaled 2.34 times, 55 rows
+/// cropped top and bottom) keeps its camera model: the resampled depth maps agree with the
+/// mesh through the rescaled intrinsics as well as the originals do.
+#[test]
+fn a_resampled_scene_keeps_its_geometry() {
+    let out = tempfile::tempdir().unwrap();
+    let r = matfusion::app::resample::resample_sequence(&scene("z40"), out.path(), [600, 340]).unwrap();
+    assert_eq!((r.from, r.to, r.frames), ([256, 192], [600, 340], 40));
+    let k = matfusion::io::sequence::read_intrinsics(&out.path().join("cam_params.json")).unwrap();
+    assert_eq!((k.width, k.height), (600, 340));
+    for i in [0, 17, 39] {
+        let (orig, res) = (depth_agreement(&scene("z40"), i), depth_agreement(out.path(), i));
+        assert!(orig > 0.95, "frame {i}: original {orig}");
+        assert!(res > orig - 0.02, "frame {i}: resampled {res} against original {orig}");
+    }
+}

@@ -498,6 +498,7 @@ mod tests {
                 reason: DropReason::Backlog,
             }],
             verdicts: None,
+            finish: Vec::new(),
         };
         assert!(d.validate().is_ok());
         assert_eq!([0, 3, 9, 10, 99].map(|f| d.scale_of(f)), [1.0, 0.5, 0.5, 0.75, 0.75]);
