@@ -285,8 +285,8 @@ fn print_comparison(c: &RealtimeComparison) {
     println!("  frames dropped                     {}", c.dropped);
     d("per-frame latency p99, ms", &c.latency_p99_ms);
     d("last frame to final snapshot, s", &c.final_snapshot_s);
-    d("final emitters held from, s", &c.emitters_held_s);
-    d("final lobes held from, s", &c.lobes_held_s);
+    d("run start to final emitters held, s", &c.emitters_held_s);
+    d("run start to final lobes held, s", &c.lobes_held_s);
 }
 
 /// The zoo's distributions, one line each.

@@ -390,9 +390,9 @@ pub struct RunRow {
     /// Real time: seconds from the last frame's arrival to the final snapshot on disk (NaN
     /// offline).
     pub final_snapshot_s: f64,
-    /// Real time: seconds from the first frame's arrival until a snapshot on disk holds
-    /// every emitter of the final one, and from then on keeps them (NaN offline, or when
-    /// the final snapshot has none).
+    /// Real time: seconds from the run's start (its set-up included) until a published
+    /// snapshot holds every emitter of the final one and from then on keeps them (NaN
+    /// offline, or when the final snapshot has none).
     pub emitters_held_s: f64,
     /// The same for the final snapshot's glossy objects.
     pub lobes_held_s: f64,
@@ -611,7 +611,7 @@ pub struct RealtimeComparison {
     pub latency_p99_ms: Distribution,
     /// Last frame to the final snapshot on disk over the real-time runs, seconds.
     pub final_snapshot_s: Distribution,
-    /// First frame to a snapshot that holds (and keeps) the final emitters, seconds.
+    /// The run's start to a snapshot that holds (and keeps) the final emitters, seconds.
     pub emitters_held_s: Distribution,
     /// The same for the final glossy objects.
     pub lobes_held_s: Distribution,
@@ -820,7 +820,6 @@ pub fn zoo(o: &ZooOptions, progress: &mut dyn FnMut(usize, usize, &RunRow)) -> R
                     }
                 };
                 let m = &report.metrics;
-                // The first frame's arrival is about the run's start plus one frame's decode.
                 let (emitters_held_s, lobes_held_s) = if rt {
                     held_since(&published)
                 } else {

@@ -346,3 +346,64 @@ impl Accumulator<'_> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_reserve_grows_with_the_samples_and_shrinks_with_threads() {
+        let shared = Shared::new();
+        let d = Deadline {
+            end: Instant::now(),
+            budget: Duration::from_secs(2),
+            threads: 2,
+        };
+        // No solve has ended: half the budget.
+        assert_eq!(d.reserve(1_000, &shared), Duration::from_secs(1));
+        shared.set_solve_time(Duration::from_millis(600), 1_000);
+        shared.set_publish_time(Duration::from_millis(40));
+        // 600 ms for 1000 samples on one thread: 2000 samples on two threads at 3/4
+        // efficiency take 800 ms, plus 40 ms publication, times 1.25.
+        let r = d.reserve(2_000, &shared).as_secs_f64();
+        assert!((r - 1.25 * 0.84).abs() < 1e-9, "{r}");
+        let one = Deadline { threads: 1, ..d };
+        assert!(one.reserve(2_000, &shared) > d.reserve(2_000, &shared));
+    }
+
+    #[test]
+    fn deferred_offers_are_a_bounded_keyed_sample() {
+        let o = SpecularObservation {
+            element: 0,
+            position: glam::Vec3::ZERO,
+            normal: glam::Vec3::Z,
+            geometric_normal: glam::Vec3::Z,
+            wo: glam::Vec3::Z,
+            radiance: crate::Rgb::ONE,
+            footprint: None,
+        };
+        let offers = |n: u32| {
+            (0..n)
+                .map(|e| SpecularObservation { element: e, ..o })
+                .collect::<Vec<_>>()
+        };
+        let mut a = DeferredOffers::default();
+        a.add(offers(100), 7, 3);
+        assert_eq!(a.kept.len(), 100);
+        for _ in 0..10 {
+            a.add(offers(100), 7, 3);
+        }
+        assert_eq!((a.seen, a.kept.len()), (1100, DEFERRED_OFFERS_PER_OBJECT));
+        let mut b = DeferredOffers::default();
+        for _ in 0..11 {
+            b.add(offers(100), 7, 3);
+        }
+        let elements = |d: &DeferredOffers| d.kept.iter().map(|k| k.element).collect::<Vec<_>>();
+        assert_eq!(elements(&a), elements(&b), "the same stream keeps the same sample");
+        let mut c = DeferredOffers::default();
+        for _ in 0..11 {
+            c.add(offers(100), 8, 3);
+        }
+        assert_ne!(elements(&a), elements(&c), "another seed keeps another sample");
+    }
+}
