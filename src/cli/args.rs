@@ -285,8 +285,9 @@ pub struct ReplayArgs {
     pub publish_interval: Option<f64>,
     /// With --realtime: when the stream ends, spend at most this long, from the last frame's
     /// arrival to the final snapshot on disk, on what the per-frame budget left undone
-    /// (initial irradiance samples of elements seen late, glossy objects' BRDF top-ups,
-    /// radiosity of unseen surfaces, refinement where the irradiance is least certain),
+    /// (initial irradiance samples of elements seen late, the BRDF offers the per-frame
+    /// shares could not afford, glossy objects' top-ups, radiosity of unseen surfaces,
+    /// refinement where the irradiance is least certain),
     /// keeping back what the last snapshot took to solve and publish. 0: none; inf: all of
     /// it, however long. metrics.json and materials.json say what it spent. Offline runs
     /// always do all of it.
