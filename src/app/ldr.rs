@@ -94,17 +94,7 @@ pub fn convert_to_ldr(seq: &Path, out: &Path, opts: &LdrOptions) -> Result<LdrRe
     let results = dir.join("results");
     std::fs::create_dir_all(&results).map_err(|e| Error::io(&results, e))?;
     copy_file(&seq.join("cam_params.json"), &top.join("cam_params.json"))?;
-    copy_file(&seq.join("traj.txt"), &dir.join("traj.txt"))?;
-    for f in ["mesh.ply", "scene.json"] {
-        if seq.join(f).is_file() {
-            copy_file(&seq.join(f), &dir.join(f))?;
-        }
-    }
-    for d in ["truth", "holdout", "holdout_diffuse"] {
-        if seq.join(d).is_dir() {
-            copy_dir(&seq.join(d), &dir.join(d))?;
-        }
-    }
+    copy_companions(seq, &dir)?;
     let table = opts.response.table8();
     let (mut clipped, mut pixels) = (0u64, 0u64);
     for i in 0..reader.len() {
@@ -216,6 +206,23 @@ fn exposure_for_clip_share(reader: &dyn SequenceReader, p: f32) -> Result<f32> {
         )));
     }
     Ok(1.0 / *q)
+}
+
+/// Copies what a converted sequence keeps from `seq` into `dir`: the poses, the mesh and
+/// scene description when present, the truth and the held-out views.
+pub(crate) fn copy_companions(seq: &Path, dir: &Path) -> Result<()> {
+    copy_file(&seq.join("traj.txt"), &dir.join("traj.txt"))?;
+    for f in ["mesh.ply", "scene.json"] {
+        if seq.join(f).is_file() {
+            copy_file(&seq.join(f), &dir.join(f))?;
+        }
+    }
+    for d in ["truth", "holdout", "holdout_diffuse"] {
+        if seq.join(d).is_dir() {
+            copy_dir(&seq.join(d), &dir.join(d))?;
+        }
+    }
+    Ok(())
 }
 
 pub(crate) fn copy_file(from: &Path, to: &Path) -> Result<()> {

@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::app::ldr::{copy_dir, copy_file};
+use crate::app::ldr::copy_companions;
 use crate::frame::HdrImage;
 use crate::io::image::{write_exr, ExrCompression, ExrPrecision};
 use crate::io::sequence::{open_indexed, SequenceReader};
@@ -163,17 +163,7 @@ pub fn resample_sequence(seq: &Path, out: &Path, size: [u32; 2]) -> Result<Resam
     let json = serde_json::to_string_pretty(&params).map_err(|e| bad(e.to_string()))? + "\n";
     let dest = out.join("cam_params.json");
     std::fs::write(&dest, json).map_err(|e| Error::io(&dest, e))?;
-    copy_file(&seq.join("traj.txt"), &out.join("traj.txt"))?;
-    for f in ["mesh.ply", "scene.json"] {
-        if seq.join(f).is_file() {
-            copy_file(&seq.join(f), &out.join(f))?;
-        }
-    }
-    for d in ["truth", "holdout", "holdout_diffuse"] {
-        if seq.join(d).is_dir() {
-            copy_dir(&seq.join(d), &out.join(d))?;
-        }
-    }
+    copy_companions(seq, out)?;
     for i in 0..reader.len() {
         let info = reader
             .frame_info(i)

@@ -207,14 +207,18 @@ impl Accumulator<'_> {
         }
         s.elements_pending = field_pending(self);
         s.offers_pending = self.deferred.values().map(|d| d.kept.len() as u64).sum();
+        s.glossy_pending = self.glossy_wanting_top_up().count() as u64;
+        (s, reserve)
+    }
+
+    /// The fits of the objects found glossy (not frozen) that can take more top-ups.
+    fn glossy_wanting_top_up(&self) -> impl Iterator<Item = (u32, &crate::estimate::brdf_fit::ObjectBrdfFit)> {
         let (glossy, frozen) = (&self.glossy, &self.stats.frozen);
-        s.glossy_pending = self
-            .est
+        self.est
             .fits
             .iter()
-            .filter(|(id, fit)| glossy.contains(id) && !frozen.contains_key(id) && fit.wants_top_up())
-            .count() as u64;
-        (s, reserve)
+            .filter(move |(id, fit)| glossy.contains(id) && !frozen.contains_key(id) && fit.wants_top_up())
+            .map(|(id, fit)| (*id, fit))
     }
 
     /// One step of `stage`; returns the stage of the next step (the next stage when this
@@ -287,13 +291,9 @@ impl Accumulator<'_> {
             Stage::Brdf => {
                 let el = &*self.elements;
                 let element_of = |h: &crate::raycast::Hit| el.element_of(h.triangle, h.b1, h.b2);
-                let (glossy, frozen) = (&self.glossy, &self.stats.frozen);
                 let mut wanting: Vec<(f32, u32)> = self
-                    .est
-                    .fits
-                    .iter()
-                    .filter(|(id, fit)| glossy.contains(id) && !frozen.contains_key(id) && fit.wants_top_up())
-                    .map(|(id, fit)| (fit.top_up_progress(), *id))
+                    .glossy_wanting_top_up()
+                    .map(|(id, fit)| (fit.top_up_progress(), id))
                     .collect();
                 if wanting.is_empty() {
                     return Stage::Unobserved;
