@@ -22,6 +22,7 @@
 
 pub mod albedo;
 pub mod brdf_fit;
+pub mod coverage;
 pub mod element;
 pub mod inferred;
 pub mod irradiance;
@@ -35,8 +36,8 @@ pub use element::{ElementOptions, SurfaceElements};
 pub use inferred::{infer_light, solve_clipped_emission, InferOptions, InferredEmitter, LightBalance};
 pub use irradiance::{ElementIrradiance, Fill, FilledGather, IrradianceOperator, IrradianceOptions};
 pub use observe::{
-    observe_frame, observe_planned, observe_planned_mixed, BandOptions, ClippedHit, FrameObservations, MaskBox,
-    MixedPart, MixedPixel, Observation, ObserveCounts, ObserveOptions, PixelPlan,
+    observe_frame, observe_planned, observe_planned_mixed, BandLayout, BandOptions, ClippedHit, FrameObservations,
+    MaskBox, MixedPart, MixedPixel, Observation, ObserveCounts, ObserveOptions, PixelPlan, PlanLayout,
 };
 pub use radiance::{DiffuseEstimate, ElementRadiance, FrameSample, ObjectRadiance, RadianceField, RadianceOptions};
 pub use unobserved::{solve_unobserved, UnobservedOptions, UnobservedSolution};

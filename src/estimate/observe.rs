@@ -4,7 +4,7 @@
 //! **Which pixels.** A frame's [`PixelPlan`] is decided from its size, index and the
 //! options alone, before the frame is decoded: the whole frame within the budget, else a
 //! keyed regular grid, or (with [`ObserveOptions::bands`]) a denser grid confined to a few
-//! bands of rows spread over the frame, which lets the decoder skip the compressed blocks
+//! bands of rows spread over the frame (or chosen by [`crate::estimate::coverage`]), which lets the decoder skip the compressed blocks
 //! no selected pixel lies in (on a 1200x680 PIZ frame with 3000 pixels: 3 of 22 blocks).
 //!
 //! Each selected pixel's centre ray (pixel centres at integer coordinates, the pose's
@@ -78,19 +78,31 @@ impl Default for ObserveOptions {
 /// for the whole frame; the same budget packed `densify` times more densely (in each axis)
 /// into bands of `rows` rows touches about `1 / densify^2` of them. The bands are spread
 /// over the frame's height (a stratified choice with a per-frame offset) and move from
-/// frame to frame, so a few consecutive frames cover the whole view.
+/// frame to frame, so a few consecutive frames cover the whole view; where the pipeline
+/// has the mesh at hand, [`Self::targeted`] of them go where the surfaces seen least lie
+/// instead ([`crate::estimate::coverage`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct BandOptions {
     /// Rows per band, aligned to multiples of it from the top (32: PIZ blocks).
     pub rows: u32,
     /// How many times denser than the whole-frame grid the pixels of a band are, per axis.
     pub densify: u32,
+    /// Bands per frame chosen where the surfaces probed least so far lie
+    /// ([`crate::estimate::coverage`]); the others keep the stratified choice. Used where the
+    /// pipeline has the mesh at hand (decode, before the frame is read).
+    pub targeted: u32,
 }
 
 impl Default for BandOptions {
-    /// PIZ-aligned bands of 32 rows, 3 times denser per axis (about 1/9 of the blocks).
+    /// PIZ-aligned bands of 32 rows, 3 times denser per axis (about 1/9 of the blocks), two
+    /// of a frame's bands chosen by coverage (`docs/benchmarks.md`, "Bands chosen by
+    /// coverage").
     fn default() -> Self {
-        BandOptions { rows: 32, densify: 3 }
+        BandOptions {
+            rows: 32,
+            densify: 3,
+            targeted: 2,
+        }
     }
 }
 
@@ -107,10 +119,77 @@ pub struct PixelPlan {
     x_stride: u32,
 }
 
+/// A frame's plan before its bands are chosen ([`PixelPlan::layout`]).
+#[derive(Clone, Debug, PartialEq)]
+pub enum PlanLayout {
+    /// Not confined to bands: the whole frame or a grid over it.
+    Plain(PixelPlan),
+    /// Confined to bands of rows, which are still to be chosen.
+    Banded(BandLayout),
+}
+
+/// The bands of rows a frame's plan may take, and the pixels it takes in each.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BandLayout {
+    width: u32,
+    height: u32,
+    band_rows: u32,
+    band_count: u32,
+    per_frame: usize,
+    /// The stratified choice's offset, in `[0, 1)`.
+    offset: f64,
+    ox: u32,
+    oy: u32,
+    tx: u32,
+    ty: u32,
+}
+
+impl BandLayout {
+    /// Bands of the frame, from the top.
+    pub fn band_count(&self) -> u32 {
+        self.band_count
+    }
+
+    /// Bands a plan takes (within its pixel budget).
+    pub fn per_frame(&self) -> usize {
+        self.per_frame
+    }
+
+    /// The rows of band `band`.
+    pub fn band_rows(&self, band: u32) -> std::ops::Range<u32> {
+        let y0 = band * self.band_rows;
+        y0.min(self.height)..(y0 + self.band_rows).min(self.height)
+    }
+
+    /// The frame size.
+    pub fn size(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+
+    /// The stratified choice: [`Self::per_frame`] bands spread evenly over the frame, from
+    /// a per-frame keyed offset, so that consecutive frames cover the whole view.
+    pub fn keyed_bands(&self) -> Vec<u32> {
+        let gap = self.band_count as f64 / self.per_frame as f64;
+        (0..self.per_frame)
+            .map(|j| (((j as f64 + self.offset) * gap) as u32).min(self.band_count - 1))
+            .collect()
+    }
+}
+
 impl PixelPlan {
     /// The plan of frame `frame_index` of a `width` x `height` sequence under `opts`
     /// ([`ObserveOptions::pixel_budget`], [`ObserveOptions::bands`]).
     pub fn new(width: u32, height: u32, frame_index: u64, opts: &ObserveOptions) -> Self {
+        match Self::layout(width, height, frame_index, opts) {
+            PlanLayout::Plain(plan) => plan,
+            PlanLayout::Banded(l) => Self::banded(&l, &l.keyed_bands()),
+        }
+    }
+
+    /// The plan of frame `frame_index`, or, when it is confined to bands of rows, the layout
+    /// of its bands: which bands it takes is then the caller's ([`Self::banded`]; the
+    /// stratified choice of [`Self::new`] is [`BandLayout::keyed_bands`]).
+    pub fn layout(width: u32, height: u32, frame_index: u64, opts: &ObserveOptions) -> PlanLayout {
         let pixels = width as usize * height as usize;
         let budget = opts.pixel_budget.max(1);
         let all = |rows: Vec<u32>, x0, x_stride| PixelPlan {
@@ -121,13 +200,13 @@ impl PixelPlan {
             x_stride,
         };
         if pixels <= budget {
-            return all((0..height).collect(), 0, 1);
+            return PlanLayout::Plain(all((0..height).collect(), 0, 1));
         }
         let s = ((pixels as f64 / budget as f64).sqrt().ceil() as u32).max(1);
         let grid = || {
             let mut rng = Pcg32::keyed(opts.seed, &[frame_index]);
             let (ox, oy) = (rng.below(s), rng.below(s));
-            all((oy..height).step_by(s as usize).collect(), ox, s)
+            PlanLayout::Plain(all((oy..height).step_by(s as usize).collect(), ox, s))
         };
         let Some(b) = opts.bands.filter(|b| b.rows > 0 && b.densify > 1 && height > b.rows) else {
             return grid();
@@ -149,17 +228,40 @@ impl PixelPlan {
             tx = ((width as usize * rows).div_ceil(budget) as u32).max(1);
         }
         let mut rng = Pcg32::keyed(opts.seed, &[frame_index, 0xBA4D]);
-        let gap = n_bands as f64 / k as f64;
-        let u = rng.next_f64();
+        let offset = rng.next_f64();
         let (ox, oy) = (rng.below(tx), rng.below(ty));
+        PlanLayout::Banded(BandLayout {
+            width,
+            height,
+            band_rows,
+            band_count: n_bands,
+            per_frame: k,
+            offset,
+            ox,
+            oy,
+            tx,
+            ty,
+        })
+    }
+
+    /// The plan of a banded `layout` over the bands `bands` (indices below
+    /// [`BandLayout::band_count`]; any order, duplicates ignored).
+    pub fn banded(layout: &BandLayout, bands: &[u32]) -> Self {
+        let mut bands: Vec<u32> = bands.iter().copied().filter(|&b| b < layout.band_count).collect();
+        bands.sort_unstable();
+        bands.dedup();
         let mut rows = Vec::new();
-        for j in 0..k {
-            let band = (((j as f64 + u) * gap) as u32).min(n_bands - 1);
-            let (y0, y1) = (band * band_rows, ((band + 1) * band_rows).min(height));
-            rows.extend((y0 + oy..y1).step_by(ty as usize));
+        for band in bands {
+            let r = layout.band_rows(band);
+            rows.extend((r.start + layout.oy..r.end).step_by(layout.ty as usize));
         }
-        rows.dedup();
-        all(rows, ox, tx)
+        PixelPlan {
+            width: layout.width,
+            height: layout.height,
+            rows,
+            x0: layout.ox,
+            x_stride: layout.tx,
+        }
     }
 
     /// The selected rows, ascending.

@@ -128,8 +128,8 @@ use input::Input;
 use publish::{publish_stage, Published};
 use solve::{SolveStats, Solver};
 use stages::{
-    associate_stage, decode_stage, live_decode_stage, lower_thread_priority, source_stage, Associated, DecodeStats,
-    Decoded, Scaler, Shared, SourceStats, Work,
+    associate_stage, decode_stage, live_decode_stage, lower_thread_priority, source_stage, Associated, BandTargets,
+    DecodeStats, Decoded, Scaler, Shared, SourceStats, Work,
 };
 
 use crate::estimate::SurfaceElements;
@@ -318,6 +318,7 @@ impl Stages<'_> {
         };
         let shared = &Shared::new();
         let scaler = Scaler::new(o, shared, cost_rx);
+        let targets = || BandTargets::new(o, self.mesh, self.caster, self.elements, self.origin);
         std::thread::scope(|s| {
             let spawn = |name: &str| std::thread::Builder::new().name(name.into());
             let (src, dec) = match input {
@@ -326,16 +327,18 @@ impl Stages<'_> {
                     let src = spawn("source")
                         .spawn_scoped(s, move || source_stage(seq, o, shared, info_tx))
                         .expect("spawn source");
+                    let targets = targets();
                     let dec = spawn("decode")
-                        .spawn_scoped(s, move || decode_stage(seq, o, scaler, info_rx, frame_tx))
+                        .spawn_scoped(s, move || decode_stage(seq, o, targets, scaler, info_rx, frame_tx))
                         .expect("spawn decode");
                     (Some(src), dec)
                 }
                 Input::Live(live) => {
                     drop((info_tx, info_rx));
                     let rx = live.messages.clone();
+                    let targets = targets();
                     let dec = spawn("decode")
-                        .spawn_scoped(s, move || live_decode_stage(o, scaler, rx, frame_tx))
+                        .spawn_scoped(s, move || live_decode_stage(o, targets, scaler, rx, frame_tx))
                         .expect("spawn decode");
                     (None, dec)
                 }

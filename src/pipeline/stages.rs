@@ -14,8 +14,11 @@ use super::budget::{BudgetController, DropReason, DroppedFrame, FrameCost, RunDe
 use super::input::LiveMessage;
 use super::metrics::SkipReason;
 use super::options::{is_held_out, PipelineOptions, RedundancyOptions};
-use crate::camera::Pose;
-use crate::estimate::{observe_planned_mixed, FrameObservations, ObserveOptions, PixelPlan};
+use crate::camera::{Camera, Intrinsics, Pose};
+use crate::estimate::coverage::BandCoverage;
+use crate::estimate::{
+    observe_planned_mixed, FrameObservations, ObserveOptions, PixelPlan, PlanLayout, SurfaceElements,
+};
 use crate::frame::Frame;
 use crate::io::sequence::{FrameInfo, SequenceReader};
 use crate::mesh::Mesh;
@@ -276,25 +279,59 @@ pub(super) struct DecodeStats {
 }
 
 /// Decode's choice of pixels per frame: the keyed plan, reduced for a redundant frame.
-struct Planner {
+struct Planner<'a> {
     observe: ObserveOptions,
     redundant: Option<RedundancyOptions>,
     /// The pose of the last frame observed with the full budget (redundancy decisions).
     last_full: Option<Pose>,
+    /// The probes that choose a banded plan's targeted bands, when it has any.
+    targets: Option<BandTargets<'a>>,
 }
 
-impl Planner {
-    fn new(opts: &PipelineOptions) -> Self {
+/// What decode needs to choose bands by coverage ([`crate::estimate::coverage`]): the mesh
+/// in working coordinates, its caster and elements, the working origin, and the counts.
+pub(super) struct BandTargets<'a> {
+    pub(super) mesh: &'a Mesh,
+    pub(super) caster: &'a RayCaster,
+    pub(super) elements: &'a SurfaceElements,
+    pub(super) origin: Vec3,
+    coverage: BandCoverage,
+}
+
+impl<'a> BandTargets<'a> {
+    /// The probes for a run with `opts`, or `None` when its plans have no targeted bands.
+    pub(super) fn new(
+        opts: &PipelineOptions,
+        mesh: &'a Mesh,
+        caster: &'a RayCaster,
+        elements: &'a SurfaceElements,
+        origin: Vec3,
+    ) -> Option<Self> {
+        opts.observe_options().bands.filter(|b| b.targeted > 0)?;
+        Some(BandTargets {
+            mesh,
+            caster,
+            elements,
+            origin,
+            coverage: BandCoverage::new(elements.len()),
+        })
+    }
+}
+
+impl<'a> Planner<'a> {
+    fn new(opts: &PipelineOptions, targets: Option<BandTargets<'a>>) -> Self {
         Planner {
             observe: opts.observe_options(),
             redundant: opts.redundant,
             last_full: None,
+            targets,
         }
     }
 
-    /// The pixels to observe of frame `index` of `width x height` at `pose` with the budget
+    /// The pixels to observe of frame `index` of size `intrinsics` at `pose` with the budget
     /// scaled by `scale`, and whether the frame is redundant.
-    fn plan(&self, index: u64, pose: &Pose, width: u32, height: u32, scale: f32) -> (PixelPlan, bool) {
+    fn plan(&mut self, index: u64, pose: &Pose, intrinsics: &Intrinsics, scale: f32) -> (PixelPlan, bool) {
+        let (width, height) = (intrinsics.width, intrinsics.height);
         let redundant = match (&self.redundant, &self.last_full) {
             (Some(r), Some(p)) => is_redundant(p, pose, r),
             _ => false,
@@ -314,7 +351,25 @@ impl Planner {
             },
             _ => observe,
         };
-        (PixelPlan::new(width, height, index, &frame_observe), redundant)
+        let plan = match PixelPlan::layout(width, height, index, &frame_observe) {
+            PlanLayout::Plain(plan) => plan,
+            PlanLayout::Banded(layout) => {
+                let targeted = frame_observe.bands.map_or(0, |b| b.targeted) as usize;
+                let bands = match &mut self.targets {
+                    Some(t) => {
+                        let camera = Camera {
+                            pose: pose.translated(-t.origin),
+                            intrinsics: *intrinsics,
+                        };
+                        t.coverage
+                            .choose(&layout, &camera, t.mesh, t.caster, t.elements, targeted)
+                    }
+                    None => layout.keyed_bands(),
+                };
+                PixelPlan::banded(&layout, &bands)
+            }
+        };
+        (plan, redundant)
     }
 
     /// A frame was decoded and goes on to be observed.
@@ -328,6 +383,7 @@ impl Planner {
 pub(super) fn decode_stage(
     seq: &dyn SequenceReader,
     opts: &PipelineOptions,
+    targets: Option<BandTargets>,
     mut scaler: Scaler,
     rx: Receiver<FrameInfo>,
     tx: Sender<Work<Decoded>>,
@@ -337,7 +393,7 @@ pub(super) fn decode_stage(
         scale: Vec::new(),
     };
     let k = seq.intrinsics();
-    let mut planner = Planner::new(opts);
+    let mut planner = Planner::new(opts, targets);
     for info in rx {
         let i = info.index as usize;
         let pose = match &info.pose {
@@ -354,7 +410,7 @@ pub(super) fn decode_stage(
             }
         };
         let scale = scaler.decide(info.index);
-        let (plan, redundant) = planner.plan(info.index, &pose, k.width, k.height, scale);
+        let (plan, redundant) = planner.plan(info.index, &pose, &k, scale);
         let t = Instant::now();
         let read = if plan.all_rows() {
             seq.read_frame(i)
@@ -399,11 +455,12 @@ pub(super) fn decode_stage(
 /// the plan needs. Rejections were counted by the network reader.
 pub(super) fn live_decode_stage(
     opts: &PipelineOptions,
+    targets: Option<BandTargets>,
     mut scaler: Scaler,
     rx: Receiver<LiveMessage>,
     tx: Sender<Work<Decoded>>,
 ) -> DecodeStats {
-    let mut planner = Planner::new(opts);
+    let mut planner = Planner::new(opts, targets);
     for m in rx {
         let msg = match m {
             LiveMessage::EndOfStream => Work::Flush,
@@ -411,7 +468,7 @@ pub(super) fn live_decode_stage(
                 let t = Instant::now();
                 let k = f.header.intrinsics;
                 let scale = scaler.decide(f.index);
-                let (plan, redundant) = planner.plan(f.index, &f.header.pose, k.width, k.height, scale);
+                let (plan, redundant) = planner.plan(f.index, &f.header.pose, &k, scale);
                 let rows = (!plan.all_rows()).then(|| plan.rows());
                 let frame = crate::io::wire::decode_frame(f.index, &f.header, &f.payload, rows);
                 planner.used(f.header.pose, redundant);
