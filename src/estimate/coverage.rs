@@ -102,20 +102,12 @@ impl BandCoverage {
         let mut order: Vec<(usize, f64)> = (0..probes.len()).map(|b| (b, score(b))).collect();
         order.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
         let mut chosen: Vec<u32> = order.iter().take(targeted).map(|&(b, _)| b as u32).collect();
-        for b in keyed {
+        for b in keyed.into_iter().chain(order.iter().map(|&(b, _)| b as u32)) {
             if chosen.len() >= k {
                 break;
             }
             if !chosen.contains(&b) {
                 chosen.push(b);
-            }
-        }
-        for &(b, _) in &order {
-            if chosen.len() >= k {
-                break;
-            }
-            if !chosen.contains(&(b as u32)) {
-                chosen.push(b as u32);
             }
         }
         chosen.sort_unstable();

@@ -291,10 +291,10 @@ struct Planner<'a> {
 /// What decode needs to choose bands by coverage ([`crate::estimate::coverage`]): the mesh
 /// in working coordinates, its caster and elements, the working origin, and the counts.
 pub(super) struct BandTargets<'a> {
-    pub(super) mesh: &'a Mesh,
-    pub(super) caster: &'a RayCaster,
-    pub(super) elements: &'a SurfaceElements,
-    pub(super) origin: Vec3,
+    mesh: &'a Mesh,
+    caster: &'a RayCaster,
+    elements: &'a SurfaceElements,
+    origin: Vec3,
     coverage: BandCoverage,
 }
 
