@@ -52,7 +52,20 @@
 //! its observed elements. Beside a lamp the bound can be far too loose (the top of a table
 //! that carries the lamp is brighter than any window), so an object whose radiance is
 //! [`DOMINANT_RATIO`] times what its observed light can reflect, with enough of its
-//! hemispheres observed, is an emitter as well.
+//! hemispheres observed, is an emitter as well. And so is one whose radiance is
+//! [`ESTIMATED_RATIO`] times what its *estimated* light can reflect: the irradiance with
+//! the unseen parts of the surfaces around it filled ([`ElementIrradiance::irradiance`]:
+//! the unseen parts of seen objects at their mean or solved as reflectors), over at least
+//! [`ESTIMATED_MIN_KNOWN`] of its hemispheres observed or filled from objects some frame
+//! saw. Where that estimate is right, a reflector's ratio is its albedo, at most 1; an
+//! emitter's is its radiance over what it receives. The fill of an object no frame saw
+//! ([`ElementIrradiance::guessed_fraction`]) does not count as known: it cannot hold a
+//! lamp nobody saw, and a wall lit by one would pass (the first frame of a walk that has
+//! not turned to the lamps yet). This reading matters under sparse observation: the real-time budget's bands
+//! of rows leave most of what a frame shows unobserved, so a window sees the room mostly at
+//! its filled parts, its observed share stays below [`DOMINANT_MIN_OBSERVED`] and the bound
+//! is loose beside a lamp. Light missing from the fills (a lamp no frame saw) raises a
+//! reflector's ratio; the factor 3 is the margin for it.
 //! An object whose pixels clipped ([`RadianceField::clipped_objects`]: most of them at the
 //! top of an 8-bit range) is an emitter from the start, with no albedo: its radiance is
 //! unknown, at least the clip level, and solved from the light it casts
@@ -192,6 +205,11 @@ struct EmitterSums {
     observed_irradiance: DVec3,
     /// Frame samples behind the elements' diffuse radiance.
     samples: u64,
+    /// `sum a E`: the irradiance with every fill in it (the best estimate of the light).
+    estimated_irradiance: DVec3,
+    /// `sum a (c + f_filled - f_guessed)`: the weight of light that was observed, or filled
+    /// from objects some frame saw.
+    estimated_area: f64,
 }
 
 /// Frame samples (element x frame) an emitter's elements must rest on: one sample can be a
@@ -284,6 +302,8 @@ pub fn estimate_albedo(
             b.unobserved_area += a * (1.0 - c - f);
             b.observed_irradiance += known.as_dvec3() * a;
             b.samples += d.used as u64;
+            b.estimated_irradiance += g.irradiance.as_dvec3() * a;
+            b.estimated_area += a * (c + (g.filled_fraction - g.guessed_fraction).max(0.0) as f64).min(1.0);
         }
     }
     let clipped: BTreeSet<u32> = field.clipped_objects().into_keys().collect();
@@ -345,8 +365,24 @@ fn ratio(l: f64, e: f64) -> f32 {
 /// beside a table whose top next to a lamp is seven times brighter than the window: 24).
 pub const DOMINANT_RATIO: f64 = 8.0;
 
-/// The observed share of an object's hemispheres (area-weighted) for [`DOMINANT_RATIO`].
+/// The observed share of an object's hemispheres (area-weighted) for [`DOMINANT_RATIO`];
+/// with the estimated light, the observed or filled share.
 pub const DOMINANT_MIN_OBSERVED: f64 = 0.3;
+
+/// An object whose radiance is this many times what its estimated light can reflect
+/// (`pi L / E`, `E` with the unseen parts of the surfaces around it filled:
+/// [`ElementIrradiance::irradiance`]), over at least [`ESTIMATED_MIN_KNOWN`] of its
+/// hemispheres observed or filled, is an emitter. A reflector's ratio is its albedo when its
+/// light is estimated right; on the zoo's rooms (13 scenes, 2 seeds) reflectors reach 1.07
+/// under `full` and 1.48 under the real-time budget, whose sparse bands leave more to the
+/// fills, and emitters 1.9-170 (a window beside a table lamp whose light falls on it: 3.6).
+pub const ESTIMATED_RATIO: f64 = 3.0;
+
+/// The observed or filled share of an object's hemispheres (area-weighted) for
+/// [`ESTIMATED_RATIO`], objects no frame saw not counted: the rest is unknown, or a guess
+/// counted at the radiance the radiosity solve gives it, so it can raise a reflector's ratio
+/// by at most `1 / 0.8` over what the known light does.
+pub const ESTIMATED_MIN_KNOWN: f64 = 0.8;
 
 /// The emitters among the objects (module docs, "Emitters"): those whose apparent albedo
 /// stays above 1 with every unobserved direction as bright as the brightest surface seen
@@ -371,9 +407,11 @@ fn emitters(
             .filter(|(_, s)| {
                 let bound = s.observed_irradiance + std::f64::consts::PI * s.unobserved_area * l_max;
                 let dominant = s.area - s.unobserved_area >= DOMINANT_MIN_OBSERVED * s.area;
+                let estimated = s.estimated_area >= ESTIMATED_MIN_KNOWN * s.area;
                 (0..3).any(|c| {
                     ratio(s.radiance[c], bound[c]) > 1.0
                         || (dominant && ratio(s.radiance[c], s.observed_irradiance[c]) as f64 > DOMINANT_RATIO)
+                        || (estimated && ratio(s.radiance[c], s.estimated_irradiance[c]) as f64 > ESTIMATED_RATIO)
                 })
             })
             .map(|(id, _)| *id)
@@ -383,5 +421,75 @@ fn emitters(
             return found;
         }
         found = next;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::irradiance::tests::{inward_sphere, observed};
+    use super::*;
+
+    /// Every element of the inward sphere observed at its object's radiance, with the
+    /// irradiance given per object: `(radiance, E with fills, E observed, observed
+    /// fraction, filled fraction)`; with `guessed`, the fills are of objects no frame saw.
+    fn report(objects: &[(u32, f32, f32, f32, f32, f32)], guessed: bool) -> AlbedoReport {
+        let (_mesh, _caster, el) = inward_sphere();
+        let of = |e: u32| objects.iter().find(|o| o.0 == el.object(e)).copied().unwrap();
+        let seen: Vec<(u32, Rgb)> = (0..el.len() as u32).map(|e| (e, Rgb::splat(of(e).1))).collect();
+        let field = observed(&el, &seen);
+        let irradiance: Vec<Option<ElementIrradiance>> = (0..el.len() as u32)
+            .map(|e| {
+                let (_, _, e_all, e_obs, c, f) = of(e);
+                Some(ElementIrradiance {
+                    irradiance: Rgb::splat(e_all),
+                    samples: 256,
+                    observed_irradiance: Rgb::splat(e_obs),
+                    observed_fraction: c,
+                    filled_fraction: f,
+                    emitted_fill_irradiance: Rgb::ZERO,
+                    emitted_fill_fraction: 0.0,
+                    guessed_fraction: if guessed { f } else { 0.0 },
+                    unknown_fraction: 1.0 - c - f,
+                    rel_std_error: 0.05,
+                })
+            })
+            .collect();
+        estimate_albedo(&field, &irradiance, &AlbedoOptions::default())
+    }
+
+    /// A dim window whose hemispheres were mostly not observed but filled from the surfaces
+    /// seen around them (observed share 0.2, below [`DOMINANT_MIN_OBSERVED`]), beside a
+    /// bright reflector (radiance 30, which makes the bound of unobserved light useless):
+    /// its radiance is 10 times what its estimated light reflects, so it is an emitter. A
+    /// reflector seen the same way whose radiance is twice its estimated light (light
+    /// missing from the fills) is not, nor is an object at 10 times its estimated light
+    /// whose hemispheres are half unknown (counted dark), or filled from objects no frame
+    /// saw.
+    #[test]
+    fn an_emitter_far_brighter_than_its_estimated_light_is_found() {
+        let pi = std::f32::consts::PI;
+        let objects = [
+            (1, 1.0, pi / 10.0, 0.1, 0.2, 0.8),
+            (2, 30.0, 200.0, 200.0, 1.0, 0.0),
+            (3, 1.0, pi / 2.0, 0.1, 0.2, 0.8),
+        ];
+        let r = report(&objects, false);
+        let emitter = |id: u32| r.objects[&id].emitter;
+        assert!(emitter(1), "{:?}", r.objects[&1]);
+        assert!(!emitter(2), "{:?}", r.objects[&2]);
+        assert!(!emitter(3), "{:?}", r.objects[&3]);
+        let r = report(
+            &[
+                (1, 1.0, pi / 10.0, 0.1, 0.2, 0.3),
+                (2, 30.0, 200.0, 200.0, 1.0, 0.0),
+                (3, 1.0, pi / 2.0, 0.1, 0.2, 0.8),
+            ],
+            false,
+        );
+        assert!(!r.objects[&1].emitter, "{:?}", r.objects[&1]);
+        // Lit by objects no frame saw (a lamp among them, for all the fill knows): their
+        // fill is a guess, so the same ratio says nothing.
+        let r = report(&objects, true);
+        assert!(!r.objects[&1].emitter, "{:?}", r.objects[&1]);
     }
 }

@@ -23,6 +23,10 @@ pub(super) enum Source {
     Filled(Rgb),
     /// An unobserved element of an emitter, at the emitter's emission ([`super::Fill::Emit`]).
     Emitted(Rgb),
+    /// A stand-in for an element of an object no frame saw (solved as a reflector, or with
+    /// inferred light): filled like [`Source::Filled`], but a guess that cannot hold light
+    /// nobody saw, counted in [`super::ElementIrradiance::guessed_fraction`].
+    Guessed(Rgb),
     /// Nothing known: contributes zero.
     Unknown,
 }
@@ -166,7 +170,7 @@ impl IrradianceOperator {
         let lt = &*self.lights[e];
         let n = h.len().max(1) as f64;
         let pi = std::f64::consts::PI;
-        let (cosine, obs, fill, emit) = self.cosine_sums(e, source);
+        let (cosine, [obs, fill, emit, guessed]) = self.cosine_sums(e, source);
         let mean_c = cosine.y1 / n;
         let var_c = if h.len() > 1 {
             ((cosine.y2 - n * mean_c * mean_c) / (n - 1.0)).max(0.0)
@@ -207,6 +211,7 @@ impl IrradianceOperator {
             filled_fraction: (fill as f64 / n) as f32,
             emitted_fill_irradiance: emitted_irradiance.as_vec3(),
             emitted_fill_fraction: (emit as f64 / n) as f32,
+            guessed_fraction: (guessed as f64 / n) as f32,
             unknown_fraction: ((h.len() as u32 - obs - fill) as f64 / n) as f32,
             rel_std_error: rse,
         }
@@ -215,15 +220,16 @@ impl IrradianceOperator {
     /// The cosine strategy's sums over element `e`'s cached hits (each `w L`, with `w` the
     /// balance heuristic's weight where the hit is on a light it also has next-event samples
     /// towards, else 1; times `pi / n` they make `E`), and how many hits found observed and
-    /// filled sources, and of the filled ones how many an emitter's fill.
-    fn cosine_sums<S: Sources + ?Sized>(&self, e: usize, source: &S) -> (StrategySums, u32, u32, u32) {
+    /// filled sources, and of the filled ones how many an emitter's fill and how many a guess
+    /// ([`Source::Guessed`]).
+    fn cosine_sums<S: Sources + ?Sized>(&self, e: usize, source: &S) -> (StrategySums, [u32; 4]) {
         let el = &*self.elements;
         let h = &self.hits[e];
         let lt = &*self.lights[e];
         let n = h.len().max(1) as f64;
         let pi = std::f64::consts::PI;
         let mut sums = StrategySums::default();
-        let (mut obs, mut fill, mut emit) = (0u32, 0u32, 0u32);
+        let (mut obs, mut fill, mut emit, mut guessed) = (0u32, 0u32, 0u32, 0u32);
         let mut next = 0usize;
         for (j, &t) in h.iter().enumerate() {
             let (l, kind) = match source.source(t) {
@@ -239,6 +245,11 @@ impl IrradianceOperator {
                     fill += 1;
                     emit += 1;
                     (m, Kind::Emitted)
+                }
+                Some(Source::Guessed(m)) => {
+                    fill += 1;
+                    guessed += 1;
+                    (m, Kind::Filled)
                 }
                 Some(Source::Unknown) | None => continue,
             };
@@ -257,7 +268,7 @@ impl IrradianceOperator {
             }
             sums.add(l.as_dvec3() * w, kind);
         }
-        (sums, obs, fill, emit)
+        (sums, [obs, fill, emit, guessed])
     }
 }
 
@@ -307,7 +318,7 @@ fn light_sums<S: Sources + ?Sized>(samples: &[LightSample], n: f64, source: &S) 
         }
         let (l, kind) = match source.source(smp.hit) {
             Some(Source::Observed(m)) => (m, Kind::Observed),
-            Some(Source::Filled(m)) => (m, Kind::Filled),
+            Some(Source::Filled(m)) | Some(Source::Guessed(m)) => (m, Kind::Filled),
             Some(Source::Emitted(m)) => (m, Kind::Emitted),
             Some(Source::Unknown) | None => continue,
         };

@@ -168,6 +168,10 @@ pub struct ElementIrradiance {
     pub emitted_fill_irradiance: Rgb,
     /// Fraction of samples (within `filled_fraction`) that reached such emitter fronts.
     pub emitted_fill_fraction: f32,
+    /// Fraction of samples (within `filled_fraction`) that reached objects no frame saw,
+    /// filled by the radiosity solve: a guess that holds no light nobody saw (a lamp never
+    /// in view), unlike the fill of a seen object's unseen part.
+    pub guessed_fraction: f32,
     /// Fraction that contributed zero for lack of knowledge: misses, back sides, fronts of
     /// objects never observed.
     pub unknown_fraction: f32,

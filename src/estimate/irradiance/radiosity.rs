@@ -114,10 +114,17 @@ impl IrradianceOperator {
                 sources[e] = Source::Filled(l);
             }
         }
+        for (e, s) in sources.iter_mut().enumerate() {
+            if let Source::Filled(m) = *s {
+                if object_mean(e as u32).is_none() {
+                    *s = Source::Guessed(m);
+                }
+            }
+        }
         let radiance = sources
             .iter()
             .map(|s| match s {
-                Source::Observed(m) | Source::Filled(m) | Source::Emitted(m) => Some(*m),
+                Source::Observed(m) | Source::Filled(m) | Source::Emitted(m) | Source::Guessed(m) => Some(*m),
                 Source::Unknown => None,
             })
             .collect();
