@@ -61,11 +61,12 @@
 //! emitter's is its radiance over what it receives. The fill of an object no frame saw
 //! ([`ElementIrradiance::guessed_fraction`]) does not count as known: it cannot hold a
 //! lamp nobody saw, and a wall lit by one would pass (the first frame of a walk that has
-//! not turned to the lamps yet). This reading matters under sparse observation: the real-time budget's bands
-//! of rows leave most of what a frame shows unobserved, so a window sees the room mostly at
-//! its filled parts, its observed share stays below [`DOMINANT_MIN_OBSERVED`] and the bound
-//! is loose beside a lamp. Light missing from the fills (a lamp no frame saw) raises a
-//! reflector's ratio; the factor 3 is the margin for it.
+//! not turned to the lamps yet). This reading matters under sparse observation: the
+//! real-time budget's bands of rows leave most of what a frame shows unobserved, so a
+//! window sees the room mostly at its filled parts, its observed share stays below
+//! [`DOMINANT_MIN_OBSERVED`] and the bound is loose beside a lamp. Light the fills of seen
+//! objects lack (a bright spot on a part no frame saw) raises a reflector's ratio; the
+//! factor 3 is the margin for it.
 //! An object whose pixels clipped ([`RadianceField::clipped_objects`]: most of them at the
 //! top of an 8-bit range) is an emitter from the start, with no albedo: its radiance is
 //! unknown, at least the clip level, and solved from the light it casts
@@ -365,8 +366,7 @@ fn ratio(l: f64, e: f64) -> f32 {
 /// beside a table whose top next to a lamp is seven times brighter than the window: 24).
 pub const DOMINANT_RATIO: f64 = 8.0;
 
-/// The observed share of an object's hemispheres (area-weighted) for [`DOMINANT_RATIO`];
-/// with the estimated light, the observed or filled share.
+/// The observed share of an object's hemispheres (area-weighted) for [`DOMINANT_RATIO`].
 pub const DOMINANT_MIN_OBSERVED: f64 = 0.3;
 
 /// An object whose radiance is this many times what its estimated light can reflect
@@ -375,7 +375,8 @@ pub const DOMINANT_MIN_OBSERVED: f64 = 0.3;
 /// hemispheres observed or filled, is an emitter. A reflector's ratio is its albedo when its
 /// light is estimated right; on the zoo's rooms (13 scenes, 2 seeds) reflectors reach 1.07
 /// under `full` and 1.48 under the real-time budget, whose sparse bands leave more to the
-/// fills, and emitters 1.9-170 (a window beside a table lamp whose light falls on it: 3.6).
+/// fills, and emitters read 1.9 and up (a window beside a table lamp whose light falls on
+/// it: 3.6).
 pub const ESTIMATED_RATIO: f64 = 3.0;
 
 /// The observed or filled share of an object's hemispheres (area-weighted) for

@@ -66,7 +66,10 @@ impl IrradianceOperator {
         let el = &*self.elements;
         let objects = field.objects();
         let object_mean = |e: u32| objects.get(&el.object(e)).and_then(|o| o.mean);
-        let mut reflect: Vec<(usize, Rgb, Rgb)> = Vec::new();
+        // Per reflector: element, `rho / pi`, emission, and whether its object was never
+        // observed (its solved radiance is then a guess, `Source::Guessed`).
+        let mut reflect: Vec<(usize, Rgb, Rgb, bool)> = Vec::new();
+        let filled = |m: Rgb, guessed: bool| if guessed { Source::Guessed(m) } else { Source::Filled(m) };
         let mut sources: Vec<Source> = (0..el.len() as u32)
             .map(|e| {
                 if let Fill::Clipped(l) = fill(el.object(e)) {
@@ -75,18 +78,20 @@ impl IrradianceOperator {
                 if let Some(m) = field.mean(e) {
                     return Source::Observed(m);
                 }
-                let start = match object_mean(e) {
+                let mean = object_mean(e);
+                let guessed = mean.is_none();
+                let start = match mean {
                     Some(m) => Source::Filled(m),
                     None => Source::Unknown,
                 };
                 let with_emission = |s: Source, le: Rgb| match s {
                     Source::Filled(m) => Source::Filled(m + le),
-                    _ => Source::Filled(le),
+                    _ => filled(le, guessed),
                 };
                 match fill(el.object(e)) {
                     Fill::Reflect(rho) if !self.hits[e as usize].is_empty() => {
                         let rho = rho.clamp(Rgb::ZERO, Rgb::ONE);
-                        reflect.push((e as usize, rho / std::f32::consts::PI, Rgb::ZERO));
+                        reflect.push((e as usize, rho / std::f32::consts::PI, Rgb::ZERO, guessed));
                         start
                     }
                     Fill::Reflect(_) => start,
@@ -94,11 +99,11 @@ impl IrradianceOperator {
                         let le = emission.max(Rgb::ZERO);
                         if !self.hits[e as usize].is_empty() {
                             let rho = albedo.clamp(Rgb::ZERO, Rgb::ONE);
-                            reflect.push((e as usize, rho / std::f32::consts::PI, le));
+                            reflect.push((e as usize, rho / std::f32::consts::PI, le, guessed));
                         }
                         with_emission(start, le)
                     }
-                    Fill::Constant(l) => Source::Filled(l.max(Rgb::ZERO)),
+                    Fill::Constant(l) => filled(l.max(Rgb::ZERO), guessed),
                     Fill::Emit(l) => Source::Emitted(l.max(Rgb::ZERO)),
                     Fill::Clipped(l) => Source::Observed(l.max(Rgb::ZERO)),
                     Fill::Unknown => Source::Unknown,
@@ -108,17 +113,10 @@ impl IrradianceOperator {
         for _ in 0..bounces {
             let next: Vec<Rgb> = reflect
                 .par_iter()
-                .map(|&(e, k, le)| k * self.gather_one(e, &sources).irradiance + le)
+                .map(|&(e, k, le, _)| k * self.gather_one(e, &sources).irradiance + le)
                 .collect();
-            for (&(e, _, _), l) in reflect.iter().zip(next) {
-                sources[e] = Source::Filled(l);
-            }
-        }
-        for (e, s) in sources.iter_mut().enumerate() {
-            if let Source::Filled(m) = *s {
-                if object_mean(e as u32).is_none() {
-                    *s = Source::Guessed(m);
-                }
+            for (&(e, _, _, guessed), l) in reflect.iter().zip(next) {
+                sources[e] = filled(l, guessed);
             }
         }
         let radiance = sources
