@@ -15,5 +15,5 @@ pinned_venv() {
         echo "[$tag] creating $venv with $py" >&2
         "$py" -m venv "$venv" || return 1
     fi
-    "$venv/bin/python" -m pip install -q --disable-pip-version-check -r "$req"
+    "$venv/bin/python" -m pip install -q --no-cache-dir --disable-pip-version-check -r "$req"
 }
