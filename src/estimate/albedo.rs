@@ -251,6 +251,9 @@ pub fn estimate_albedo(
             elements.push(None);
             continue;
         };
+        // Only the uncovered part of the element is surface that cameras see and that its
+        // irradiance averages (`irradiance` module docs, "Covered points"): its weight.
+        let a = a * g.uncovered_fraction.clamp(0.0, 1.0) as f64;
         let l = d.radiance;
         let ratio = |l: f32, e: f32| {
             if e > 0.0 {
@@ -452,6 +455,7 @@ mod tests {
                     guessed_fraction: if guessed { f } else { 0.0 },
                     unknown_fraction: 1.0 - c - f,
                     rel_std_error: 0.05,
+                    uncovered_fraction: 1.0,
                 })
             })
             .collect();

@@ -9,7 +9,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use super::nee::LightSample;
-use super::{ElementIrradiance, IrradianceOperator, HIT_MISS};
+use super::{ElementIrradiance, IrradianceOperator, HIT_COVERED, HIT_MISS};
 use crate::color::luminance;
 use crate::estimate::radiance::RadianceField;
 use crate::Rgb;
@@ -118,7 +118,12 @@ impl IrradianceOperator {
             return (0, Vec::new());
         };
         let mut counts: BTreeMap<u32, u32> = BTreeMap::new();
+        let mut uncovered = 0u32;
         for &t in h.iter() {
+            if t == HIT_COVERED {
+                continue;
+            }
+            uncovered += 1;
             if t == HIT_MISS || t == super::HIT_BACK {
                 continue;
             }
@@ -126,7 +131,7 @@ impl IrradianceOperator {
                 *counts.entry(k).or_default() += 1;
             }
         }
-        (h.len() as u32, counts.into_iter().collect())
+        (uncovered, counts.into_iter().collect())
     }
 
     /// Per element, the irradiance that object `object` sends it per unit of its radiance
@@ -169,33 +174,40 @@ impl IrradianceOperator {
         let h = &self.hits[e];
         let lt = &*self.lights[e];
         let n = h.len().max(1) as f64;
+        // Covered samples (module docs, "Covered points") count in neither strategy: both
+        // estimate the irradiance times the uncovered share of the element, `u`, which the
+        // cosine samples estimate and which is divided out.
+        let uncovered = h.iter().filter(|&&t| t != HIT_COVERED).count();
+        let nu = uncovered.max(1) as f64;
+        let u = nu / n;
         let pi = std::f64::consts::PI;
         let (cosine, [obs, fill, emit, guessed]) = self.cosine_sums(e, source);
-        let mean_c = cosine.y1 / n;
-        let var_c = if h.len() > 1 {
-            ((cosine.y2 - n * mean_c * mean_c) / (n - 1.0)).max(0.0)
+        let mean_c = cosine.y1 / nu;
+        let var_c = if uncovered > 1 {
+            ((cosine.y2 - nu * mean_c * mean_c) / (nu - 1.0)).max(0.0)
         } else {
             0.0
         };
-        let mut irradiance = cosine.sum * (pi / n);
-        let mut observed_irradiance = cosine.observed * (pi / n);
-        let mut emitted_irradiance = cosine.emitted * (pi / n);
+        let mut irradiance = cosine.sum * (pi / nu);
+        let mut observed_irradiance = cosine.observed * (pi / nu);
+        let mut emitted_irradiance = cosine.emitted * (pi / nu);
         // In units of `E`: the cosine strategy's variance of the mean, then each light's.
         let mut mean_y = mean_c * pi;
-        let mut var_y = var_c * pi * pi / n;
+        let mut var_y = var_c * pi * pi / nu;
         for (_, samples) in &lt.lights {
             let nl = samples.len() as f64;
             if samples.is_empty() {
                 continue;
             }
             let s = light_sums(samples, n, source);
-            irradiance += s.sum / nl;
-            observed_irradiance += s.observed / nl;
-            emitted_irradiance += s.emitted / nl;
-            let m = s.y1 / nl;
+            let nlu = nl * u;
+            irradiance += s.sum / nlu;
+            observed_irradiance += s.observed / nlu;
+            emitted_irradiance += s.emitted / nlu;
+            let m = s.y1 / nlu;
             mean_y += m;
             if samples.len() > 1 {
-                var_y += ((s.y2 - nl * m * m) / (nl - 1.0)).max(0.0) / nl;
+                var_y += ((s.y2 / (u * u) - nl * m * m) / (nl - 1.0)).max(0.0) / nl;
             }
         }
         let rse = if mean_y > 0.0 {
@@ -207,13 +219,18 @@ impl IrradianceOperator {
             irradiance: irradiance.as_vec3(),
             observed_irradiance: observed_irradiance.as_vec3(),
             samples: h.len() as u32,
-            observed_fraction: (obs as f64 / n) as f32,
-            filled_fraction: (fill as f64 / n) as f32,
+            observed_fraction: (obs as f64 / nu) as f32,
+            filled_fraction: (fill as f64 / nu) as f32,
             emitted_fill_irradiance: emitted_irradiance.as_vec3(),
-            emitted_fill_fraction: (emit as f64 / n) as f32,
-            guessed_fraction: (guessed as f64 / n) as f32,
-            unknown_fraction: ((h.len() as u32 - obs - fill) as f64 / n) as f32,
+            emitted_fill_fraction: (emit as f64 / nu) as f32,
+            guessed_fraction: (guessed as f64 / nu) as f32,
+            unknown_fraction: if uncovered == 0 {
+                1.0
+            } else {
+                (uncovered.saturating_sub((obs + fill) as usize) as f64 / nu) as f32
+            },
             rel_std_error: rse,
+            uncovered_fraction: (uncovered as f64 / n) as f32,
         }
     }
 

@@ -34,6 +34,21 @@
 //! with is decided in [`super::unobserved`]. Misses (rays leaving the mesh) contribute
 //! zero and count as unknown.
 //!
+//! **Covered points.** The observed radiance of an element is a mean over the points the
+//! cameras saw, and `E` must average the same surface. Part of an element can lie under an
+//! object resting on it (a lamp standing on a table, a cup on a shelf) or behind a picture
+//! hung on a wall: no camera sees it, and its rays all hit the object's underside a few
+//! millimetres away (the front of a lamp's bottom face: the full emission over the whole
+//! hemisphere). Counted, such points raise the `E` of the elements under a lamp several
+//! times over and read the table dark. So each sample first probes along the element's
+//! front normal: a surface within [`COVER_DISTANCE`] marks the point covered
+//! ([`HIT_COVERED`]), and the sample is left out of every estimate of the element (its
+//! `E`, its fractions, its hit counts), as are next-event samples from covered points; `E`
+//! is then the irradiance averaged over the uncovered part. Only samples whose own ray hit
+//! within [`COVER_DISTANCE`] of the element's plane are probed (a covered point's rays all
+//! do, but for grazing ones that slip out through the gap), so the probe, a ray of that
+//! length, is cast for a few samples in a hundred.
+//!
 //! **Confidence.** Since directions are cosine-weighted, the fraction of samples that hit
 //! observed fronts estimates the fraction of the cosine-weighted hemisphere that reaches
 //! observed surfaces: [`ElementIrradiance::observed_fraction`], the confidence of `E`.
@@ -107,6 +122,15 @@ use nee::{ElementLights, LightGeometry};
 pub const HIT_MISS: u32 = u32::MAX;
 /// Cached hit: the ray reached the back side of an element.
 pub const HIT_BACK: u32 = u32::MAX - 1;
+/// Cached hit: the sample's point is covered (module docs, "Covered points"): it is not part
+/// of the element's visible surface and the sample does not count.
+pub const HIT_COVERED: u32 = u32::MAX - 2;
+
+/// A sample point with a surface this close (metres) along the element's front normal is
+/// covered (module docs, "Covered points"): under an object resting on it, behind a frame
+/// hung on it. No camera sees such a point, so it cannot be part of what the element's
+/// observed radiance averages.
+pub const COVER_DISTANCE: f32 = 0.01;
 
 /// Settings of the irradiance operator.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -178,6 +202,10 @@ pub struct ElementIrradiance {
     /// Relative standard error of the luminance of `E` (i.i.d. formula; infinite when the
     /// estimate is zero).
     pub rel_std_error: f32,
+    /// Fraction of the element's samples whose point is not covered (module docs, "Covered
+    /// points"): the share of its area that is surface a camera can see, 1 for an element
+    /// nothing rests on.
+    pub uncovered_fraction: f32,
 }
 
 /// Cached hits of every element's irradiance rays: the sparse gather operator.
@@ -360,36 +388,9 @@ pub(super) mod tests {
                 max_splits: 64,
             },
         ));
-        let mut field = RadianceField::new(el.clone(), RadianceOptions::default(), 0);
         // Observe all but the elements of triangle 0; they are filled from their object.
         let skip = el.elements_of_triangle(0);
-        let observations = (0..el.len() as u32)
-            .filter(|e| !skip.contains(e))
-            .map(|e| {
-                let [a, b, c] = el.corners(e);
-                let p = (a + b + c) / 3.0;
-                let [p0, p1, p2] = mesh.corners(el.triangle(e) as usize);
-                let m = glam::Mat3::from_cols(p1 - p0, p2 - p0, mesh.face_normal(el.triangle(e) as usize));
-                let bc = m.inverse() * (p - p0);
-                Observation {
-                    triangle: el.triangle(e),
-                    bary: [bc.x, bc.y],
-                    radiance: Rgb::ONE,
-                    wo: el.normal(e),
-                    cos_o: 1.0,
-                    pixel: [0.0, 0.0],
-                }
-            })
-            .collect();
-        field.add_frame(&FrameObservations {
-            frame_index: 0,
-            camera_centre: Vec3::ONE,
-            camera: None,
-            observations,
-            mixed: Vec::new(),
-            clipped: Vec::new(),
-            counts: Default::default(),
-        });
+        let field = observed_at_centroids(&mesh, &el, |e| (!skip.contains(&e)).then_some(Rgb::ONE));
         assert_eq!(field.observed_count(), el.len() - skip.len());
         let mut op = IrradianceOperator::build(
             &caster,
@@ -430,6 +431,128 @@ pub(super) mod tests {
         assert!(unknown / total < 1e-3, "{unknown} of {total}");
         // Zero variance everywhere: refine adds nothing beyond new elements.
         assert_eq!(op.refine(&caster, &field, 10_000), 0);
+    }
+
+    /// A furnace room (every surface observed at radiance 1) with a box resting 0.1 mm above
+    /// its floor, the box's bottom face observed at radiance 100 (a lamp's underside). An
+    /// uncovered floor point sees radiance 1 in every direction but a sliver through the
+    /// gap, so its irradiance is pi; a point under the box would see 100 over its whole
+    /// hemisphere. Covered points are left out (module docs, "Covered points"), so every
+    /// floor element reads pi, those the box partly covers included, and an element wholly
+    /// under it has no confidence.
+    #[test]
+    fn points_under_a_resting_box_are_left_out() {
+        use crate::shapes::{shape_mesh, ShapeDesc};
+        let mut mesh = shape_mesh(
+            &ShapeDesc::Box {
+                min: [0.0, 0.0, 0.0],
+                max: [2.0, 1.5, 1.0],
+                inward: true,
+            },
+            1,
+        )
+        .unwrap();
+        let lamp = shape_mesh(
+            &ShapeDesc::Box {
+                min: [0.6, 0.5, 0.0001],
+                max: [1.1, 0.9, 0.3],
+                inward: false,
+            },
+            2,
+        )
+        .unwrap();
+        mesh.append(&lamp);
+        let caster = RayCaster::new(&mesh);
+        let el = Arc::new(SurfaceElements::new(
+            &mesh,
+            &ElementOptions {
+                max_edge: 0.2,
+                max_splits: 64,
+            },
+        ));
+        let underside = |e: u32| el.object(e) == 2 && el.normal(e).z < -0.9;
+        let floor = |e: u32| el.object(e) == 1 && el.normal(e).z > 0.9;
+        let field = observed_at_centroids(&mesh, &el, |e| {
+            Some(if underside(e) { Rgb::splat(100.0) } else { Rgb::ONE })
+        });
+        assert_eq!(field.observed_count(), el.len());
+        let op = IrradianceOperator::build(
+            &caster,
+            &field,
+            IrradianceOptions {
+                initial_samples: 256,
+                ..Default::default()
+            },
+            0,
+        );
+        let g = op.gather(&field);
+        let inside = |p: Vec3| p.x > 0.6 && p.x < 1.1 && p.y > 0.5 && p.y < 0.9;
+        let (mut partly, mut wholly, mut clear) = (Vec::new(), 0, Vec::new());
+        for e in (0..el.len() as u32).filter(|&e| floor(e)) {
+            let g = g[e as usize].unwrap();
+            let under = el.corners(e).iter().filter(|&&p| inside(p)).count();
+            if under == 3 {
+                wholly += 1;
+                assert_eq!(g.observed_fraction, 0.0, "{g:?}");
+            } else if under > 0 {
+                partly.push(g.irradiance.x as f64 / std::f64::consts::PI / (1.0 - g.unknown_fraction as f64));
+            } else {
+                // A ray may slip past a room corner it starts next to and read zero.
+                let expect = std::f32::consts::PI * (1.0 - g.unknown_fraction);
+                clear.push((e, (g.irradiance.x - expect).abs()));
+            }
+        }
+        // Points just outside the box see its underside through the gap at grazing angles
+        // (light that truly arrives there): a few samples in a thousand; counted, the points
+        // under the box would make these elements read tens of times pi.
+        partly.sort_by(f64::total_cmp);
+        let mean = partly.iter().sum::<f64>() / partly.len().max(1) as f64;
+        assert!(
+            (partly[partly.len() / 2] - 1.0).abs() < 1e-3 && mean < 1.2,
+            "{partly:?}"
+        );
+        assert!(
+            partly.len() > 4 && wholly > 0,
+            "{} partly and {wholly} wholly covered",
+            partly.len()
+        );
+        assert!(clear.iter().all(|c| c.1 < 1e-4), "{clear:?}");
+    }
+
+    /// A field over `el` (elements of `mesh`) with one frame seeing each element at its
+    /// centroid, head on, at `radiance(e)`; elements it gives `None` stay unobserved.
+    fn observed_at_centroids(
+        mesh: &Mesh,
+        el: &Arc<SurfaceElements>,
+        radiance: impl Fn(u32) -> Option<Rgb>,
+    ) -> RadianceField {
+        let observations = (0..el.len() as u32)
+            .filter_map(|e| {
+                let [a, b, c] = el.corners(e);
+                let [p0, p1, p2] = mesh.corners(el.triangle(e) as usize);
+                let m = glam::Mat3::from_cols(p1 - p0, p2 - p0, mesh.face_normal(el.triangle(e) as usize));
+                let bc = m.inverse() * ((a + b + c) / 3.0 - p0);
+                Some(Observation {
+                    triangle: el.triangle(e),
+                    bary: [bc.x, bc.y],
+                    radiance: radiance(e)?,
+                    wo: el.normal(e),
+                    cos_o: 1.0,
+                    pixel: [0.0, 0.0],
+                })
+            })
+            .collect();
+        let mut field = RadianceField::new(el.clone(), RadianceOptions::default(), 0);
+        field.add_frame(&FrameObservations {
+            frame_index: 0,
+            camera_centre: Vec3::ONE,
+            camera: None,
+            observations,
+            mixed: Vec::new(),
+            clipped: Vec::new(),
+            counts: Default::default(),
+        });
+        field
     }
 
     /// An inward icosphere of radius 1 (a closed enclosure; 1280 triangles, one element

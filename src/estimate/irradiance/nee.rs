@@ -10,7 +10,7 @@ use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
 use super::cosine::sample_ray;
-use super::{ElementIrradiance, IrradianceOperator, HIT_BACK, HIT_MISS};
+use super::{ElementIrradiance, IrradianceOperator, HIT_COVERED, HIT_MISS};
 use crate::estimate::element::SurfaceElements;
 use crate::estimate::radiance::RadianceField;
 use crate::raycast::RayCaster;
@@ -20,7 +20,9 @@ use crate::rng::Pcg32;
 #[derive(Clone, Copy, Debug)]
 pub(super) struct LightSample {
     /// The element of the light reached (visible front), or [`HIT_MISS`] (occluded, its back
-    /// side, or below the element's horizon: contributes zero, counts in the sample count).
+    /// side, below the element's horizon, or from a covered point: contributes zero, counts
+    /// in the sample count; covered points are divided out with the cosine samples'
+    /// uncovered share, module docs of [`super`], "Covered points").
     pub(super) hit: u32,
     /// `n . w` at the element.
     pub(super) cos: f32,
@@ -58,7 +60,7 @@ impl ElementLights {
         area_of: impl Fn(u32) -> Option<f64>,
     ) {
         for (j, &t) in hits.iter().enumerate() {
-            if t >= HIT_BACK {
+            if t >= HIT_COVERED {
                 continue;
             }
             let Some(area) = area_of(el.object(t)) else { continue };
@@ -297,6 +299,7 @@ fn cast_light_sample(
     let o = caster.offset_origin(x, n, w);
     let slack = 1e-4 * dist + 4.0 * caster.ray_epsilon();
     match caster.closest_hit(o, w, 0.0, f32::INFINITY) {
+        Some(h) if super::cosine::maybe_covered(n, w, h.t) && super::cosine::covered(caster, x, n) => zero,
         Some(h) if h.t >= dist - slack && pdf.is_finite() => LightSample { hit: target, cos, pdf },
         _ => zero,
     }
