@@ -108,8 +108,9 @@ impl IrradianceOperator {
             .collect()
     }
 
-    /// Element `e`'s cosine samples, and how many of them reached the front of an element of
-    /// each group (`group(hit element)`; `None` leaves a hit out), by ascending group. With
+    /// Element `e`'s uncovered cosine samples (module docs of [`super`], "Covered points"),
+    /// and how many of them reached the front of an element of each group
+    /// (`group(hit element)`; `None` leaves a hit out), by ascending group. With
     /// cosine-distributed samples, `pi count / samples` is the irradiance a group sends to
     /// `e` per unit of its radiance (the geometry factor of the inference of unseen light,
     /// [`crate::estimate::inferred`]). `(0, [])` for an element without samples.
