@@ -70,19 +70,16 @@ pub(super) fn sample_ray(el: &SurfaceElements, seed: u64, e: u32, j: u32) -> Opt
     Some((el.sample_point(e, u[2], u[3]), dir))
 }
 
-/// Whether point `p` of a surface with front normal `n` is covered (module docs of
-/// [`super`], "Covered points"): some surface lies within [`COVER_DISTANCE`] along `n`.
-pub(super) fn covered(caster: &RayCaster, p: Vec3, n: Vec3) -> bool {
-    let o = caster.offset_origin(p, n, n);
-    caster.closest_hit(o, n, 0.0, COVER_DISTANCE).is_some()
-}
-
-/// Whether a ray from `p` (front normal `n`) along `dir` that hit at distance `t` may come
-/// from a covered point: only then is the normal probed ([`covered`]). A covered point's rays
-/// hit the surface above it within [`COVER_DISTANCE`] of its plane, all but the grazing
+/// Whether a ray from point `p` (front normal `n`) along `dir` that hit at distance `t`
+/// starts from a covered point (module docs of [`super`], "Covered points"): some surface
+/// lies within [`COVER_DISTANCE`] along `n`. The normal is probed only when the ray hit
+/// within that distance of the plane: a covered point's rays all do, but for the grazing
 /// ones that slip out through the gap (about `(gap / COVER_DISTANCE)^2` of them, counted).
-pub(super) fn maybe_covered(n: Vec3, dir: Vec3, t: f32) -> bool {
-    t * n.dot(dir) < COVER_DISTANCE
+pub(super) fn covered(caster: &RayCaster, p: Vec3, n: Vec3, dir: Vec3, t: f32) -> bool {
+    t * n.dot(dir) < COVER_DISTANCE && {
+        let o = caster.offset_origin(p, n, n);
+        caster.closest_hit(o, n, 0.0, COVER_DISTANCE).is_some()
+    }
 }
 
 /// Casts sample `j` of element `e` (module docs) and returns the cached hit.
@@ -94,7 +91,7 @@ fn cast_sample(el: &SurfaceElements, caster: &RayCaster, seed: u64, e: u32, j: u
     let o = caster.offset_origin(p, n, dir);
     match caster.closest_hit(o, dir, 0.0, f32::INFINITY) {
         None => HIT_MISS,
-        Some(h) if maybe_covered(n, dir, h.t) && covered(caster, p, n) => HIT_COVERED,
+        Some(h) if covered(caster, p, n, dir, h.t) => HIT_COVERED,
         Some(h) => {
             let t = el.element_of(h.triangle, h.b1, h.b2);
             if dir.dot(el.normal(t)) < 0.0 {

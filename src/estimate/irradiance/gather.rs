@@ -178,11 +178,11 @@ impl IrradianceOperator {
         // Covered samples (module docs, "Covered points") count in neither strategy: both
         // estimate the irradiance times the uncovered share of the element, `u`, which the
         // cosine samples estimate and which is divided out.
-        let uncovered = h.iter().filter(|&&t| t != HIT_COVERED).count();
+        let (cosine, [obs, fill, emit, guessed, uncovered]) = self.cosine_sums(e, source);
+        let uncovered = uncovered as usize;
         let nu = uncovered.max(1) as f64;
         let u = nu / n;
         let pi = std::f64::consts::PI;
-        let (cosine, [obs, fill, emit, guessed]) = self.cosine_sums(e, source);
         let mean_c = cosine.y1 / nu;
         let var_c = if uncovered > 1 {
             ((cosine.y2 - nu * mean_c * mean_c) / (nu - 1.0)).max(0.0)
@@ -238,9 +238,9 @@ impl IrradianceOperator {
     /// The cosine strategy's sums over element `e`'s cached hits (each `w L`, with `w` the
     /// balance heuristic's weight where the hit is on a light it also has next-event samples
     /// towards, else 1; times `pi / n` they make `E`), and how many hits found observed and
-    /// filled sources, and of the filled ones how many an emitter's fill and how many a guess
-    /// ([`Source::Guessed`]).
-    fn cosine_sums<S: Sources + ?Sized>(&self, e: usize, source: &S) -> (StrategySums, [u32; 4]) {
+    /// filled sources, of the filled ones how many an emitter's fill and how many a guess
+    /// ([`Source::Guessed`]), and how many are not covered ([`HIT_COVERED`]).
+    fn cosine_sums<S: Sources + ?Sized>(&self, e: usize, source: &S) -> (StrategySums, [u32; 5]) {
         let el = &*self.elements;
         let h = &self.hits[e];
         let lt = &*self.lights[e];
@@ -248,8 +248,10 @@ impl IrradianceOperator {
         let pi = std::f64::consts::PI;
         let mut sums = StrategySums::default();
         let (mut obs, mut fill, mut emit, mut guessed) = (0u32, 0u32, 0u32, 0u32);
+        let mut uncovered = 0u32;
         let mut next = 0usize;
         for (j, &t) in h.iter().enumerate() {
+            uncovered += u32::from(t != HIT_COVERED);
             let (l, kind) = match source.source(t) {
                 Some(Source::Observed(m)) => {
                     obs += 1;
@@ -286,7 +288,7 @@ impl IrradianceOperator {
             }
             sums.add(l.as_dvec3() * w, kind);
         }
-        (sums, [obs, fill, emit, guessed])
+        (sums, [obs, fill, emit, guessed, uncovered])
     }
 }
 

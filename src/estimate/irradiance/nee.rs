@@ -9,7 +9,7 @@ use std::sync::Arc;
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
-use super::cosine::sample_ray;
+use super::cosine::{covered, sample_ray};
 use super::{ElementIrradiance, IrradianceOperator, HIT_COVERED, HIT_MISS};
 use crate::estimate::element::SurfaceElements;
 use crate::estimate::radiance::RadianceField;
@@ -299,7 +299,7 @@ fn cast_light_sample(
     let o = caster.offset_origin(x, n, w);
     let slack = 1e-4 * dist + 4.0 * caster.ray_epsilon();
     match caster.closest_hit(o, w, 0.0, f32::INFINITY) {
-        Some(h) if super::cosine::maybe_covered(n, w, h.t) && super::cosine::covered(caster, x, n) => zero,
+        Some(h) if covered(caster, x, n, w, h.t) => zero,
         Some(h) if h.t >= dist - slack && pdf.is_finite() => LightSample { hit: target, cos, pdf },
         _ => zero,
     }
