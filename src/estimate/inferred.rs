@@ -645,7 +645,7 @@ fn fit_light(
 
 /// Sets each emitter's area: its object's elements (all of them when `whole`, else the
 /// unobserved ones).
-fn fill_areas(emitters: &mut [InferredEmitter], field: &RadianceField, whole: bool) {
+pub(super) fn fill_areas(emitters: &mut [InferredEmitter], field: &RadianceField, whole: bool) {
     let el = field.elements();
     for x in emitters.iter_mut() {
         x.area = (0..el.len() as u32)

@@ -38,6 +38,11 @@
 //! (how many snapshots were published). The coupling is weak where an object's observed
 //! elements are lit mostly by observed surfaces (few iterations) and stronger where much of
 //! every hemisphere is filled light (more iterations; [`UnobservedSolution::iterations`]).
+//! Light inferred on unseen surfaces ([`super::inferred`]) is part of the fills, and the
+//! solution reports the light its fills hold: the last solve's answer was gathered with the
+//! previous iterate's light, and where the iteration stops at its limit without converging
+//! (an object flipping between reflector and emitter candidate from one iterate to the
+//! next) the two differ.
 //!
 //! **Confidence.** Filled light counts in [`ElementIrradiance::filled_fraction`], never in
 //! the observed fraction that is the confidence of an element's albedo: an element lit
@@ -49,7 +54,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use glam::{DVec3, Vec3};
 
 use super::albedo::{confidence_taper, estimate_albedo, AlbedoOptions, AlbedoReport};
-use super::inferred::{infer_light, solve_clipped_emission, InferOptions, LightBalance};
+use super::inferred::{fill_areas, infer_light, solve_clipped_emission, InferOptions, InferredEmitter, LightBalance};
 use super::irradiance::{ElementIrradiance, Fill, IrradianceOperator};
 use super::radiance::{ObjectRadiance, RadianceField};
 use crate::Rgb;
@@ -259,6 +264,8 @@ pub fn solve_unobserved(
                 // unexplained light, not as inferred light.
                 light.accepted = false;
                 light.emitters.clear();
+            } else if light.accepted {
+                report_light_in_use(&mut light, &fills, field);
             }
             return UnobservedSolution {
                 irradiance: g.irradiance,
@@ -313,6 +320,42 @@ pub fn solve_unobserved(
         fills = next;
         k += 1;
     }
+}
+
+/// Makes `light` report the inferred light that the solution's `fills` hold: the last
+/// solve's answer was gathered with the previous iterate's light, and differs from it by
+/// the iteration's tolerance once converged, by more when it stopped at its limit. An
+/// object lit in `fills` that the last solve left dark is reported with sigma zero.
+fn report_light_in_use(light: &mut LightBalance, fills: &BTreeMap<u32, Fill>, field: &RadianceField) {
+    let in_use = |id: u32| match fills.get(&id) {
+        Some(Fill::Inferred { emission, .. }) => Some(*emission),
+        _ => None,
+    };
+    light.emitters.retain_mut(|x| match in_use(x.object) {
+        Some(emission) => {
+            x.emission = emission;
+            true
+        }
+        None => false,
+    });
+    let reported = light.emitters.len();
+    for &id in fills.keys() {
+        match in_use(id) {
+            Some(emission)
+                if emission.max_element() > 0.0 && !light.emitters[..reported].iter().any(|x| x.object == id) =>
+            {
+                light.emitters.push(InferredEmitter {
+                    object: id,
+                    emission,
+                    sigma: Rgb::ZERO,
+                    area: 0.0,
+                })
+            }
+            _ => {}
+        }
+    }
+    fill_areas(&mut light.emitters[reported..], field, false);
+    light.emitters.sort_by_key(|x| x.object);
 }
 
 /// The objects of `among` whose faces look down along `up`: the area-weighted sum of their
