@@ -135,37 +135,54 @@ fn z02_windows_beside_a_lamp_and_a_table_under_it() {
 /// ceiling panel unseen): the window 17 times dimmer than the lamp beside it is found with
 /// its emission, the table carrying the lamp has no lobe, and the weak sharp lobe of the
 /// principled sphere (roughness 0.2, specular 0.5) is found. The unseen panel's light is
-/// inferred from what the walls and floor need (its flux within 30 %), the unseen ceiling
-/// reflects with the ceiling prior, and the room's surfaces come out within 6 % (17-33 %
-/// high without the inferred light).
+/// inferred from what the walls and floor need (its flux within 15 %), the unseen ceiling
+/// reflects with the ceiling prior, and the room's walls and floor come out within 5 %
+/// (17-33 % high without the inferred light).
 #[test]
 fn z00_dim_window_beside_a_bright_lamp_and_a_weak_lobe() {
     let (truth, rows, light) = replay_light("z00_reported");
     emitters_found_and_no_false_ones(&rows);
-    assert!(light.accepted, "the unseen panel's light is inferred: {light:?}");
-    let panel = truth.objects.iter().find(|t| t.name == "ceiling_panel").unwrap();
-    let true_power =
-        panel.emission.unwrap().dot(glam::Vec3::splat(1.0 / 3.0)) as f64 * std::f64::consts::PI * panel.area_m2;
-    let power: f64 = light.inferred.iter().map(|x| x.power.iter().sum::<f64>() / 3.0).sum();
-    assert!(
-        (power / true_power - 1.0).abs() <= 0.3,
-        "inferred flux {power:.2} for {true_power:.2}"
-    );
-    for r in rows.iter().filter(|r| matches!(r.kind.as_str(), "wall" | "floor")) {
-        assert!(r.albedo_error <= 0.06, "{}: albedo error {}", r.name, r.albedo_error);
-    }
+    unseen_panel_inferred(&truth, &rows, &light, 0.15, 0.05);
     let table = row(&rows, "table");
     assert!(!table.est_glossy, "the table is diffuse");
     assert!(row(&rows, "glossy_sphere").est_glossy, "the weak sharp lobe is found");
 }
 
 /// Small glossy balls and picture frames seen in a few pixels each: a highlight in one
-/// observation is no emitter.
+/// observation is no emitter. The ceiling panel, ten times the window, no frame sees: its
+/// light is inferred within 15 % of its flux and the walls and floor come out within 5 %
+/// (the least-squares fit on noisy geometry factors returned 65-82 % of the flux, and the
+/// room read 5-15 % high).
 #[test]
 fn z01_a_highlight_on_a_small_ball_is_no_emitter() {
-    let (_, rows) = replay("z01");
+    let (truth, rows, light) = replay_light("z01");
     emitters_found_and_no_false_ones(&rows);
     no_false_lobes(&rows);
+    unseen_panel_inferred(&truth, &rows, &light, 0.15, 0.05);
+}
+
+/// The inferred light is accepted, its flux within `flux` (relative) of the never-seen
+/// panels' and the walls' and floor's albedo within `albedo`.
+fn unseen_panel_inferred(truth: &ZooTruth, rows: &[ObjectRow], light: &LightReport, flux: f64, albedo: f64) {
+    assert!(light.accepted, "the unseen panel's light is inferred: {light:?}");
+    let true_power: f64 = truth
+        .objects
+        .iter()
+        .filter(|t| t.kind == "panel" && t.visible_fraction == 0.0)
+        .filter_map(|t| {
+            t.emission
+                .map(|e| e.dot(glam::Vec3::splat(1.0 / 3.0)) as f64 * std::f64::consts::PI * t.area_m2)
+        })
+        .sum();
+    assert!(true_power > 0.0, "the scene has a panel no frame sees");
+    let power: f64 = light.inferred.iter().map(|x| x.power.iter().sum::<f64>() / 3.0).sum();
+    assert!(
+        (power / true_power - 1.0).abs() <= flux,
+        "inferred flux {power:.2} for {true_power:.2}"
+    );
+    for r in rows.iter().filter(|r| matches!(r.kind.as_str(), "wall" | "floor")) {
+        assert!(r.albedo_error <= albedo, "{}: albedo error {}", r.name, r.albedo_error);
+    }
 }
 
 /// A window seen over a fifth of its area, 100 times dimmer than the lamp on a table: the

@@ -39,16 +39,58 @@
 //! is an equation of the same form, with the samples of all its elements behind its
 //! geometry factor; the fit runs on those cells.
 //!
+//! **Noise.** Even over cells, the geometry factors are noisy, and least squares on a
+//! noisy regressor shrinks its coefficient (errors in variables): `M^T M` exceeds the
+//! noise-free one by the factors' variance. On the zoo's z01, whose panel is ten times the
+//! window, the fit returned 73 % of the true panel from the true state. Each cell's
+//! elements are therefore split in two halves (alternately), whose factors are independent
+//! estimates of the same geometry; the products of one half's factors with the other's
+//! estimate the noise-free `M^T M` without that bias. Where the geometry hardly varies
+//! over the fit (every point of a closed sphere sees its every part alike), `M^T M` is
+//! mostly noise and the light unidentified: the estimate's reliability, the least share of
+//! `M^T M` it holds (its least generalised eigenvalue), blends it towards `M^T M`, wholly
+//! at a quarter and below, not at all from a half. A cell with one element keeps its own
+//! product.
+//!
+//! **Robust fit.** The model holds for diffuse objects; a glossy object that no fit has
+//! found (its highlights in its robust diffuse radiance), a textured one, or one whose
+//! light the fills get wrong disagrees with it in a pattern no region explains, and pulls
+//! the light to its own error (on z00, the glossy box alone took the panel from 6.7 to
+//! 7.2 at the true state). Objects are reweighed by their residual, iteratively (at most
+//! [`InferOptions::robust_iterations`]): one whose root-mean-square relative residual
+//! `r` exceeds [`InferOptions::robust_scale`] times the objects' median `m` weighs
+//! `(scale m / r)^2`. A harder cut (the median itself) fit z00 better still (median error
+//! 0.009 against 0.017) but made the light jump with the data: 20 frames at alternating
+//! exposures moved the sample room's inferred light by more than twice its sigma. Dividing
+//! the rows by the irradiance their radiance predicts instead of the gathered one, whose
+//! samples the geometry factors share, did as well on z00 and z01 but moved an albedo of
+//! a single frame's room by 10 % between 200 and 1000 repeats of it.
+//!
+//! **Which regions.** Regions that share a direction (a panel in a ceiling that no frame
+//! saw) are nearly collinear, and the fit spreads a panel's light over the ceiling around
+//! it. Lit regions are eliminated backwards: the one whose removal raises the residual
+//! least goes while its F statistic (the rise per unknown against the residual per
+//! degree of freedom) stays below [`InferOptions::min_region_f`], with a hysteresis over
+//! the fixed point's iterates (a region the previous iterate lit needs half the statistic
+//! to stay; one it left dark beside lit ones, twice).
+//!
+//! **Clipped emitters beside unseen light.** Where emitters clipped, their emission
+//! ([`solve_clipped_emission`]) and the unseen light are solved apart, each with the
+//! other's current estimate as known light, and the unbiased fit takes the clipped
+//! emitters' light: on the 8-bit z01 it left the clipped window at its clip level, the
+//! unseen panel at 1.20-1.28 of its flux and the blue wall beside them an emitter, in both
+//! seeds. There the plain fit runs ([`InferOptions::unbiased`] off) until the two are
+//! solved together.
+//!
 //! **Accepted only when the data ask for it.** Texture, glossiness the robust diffuse
 //! estimate kept and Monte Carlo noise also make an object's elements disagree, but not in
 //! the pattern of a region's geometry factors. The inferred light is accepted when it
 //! removes at least [`InferOptions::min_gain`] of the residual sum of squares *and* its
 //! F statistic (the reduction per unknown against the remaining residual per degree of
 //! freedom) exceeds [`InferOptions::min_f`] (an iterate of the fixed point that follows
-//! one which accepted light keeps it down to [`InferOptions::keep_gain`]). Uncertainties are the least-squares ones
-//! (`s^2 (M^T M)^-1` over the active unknowns); regions that the solve cannot tell apart
-//! (a ceiling's unseen part and a panel in it) share their light between them with large
-//! sigmas, while their total power stays determined.
+//! one which accepted light keeps it down to [`InferOptions::keep_gain`]), both with the
+//! robust fit's weights. Uncertainties are the least-squares ones (`s^2 H^-1` over the
+//! active unknowns, `H` the matrix solved).
 //!
 //! **Unexplained light.** [`LightBalance::unexplained`] is the share of the fitted
 //! elements' irradiance that the fit attributes to light from unobserved surfaces beyond
@@ -91,6 +133,20 @@ pub struct InferOptions {
     /// Let the unobserved parts of partly observed objects emit too, not only objects no
     /// frame saw (module docs, "Regions"). Default false.
     pub partly_observed_regions: bool,
+    /// Reweighing passes of the robust fit (module docs, "Robust fit"); 0 weighs every
+    /// object alike. Default 5.
+    pub robust_iterations: usize,
+    /// An object whose residual (root mean square, relative) exceeds this multiple of the
+    /// objects' median weighs `(multiple x median / residual)^2`. Default 1.5.
+    pub robust_scale: f64,
+    /// F statistic a lit region must keep to stay in the fit (module docs, "Which
+    /// regions"). Default 10.
+    pub min_region_f: f64,
+    /// The unbiased, robust fit: the normal matrix from the cells' halves ("Noise"), the
+    /// robust weights and the elimination of regions; false solves plain least squares over every region, each
+    /// object alike. Default true; [`super::unobserved`] turns it off where clipped
+    /// emitters are solved (module docs, "Clipped emitters beside unseen light").
+    pub unbiased: bool,
 }
 
 impl Default for InferOptions {
@@ -104,6 +160,10 @@ impl Default for InferOptions {
             min_region_share: 0.002,
             cell_size: 0.5,
             partly_observed_regions: false,
+            robust_iterations: 5,
+            robust_scale: 1.5,
+            min_region_f: 10.0,
+            unbiased: true,
         }
     }
 }
@@ -161,6 +221,7 @@ pub struct LightBalance {
 }
 
 /// One element of the fit.
+#[derive(Clone)]
 struct Row {
     object: u32,
     centre: glam::Vec3,
@@ -169,6 +230,9 @@ struct Row {
     irradiance: DVec3,
     /// `(region column, G)` pairs.
     geometry: Vec<(usize, f64)>,
+    /// A cell's `geometry` from each half of its elements (alternately), where both halves
+    /// hold some: two independent estimates of the same factors (module docs, "Noise").
+    halves: Option<[Vec<(usize, f64)>; 2]>,
     /// `(region column, variance of G)` where the variance is known (clipped emitters'
     /// unit gathers): the errors-in-variables correction of the normal equations.
     noise: Vec<(usize, f64)>,
@@ -316,6 +380,7 @@ fn fit_light(
             radiance: d.radiance.as_dvec3(),
             irradiance: g.irradiance.as_dvec3(),
             geometry,
+            halves: None,
             noise,
         });
     }
@@ -325,18 +390,33 @@ fn fit_light(
     let cell_size = opts.cell_size;
     if cell_size > 0.0 {
         for rows in by_object.values_mut() {
-            let mut cells: BTreeMap<[i32; 3], Row> = BTreeMap::new();
+            // Per cell: the summed row, and each half's weight and weighted factors.
+            type Half = (f64, Vec<(usize, f64)>);
+            let mut cells: BTreeMap<[i32; 3], (Row, [Half; 2], usize)> = BTreeMap::new();
             for r in rows.drain(..) {
                 let key = (r.centre / cell_size).floor().as_ivec3().to_array();
-                let c = cells.entry(key).or_insert_with(|| Row {
-                    object: r.object,
-                    centre: r.centre,
-                    weight: 0.0,
-                    radiance: DVec3::ZERO,
-                    irradiance: DVec3::ZERO,
-                    geometry: Vec::new(),
-                    noise: Vec::new(),
+                let (c, halves, count) = cells.entry(key).or_insert_with(|| {
+                    let row = Row {
+                        object: r.object,
+                        centre: r.centre,
+                        weight: 0.0,
+                        radiance: DVec3::ZERO,
+                        irradiance: DVec3::ZERO,
+                        geometry: Vec::new(),
+                        halves: None,
+                        noise: Vec::new(),
+                    };
+                    (row, [(0.0, Vec::new()), (0.0, Vec::new())], 0)
                 });
+                let half = &mut halves[*count % 2];
+                *count += 1;
+                half.0 += r.weight;
+                for &(k, g) in &r.geometry {
+                    match half.1.iter_mut().find(|x| x.0 == k) {
+                        Some(x) => x.1 += g * r.weight,
+                        None => half.1.push((k, g * r.weight)),
+                    }
+                }
                 c.weight += r.weight;
                 c.radiance += r.radiance * r.weight;
                 c.irradiance += r.irradiance * r.weight;
@@ -355,8 +435,11 @@ fn fit_light(
             }
             *rows = cells
                 .into_values()
-                .filter(|c| c.weight > 0.0)
-                .map(|mut c| {
+                .filter(|c| c.0.weight > 0.0)
+                .map(|(mut c, halves, _)| {
+                    if halves.iter().all(|h| h.0 > 0.0) {
+                        c.halves = Some(halves.map(|(w, g)| g.into_iter().map(|(k, x)| (k, x / w)).collect()));
+                    }
                     c.radiance /= c.weight;
                     c.irradiance /= c.weight;
                     for x in &mut c.geometry {
@@ -447,10 +530,6 @@ fn fit_light(
     let old: Vec<DVec3> = active.iter().map(|&k| regions[&columns[k]].as_dvec3()).collect();
     // Clipped emitters: `L = floor + x`, the floor's light counted with the known light.
     let floor: Vec<DVec3> = active.iter().map(|&k| floor_of(columns[k]).as_dvec3()).collect();
-    let mut emission = vec![DVec3::ZERO; kk];
-    let mut sigma = vec![DVec3::ZERO; kk];
-    let (mut rss0, mut rss1, mut unknowns) = (0.0f64, 0.0f64, 0usize);
-    let mut per_channel = Vec::with_capacity(3);
     // The rows come grouped by object: each object's run of rows.
     let mut spans: Vec<std::ops::Range<usize>> = Vec::new();
     for (i, r) in rows.iter().enumerate() {
@@ -459,102 +538,100 @@ fn fit_light(
             _ => spans.push(i..i + 1),
         }
     }
-    for c in 0..3 {
-        // Scaled rows: q (the known light's part) and M (the regions' geometry), projected
-        // per object orthogonally to its radiance column.
-        let mut q = vec![0.0f64; rows.len()];
-        let mut m = vec![0.0f64; rows.len() * kk];
-        let mut a = vec![0.0f64; rows.len()];
-        for (i, r) in rows.iter().enumerate() {
-            let s = r.irradiance[c];
-            let sw = r.weight.sqrt() / s;
-            let mut b = r.irradiance[c];
-            for &(k, g) in &r.geometry {
-                if let Some(&j) = slot.get(&k) {
-                    b -= g * (old[j][c] - floor[j][c]);
-                    m[i * kk + j] = sw * g;
-                }
+    let unbiased = !clipped && opts.unbiased;
+    let systems: Vec<ChannelSystem> = (0..3)
+        .map(|c| channel_system(&rows, &spans, &slot, &old, &floor, c, clipped, unbiased))
+        .collect();
+    // Objects weigh alike at first; unseen light reweighs them by their residual (module
+    // docs, "Robust fit") and drops the regions it does not need ("Regions").
+    let mut object_weight = vec![1.0f64; spans.len()];
+    let mut mask = vec![true; kk];
+    let mut fits: Vec<ChannelFit> = systems.iter().map(|s| s.fit(&object_weight, &mask)).collect();
+    if unbiased {
+        for _ in 0..opts.robust_iterations {
+            let rms: Vec<f64> = (0..spans.len())
+                .map(|s| {
+                    (fits.iter().map(|f| f.per_object[s]).sum::<f64>() / 3.0)
+                        .max(0.0)
+                        .sqrt()
+                })
+                .collect();
+            let mut sorted = rms.clone();
+            sorted.sort_by(f64::total_cmp);
+            let scale = sorted[sorted.len() / 2] * opts.robust_scale;
+            if scale <= 0.0 {
+                break;
             }
-            q[i] = sw * b;
-            a[i] = sw * pi * r.radiance[c];
-        }
-        // |a|^2 over each object's rows: the norm its projection divides by.
-        let norms: Vec<f64> = spans.iter().map(|s| a[s.clone()].iter().map(|x| x * x).sum()).collect();
-        for (span, &aa) in spans.iter().zip(&norms) {
-            if aa > 0.0 {
-                let dot: f64 = span.clone().map(|i| a[i] * q[i]).sum::<f64>() / aa;
-                for i in span.clone() {
-                    q[i] -= a[i] * dot;
-                }
-                for j in 0..kk {
-                    let dot: f64 = span.clone().map(|i| a[i] * m[i * kk + j]).sum::<f64>() / aa;
-                    for i in span.clone() {
-                        m[i * kk + j] -= a[i] * dot;
-                    }
-                }
-            }
-        }
-        // Normal equations of min |q + M L|^2, L >= 0.
-        let mut h = vec![0.0f64; kk * kk];
-        let mut g = vec![0.0f64; kk];
-        for i in 0..rows.len() {
-            let row = &m[i * kk..(i + 1) * kk];
-            for j in 0..kk {
-                if row[j] == 0.0 {
-                    continue;
-                }
-                g[j] += row[j] * q[i];
-                for l in 0..kk {
-                    h[j * kk + l] += row[j] * row[l];
-                }
+            let next: Vec<f64> = rms
+                .iter()
+                .map(|&r| if r > scale && r > 0.0 { (scale / r).powi(2) } else { 1.0 })
+                .collect();
+            let moved = next.iter().zip(&object_weight).any(|(a, b)| (a - b).abs() > 1e-3);
+            object_weight = next;
+            fits = systems.iter().map(|s| s.fit(&object_weight, &mask)).collect();
+            if !moved {
+                break;
             }
         }
-        // Errors in variables: a noisy geometry factor inflates the diagonal of M^T M by its
-        // noise variance (scaled like the row, shrunk by the projection) and pulls the
-        // light towards zero; that expected inflation is taken out (at most 0.9 of the
-        // diagonal, so that the system stays positive definite; on the LDR zoo a cap of
-        // half moved only z10, whose lamp it left at 64 % of its radiance, 85 % with 0.9).
-        if clipped {
-            let mut correction = vec![0.0f64; kk];
-            for (span, &aa) in spans.iter().zip(&norms) {
-                for i in span.clone() {
-                    let r = &rows[i];
-                    let sw2 = r.weight / (r.irradiance[c] * r.irradiance[c]);
-                    let keep = if aa > 0.0 { 1.0 - a[i] * a[i] / aa } else { 1.0 };
-                    for &(k, v) in &r.noise {
-                        if let Some(&j) = slot.get(&k) {
-                            correction[j] += sw2 * v * keep;
-                        }
-                    }
+        // Backward elimination: the lit region whose light the fit least needs is dropped
+        // while its F statistic (its residual reduction per unknown over the residual per
+        // degree of freedom) stays below `min_region_f`.
+        loop {
+            let rss: f64 = fits.iter().map(|f| f.rss).sum();
+            let unknowns: usize = fits.iter().map(|f| f.unknowns()).sum();
+            let dof = (3 * rows.len()).saturating_sub(3 * objects + unknowns).max(1) as f64;
+            let s2 = rss / dof;
+            let lit: Vec<usize> = (0..kk)
+                .filter(|&j| mask[j] && fits.iter().any(|f| f.l[j] > 0.0))
+                .collect();
+            if lit.len() < 2 || s2 <= 0.0 {
+                break;
+            }
+            let weakest = lit
+                .iter()
+                .map(|&j| {
+                    let mut m = mask.clone();
+                    m[j] = false;
+                    let without: Vec<ChannelFit> = systems.iter().map(|s| s.fit(&object_weight, &m)).collect();
+                    let dropped = fits.iter().filter(|f| f.l[j] > 0.0).count().max(1) as f64;
+                    let f = (without.iter().map(|f| f.rss).sum::<f64>() - rss) / dropped / s2;
+                    (f, j, without)
+                })
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            // Hysteresis, as for the gain: a region the previous iterate left dark among lit
+            // ones needs twice the F statistic to stay, one it lit half.
+            let threshold = |j: usize| {
+                if old[j].max_element() > 0.0 {
+                    0.5 * opts.min_region_f
+                } else if old.iter().any(|x| x.max_element() > 0.0) {
+                    2.0 * opts.min_region_f
+                } else {
+                    opts.min_region_f
                 }
-            }
-            for j in 0..kk {
-                h[j * kk + j] -= correction[j].min(0.9 * h[j * kk + j]);
-            }
-        }
-        let q2: f64 = q.iter().map(|x| x * x).sum();
-        let l = nonnegative_least_squares(&h, &g, kk);
-        let mut r2 = q2;
-        for j in 0..kk {
-            r2 += 2.0 * g[j] * l[j];
-            for k in 0..kk {
-                r2 += l[j] * h[j * kk + k] * l[k];
+            };
+            match weakest {
+                Some((f, j, without)) if f < threshold(j) => {
+                    mask[j] = false;
+                    fits = without;
+                }
+                _ => break,
             }
         }
-        let r2 = r2.max(0.0);
-        rss0 += q2;
-        rss1 += r2;
-        unknowns += l.iter().filter(|x| **x > 0.0).count();
-        for j in 0..kk {
-            emission[j][c] = l[j];
+    }
+    let mut emission = vec![DVec3::ZERO; kk];
+    let mut sigma = vec![DVec3::ZERO; kk];
+    let (rss0, rss1): (f64, f64) = (fits.iter().map(|f| f.rss0).sum(), fits.iter().map(|f| f.rss).sum());
+    let unknowns: usize = fits.iter().map(|f| f.unknowns()).sum();
+    for (c, f) in fits.iter().enumerate() {
+        for (e, l) in emission.iter_mut().zip(&f.l) {
+            e[c] = *l;
         }
-        per_channel.push((h, l, r2));
     }
     let dof = (3 * rows.len()).saturating_sub(3 * objects + unknowns).max(1) as f64;
     let s2 = rss1 / dof;
-    for (c, (h, l, _)) in per_channel.iter().enumerate() {
-        let act: Vec<usize> = (0..kk).filter(|&j| l[j] > 0.0).collect();
-        if let Some(inv) = inverse(h, kk, &act) {
+    for (c, f) in fits.iter().enumerate() {
+        let act: Vec<usize> = (0..kk).filter(|&j| f.l[j] > 0.0).collect();
+        if let Some(inv) = inverse(&f.h, kk, &act) {
             for (x, &j) in act.iter().enumerate() {
                 sigma[j][c] = (s2 * inv[x * act.len() + x]).max(0.0).sqrt();
             }
@@ -641,6 +718,289 @@ fn fit_light(
         fill_areas(&mut balance.emitters, field, false);
     }
     balance
+}
+
+/// Reliabilities (the least share of `M^T M` that the split-half estimate holds, module docs
+/// "Noise") at and below which the fit solves with `M^T M`, and from which with the
+/// split-half estimate alone; linear between.
+const RELIABILITY: (f64, f64) = (0.25, 0.5);
+
+/// The largest `r` in `[-1, 1]` with `split - r full` positive definite over the indices
+/// `act` (the least generalised eigenvalue, by bisection); -1 when even that fails.
+fn reliability(split: &[f64], full: &[f64], n: usize, act: &[usize]) -> f64 {
+    let pd = |r: f64| {
+        let m: Vec<f64> = split.iter().zip(full).map(|(s, f)| s - r * f).collect();
+        positive_definite(&m, n, act)
+    };
+    let (mut lo, mut hi) = (-1.0f64, 1.0f64);
+    if !pd(lo) {
+        return lo;
+    }
+    if pd(hi) {
+        return hi;
+    }
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if pd(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
+}
+
+/// One channel of the fit's least-squares problem, per object (its run of rows): the pieces
+/// of the normal equations of `min |q + M L|^2` once its albedo is eliminated.
+struct ChannelSystem {
+    kk: usize,
+    clipped: bool,
+    /// Per object, `M^T M` (`kk x kk`, row-major).
+    full: Vec<Vec<f64>>,
+    /// Per object, the estimate of the noise-free `M^T M` the solve uses: from the two
+    /// halves of each cell (unseen light), `M^T M` itself (clipped emitters, corrected by
+    /// `correction`).
+    split: Vec<Vec<f64>>,
+    /// Per object, `M^T q`.
+    g: Vec<Vec<f64>>,
+    /// Per object, `|q|^2`.
+    q2: Vec<f64>,
+    /// Clipped emitters: the expected inflation of the diagonal by the unit gathers' noise.
+    correction: Vec<f64>,
+}
+
+/// A solve of one [`ChannelSystem`].
+struct ChannelFit {
+    /// Light per region column (zero where masked out).
+    l: Vec<f64>,
+    /// The matrix solved with (its inverse gives the sigmas).
+    h: Vec<f64>,
+    /// Weighted residual sum of squares without and with the light.
+    rss0: f64,
+    rss: f64,
+    /// Per object, its residual sum of squares with the light (unweighted).
+    per_object: Vec<f64>,
+}
+
+impl ChannelFit {
+    fn unknowns(&self) -> usize {
+        self.l.iter().filter(|x| **x > 0.0).count()
+    }
+}
+
+/// The system of channel `c`: rows scaled by their gathered irradiance and projected, per
+/// object, orthogonally to its radiance column; the `unbiased` fit's also from each half
+/// of their cells.
+#[allow(clippy::too_many_arguments)]
+fn channel_system(
+    rows: &[Row],
+    spans: &[std::ops::Range<usize>],
+    slot: &BTreeMap<usize, usize>,
+    old: &[DVec3],
+    floor: &[DVec3],
+    c: usize,
+    clipped: bool,
+    unbiased: bool,
+) -> ChannelSystem {
+    let pi = std::f64::consts::PI;
+    let kk = old.len();
+    let n = rows.len();
+    let mut q = vec![0.0f64; n];
+    let mut m = vec![0.0f64; n * kk];
+    let mut halves = [vec![0.0f64; n * kk], vec![0.0f64; n * kk]];
+    let mut has_halves = vec![false; n];
+    let mut a = vec![0.0f64; n];
+    let mut scales = vec![0.0f64; n];
+    for span in spans {
+        for i in span.clone() {
+            let r = &rows[i];
+            let scale = r.irradiance[c];
+            scales[i] = scale;
+            let sw = r.weight.sqrt() / scale;
+            let mut b = r.irradiance[c];
+            for &(k, g) in &r.geometry {
+                if let Some(&j) = slot.get(&k) {
+                    b -= g * (old[j][c] - floor[j][c]);
+                    m[i * kk + j] = sw * g;
+                }
+            }
+            if let Some(h) = r.halves.as_ref().filter(|_| unbiased) {
+                has_halves[i] = true;
+                for (half, geometry) in halves.iter_mut().zip(h) {
+                    for &(k, g) in geometry {
+                        if let Some(&j) = slot.get(&k) {
+                            half[i * kk + j] = sw * g;
+                        }
+                    }
+                }
+            }
+            q[i] = sw * b;
+            a[i] = sw * pi * r.radiance[c];
+        }
+    }
+    let mut sys = ChannelSystem {
+        kk,
+        clipped,
+        full: Vec::with_capacity(spans.len()),
+        split: Vec::with_capacity(spans.len()),
+        g: Vec::with_capacity(spans.len()),
+        q2: Vec::with_capacity(spans.len()),
+        correction: vec![0.0f64; kk],
+    };
+    for span in spans {
+        // |a|^2 over the object's rows: the norm its projection divides by.
+        let aa: f64 = a[span.clone()].iter().map(|x| x * x).sum();
+        if aa > 0.0 {
+            let project = |v: &mut [f64], stride: usize, j: usize| {
+                let dot: f64 = span.clone().map(|i| a[i] * v[i * stride + j]).sum::<f64>() / aa;
+                for i in span.clone() {
+                    v[i * stride + j] -= a[i] * dot;
+                }
+            };
+            project(&mut q, 1, 0);
+            for j in 0..kk {
+                project(&mut m, kk, j);
+                for half in halves.iter_mut() {
+                    project(half, kk, j);
+                }
+            }
+        }
+        let mut full = vec![0.0f64; kk * kk];
+        let mut split = vec![0.0f64; kk * kk];
+        let mut g = vec![0.0f64; kk];
+        for i in span.clone() {
+            let row = &m[i * kk..(i + 1) * kk];
+            let (ha, hb) = if has_halves[i] {
+                (&halves[0][i * kk..(i + 1) * kk], &halves[1][i * kk..(i + 1) * kk])
+            } else {
+                (row, row)
+            };
+            for j in 0..kk {
+                g[j] += row[j] * q[i];
+                for l in 0..kk {
+                    full[j * kk + l] += row[j] * row[l];
+                    split[j * kk + l] += 0.5 * (ha[j] * hb[l] + hb[j] * ha[l]);
+                }
+            }
+            // Clipped emitters: a noisy unit gather inflates the diagonal of M^T M by its
+            // noise variance (scaled like the row, shrunk by the projection).
+            if clipped {
+                let r = &rows[i];
+                let sw2 = r.weight / (scales[i] * scales[i]);
+                let keep = if aa > 0.0 { 1.0 - a[i] * a[i] / aa } else { 1.0 };
+                for &(k, v) in &r.noise {
+                    if let Some(&j) = slot.get(&k) {
+                        sys.correction[j] += sw2 * v * keep;
+                    }
+                }
+            }
+        }
+        sys.q2.push(q[span.clone()].iter().map(|x| x * x).sum());
+        sys.full.push(full);
+        sys.split.push(if clipped { Vec::new() } else { split });
+        sys.g.push(g);
+    }
+    sys
+}
+
+impl ChannelSystem {
+    /// The non-negative light over the unmasked columns, objects weighted by `weight`.
+    fn fit(&self, weight: &[f64], mask: &[bool]) -> ChannelFit {
+        let kk = self.kk;
+        let sum = |parts: &[Vec<f64>], len: usize| -> Vec<f64> {
+            let mut out = vec![0.0f64; len];
+            for (p, w) in parts.iter().zip(weight) {
+                for (o, x) in out.iter_mut().zip(p) {
+                    *o += w * x;
+                }
+            }
+            out
+        };
+        let full = sum(&self.full, kk * kk);
+        let mut g = sum(&self.g, kk);
+        let mut h = if self.clipped {
+            // The expected inflation is taken out, at most 0.9 of the diagonal so that the
+            // system stays positive definite (on the LDR zoo a cap of half moved only z10,
+            // whose lamp it left at 64 % of its radiance, 85 % with 0.9).
+            let mut h = full.clone();
+            for j in 0..kk {
+                h[j * kk + j] -= self.correction[j].min(0.9 * h[j * kk + j]);
+            }
+            h
+        } else {
+            // The split-half estimate, blended towards M^T M by its reliability (module docs,
+            // "Noise").
+            let split = sum(&self.split, kk * kk);
+            let act: Vec<usize> = (0..kk).filter(|&j| mask[j]).collect();
+            let r = reliability(&split, &full, kk, &act);
+            let lambda = ((r - RELIABILITY.0) / (RELIABILITY.1 - RELIABILITY.0)).clamp(0.0, 1.0);
+            split
+                .iter()
+                .zip(&full)
+                .map(|(s, f)| lambda * s + (1.0 - lambda) * f)
+                .collect()
+        };
+        for j in 0..kk {
+            if !mask[j] {
+                g[j] = 0.0;
+                for l in 0..kk {
+                    h[j * kk + l] = 0.0;
+                    h[l * kk + j] = 0.0;
+                }
+            }
+        }
+        let l = nonnegative_least_squares(&h, &g, kk);
+        let residual = |q2: f64, g: &[f64], hm: &[f64]| -> f64 {
+            let mut r2 = q2;
+            for j in 0..kk {
+                r2 += 2.0 * g[j] * l[j];
+                for k in 0..kk {
+                    r2 += l[j] * hm[j * kk + k] * l[k];
+                }
+            }
+            r2.max(0.0)
+        };
+        let per_object: Vec<f64> = (0..self.q2.len())
+            .map(|s| residual(self.q2[s], &self.g[s], &self.full[s]))
+            .collect();
+        let rss0: f64 = self.q2.iter().zip(weight).map(|(q, w)| q * w).sum();
+        let rss = if self.clipped {
+            residual(rss0, &g, &h)
+        } else {
+            per_object.iter().zip(weight).map(|(r, w)| r * w).sum()
+        };
+        ChannelFit {
+            l,
+            h,
+            rss0,
+            rss,
+            per_object,
+        }
+    }
+}
+
+/// Whether `H` (`n x n`, row-major) restricted to the indices `act` is positive definite
+/// (a Cholesky factorisation succeeds).
+fn positive_definite(h: &[f64], n: usize, act: &[usize]) -> bool {
+    let m = act.len();
+    let mut lower = vec![0.0f64; m * m];
+    for i in 0..m {
+        for j in 0..=i {
+            let mut s = h[act[i] * n + act[j]];
+            for k in 0..j {
+                s -= lower[i * m + k] * lower[j * m + k];
+            }
+            if i == j {
+                if s <= 0.0 {
+                    return false;
+                }
+                lower[i * m + i] = s.sqrt();
+            } else {
+                lower[i * m + j] = s / lower[j * m + j];
+            }
+        }
+    }
+    true
 }
 
 /// Sets each emitter's area: its object's elements (all of them when `whole`, else the
@@ -746,5 +1106,66 @@ mod tests {
         let inv = inverse(&[2.0, 1.0, 1.0, 2.0], 2, &[0, 1]).unwrap();
         let want = [2.0 / 3.0, -1.0 / 3.0, -1.0 / 3.0, 2.0 / 3.0];
         assert!(inv.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-12), "{inv:?}");
+    }
+
+    #[test]
+    fn positive_definiteness_of_hand_made_matrices() {
+        assert!(positive_definite(&[2.0, 1.0, 1.0, 2.0], 2, &[0, 1]));
+        // Eigenvalues 3 and -1.
+        assert!(!positive_definite(&[1.0, 2.0, 2.0, 1.0], 2, &[0, 1]));
+        // Restricted to its first index, the indefinite matrix is positive.
+        assert!(positive_definite(&[1.0, 2.0, 2.0, 1.0], 2, &[0]));
+    }
+
+    /// Rows of two diffuse objects lit by known light `b` and one region of radiance 5 whose
+    /// geometry factors are observed with noise (two independent halves per cell, each of
+    /// standard deviation 0.35 of the factor): the products of the halves recover the light
+    /// (within 12 %: their own noise); `M^T M` of the noisy factors shrinks it to about 70 %.
+    #[test]
+    fn the_halves_undo_the_shrinkage_of_noisy_geometry_factors() {
+        let pi = std::f64::consts::PI;
+        let mut rng = crate::rng::Pcg32::new(7, 1);
+        let mut uniform = || rng.next_f64();
+        let light = 5.0;
+        let albedos = [0.5, 0.3];
+        let cells = 4000;
+        let mut rows = Vec::new();
+        let mut plain = Vec::new();
+        for (o, rho) in albedos.iter().enumerate() {
+            for _ in 0..cells {
+                let g = pi * (0.02 + 0.08 * uniform());
+                let b = 1.0 + uniform();
+                // Uniform noise of standard deviation 0.35 g (half-width 0.35 g sqrt 3).
+                let mut noisy = || g * (1.0 + 0.35 * 3f64.sqrt() * (2.0 * uniform() - 1.0));
+                let (ga, gb) = (noisy(), noisy());
+                let g_obs = 0.5 * (ga + gb);
+                let radiance = rho * (b + g * light) / pi;
+                let row = Row {
+                    object: o as u32,
+                    centre: glam::Vec3::ZERO,
+                    weight: 1.0 / cells as f64,
+                    radiance: DVec3::splat(radiance),
+                    irradiance: DVec3::splat(b),
+                    geometry: vec![(0, g_obs)],
+                    halves: Some([vec![(0, ga)], vec![(0, gb)]]),
+                    noise: Vec::new(),
+                };
+                plain.push(Row {
+                    halves: None,
+                    ..row.clone()
+                });
+                rows.push(row);
+            }
+        }
+        let spans = vec![0..cells, cells..2 * cells];
+        let slot: BTreeMap<usize, usize> = [(0, 0)].into_iter().collect();
+        let solve = |rows: &[Row]| {
+            channel_system(rows, &spans, &slot, &[DVec3::ZERO], &[DVec3::ZERO], 0, false, true)
+                .fit(&[1.0, 1.0], &[true])
+                .l[0]
+        };
+        let (split, full) = (solve(&rows), solve(&plain));
+        assert!((split / light - 1.0).abs() < 0.12, "halves: {split}");
+        assert!(full / light < 0.8, "plain M^T M: {full}");
     }
 }

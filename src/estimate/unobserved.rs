@@ -203,6 +203,12 @@ pub fn solve_unobserved(
         .map(|e| el.object(e))
         .collect();
     let any_unobserved = !partly_unseen.is_empty() || !floors.is_empty();
+    // Clipped emitters and unseen light are solved apart: the plain fit of unseen light
+    // beside them (`inferred` module docs, "Clipped emitters beside unseen light").
+    let infer_opts = InferOptions {
+        unbiased: opts.infer.unbiased && floors.is_empty(),
+        ..opts.infer
+    };
     let mut k = 0;
     let mut converged = false;
     loop {
@@ -245,7 +251,7 @@ pub fn solve_unobserved(
                 _ => None,
             })
             .collect();
-        let mut light = infer_light(op, field, &g.irradiance, &report, &regions, albedo_opts, &opts.infer);
+        let mut light = infer_light(op, field, &g.irradiance, &report, &regions, albedo_opts, &infer_opts);
         let stop = k >= opts.albedo_iterations || !any_unobserved || converged;
         if stop && !light.accepted && fills.values().any(|f| matches!(f, Fill::Inferred { .. })) {
             // The last iterate rejects the light an earlier one accepted: solve once more
