@@ -577,10 +577,7 @@ fn fit_light(
         // while its F statistic (its residual reduction per unknown over the residual per
         // degree of freedom) stays below `min_region_f`.
         loop {
-            let rss: f64 = fits.iter().map(|f| f.rss).sum();
-            let unknowns: usize = fits.iter().map(|f| f.unknowns()).sum();
-            let dof = (3 * rows.len()).saturating_sub(3 * objects + unknowns).max(1) as f64;
-            let s2 = rss / dof;
+            let (rss, s2) = residual_variance(&fits, rows.len(), objects);
             let lit: Vec<usize> = (0..kk)
                 .filter(|&j| mask[j] && fits.iter().any(|f| f.l[j] > 0.0))
                 .collect();
@@ -620,15 +617,14 @@ fn fit_light(
     }
     let mut emission = vec![DVec3::ZERO; kk];
     let mut sigma = vec![DVec3::ZERO; kk];
-    let (rss0, rss1): (f64, f64) = (fits.iter().map(|f| f.rss0).sum(), fits.iter().map(|f| f.rss).sum());
+    let rss0: f64 = fits.iter().map(|f| f.rss0).sum();
+    let (rss1, s2) = residual_variance(&fits, rows.len(), objects);
     let unknowns: usize = fits.iter().map(|f| f.unknowns()).sum();
     for (c, f) in fits.iter().enumerate() {
         for (e, l) in emission.iter_mut().zip(&f.l) {
             e[c] = *l;
         }
     }
-    let dof = (3 * rows.len()).saturating_sub(3 * objects + unknowns).max(1) as f64;
-    let s2 = rss1 / dof;
     for (c, f) in fits.iter().enumerate() {
         let act: Vec<usize> = (0..kk).filter(|&j| f.l[j] > 0.0).collect();
         if let Some(inv) = inverse(&f.h, kk, &act) {
@@ -788,6 +784,15 @@ impl ChannelFit {
     }
 }
 
+/// The three channels' residual sum of squares and its variance per degree of freedom
+/// (`cells` rows per channel, one albedo per object and channel, the active unknowns).
+fn residual_variance(fits: &[ChannelFit], cells: usize, objects: usize) -> (f64, f64) {
+    let rss: f64 = fits.iter().map(|f| f.rss).sum();
+    let unknowns: usize = fits.iter().map(|f| f.unknowns()).sum();
+    let dof = (3 * cells).saturating_sub(3 * objects + unknowns).max(1) as f64;
+    (rss, rss / dof)
+}
+
 /// The system of channel `c`: rows scaled by their gathered irradiance and projected, per
 /// object, orthogonally to its radiance column; the `unbiased` fit's also from each half
 /// of their cells.
@@ -810,33 +815,27 @@ fn channel_system(
     let mut halves = [vec![0.0f64; n * kk], vec![0.0f64; n * kk]];
     let mut has_halves = vec![false; n];
     let mut a = vec![0.0f64; n];
-    let mut scales = vec![0.0f64; n];
-    for span in spans {
-        for i in span.clone() {
-            let r = &rows[i];
-            let scale = r.irradiance[c];
-            scales[i] = scale;
-            let sw = r.weight.sqrt() / scale;
-            let mut b = r.irradiance[c];
-            for &(k, g) in &r.geometry {
-                if let Some(&j) = slot.get(&k) {
-                    b -= g * (old[j][c] - floor[j][c]);
-                    m[i * kk + j] = sw * g;
-                }
+    for (i, r) in rows.iter().enumerate() {
+        let sw = r.weight.sqrt() / r.irradiance[c];
+        let mut b = r.irradiance[c];
+        for &(k, g) in &r.geometry {
+            if let Some(&j) = slot.get(&k) {
+                b -= g * (old[j][c] - floor[j][c]);
+                m[i * kk + j] = sw * g;
             }
-            if let Some(h) = r.halves.as_ref().filter(|_| unbiased) {
-                has_halves[i] = true;
-                for (half, geometry) in halves.iter_mut().zip(h) {
-                    for &(k, g) in geometry {
-                        if let Some(&j) = slot.get(&k) {
-                            half[i * kk + j] = sw * g;
-                        }
+        }
+        if let Some(h) = r.halves.as_ref().filter(|_| unbiased) {
+            has_halves[i] = true;
+            for (half, geometry) in halves.iter_mut().zip(h) {
+                for &(k, g) in geometry {
+                    if let Some(&j) = slot.get(&k) {
+                        half[i * kk + j] = sw * g;
                     }
                 }
             }
-            q[i] = sw * b;
-            a[i] = sw * pi * r.radiance[c];
         }
+        q[i] = sw * b;
+        a[i] = sw * pi * r.radiance[c];
     }
     let mut sys = ChannelSystem {
         kk,
@@ -886,7 +885,7 @@ fn channel_system(
             // noise variance (scaled like the row, shrunk by the projection).
             if clipped {
                 let r = &rows[i];
-                let sw2 = r.weight / (scales[i] * scales[i]);
+                let sw2 = r.weight / (r.irradiance[c] * r.irradiance[c]);
                 let keep = if aa > 0.0 { 1.0 - a[i] * a[i] / aa } else { 1.0 };
                 for &(k, v) in &r.noise {
                     if let Some(&j) = slot.get(&k) {
