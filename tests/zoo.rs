@@ -233,13 +233,19 @@ fn z35_a_table_carrying_a_lamp_gets_no_pinned_lobe() {
 /// A room lit only by a window seen over a quarter of its area: the window is found, and
 /// its unseen part shines at its emission (not as a reflector of albedo 1), so the box in
 /// its light receives what it reflects: no emitter, its albedo within 3 % (it read as a lamp
-/// while the window's unseen part was a reflector); the room's surfaces within 1 %.
+/// while the window's unseen part was a reflector); the room's surfaces within 1 %. The
+/// Lambertian box that carries it has no lobe and its albedo within 5 %: the light's
+/// variation within its elements (the carried box's shadow) read as a broad lobe, whose
+/// removal took 27 % off it.
 #[test]
 fn z40_a_partly_seen_window_lights_the_room() {
     let (_, rows) = replay("z40");
     emitters_found_and_no_false_ones(&rows);
     let box8 = row(&rows, "box8");
     assert!(box8.albedo_error <= 0.03, "box8: albedo error {}", box8.albedo_error);
+    let box7 = row(&rows, "box7");
+    assert!(!box7.est_glossy, "box7 is Lambertian");
+    assert!(box7.albedo_error <= 0.05, "box7: albedo error {}", box7.albedo_error);
     for r in rows.iter().filter(|r| r.judged && !r.textured) {
         if matches!(r.kind.as_str(), "wall" | "floor" | "ceiling") {
             assert!(r.albedo_error <= 0.01, "{}: albedo error {}", r.name, r.albedo_error);

@@ -217,3 +217,24 @@ impl ObjectBrdfFit {
             .collect()
     }
 }
+
+impl ObjectBrdfFit {
+    /// `D = (1/pi) int L cos` of every stored observation (the radiance a white Lambertian
+    /// surface would send at its footprint), gathered from `radiance_of` with the cached
+    /// directions' weights `cos / p`, as the same two independent halves as [`Self::gather`].
+    pub(super) fn gather_diffuse(&self, radiance_of: &dyn Fn(u32) -> Rgb) -> Vec<[Rgb; 2]> {
+        self.stored
+            .iter()
+            .map(|s| {
+                let mut h = [Rgb::ZERO; 2];
+                for (j, c) in s.samples.iter().enumerate() {
+                    if c.hit != MISS {
+                        h[j % 2] += radiance_of(c.hit) * c.w;
+                    }
+                }
+                let half = (s.samples.len() / 2).max(1) as f32 * std::f32::consts::PI;
+                [h[0] / half, h[1] / half]
+            })
+            .collect()
+    }
+}

@@ -19,6 +19,23 @@
 //! kink puts the minimum well off. Errors of the irradiance `E` do not enter the fit at all;
 //! only the view-dependent variation does, which is what the lobe explains.
 //!
+//! **The diffuse part within an element.** The views of an element see different points of
+//! it, and the diffuse radiance is `rho_e D(x)` at the point seen, `D = (1/pi) int L cos`,
+//! not one value per element. Where the light changes steeply within elements (a box beside
+//! the one it carries, a table top under a lamp) that variation is view-dependent to the fit
+//! and a broad lobe takes it up: on the zoo such Lambertian objects read as glossy, and the
+//! lobe's removal cost their albedo 20-30 %. So each observation's `D` is estimated from its
+//! own cached directions (weights `cos / p`, the same two halves), `rho_e` is `sum L / sum D`
+//! over the element's observations, and `rho_e D` is subtracted with `B` before centring.
+//! `D`'s Monte Carlo noise averages out of the split-half products but not out of their
+//! scatter: on a wall, whose light varies little within an element, the noise is most of
+//! `D`'s variation and would hand the fit random correlations. The subtraction is therefore
+//! scaled by its reliability over the object (the split-half products of the centred halves
+//! over their mean square, in `[0, 1]`): wholly where the variation is real, not at all
+//! where it is noise. The lobe's share of the variance ([`BrdfFit::explained`]) is what it
+//! takes off the residual, measured against the centred variance before the diffuse
+//! variation is taken out ([`BrdfFitOptions::diffuse_variation`] turns all this off).
+//!
 //! **One sample set for every roughness.** An observation draws `N` directions from the
 //! mixture density `p_k` of eq. 4 for each of the `K` grid roughness values. All `K x N`
 //! directions together are a sample of the average density `p = (1/K) sum_k p_k`, so `A` and
@@ -95,7 +112,7 @@ mod solve;
 
 use directions::Stored;
 use jackknife::{confidence_range, jackknife_sigmas, JACKKNIFE_GROUPS};
-use solve::{argmin, refine_minimum, Solve};
+use solve::{argmin, refine_minimum, Layout, Solve};
 
 /// Marker of a cached sample whose ray left the scene (no incident radiance).
 pub const MISS: u32 = u32::MAX;
@@ -170,6 +187,9 @@ pub struct BrdfFitOptions {
     /// Default [`MIN_COS_DIFFUSE`](crate::estimate::radiance::MIN_COS_DIFFUSE), the radiance
     /// field's.
     pub min_cos_view: f32,
+    /// Whether the fit takes out the diffuse radiance's variation within each element
+    /// (module docs, "Eliminating the albedo"), not only its element mean. Default true.
+    pub diffuse_variation: bool,
     /// Below this specular amount an object is reported as diffuse.
     pub diffuse_specular: f32,
     /// Below this fraction of view-dependent variance explained by the lobe, an object is
@@ -232,6 +252,7 @@ impl Default for BrdfFitOptions {
             max_samples_per_lobe: 32,
             reservoir: 3000,
             min_cos_view: crate::estimate::radiance::MIN_COS_DIFFUSE,
+            diffuse_variation: true,
             diffuse_specular: 0.05,
             diffuse_explained: 0.3,
             significant_explained: 0.15,
@@ -263,7 +284,8 @@ pub struct BrdfFit {
     pub roughness_range: [f32; 2],
     /// True when the view-dependent signal does not call for a specular lobe.
     pub diffuse_only: bool,
-    /// Fraction of the centred (view-dependent) variance that the fitted lobe explains.
+    /// Fraction of the centred (view-dependent) variance that the fitted lobe explains (module
+    /// docs, "The diffuse part within an element").
     pub explained: f32,
     /// Per evaluated roughness (the grid and the refinement's points, ascending):
     /// (roughness, best specular amount, residual sum of squares).
@@ -383,17 +405,14 @@ impl ObjectBrdfFit {
     /// `radiance_of(element)` (the current radiance field; unobserved elements filled by the
     /// caller). `None` when no element has two observations.
     pub fn fit(&self, radiance_of: &dyn Fn(u32) -> Rgb) -> Option<BrdfFit> {
-        let (counts, slot) = self.element_slots();
-        let multi = counts.iter().filter(|&&c| c >= 2).count();
+        let layout = self.layout(radiance_of);
+        let multi = layout.counts.iter().filter(|&&c| c >= 2).count();
         if multi == 0 {
             return None;
         }
         let grid = &self.opts.roughness_grid;
-        let solved: Vec<Solve> = grid
-            .iter()
-            .map(|&phi| self.solve(phi, &counts, &slot, radiance_of))
-            .collect();
-        let points = self.bisect_around_minimum(&solved, &counts, &slot, radiance_of);
+        let solved: Vec<Solve> = grid.iter().map(|&phi| self.solve(phi, &layout, radiance_of)).collect();
+        let points = self.bisect_around_minimum(&solved, &layout, radiance_of);
         let fine: Vec<f32> = points.iter().map(|p| p.0).collect();
         let curve: Vec<(f32, f32, f64)> = points
             .iter()
@@ -411,7 +430,7 @@ impl ObjectBrdfFit {
         if phi_refined != fine[kfine] {
             phi = phi_refined;
             // The same directions serve every roughness: solve again at the refined one.
-            best = self.solve(phi, &counts, &slot, radiance_of);
+            best = self.solve(phi, &layout, radiance_of);
             psi = (best.f0 / F0_MAX as f64) as f32;
         }
         // Per grid value and jackknife group: (F0, cost) without that group.
@@ -419,8 +438,12 @@ impl ObjectBrdfFit {
             solved.iter().map(|r| std::array::from_fn(|g| r.without(g))).collect();
         let (phi_sigma, psi_sigma) = jackknife_sigmas(grid, &without);
         let (lo, hi) = confidence_range(grid, &solved, &without, kbest, phi, self.opts.curve_sigmas);
-        let explained = if best.sll > 0.0 {
-            (1.0 - best.cost / best.sll) as f32
+        // The lobe's share of the view-dependent variance: what it takes off the residual
+        // left by the diffuse variation, against the plain centred variance (the diffuse
+        // variation is no lobe's doing, and the split-half residual alone can come out near
+        // zero or below where noise is all that is left).
+        let explained = if best.sll_plain > 0.0 {
+            ((best.sll - best.cost) / best.sll_plain).clamp(0.0, 1.0) as f32
         } else {
             0.0
         };
@@ -438,10 +461,11 @@ impl ObjectBrdfFit {
         })
     }
 
-    /// Per distinct element of the stored observations (in order of first appearance), its
-    /// number of observations; and per stored observation, the index of its element. Elements
-    /// with at least two observations carry the view-dependent signal.
-    fn element_slots(&self) -> (Vec<u32>, Vec<usize>) {
+    /// The stored observations grouped by element (module docs, "Eliminating the albedo"):
+    /// per distinct element (in order of first appearance) its number of observations, per
+    /// observation the index of its element and its predicted diffuse radiance
+    /// `rho_e D` in the two halves (zero without [`BrdfFitOptions::diffuse_variation`]).
+    fn layout(&self, radiance_of: &dyn Fn(u32) -> Rgb) -> Layout {
         let mut index: HashMap<u32, usize> = HashMap::new();
         let mut counts: Vec<u32> = Vec::new();
         let slot: Vec<usize> = self
@@ -457,6 +481,111 @@ impl ObjectBrdfFit {
                 i
             })
             .collect();
-        (counts, slot)
+        if !self.opts.diffuse_variation {
+            let diffuse = vec![[Rgb::ZERO; 2]; self.stored.len()];
+            return Layout { counts, slot, diffuse };
+        }
+        let d = self.gather_diffuse(radiance_of);
+        // rho_e = sum L / sum D over the element's observations, per channel.
+        let mut sums = vec![(glam::DVec3::ZERO, glam::DVec3::ZERO); counts.len()];
+        for ((s, [d1, d2]), &i) in self.stored.iter().zip(&d).zip(&slot) {
+            sums[i].0 += s.radiance.as_dvec3();
+            sums[i].1 += (0.5 * (*d1 + *d2)).as_dvec3();
+        }
+        let rho: Vec<Rgb> = sums
+            .iter()
+            .map(|(l, dsum)| {
+                let r = glam::DVec3::select(dsum.cmpgt(glam::DVec3::ZERO), *l / *dsum, glam::DVec3::ZERO);
+                r.as_vec3().clamp(Rgb::ZERO, Rgb::ONE)
+            })
+            .collect();
+        let mut diffuse: Vec<[Rgb; 2]> = d
+            .iter()
+            .zip(&slot)
+            .map(|([d1, d2], &i)| [rho[i] * *d1, rho[i] * *d2])
+            .collect();
+        let r = reliability(&diffuse, &counts, &slot) as f32;
+        log::trace!("object {}: diffuse variation reliability {r:.3}", self.object);
+        for q in &mut diffuse {
+            q[0] *= r;
+            q[1] *= r;
+        }
+        Layout { counts, slot, diffuse }
+    }
+}
+
+/// The share of the predicted diffuse radiance's within-element variation that is not the
+/// Monte Carlo noise of its two halves: `S_12 / ((S_11 + S_22) / 2)`, the split-half products
+/// of the element-centred halves over the elements with at least two observations, in
+/// `[0, 1]` (module docs, "Eliminating the albedo").
+fn reliability(q: &[[Rgb; 2]], counts: &[u32], slot: &[usize]) -> f64 {
+    let mut mean = vec![[glam::DVec3::ZERO; 2]; counts.len()];
+    for (h, &i) in q.iter().zip(slot) {
+        mean[i][0] += h[0].as_dvec3() / counts[i] as f64;
+        mean[i][1] += h[1].as_dvec3() / counts[i] as f64;
+    }
+    let (mut s12, mut s11, mut s22) = (0.0, 0.0, 0.0);
+    for (h, &i) in q.iter().zip(slot) {
+        if counts[i] < 2 {
+            continue;
+        }
+        let q1 = h[0].as_dvec3() - mean[i][0];
+        let q2 = h[1].as_dvec3() - mean[i][1];
+        s12 += q1.dot(q2);
+        s11 += q1.dot(q1);
+        s22 += q2.dot(q2);
+    }
+    let total = 0.5 * (s11 + s22);
+    if total > 0.0 {
+        (s12 / total).clamp(0.0, 1.0)
+    } else {
+        0.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Pcg32;
+
+    /// Halves of a predicted diffuse radiance over `elements` elements of `per` observations:
+    /// a variation within each element of amplitude `signal` shared by both halves, plus
+    /// independent noise of standard deviation `noise` in each.
+    fn halves(elements: usize, per: usize, signal: f32, noise: f32) -> (Vec<[Rgb; 2]>, Vec<u32>, Vec<usize>) {
+        let mut rng = Pcg32::keyed(7, &[elements as u64, per as u64]);
+        let mut normal = || {
+            let (u1, u2) = (rng.next_f32().max(1e-7), rng.next_f32());
+            (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+        };
+        let mut q = Vec::new();
+        let mut slot = Vec::new();
+        for e in 0..elements {
+            for k in 0..per {
+                let base = 1.0 + e as f32 + signal * (k as f32 / per as f32 - 0.5);
+                q.push([Rgb::splat(base + noise * normal()), Rgb::splat(base + noise * normal())]);
+                slot.push(e);
+            }
+        }
+        (q, vec![per as u32; elements], slot)
+    }
+
+    #[test]
+    fn reliability_of_the_diffuse_variation_separates_signal_from_noise() {
+        let (q, counts, slot) = halves(50, 8, 1.0, 0.0);
+        assert!(
+            (reliability(&q, &counts, &slot) - 1.0).abs() < 1e-9,
+            "noise-free halves"
+        );
+        let (q, counts, slot) = halves(200, 8, 0.0, 0.3);
+        let r = reliability(&q, &counts, &slot);
+        assert!(r < 0.05, "noise alone: reliability {r}");
+        // Signal variance 63/768 (eight evenly spaced values a unit apart in all), noise
+        // variance 1: about 0.076.
+        let (q, counts, slot) = halves(400, 8, 1.0, 1.0);
+        let r = reliability(&q, &counts, &slot);
+        assert!((0.04..0.12).contains(&r), "equal parts: reliability {r}");
+        // The element means (1 + e) do not count as variation.
+        let (q, counts, slot) = halves(50, 8, 0.0, 0.0);
+        assert_eq!(reliability(&q, &counts, &slot), 0.0);
     }
 }

@@ -17,6 +17,9 @@ pub(super) struct Solve {
     pub(super) cost: f64,
     /// Residual sum of squares without a lobe (`F0 = 0`).
     pub(super) sll: f64,
+    /// The sum of squares without a lobe and without the predicted diffuse variation taken
+    /// out: the view-dependent variance the lobe's share is measured against.
+    pub(super) sll_plain: f64,
     /// Sum of the split-half products of the centred `A`.
     pub(super) saa: f64,
     /// Sum of the split-half products of the centred `A` and `L - B`.
@@ -24,6 +27,16 @@ pub(super) struct Solve {
     /// Per jackknife group of elements ([`JACKKNIFE_GROUPS`]): that group's share of
     /// `(S_al, S_aa, S_ll)`.
     pub(super) groups: [[f64; 3]; JACKKNIFE_GROUPS],
+}
+
+/// The stored observations grouped by element ([`ObjectBrdfFit::layout`]).
+pub(super) struct Layout {
+    /// Per distinct element, its number of stored observations.
+    pub(super) counts: Vec<u32>,
+    /// Per stored observation, the index of its element.
+    pub(super) slot: Vec<usize>,
+    /// Per stored observation, its predicted diffuse radiance `rho_e D` in the two halves.
+    pub(super) diffuse: Vec<[Rgb; 2]>,
 }
 
 /// `(F0, cost)` from the sums `(S_al, S_aa, S_ll)`.
@@ -77,46 +90,64 @@ pub(super) fn interpolate(grid: &[f32], values: &[f64], x: f32) -> f64 {
 
 impl ObjectBrdfFit {
     /// The split-half least squares at roughness `phi` over the elements with at least two
-    /// observations (`slot[i]` the element index of stored observation `i`, `counts` the
-    /// observations per element): centred by element means, `F0 = S_al / S_aa` clamped to
-    /// `[0, F0_MAX]`, and the residual `S_ll - 2 F0 S_al + F0^2 S_aa`.
-    pub(super) fn solve(&self, phi: f32, counts: &[u32], slot: &[usize], radiance_of: &dyn Fn(u32) -> Rgb) -> Solve {
+    /// observations (`layout`): the observed radiance less each half's `B` and predicted
+    /// diffuse radiance, and each half's `A`, centred by element means; `F0 = S_al / S_aa`
+    /// clamped to `[0, F0_MAX]`, and the residual `S_ll - 2 F0 S_al + F0^2 S_aa`.
+    pub(super) fn solve(&self, phi: f32, layout: &Layout, radiance_of: &dyn Fn(u32) -> Rgb) -> Solve {
+        let Layout { counts, slot, diffuse } = layout;
         let ab = self.gather(phi, radiance_of);
-        // Element means of L and of each half's A and B.
+        // Per observation and half: the radiance less B and the predicted diffuse radiance
+        // (`l`), A (`a`) and the predicted diffuse radiance (`q`).
         type D3 = glam::DVec3;
-        let mut mean = vec![[D3::ZERO; 5]; counts.len()];
-        for ((s, h), &i) in self.stored.iter().zip(&ab).zip(slot) {
-            mean[i][0] += s.radiance.as_dvec3();
-            mean[i][1] += h[0].0.as_dvec3();
-            mean[i][2] += h[0].1.as_dvec3();
-            mean[i][3] += h[1].0.as_dvec3();
-            mean[i][4] += h[1].1.as_dvec3();
-        }
-        for (m, &c) in mean.iter_mut().zip(counts) {
-            for v in m.iter_mut() {
-                *v /= c as f64;
+        let la: Vec<[(D3, D3, D3); 2]> = self
+            .stored
+            .iter()
+            .zip(&ab)
+            .zip(diffuse)
+            .map(|((s, h), q)| {
+                let l = s.radiance.as_dvec3();
+                std::array::from_fn(|k| {
+                    let q = q[k].as_dvec3();
+                    (l - h[k].1.as_dvec3() - q, h[k].0.as_dvec3(), q)
+                })
+            })
+            .collect();
+        // Element means of each half's l, A and q.
+        let mut mean = vec![[(D3::ZERO, D3::ZERO, D3::ZERO); 2]; counts.len()];
+        for (v, &i) in la.iter().zip(slot) {
+            for k in 0..2 {
+                mean[i][k].0 += v[k].0;
+                mean[i][k].1 += v[k].1;
+                mean[i][k].2 += v[k].2;
             }
         }
-        // Cross products of the two independent halves: the Monte Carlo noise of A and B
+        for (m, &c) in mean.iter_mut().zip(counts) {
+            for h in m.iter_mut() {
+                h.0 /= c as f64;
+                h.1 /= c as f64;
+                h.2 /= c as f64;
+            }
+        }
+        // Cross products of the two independent halves: the Monte Carlo noise of A, B and D
         // averages out of every sum instead of inflating it (a plain least squares on noisy
         // regressors would dilute F0 towards 0 and favour the roughness with least noise).
-        let (mut sal, mut saa, mut sll) = (0.0f64, 0.0f64, 0.0f64);
+        let (mut sal, mut saa, mut sll, mut sll_plain) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
         let mut groups = [[0.0f64; 3]; JACKKNIFE_GROUPS];
-        for ((s, h), &i) in self.stored.iter().zip(&ab).zip(slot) {
+        for ((s, v), &i) in self.stored.iter().zip(&la).zip(slot) {
             if counts[i] < 2 {
                 continue;
             }
             let g = (crate::rng::splitmix64(s.element as u64) % JACKKNIFE_GROUPS as u64) as usize;
             let (sal0, saa0, sll0) = (sal, saa, sll);
             let m = &mean[i];
-            let dl = s.radiance.as_dvec3() - m[0];
-            let l1 = dl - (h[0].1.as_dvec3() - m[2]);
-            let l2 = dl - (h[1].1.as_dvec3() - m[4]);
-            let a1 = h[0].0.as_dvec3() - m[1];
-            let a2 = h[1].0.as_dvec3() - m[3];
+            let (l1, a1) = (v[0].0 - m[0].0, v[0].1 - m[0].1);
+            let (l2, a2) = (v[1].0 - m[1].0, v[1].1 - m[1].1);
             sal += 0.5 * (a1.dot(l2) + a2.dot(l1));
             saa += a1.dot(a2);
             sll += l1.dot(l2);
+            let p1 = l1 + (v[0].2 - m[0].2);
+            let p2 = l2 + (v[1].2 - m[1].2);
+            sll_plain += p1.dot(p2);
             let gs = &mut groups[g];
             gs[0] += sal - sal0;
             gs[1] += saa - saa0;
@@ -127,6 +158,7 @@ impl ObjectBrdfFit {
             f0,
             cost,
             sll,
+            sll_plain,
             saa,
             sal,
             groups,
@@ -141,8 +173,7 @@ impl ObjectBrdfFit {
     pub(super) fn bisect_around_minimum(
         &self,
         solved: &[Solve],
-        counts: &[u32],
-        slot: &[usize],
+        layout: &Layout,
         radiance_of: &dyn Fn(u32) -> Rgb,
     ) -> Vec<(f32, Solve)> {
         let grid = &self.opts.roughness_grid;
@@ -159,7 +190,7 @@ impl ObjectBrdfFit {
                 mids.push(0.5 * (points[k].0 + points[k + 1].0));
             }
             for phi in mids {
-                let r = self.solve(phi, counts, slot, radiance_of);
+                let r = self.solve(phi, layout, radiance_of);
                 let at = points.partition_point(|p| p.0 < phi);
                 points.insert(at, (phi, r));
             }
