@@ -192,6 +192,9 @@ fn unseen_panel_inferred(truth: &ZooTruth, rows: &[ObjectRow], light: &LightRepo
 ///
 /// Its handle11 has hardly a whole pixel (19 % albedo error from the few it had): the
 /// pixels straddling it, unmixed with the wall's radiance behind, bring it within 10 %.
+/// Its picture frame15 is seen whole, but no element of it had half of its hemisphere's
+/// light observed: it takes its albedo from its elements with a quarter or more, within
+/// 8 %, its confidence kept below one half.
 #[test]
 fn z10_window_beside_a_lamp_100_times_brighter() {
     let (_, rows) = replay("z10");
@@ -203,6 +206,13 @@ fn z10_window_beside_a_lamp_100_times_brighter() {
         "handle11: albedo error {}",
         handle.albedo_error
     );
+    let frame = row(&rows, "frame15");
+    assert!(
+        frame.albedo_error <= 0.08,
+        "frame15: albedo error {}",
+        frame.albedo_error
+    );
+    assert!(frame.confidence < 0.5, "frame15: confidence {}", frame.confidence);
 }
 
 /// An L-shaped room whose lamp (85 times the window) stands on a diffuse table: the table's

@@ -25,6 +25,12 @@
 //! moves only as much as the elements' confidences and irradiances do, which shrinks as
 //! their samples grow.
 //!
+//! **Objects seen with little of their light.** An object none of whose elements reaches
+//! `c_min` (a picture frame on a wall, half of whose hemisphere is the ceiling no frame
+//! saw) would get no albedo at all; it takes one from its elements at or above
+//! [`AlbedoOptions::fallback_confidence`] instead, weighted by area x confidence, and its
+//! reported confidence (`sum w / area`) stays as low as that light is known.
+//!
 //! **Emitters.** Reflection cannot send out more than arrives: an apparent albedo above 1
 //! (any channel) marks an emitter *candidate*. The clamped albedo is reported in `[0, 1]`,
 //! the unclamped one beside it.
@@ -93,6 +99,11 @@ pub struct AlbedoOptions {
     /// `min_confidence`) to its full `area * confidence` (module docs). Default 0.2; 0 is a
     /// hard cut.
     pub confidence_taper: f32,
+    /// An object none of whose elements reaches `min_confidence` takes its albedo from
+    /// those at or above this instead, by area x confidence (module docs, "Objects seen
+    /// with little of their light"). Default 0.25; at `min_confidence` or above, such an
+    /// object has no albedo.
+    pub fallback_confidence: f32,
 }
 
 impl Default for AlbedoOptions {
@@ -100,6 +111,7 @@ impl Default for AlbedoOptions {
         AlbedoOptions {
             min_confidence: 0.5,
             confidence_taper: 0.2,
+            fallback_confidence: 0.25,
         }
     }
 }
@@ -241,6 +253,9 @@ pub fn estimate_albedo(
         }
     }
     let mut acc: BTreeMap<u32, ObjectSums> = BTreeMap::new();
+    // Per object, the sums over its elements between the fallback and the minimum
+    // confidence.
+    let mut low: BTreeMap<u32, ObjectSums> = BTreeMap::new();
     let mut bounds: BTreeMap<u32, EmitterSums> = BTreeMap::new();
     for e in 0..el.len() as u32 {
         let a = el.area(e) as f64;
@@ -292,6 +307,13 @@ pub fn estimate_albedo(
             slot.irradiance += g.irradiance.as_dvec3() * w;
             slot.weight += w;
             slot.used += 1;
+        } else if !field.censored(e) && !conf.is_nan() && conf >= opts.fallback_confidence {
+            let w = a * conf as f64;
+            let s = low.entry(el.object(e)).or_default();
+            s.radiance += l.as_dvec3() * w;
+            s.irradiance += g.irradiance.as_dvec3() * w;
+            s.weight += w;
+            s.used += 1;
         }
         // The emitter test bounds the unobserved part of the hemisphere itself, so it takes
         // every lit element by its area, however little of its hemisphere was seen (a
@@ -314,7 +336,15 @@ pub fn estimate_albedo(
     let emitters = emitters(&bounds, &brightest, &clipped);
     let objects = acc
         .into_iter()
-        .map(|(id, s)| {
+        .map(|(id, mut s)| {
+            if s.used == 0 {
+                if let Some(f) = low.get(&id) {
+                    s.radiance = f.radiance;
+                    s.irradiance = f.irradiance;
+                    s.weight = f.weight;
+                    s.used = f.used;
+                }
+            }
             let (wl, we) = (s.radiance, s.irradiance);
             let apparent = (s.used > 0).then(|| Rgb::new(ratio(wl.x, we.x), ratio(wl.y, we.y), ratio(wl.z, we.z)));
             let emitter = emitters.contains(&id);
