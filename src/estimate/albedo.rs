@@ -202,6 +202,16 @@ struct ObjectSums {
     area: f64,
 }
 
+impl ObjectSums {
+    /// Adds an element of diffuse radiance `l` and irradiance `e` with weight `w`.
+    fn add(&mut self, l: Rgb, e: Rgb, w: f64) {
+        self.radiance += l.as_dvec3() * w;
+        self.irradiance += e.as_dvec3() * w;
+        self.weight += w;
+        self.used += 1;
+    }
+}
+
 /// One object's sums for the emitter test ([`emitters`]) over its lit elements, each
 /// weighted by its area `a` alone.
 #[derive(Clone, Copy, Debug, Default)]
@@ -302,18 +312,11 @@ pub fn estimate_albedo(
             confidence_taper(conf, opts)
         };
         if taper > 0.0 {
-            let w = a * conf as f64 * taper;
-            slot.radiance += l.as_dvec3() * w;
-            slot.irradiance += g.irradiance.as_dvec3() * w;
-            slot.weight += w;
-            slot.used += 1;
+            slot.add(l, g.irradiance, a * conf as f64 * taper);
         } else if !field.censored(e) && !conf.is_nan() && conf >= opts.fallback_confidence {
-            let w = a * conf as f64;
-            let s = low.entry(el.object(e)).or_default();
-            s.radiance += l.as_dvec3() * w;
-            s.irradiance += g.irradiance.as_dvec3() * w;
-            s.weight += w;
-            s.used += 1;
+            low.entry(el.object(e))
+                .or_default()
+                .add(l, g.irradiance, a * conf as f64);
         }
         // The emitter test bounds the unobserved part of the hemisphere itself, so it takes
         // every lit element by its area, however little of its hemisphere was seen (a
@@ -339,10 +342,11 @@ pub fn estimate_albedo(
         .map(|(id, mut s)| {
             if s.used == 0 {
                 if let Some(f) = low.get(&id) {
-                    s.radiance = f.radiance;
-                    s.irradiance = f.irradiance;
-                    s.weight = f.weight;
-                    s.used = f.used;
+                    s = ObjectSums {
+                        count: s.count,
+                        area: s.area,
+                        ..*f
+                    };
                 }
             }
             let (wl, we) = (s.radiance, s.irradiance);

@@ -188,7 +188,7 @@ pub struct BrdfFitOptions {
     /// field's.
     pub min_cos_view: f32,
     /// Whether the fit takes out the diffuse radiance's variation within each element
-    /// (module docs, "Eliminating the albedo"), not only its element mean. Default true.
+    /// (module docs, "The diffuse part within an element"), not only its element mean. Default true.
     pub diffuse_variation: bool,
     /// Below this specular amount an object is reported as diffuse.
     pub diffuse_specular: f32,
@@ -463,8 +463,9 @@ impl ObjectBrdfFit {
 
     /// The stored observations grouped by element (module docs, "Eliminating the albedo"):
     /// per distinct element (in order of first appearance) its number of observations, per
-    /// observation the index of its element and its predicted diffuse radiance
-    /// `rho_e D` in the two halves (zero without [`BrdfFitOptions::diffuse_variation`]).
+    /// observation the index of its element and its predicted diffuse radiance `rho_e D` in
+    /// the two halves, centred by element and scaled by its reliability ("The diffuse part
+    /// within an element"; zero without [`BrdfFitOptions::diffuse_variation`]).
     fn layout(&self, radiance_of: &dyn Fn(u32) -> Rgb) -> Layout {
         let mut index: HashMap<u32, usize> = HashMap::new();
         let mut counts: Vec<u32> = Vec::new();
@@ -504,6 +505,7 @@ impl ObjectBrdfFit {
             .zip(&slot)
             .map(|([d1, d2], &i)| [rho[i] * *d1, rho[i] * *d2])
             .collect();
+        centre_by_element(&mut diffuse, &counts, &slot);
         let r = reliability(&diffuse, &counts, &slot) as f32;
         log::trace!("object {}: diffuse variation reliability {r:.3}", self.object);
         for q in &mut diffuse {
@@ -514,23 +516,30 @@ impl ObjectBrdfFit {
     }
 }
 
-/// The share of the predicted diffuse radiance's within-element variation that is not the
-/// Monte Carlo noise of its two halves: `S_12 / ((S_11 + S_22) / 2)`, the split-half products
-/// of the element-centred halves over the elements with at least two observations, in
-/// `[0, 1]` (module docs, "Eliminating the albedo").
-fn reliability(q: &[[Rgb; 2]], counts: &[u32], slot: &[usize]) -> f64 {
+/// Subtracts from each observation's halves their element's means.
+fn centre_by_element(q: &mut [[Rgb; 2]], counts: &[u32], slot: &[usize]) {
     let mut mean = vec![[glam::DVec3::ZERO; 2]; counts.len()];
     for (h, &i) in q.iter().zip(slot) {
         mean[i][0] += h[0].as_dvec3() / counts[i] as f64;
         mean[i][1] += h[1].as_dvec3() / counts[i] as f64;
     }
+    for (h, &i) in q.iter_mut().zip(slot) {
+        h[0] = (h[0].as_dvec3() - mean[i][0]).as_vec3();
+        h[1] = (h[1].as_dvec3() - mean[i][1]).as_vec3();
+    }
+}
+
+/// The share of the element-centred predicted diffuse radiance's variation that is not the
+/// Monte Carlo noise of its two halves: `S_12 / ((S_11 + S_22) / 2)`, the split-half products
+/// over the elements with at least two observations, in `[0, 1]` (module docs, "The diffuse
+/// part within an element").
+fn reliability(q: &[[Rgb; 2]], counts: &[u32], slot: &[usize]) -> f64 {
     let (mut s12, mut s11, mut s22) = (0.0, 0.0, 0.0);
     for (h, &i) in q.iter().zip(slot) {
         if counts[i] < 2 {
             continue;
         }
-        let q1 = h[0].as_dvec3() - mean[i][0];
-        let q2 = h[1].as_dvec3() - mean[i][1];
+        let (q1, q2) = (h[0].as_dvec3(), h[1].as_dvec3());
         s12 += q1.dot(q2);
         s11 += q1.dot(q1);
         s22 += q2.dot(q2);
@@ -566,7 +575,9 @@ mod tests {
                 slot.push(e);
             }
         }
-        (q, vec![per as u32; elements], slot)
+        let counts = vec![per as u32; elements];
+        centre_by_element(&mut q, &counts, &slot);
+        (q, counts, slot)
     }
 
     #[test]

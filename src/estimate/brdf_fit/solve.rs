@@ -35,7 +35,8 @@ pub(super) struct Layout {
     pub(super) counts: Vec<u32>,
     /// Per stored observation, the index of its element.
     pub(super) slot: Vec<usize>,
-    /// Per stored observation, its predicted diffuse radiance `rho_e D` in the two halves.
+    /// Per stored observation, its predicted diffuse radiance `rho_e D` in the two halves,
+    /// each centred by its element's mean and scaled by its reliability.
     pub(super) diffuse: Vec<[Rgb; 2]>,
 }
 
@@ -112,20 +113,18 @@ impl ObjectBrdfFit {
                 })
             })
             .collect();
-        // Element means of each half's l, A and q.
-        let mut mean = vec![[(D3::ZERO, D3::ZERO, D3::ZERO); 2]; counts.len()];
+        // Element means of each half's l and A (q is centred already).
+        let mut mean = vec![[(D3::ZERO, D3::ZERO); 2]; counts.len()];
         for (v, &i) in la.iter().zip(slot) {
             for k in 0..2 {
                 mean[i][k].0 += v[k].0;
                 mean[i][k].1 += v[k].1;
-                mean[i][k].2 += v[k].2;
             }
         }
         for (m, &c) in mean.iter_mut().zip(counts) {
             for h in m.iter_mut() {
                 h.0 /= c as f64;
                 h.1 /= c as f64;
-                h.2 /= c as f64;
             }
         }
         // Cross products of the two independent halves: the Monte Carlo noise of A, B and D
@@ -145,8 +144,8 @@ impl ObjectBrdfFit {
             sal += 0.5 * (a1.dot(l2) + a2.dot(l1));
             saa += a1.dot(a2);
             sll += l1.dot(l2);
-            let p1 = l1 + (v[0].2 - m[0].2);
-            let p2 = l2 + (v[1].2 - m[1].2);
+            let p1 = l1 + v[0].2;
+            let p2 = l2 + v[1].2;
             sll_plain += p1.dot(p2);
             let gs = &mut groups[g];
             gs[0] += sal - sal0;
