@@ -108,7 +108,9 @@ fn no_false_lobes(rows: &[ObjectRow]) {
 /// the lamp (one seen over 5 % of its area), textured tables and objects with matfusion's
 /// own BRDF: every window is found with its emission (the unobserved-light bound is the
 /// brightest surface that is not itself a lamp), the table under the lamp has no lobe (the
-/// lobe it had took 27 % off it) and its albedo within 9 %, the other Lambertian objects
+/// lobe it had took 27 % off it) and its albedo within 3 % (7 % dark while its elements'
+/// mean light stood for the light at the points seen, `estimate::albedo`, "Where on the
+/// element"), the other Lambertian objects
 /// within 6 % and the room's surfaces within 3 %, the sharp-lobed sphere found.
 #[test]
 fn z02_windows_beside_a_lamp_and_a_table_under_it() {
@@ -120,7 +122,7 @@ fn z02_windows_beside_a_lamp_and_a_table_under_it() {
         if judged && matches!(r.kind.as_str(), "wall" | "floor" | "ceiling") {
             assert!(r.albedo_error <= 0.03, "{}: albedo error {}", r.name, r.albedo_error);
         }
-        let bound = if r.name == "table8" { 0.09 } else { 0.06 };
+        let bound = if r.name == "table8" { 0.03 } else { 0.06 };
         if judged {
             assert!(r.albedo_error <= bound, "{}: albedo error {}", r.name, r.albedo_error);
         }
@@ -220,9 +222,10 @@ fn z10_window_beside_a_lamp_100_times_brighter() {
 /// the model has in every jackknife repeat (specular pinned at 1, sigma 0) while explaining
 /// only 0.42 of the view-dependent variance: reported diffuse. The table's points under the
 /// lamp, which no camera sees and whose rays reach the lamp's underside a millimetre away,
-/// are left out of its irradiance (covered points): 17 % dark with them, within 12 %
-/// without. The principled cabinet beside it, also pinned at the bound but explaining all of
-/// its view dependence, keeps its lobe.
+/// are left out of its irradiance (covered points): 17 % dark with them, 9 % without, and
+/// within 7.5 % with the light taken at the points the cameras saw of each element (the
+/// strip at the lamp's foot is hidden behind it). The principled cabinet beside it, also
+/// pinned at the bound but explaining all of its view dependence, keeps its lobe.
 #[test]
 fn z35_a_table_carrying_a_lamp_gets_no_pinned_lobe() {
     let (_, rows) = replay("z35");
@@ -230,7 +233,7 @@ fn z35_a_table_carrying_a_lamp_gets_no_pinned_lobe() {
     let table = row(&rows, "table8");
     assert!(!table.est_glossy, "the table under the lamp is diffuse");
     assert!(
-        table.albedo_error <= 0.12,
+        table.albedo_error <= 0.075,
         "table8: albedo error {}",
         table.albedo_error
     );

@@ -31,6 +31,19 @@
 //! [`AlbedoOptions::fallback_confidence`] instead, weighted by area x confidence, and its
 //! reported confidence (`sum w / area`) stays as low as that light is known.
 //!
+//! **Where on the element.** An element's diffuse radiance averages the points the cameras
+//! saw of it ([`DiffuseEstimate::point`](super::radiance::DiffuseEstimate::point) is their
+//! mean), its `E` the whole (uncovered) element. Where the light changes steeply along the
+//! element and part of it is seen less or not at all, the two differ: on a table carrying a
+//! lamp, the strip at the lamp's foot (the brightest light of the table) is hidden behind the
+//! lamp from most views, and the ratio read the table 9 % dark, more so because a ratio of
+//! sums weighs the elements by their light, and the brightest are those beside the lamp.
+//! So `E` in the ratio is the irradiance at the observed mean point by the linear model of
+//! `E` along the element ([`ElementIrradiance::irradiance_at`], `irradiance` module docs,
+//! "Light that changes along an element"), within a factor [`MAX_MATCH_FACTOR`] of the
+//! element's mean. The emitter tests keep the element's mean: they bound light, and the
+//! bounds are over the whole element.
+//!
 //! **Emitters.** Reflection cannot send out more than arrives: an apparent albedo above 1
 //! (any channel) marks an emitter *candidate*. The clamped albedo is reported in `[0, 1]`,
 //! the unclamped one beside it.
@@ -83,7 +96,7 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use glam::DVec3;
+use glam::{DVec3, Vec3};
 
 use super::irradiance::ElementIrradiance;
 use super::radiance::RadianceField;
@@ -240,6 +253,25 @@ struct EmitterSums {
 /// emission until the object is seen from another direction.
 pub const MIN_EMITTER_SAMPLES: u64 = 4;
 
+/// The irradiance at the point `d` (from the element's centroid) that the element's
+/// diffuse radiance averages (module docs, "Where on the element"), kept within a factor
+/// [`MAX_MATCH_FACTOR`] of the element's mean `E` per channel.
+pub fn matched_irradiance(g: &ElementIrradiance, d: Vec3) -> Rgb {
+    let at = g.irradiance_at(d);
+    let lo = g.irradiance / MAX_MATCH_FACTOR;
+    let hi = g.irradiance * MAX_MATCH_FACTOR;
+    if at.is_finite() {
+        at.clamp(lo.min(hi), hi.max(lo))
+    } else {
+        g.irradiance
+    }
+}
+
+/// How far the irradiance at an element's observed point may depart from its mean over
+/// the element, as a factor either way: a linear model fitted to a few hundred samples is
+/// trusted to correct, not to overturn.
+pub const MAX_MATCH_FACTOR: f32 = 2.0;
+
 /// Estimates albedo from a radiance field and the irradiance gathered against it
 /// (`irradiance[e]`, as [`super::IrradianceOperator::gather`] returns it).
 pub fn estimate_albedo(
@@ -280,6 +312,7 @@ pub fn estimate_albedo(
         // irradiance averages (`irradiance` module docs, "Covered points"): its weight.
         let a = a * g.uncovered_fraction.clamp(0.0, 1.0) as f64;
         let l = d.radiance;
+        let e_at = matched_irradiance(&g, d.point - el.centroid(e));
         let ratio = |l: f32, e: f32| {
             if e > 0.0 {
                 pi * l / e
@@ -289,11 +322,7 @@ pub fn estimate_albedo(
                 0.0
             }
         };
-        let apparent = Rgb::new(
-            ratio(l.x, g.irradiance.x),
-            ratio(l.y, g.irradiance.y),
-            ratio(l.z, g.irradiance.z),
-        );
+        let apparent = Rgb::new(ratio(l.x, e_at.x), ratio(l.y, e_at.y), ratio(l.z, e_at.z));
         // `0 / 0` (no light arrives and none leaves, in every channel) says nothing about
         // the albedo: no confidence, so the element stays out of its object's albedo.
         let unlit = g.irradiance.max_element() <= 0.0 && l.max_element() <= 0.0;
@@ -312,11 +341,9 @@ pub fn estimate_albedo(
             confidence_taper(conf, opts)
         };
         if taper > 0.0 {
-            slot.add(l, g.irradiance, a * conf as f64 * taper);
+            slot.add(l, e_at, a * conf as f64 * taper);
         } else if !field.censored(e) && !conf.is_nan() && conf >= opts.fallback_confidence {
-            low.entry(el.object(e))
-                .or_default()
-                .add(l, g.irradiance, a * conf as f64);
+            low.entry(el.object(e)).or_default().add(l, e_at, a * conf as f64);
         }
         // The emitter test bounds the unobserved part of the hemisphere itself, so it takes
         // every lit element by its area, however little of its hemisphere was seen (a
@@ -490,6 +517,8 @@ mod tests {
                     unknown_fraction: 1.0 - c - f,
                     rel_std_error: 0.05,
                     uncovered_fraction: 1.0,
+                    gradient: [Vec3::ZERO; 3],
+                    gradient_offset: Vec3::ZERO,
                 })
             })
             .collect();

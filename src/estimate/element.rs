@@ -181,6 +181,24 @@ impl SurfaceElements {
         self.corners[e as usize]
     }
 
+    /// The world-space point of triangle `tri` at barycentrics `(b1, b2)` (weights of the
+    /// second and third vertex, as [`Self::element_of`] takes them).
+    #[inline]
+    pub fn point_of(&self, tri: u32, b1: f32, b2: f32) -> Vec3 {
+        // The triangle's first element is its corner cell at the first vertex, one split
+        // along each edge: its corners give the triangle's.
+        let s = self.splits[tri as usize] as f32;
+        let [p0, a, b] = self.corners[self.first[tri as usize] as usize];
+        p0 + (a - p0) * (s * b1) + (b - p0) * (s * b2)
+    }
+
+    /// The centroid of element `e`.
+    #[inline]
+    pub fn centroid(&self, e: u32) -> Vec3 {
+        let [a, b, c] = self.corners[e as usize];
+        (a + b + c) / 3.0
+    }
+
     /// A point of element `e`, uniform in area for uniform `(u1, u2)` in `[0, 1)^2`
     /// ([`crate::sampling::sample_triangle`] on the element's corners).
     #[inline]
@@ -267,6 +285,7 @@ mod tests {
                 let b = inv * (q - p0);
                 assert_eq!(el.element_of(0, b.x, b.y), e);
                 assert_eq!(el.object(e), 4);
+                assert!((el.point_of(0, b.x, b.y) - q).length() < 1e-5, "element {e}");
             }
         }
     }

@@ -99,6 +99,9 @@ pub struct FrameSample {
     pub cos_o: f32,
     /// How many pixels.
     pub pixels: u32,
+    /// Mean world-space point of those pixels' centre hits: where on the element the
+    /// frame looked (the irradiance must average the same points, [`DiffuseEstimate::point`]).
+    pub point: Vec3,
     /// The frame's index.
     pub frame: u64,
 }
@@ -169,6 +172,11 @@ pub struct DiffuseEstimate {
     pub rejected: u32,
     /// True when no frame sample reached `min_cos_diffuse` and all were used instead.
     pub grazing_only: bool,
+    /// Mean of the used frame samples' points ([`FrameSample::point`]): the point of the
+    /// element that `radiance` averages, off its centroid where part of the element is
+    /// hidden from every camera or seen more often (`crate::estimate::albedo`, "Where on
+    /// the element").
+    pub point: Vec3,
 }
 
 /// Per-object aggregate of the radiance field.
@@ -357,11 +365,13 @@ impl RadianceField {
             let e = keyed[i].0;
             let mut sum = DVec3::ZERO;
             let mut cos = 0.0f64;
+            let mut point = DVec3::ZERO;
             let mut n = 0u32;
             while i < keyed.len() && keyed[i].0 == e {
                 let o = at(keyed[i].1 as usize);
                 sum += o.radiance.as_dvec3();
                 cos += o.cos_o as f64;
+                point += el.point_of(o.triangle, o.bary[0], o.bary[1]).as_dvec3();
                 n += 1;
                 i += 1;
             }
@@ -369,6 +379,7 @@ impl RadianceField {
                 radiance: (sum / n as f64).as_vec3(),
                 cos_o: (cos / n as f64) as f32,
                 pixels: n,
+                point: (point / n as f64).as_vec3(),
                 frame: obs.frame_index,
             };
             let area = el.area(e) as f64;
@@ -423,15 +434,19 @@ impl RadianceField {
     pub fn diffuse(&self, e: u32) -> Option<DiffuseEstimate> {
         let st = self.get(e)?;
         let o = &self.opts;
-        let mut pool: Vec<(f32, Rgb)> = st
+        let mut pool: Vec<(f32, Rgb, Vec3)> = st
             .kept
             .iter()
             .filter(|s| s.cos_o >= o.min_cos_diffuse)
-            .map(|s| (luminance(s.radiance), s.radiance))
+            .map(|s| (luminance(s.radiance), s.radiance, s.point))
             .collect();
         let grazing_only = pool.is_empty();
         if grazing_only {
-            pool = st.kept.iter().map(|s| (luminance(s.radiance), s.radiance)).collect();
+            pool = st
+                .kept
+                .iter()
+                .map(|s| (luminance(s.radiance), s.radiance, s.point))
+                .collect();
         }
         let mut ys: Vec<f32> = pool.iter().map(|p| p.0).collect();
         let med = crate::stats::median(&mut ys).unwrap_or(0.0);
@@ -447,10 +462,12 @@ impl RadianceField {
             med + o.outlier_k * sigma
         };
         let mut sum = DVec3::ZERO;
+        let mut point = DVec3::ZERO;
         let mut used = 0u32;
-        for (y, c) in &pool {
+        for (y, c, p) in &pool {
             if *y <= cut {
                 sum += c.as_dvec3();
+                point += p.as_dvec3();
                 used += 1;
             }
         }
@@ -459,6 +476,11 @@ impl RadianceField {
             used,
             rejected: pool.len() as u32 - used,
             grazing_only,
+            point: if used > 0 {
+                (point / used as f64).as_vec3()
+            } else {
+                self.elements.centroid(e)
+            },
         })
     }
 

@@ -58,16 +58,30 @@ pub(super) fn sample_ray(el: &SurfaceElements, seed: u64, e: u32, j: u32) -> Opt
     if n == Vec3::ZERO {
         return None;
     }
-    let mut rng = Pcg32::keyed(seed, &[0x1EE_u64, e as u64]);
-    let shift = [rng.next_f32(), rng.next_f32(), rng.next_f32(), rng.next_f32()];
+    let shift = rotation(seed, e);
     let u = [
         cranley_patterson(radical_inverse(j, 2), shift[0]),
         cranley_patterson(radical_inverse(j, 3), shift[1]),
-        cranley_patterson(radical_inverse(j, 5), shift[2]),
-        cranley_patterson(radical_inverse(j, 7), shift[3]),
     ];
     let dir = ShadingFrame::from_normal(n).to_world(sample_cosine_hemisphere(u[0], u[1]));
-    Some((el.sample_point(e, u[2], u[3]), dir))
+    Some((sample_point(el, &shift, e, j), dir))
+}
+
+/// The Cranley-Patterson rotation of element `e`'s samples (module docs).
+pub(super) fn rotation(seed: u64, e: u32) -> [f32; 4] {
+    let mut rng = Pcg32::keyed(seed, &[0x1EE_u64, e as u64]);
+    [rng.next_f32(), rng.next_f32(), rng.next_f32(), rng.next_f32()]
+}
+
+/// The point of sample `j` of element `e`, whose samples are rotated by `shift`
+/// ([`rotation`]).
+#[inline]
+pub(super) fn sample_point(el: &SurfaceElements, shift: &[f32; 4], e: u32, j: u32) -> Vec3 {
+    el.sample_point(
+        e,
+        cranley_patterson(radical_inverse(j, 5), shift[2]),
+        cranley_patterson(radical_inverse(j, 7), shift[3]),
+    )
 }
 
 /// Whether a ray from point `p` (front normal `n`) along `dir` that hit at distance `t`

@@ -5,12 +5,13 @@
 
 use std::collections::BTreeMap;
 
-use glam::DVec3;
+use glam::{DVec2, DVec3, Vec3};
 use rayon::prelude::*;
 
 use super::nee::LightSample;
 use super::{ElementIrradiance, IrradianceOperator, HIT_COVERED, HIT_MISS};
 use crate::color::luminance;
+use crate::estimate::element::SurfaceElements;
 use crate::estimate::radiance::RadianceField;
 use crate::Rgb;
 
@@ -90,7 +91,7 @@ impl IrradianceOperator {
     /// Gathers the irradiance of every element from the cached hits against `field` (the
     /// sparse mat-vec; no rays). `None` for elements without samples.
     pub fn gather(&self, field: &RadianceField) -> Vec<Option<ElementIrradiance>> {
-        self.gather_sources(&self.sources(field))
+        self.gather_sources(&self.sources(field), Gradient::Fit)
     }
 
     /// The source of every element: observed, filled with its object's mean, or unknown.
@@ -146,7 +147,7 @@ impl IrradianceOperator {
         let sources: Vec<Source> = (0..el.len() as u32)
             .map(|e| Source::Observed(if el.object(e) == object { Rgb::ONE } else { Rgb::ZERO }))
             .collect();
-        self.gather_sources(&sources)
+        self.gather_sources(&sources, Gradient::Skip)
             .into_iter()
             .map(|g| {
                 g.map_or((0.0, 0.0), |g| {
@@ -162,23 +163,40 @@ impl IrradianceOperator {
             .collect()
     }
 
-    pub(super) fn gather_sources(&self, source: &[Source]) -> Vec<Option<ElementIrradiance>> {
+    pub(super) fn gather_sources(&self, source: &[Source], gradient: Gradient) -> Vec<Option<ElementIrradiance>> {
         (0..self.hits.len())
             .into_par_iter()
-            .map(|e| (!self.hits[e].is_empty()).then(|| self.gather_one(e, source)))
+            .map(|e| (!self.hits[e].is_empty()).then(|| self.gather_one(e, source, gradient)))
             .collect()
     }
 
     /// Gathers element `e` (which has cached hits) against `source`: its cosine samples,
-    /// and its next-event samples combined with them by the balance heuristic (module docs).
-    pub(super) fn gather_one<S: Sources + ?Sized>(&self, e: usize, source: &S) -> ElementIrradiance {
+    /// and its next-event samples combined with them by the balance heuristic (module docs);
+    /// with [`Gradient::Fit`], the gradient of `E` along the element as well (module docs,
+    /// "Light that changes along an element").
+    pub(super) fn gather_one<S: Sources + ?Sized>(
+        &self,
+        e: usize,
+        source: &S,
+        gradient: Gradient,
+    ) -> ElementIrradiance {
         let h = &self.hits[e];
         let lt = &*self.lights[e];
         let n = h.len().max(1) as f64;
+        let el = &*self.elements;
+        let frame = (gradient == Gradient::Fit)
+            .then(|| PlaneFrame::of(el, e as u32))
+            .flatten();
+        let mut moments = frame.map(|_| Moments::default());
         // Covered samples (module docs, "Covered points") count in neither strategy: both
         // estimate the irradiance times the uncovered share of the element, `u`, which the
         // cosine samples estimate and which is divided out.
-        let (cosine, [obs, fill, emit, guessed, uncovered]) = self.cosine_sums(e, source);
+        let (cosine, [obs, fill, emit, guessed, uncovered]) =
+            self.cosine_sums(e, source, frame.as_ref(), moments.as_mut());
+        let mut fit = GradientFit::default();
+        if let Some(m) = moments.as_ref() {
+            fit.add(m, 1.0);
+        }
         let uncovered = uncovered as usize;
         let nu = uncovered.max(1) as f64;
         let u = nu / n;
@@ -195,13 +213,32 @@ impl IrradianceOperator {
         // In units of `E`: the cosine strategy's variance of the mean, then each light's.
         let mut mean_y = mean_c * pi;
         let mut var_y = var_c * pi * pi / nu;
-        for (_, samples) in &lt.lights {
+        for (light, samples) in &lt.lights {
             let nl = samples.len() as f64;
             if samples.is_empty() {
                 continue;
             }
-            let s = light_sums(samples, n, source);
+            let mut moments = frame.map(|_| Moments::default());
+            let at = frame.map(|f| {
+                move |i: usize| {
+                    f.coords(super::nee::light_sample_point(
+                        el, self.seed, e as u32, *light, i as u32,
+                    ))
+                }
+            });
+            let s = light_sums(
+                samples,
+                n,
+                source,
+                at.as_ref().map(|a| a as &dyn Fn(usize) -> DVec2),
+                moments.as_mut(),
+            );
             let nlu = nl * u;
+            if let Some(m) = moments.as_ref() {
+                // Each sample's share of `E` is its sum term over `nl u`: in units of `E`
+                // over the `m.n` uncovered samples the fit averages.
+                fit.add(m, m.n / nlu);
+            }
             irradiance += s.sum / nlu;
             observed_irradiance += s.observed / nlu;
             emitted_irradiance += s.emitted / nlu;
@@ -232,6 +269,8 @@ impl IrradianceOperator {
             },
             rel_std_error: rse,
             uncovered_fraction: (uncovered as f64 / n) as f32,
+            gradient: frame.map_or([Vec3::ZERO; 3], |f| fit.world_gradient(&f)),
+            gradient_offset: fit.offset.as_vec3(),
         }
     }
 
@@ -240,9 +279,19 @@ impl IrradianceOperator {
     /// towards, else 1; times `pi / n` they make `E`), and how many hits found observed and
     /// filled sources, of the filled ones how many an emitter's fill and how many a guess
     /// ([`Source::Guessed`]), and how many are not covered ([`HIT_COVERED`]).
-    fn cosine_sums<S: Sources + ?Sized>(&self, e: usize, source: &S) -> (StrategySums, [u32; 5]) {
+    ///
+    /// With a plane frame, `moments` takes every uncovered sample's point and its share of
+    /// `E` (`pi w L`; zero where the ray found nothing known).
+    fn cosine_sums<S: Sources + ?Sized>(
+        &self,
+        e: usize,
+        source: &S,
+        frame: Option<&PlaneFrame>,
+        mut moments: Option<&mut Moments>,
+    ) -> (StrategySums, [u32; 5]) {
         let el = &*self.elements;
         let h = &self.hits[e];
+        let shift = frame.map(|_| super::cosine::rotation(self.seed, e as u32));
         let lt = &*self.lights[e];
         let n = h.len().max(1) as f64;
         let pi = std::f64::consts::PI;
@@ -252,6 +301,16 @@ impl IrradianceOperator {
         let mut next = 0usize;
         for (j, &t) in h.iter().enumerate() {
             uncovered += u32::from(t != HIT_COVERED);
+            // The sample's point, for the gradient: every uncovered sample is one, whatever
+            // its ray found.
+            let d = match (frame, shift.as_ref(), moments.as_deref_mut()) {
+                (Some(f), Some(sh), Some(m)) if t != HIT_COVERED => {
+                    let d = f.coords(super::cosine::sample_point(el, sh, e as u32, j as u32));
+                    m.add_point(d);
+                    Some(d)
+                }
+                _ => None,
+            };
             let (l, kind) = match source.source(t) {
                 Some(Source::Observed(m)) => {
                     obs += 1;
@@ -287,6 +346,9 @@ impl IrradianceOperator {
                 }
             }
             sums.add(l.as_dvec3() * w, kind);
+            if let (Some(d), Some(m)) = (d, moments.as_deref_mut()) {
+                m.add_value(d, l.as_dvec3() * (w * pi));
+            }
         }
         (sums, [obs, fill, emit, guessed, uncovered])
     }
@@ -327,13 +389,29 @@ impl StrategySums {
 }
 
 /// The sums of one light's next-event samples `samples`, with `n` cosine samples beside
-/// them: per sample `L cos / p_L * w_L`, with `w_L = n_L p_L / (n p_C + n_L p_L)`.
-fn light_sums<S: Sources + ?Sized>(samples: &[LightSample], n: f64, source: &S) -> StrategySums {
+/// them: per sample `L cos / p_L * w_L`, with `w_L = n_L p_L / (n p_C + n_L p_L)`. With
+/// `at` (sample index to its point's plane coordinates), `moments` takes every uncovered
+/// sample's point and its sum term.
+fn light_sums<S: Sources + ?Sized>(
+    samples: &[LightSample],
+    n: f64,
+    source: &S,
+    at: Option<&dyn Fn(usize) -> DVec2>,
+    mut moments: Option<&mut Moments>,
+) -> StrategySums {
     let pi = std::f64::consts::PI;
     let nl = samples.len() as f64;
     let mut sums = StrategySums::default();
-    for smp in samples {
-        if smp.hit == HIT_MISS {
+    for (i, smp) in samples.iter().enumerate() {
+        let d = match (at, moments.as_deref_mut()) {
+            (Some(at), Some(m)) if smp.hit != HIT_COVERED => {
+                let d = at(i);
+                m.add_point(d);
+                Some(d)
+            }
+            _ => None,
+        };
+        if smp.hit >= HIT_COVERED {
             continue;
         }
         let (l, kind) = match source.source(smp.hit) {
@@ -343,10 +421,148 @@ fn light_sums<S: Sources + ?Sized>(samples: &[LightSample], n: f64, source: &S) 
             Some(Source::Unknown) | None => continue,
         };
         let pc = smp.cos as f64 / pi;
-        sums.add(
-            l.as_dvec3() * (smp.cos as f64 * nl / (n * pc + nl * smp.pdf as f64)),
-            kind,
-        );
+        let v = l.as_dvec3() * (smp.cos as f64 * nl / (n * pc + nl * smp.pdf as f64));
+        sums.add(v, kind);
+        if let (Some(d), Some(m)) = (d, moments.as_deref_mut()) {
+            m.add_value(d, v);
+        }
     }
     sums
+}
+
+/// Whether a gather fits the gradient of `E` along each element (module docs of
+/// [`super`], "Light that changes along an element"): only the gathers whose `E` is divided
+/// into observed radiance need it, not the radiosity sweeps.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub(super) enum Gradient {
+    /// Fit it.
+    Fit,
+    /// Leave it zero.
+    Skip,
+}
+
+/// Orthonormal axes of an element's plane about its centroid.
+#[derive(Clone, Copy)]
+pub(super) struct PlaneFrame {
+    centroid: Vec3,
+    t: Vec3,
+    b: Vec3,
+}
+
+impl PlaneFrame {
+    /// The frame of element `e`; `None` when it is degenerate.
+    fn of(el: &SurfaceElements, e: u32) -> Option<Self> {
+        let n = el.normal(e);
+        let [a, b, _] = el.corners(e);
+        let t = (b - a).normalize_or_zero();
+        if n == Vec3::ZERO || t == Vec3::ZERO {
+            return None;
+        }
+        Some(PlaneFrame {
+            centroid: el.centroid(e),
+            t,
+            b: n.cross(t).normalize_or_zero(),
+        })
+    }
+
+    /// Plane coordinates of point `p` about the centroid.
+    #[inline]
+    fn coords(&self, p: Vec3) -> DVec2 {
+        let d = p - self.centroid;
+        DVec2::new(d.dot(self.t) as f64, d.dot(self.b) as f64)
+    }
+}
+
+/// Sums for the least-squares fit `y = a + g . d` of one strategy's sample values `y`
+/// (per channel) on their points' plane coordinates `d`.
+#[derive(Default)]
+pub(super) struct Moments {
+    n: f64,
+    d: DVec2,
+    /// `sum d d^T`: xx, xy, yy.
+    dd: [f64; 3],
+    y: DVec3,
+    /// Per channel, `sum y^2`.
+    yy: DVec3,
+    /// Per channel, `sum y d`.
+    yd: [DVec2; 3],
+}
+
+impl Moments {
+    #[inline]
+    fn add_point(&mut self, d: DVec2) {
+        self.n += 1.0;
+        self.d += d;
+        self.dd[0] += d.x * d.x;
+        self.dd[1] += d.x * d.y;
+        self.dd[2] += d.y * d.y;
+    }
+
+    #[inline]
+    fn add_value(&mut self, d: DVec2, y: DVec3) {
+        self.y += y;
+        self.yy += y * y;
+        for (c, yd) in self.yd.iter_mut().enumerate() {
+            *yd += d * y[c];
+        }
+    }
+}
+
+/// Fewest uncovered samples a strategy needs for its gradient to be fitted.
+const MIN_GRADIENT_SAMPLES: f64 = 8.0;
+
+/// A fitted gradient is scaled by `1 - GRADIENT_SHRINK / z^2` (at least 0), `z^2` its
+/// squared z-score: one whose z-score is under 2 is left out, and a clear one kept nearly
+/// whole.
+const GRADIENT_SHRINK: f64 = 4.0;
+
+/// The gradient of `E` summed over the strategies, in plane coordinates, and the offset
+/// that makes `E + g . d + offset` the linear model of `E` at plane point `d`.
+#[derive(Default)]
+struct GradientFit {
+    g: [DVec2; 3],
+    offset: DVec3,
+}
+
+impl GradientFit {
+    /// Adds one strategy's fit, its values scaled by `scale` into units of `E`.
+    fn add(&mut self, m: &Moments, scale: f64) {
+        if m.n < MIN_GRADIENT_SAMPLES {
+            return;
+        }
+        let mean = m.d / m.n;
+        let cxx = m.dd[0] / m.n - mean.x * mean.x;
+        let cxy = m.dd[1] / m.n - mean.x * mean.y;
+        let cyy = m.dd[2] / m.n - mean.y * mean.y;
+        let det = cxx * cyy - cxy * cxy;
+        // The points must spread in both directions (a sliver or a handful of points
+        // leaves one direction undetermined).
+        if !(det > 1e-3 * (cxx + cyy) * (cxx + cyy)) {
+            return;
+        }
+        for c in 0..3 {
+            let ybar = m.y[c] / m.n;
+            let sx = m.yd[c].x / m.n - ybar * mean.x;
+            let sy = m.yd[c].y / m.n - ybar * mean.y;
+            let g = DVec2::new(cyy * sx - cxy * sy, cxx * sy - cxy * sx) / det;
+            // Shrunk by its significance: with the residual variance `s2` of the fit, the
+            // gradient's squared z-score is `n g^T C g / s2`, and a gradient within noise
+            // (`z^2` about 2 for a flat light) is mostly left out.
+            let var_y = (m.yy[c] / m.n - ybar * ybar).max(0.0);
+            let explained = g.x * sx + g.y * sy;
+            let s2 = (var_y - explained).max(0.0) * m.n / (m.n - 3.0);
+            let z2 = if s2 > 0.0 { m.n * explained / s2 } else { f64::INFINITY };
+            let keep = (1.0 - GRADIENT_SHRINK / z2).max(0.0);
+            let g = g * (keep * scale);
+            if g.is_finite() {
+                self.g[c] += g;
+                self.offset[c] -= g.dot(mean);
+            }
+        }
+    }
+
+    /// The per-channel gradients in world space.
+    fn world_gradient(&self, f: &PlaneFrame) -> [Vec3; 3] {
+        self.g.map(|g| f.t * g.x as f32 + f.b * g.y as f32)
+    }
 }

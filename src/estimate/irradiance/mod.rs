@@ -49,6 +49,22 @@
 //! do, but for grazing ones that slip out through the gap), so the probe, a ray of that
 //! length, is cast for a few samples in a hundred.
 //!
+//! **Light that changes along an element.** `E` is the mean over the element, but what
+//! divides it into observed radiance is the light at the points the cameras saw
+//! ([`crate::estimate::albedo`], "Where on the element"). So the gathers whose `E` is divided
+//! into radiance also fit, per strategy (the cosine samples; each light's next-event
+//! samples) and per channel, the least-squares plane `y = a + g . d` of the samples' shares
+//! of `E` on their points' coordinates `d` in the element's plane (covered points left out,
+//! uncovered ones that found nothing at zero), and sum the strategies' gradients
+//! ([`ElementIrradiance::gradient`]); [`ElementIrradiance::irradiance_at`] is the model at
+//! a point. A gradient is shrunk by its significance, by `1 - 4 / z^2` (at least 0) with
+//! `z^2 = n g^T C g / s^2` (`C` the points' covariance, `s^2` the fit's residual
+//! variance): the light over a small element or under a flat ceiling changes by less than
+//! the noise, and a gradient fitted to noise would only add noise where the observed point
+//! is off the centroid. The points need no storage: they follow from the sample's index
+//! (the rotated Halton point; the next-event sample's keyed stream). The radiosity sweeps
+//! skip the fit.
+//!
 //! **Confidence.** Since directions are cosine-weighted, the fraction of samples that hit
 //! observed fronts estimates the fraction of the cosine-weighted hemisphere that reaches
 //! observed surfaces: [`ElementIrradiance::observed_fraction`], the confidence of `E`.
@@ -109,6 +125,7 @@ use super::element::SurfaceElements;
 use super::radiance::RadianceField;
 use crate::raycast::RayCaster;
 use crate::Rgb;
+use glam::Vec3;
 
 mod cosine;
 mod gather;
@@ -206,6 +223,23 @@ pub struct ElementIrradiance {
     /// points"): the share of its area that is surface a camera can see, 1 for an element
     /// nothing rests on.
     pub uncovered_fraction: f32,
+    /// Per channel, the gradient of `E` along the element (world space, per metre; module
+    /// docs, "Light that changes along an element"); zero where it was not fitted.
+    pub gradient: [Vec3; 3],
+    /// With `gradient`, what makes the linear model exact at the samples' mean points
+    /// ([`Self::irradiance_at`]).
+    pub gradient_offset: Vec3,
+}
+
+impl ElementIrradiance {
+    /// The irradiance at the point `d` from the element's centroid
+    /// ([`SurfaceElements::centroid`]) by the linear model of `E` along the element
+    /// (module docs, "Light that changes along an element"); `irradiance` where no gradient
+    /// was fitted. Not clamped: a steep model far from the samples can go negative.
+    pub fn irradiance_at(&self, d: Vec3) -> Rgb {
+        let g = &self.gradient;
+        self.irradiance + Vec3::new(g[0].dot(d), g[1].dot(d), g[2].dot(d)) + self.gradient_offset
+    }
 }
 
 /// Cached hits of every element's irradiance rays: the sparse gather operator.
@@ -517,6 +551,93 @@ pub(super) mod tests {
             partly.len()
         );
         assert!(clear.iter().all(|c| c.1 < 1e-4), "{clear:?}");
+    }
+
+    /// A 1 m floor lit only by a small square lamp 0.25 m above one side of it: the light
+    /// falls off several times across each 0.33 m element. The linear model of `E` along an
+    /// element ([`ElementIrradiance::irradiance_at`]) must follow the light that a
+    /// quadrature over the lamp gives at points inside the element far closer than the
+    /// element's mean does (its squared error at most a third of the mean's; measured 0.26,
+    /// the rest in the elements under the lamp, whose light peaks inside them), and it must
+    /// keep the mean at the element's centroid.
+    #[test]
+    fn the_gradient_follows_light_that_changes_along_an_element() {
+        let (h, half, lamp_at, radiance) = (0.25f32, 0.1f32, Vec3::new(0.2, 0.5, 0.0), 10.0f32);
+        let l0 = lamp_at + Vec3::new(-half, -half, h);
+        let positions = vec![
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(1.0, 1.0, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+            l0,
+            l0 + Vec3::new(2.0 * half, 0.0, 0.0),
+            l0 + Vec3::new(2.0 * half, 2.0 * half, 0.0),
+            l0 + Vec3::new(0.0, 2.0 * half, 0.0),
+        ];
+        // The floor faces up, the lamp down.
+        let triangles = vec![[0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6]];
+        let mesh = Mesh::new(positions, None, triangles, Some(vec![1, 1, 2, 2])).unwrap();
+        let caster = RayCaster::new(&mesh);
+        let el = Arc::new(SurfaceElements::new(
+            &mesh,
+            &ElementOptions {
+                max_edge: 0.5,
+                max_splits: 64,
+            },
+        ));
+        let field = observed_at_centroids(&mesh, &el, |e| {
+            Some(Rgb::splat(if el.object(e) == 2 { radiance } else { 0.0 }))
+        });
+        let op = IrradianceOperator::build(
+            &caster,
+            &field,
+            IrradianceOptions {
+                initial_samples: 2048,
+                ..Default::default()
+            },
+            3,
+        );
+        let g = op.gather(&field);
+        // The direct irradiance at floor point `p`: a 200 x 200 midpoint rule over the lamp.
+        let exact = |p: Vec3| {
+            let n = 200;
+            let cell = 2.0 * half / n as f32;
+            let mut sum = 0.0f64;
+            for i in 0..n {
+                for j in 0..n {
+                    let y = l0 + Vec3::new((i as f32 + 0.5) * cell, (j as f32 + 0.5) * cell, 0.0);
+                    let v = y - p;
+                    let d2 = v.length_squared();
+                    let cos = v.z / d2.sqrt();
+                    sum += (cos * cos / d2) as f64;
+                }
+            }
+            sum * (cell * cell * radiance) as f64
+        };
+        let (mut err_mean, mut err_linear, mut tested) = (0.0f64, 0.0f64, 0);
+        for e in (0..el.len() as u32).filter(|&e| el.object(e) == 1) {
+            let c = el.centroid(e);
+            if (c - lamp_at).length() > 0.45 {
+                continue;
+            }
+            let g = g[e as usize].unwrap();
+            assert!(
+                (g.irradiance_at(Vec3::ZERO).x - g.irradiance.x).abs() <= 0.02 * g.irradiance.x,
+                "element {e}: {g:?}"
+            );
+            for corner in el.corners(e) {
+                let p = c + (corner - c) * 0.6;
+                let want = exact(p);
+                err_mean += (g.irradiance.x as f64 - want).powi(2);
+                err_linear += (g.irradiance_at(p - c).x as f64 - want).powi(2);
+                tested += 1;
+            }
+        }
+        assert!(tested >= 12, "{tested} points");
+        assert!(
+            err_linear <= err_mean / 3.0,
+            "squared error: linear {err_linear}, mean {err_mean}"
+        );
     }
 
     /// A field over `el` (elements of `mesh`) with one frame seeing each element at its

@@ -19,10 +19,11 @@ use crate::rng::Pcg32;
 /// One next-event sample of an element towards a light object.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct LightSample {
-    /// The element of the light reached (visible front), or [`HIT_MISS`] (occluded, its back
-    /// side, below the element's horizon, or from a covered point: contributes zero, counts
-    /// in the sample count; covered points are divided out with the cosine samples'
-    /// uncovered share, module docs of [`super`], "Covered points").
+    /// The element of the light reached (visible front), [`HIT_MISS`] (occluded, its back
+    /// side, below the element's horizon) or [`HIT_COVERED`] (from a covered point): the
+    /// last two contribute zero and count in the sample count; covered points are divided
+    /// out with the cosine samples' uncovered share (module docs of [`super`], "Covered
+    /// points"), and left out of the gradient.
     pub(super) hit: u32,
     /// `n . w` at the element.
     pub(super) cos: f32,
@@ -257,6 +258,18 @@ fn cosine_hit_light_pdf(el: &SurfaceElements, seed: u64, e: u32, j: u32, t: u32,
     pdf.is_finite().then_some((el.normal(e).dot(dir), pdf))
 }
 
+/// The random numbers of next-event sample `i` of element `e` towards light object
+/// `light`: the first two place its point on the element.
+fn light_sample_rng(seed: u64, e: u32, light: u32, i: u32) -> Pcg32 {
+    Pcg32::keyed(seed, &[0x4E45_u64, e as u64, light as u64, i as u64])
+}
+
+/// The point on element `e` of next-event sample `i` towards light object `light`.
+pub(super) fn light_sample_point(el: &SurfaceElements, seed: u64, e: u32, light: u32, i: u32) -> Vec3 {
+    let mut rng = light_sample_rng(seed, e, light, i);
+    el.sample_point(e, rng.next_f32(), rng.next_f32())
+}
+
 /// Next-event sample `i` of element `e` towards light object `light` (geometry `g`): a
 /// point uniform on the element, a point uniform in area on the light, one shadow ray.
 fn cast_light_sample(
@@ -277,7 +290,7 @@ fn cast_light_sample(
     if n == Vec3::ZERO || g.elements.is_empty() || g.area <= 0.0 {
         return zero;
     }
-    let mut rng = Pcg32::keyed(seed, &[0x4E45_u64, e as u64, light as u64, i as u64]);
+    let mut rng = light_sample_rng(seed, e, light, i);
     let x = el.sample_point(e, rng.next_f32(), rng.next_f32());
     let u = rng.next_f64() * g.area;
     let k = g.cdf.partition_point(|&c| c <= u).min(g.elements.len() - 1);
@@ -299,7 +312,10 @@ fn cast_light_sample(
     let o = caster.offset_origin(x, n, w);
     let slack = 1e-4 * dist + 4.0 * caster.ray_epsilon();
     match caster.closest_hit(o, w, 0.0, f32::INFINITY) {
-        Some(h) if covered(caster, x, n, w, h.t) => zero,
+        Some(h) if covered(caster, x, n, w, h.t) => LightSample {
+            hit: HIT_COVERED,
+            ..zero
+        },
         Some(h) if h.t >= dist - slack && pdf.is_finite() => LightSample { hit: target, cos, pdf },
         _ => zero,
     }

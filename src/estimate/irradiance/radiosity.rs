@@ -4,7 +4,7 @@
 
 use rayon::prelude::*;
 
-use super::gather::Source;
+use super::gather::{Gradient, Source};
 #[cfg(doc)]
 use super::ElementIrradiance;
 use super::{Fill, FilledGather, IrradianceOperator};
@@ -113,7 +113,7 @@ impl IrradianceOperator {
         for _ in 0..bounces {
             let next: Vec<Rgb> = reflect
                 .par_iter()
-                .map(|&(e, k, le, _)| k * self.gather_one(e, &sources).irradiance + le)
+                .map(|&(e, k, le, _)| k * self.gather_one(e, &sources, Gradient::Skip).irradiance + le)
                 .collect();
             for (&(e, _, _, guessed), l) in reflect.iter().zip(next) {
                 sources[e] = filled(l, guessed);
@@ -127,7 +127,7 @@ impl IrradianceOperator {
             })
             .collect();
         FilledGather {
-            irradiance: self.gather_sources(&sources),
+            irradiance: self.gather_sources(&sources, Gradient::Fit),
             radiance,
         }
     }

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use rayon::prelude::*;
 
-use super::gather::LazySources;
+use super::gather::{Gradient, LazySources};
 #[cfg(doc)]
 use super::IrradianceOptions;
 use super::{ElementIrradiance, IrradianceOperator};
@@ -169,7 +169,7 @@ impl IrradianceOperator {
         let sources = LazySources::new(field);
         subset
             .par_iter()
-            .map(|&e| (e, self.gather_one(e as usize, &sources)))
+            .map(|&e| (e, self.gather_one(e as usize, &sources, Gradient::Skip)))
             .collect()
     }
 
