@@ -212,10 +212,15 @@ pub fn solve_unobserved(
     let mut k = 0;
     let mut converged = false;
     loop {
+        // Whether this iterate is the last is known before its gather: only the last one's
+        // albedo is reported, and only it fits the gradient of `E` that the albedo takes
+        // `E` at the observed points from (the fit costs about as much as the gather).
+        let last = k >= opts.albedo_iterations || !any_unobserved || converged;
         let g = op.gather_filled(
             field,
             &|id| fills.get(&id).copied().unwrap_or(Fill::Unknown),
             opts.bounces,
+            last,
         );
         let report = estimate_albedo(field, &g.irradiance, albedo_opts);
         let clipped = if floors.is_empty() {
@@ -252,7 +257,7 @@ pub fn solve_unobserved(
             })
             .collect();
         let mut light = infer_light(op, field, &g.irradiance, &report, &regions, albedo_opts, &infer_opts);
-        let stop = k >= opts.albedo_iterations || !any_unobserved || converged;
+        let stop = last;
         if stop && !light.accepted && fills.values().any(|f| matches!(f, Fill::Inferred { .. })) {
             // The last iterate rejects the light an earlier one accepted: solve once more
             // without it, so that the solution never holds light it does not report.

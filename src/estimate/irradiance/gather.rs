@@ -166,7 +166,14 @@ impl IrradianceOperator {
     pub(super) fn gather_sources(&self, source: &[Source], gradient: Gradient) -> Vec<Option<ElementIrradiance>> {
         (0..self.hits.len())
             .into_par_iter()
-            .map(|e| (!self.hits[e].is_empty()).then(|| self.gather_one(e, source, gradient)))
+            .map(|e| {
+                // Only an observed element's `E` is divided into radiance.
+                let gradient = match source.get(e) {
+                    Some(Source::Observed(_)) => gradient,
+                    _ => Gradient::Skip,
+                };
+                (!self.hits[e].is_empty()).then(|| self.gather_one(e, source, gradient))
+            })
             .collect()
     }
 
@@ -537,7 +544,8 @@ impl GradientFit {
         let det = cxx * cyy - cxy * cxy;
         // The points must spread in both directions (a sliver or a handful of points
         // leaves one direction undetermined).
-        if !(det > 1e-3 * (cxx + cyy) * (cxx + cyy)) {
+        let spread = (cxx + cyy) * (cxx + cyy);
+        if det.is_nan() || det <= 1e-3 * spread {
             return;
         }
         for c in 0..3 {

@@ -62,8 +62,11 @@
 //! variance): the light over a small element or under a flat ceiling changes by less than
 //! the noise, and a gradient fitted to noise would only add noise where the observed point
 //! is off the centroid. The points need no storage: they follow from the sample's index
-//! (the rotated Halton point; the next-event sample's keyed stream). The radiosity sweeps
-//! skip the fit.
+//! (the rotated Halton point; the next-event sample's keyed stream). The fit costs about
+//! as much as the gather, so only observed elements get it, and only in the gathers whose
+//! `E` is divided into radiance ([`IrradianceOperator::gather`], the last of
+//! [`super::unobserved`]'s iterates): not in the radiosity sweeps, the refinement's
+//! statistics or the unit gathers of clipped emitters.
 //!
 //! **Confidence.** Since directions are cosine-weighted, the fraction of samples that hit
 //! observed fronts estimates the fraction of the cosine-weighted hemisphere that reaches

@@ -61,8 +61,15 @@ impl IrradianceOperator {
     /// the object was never observed. Elements of a `Reflect` object without rays keep the
     /// object's mean observed radiance (or are unknown). Everything filled counts in
     /// [`ElementIrradiance::filled_fraction`], so the confidence of the elements it lights
-    /// drops accordingly.
-    pub fn gather_filled(&self, field: &RadianceField, fill: &dyn Fn(u32) -> Fill, bounces: u32) -> FilledGather {
+    /// drops accordingly. With `fit_gradient`, the final gather also fits `E`'s gradient
+    /// along each element (module docs, "Light that changes along an element").
+    pub fn gather_filled(
+        &self,
+        field: &RadianceField,
+        fill: &dyn Fn(u32) -> Fill,
+        bounces: u32,
+        fit_gradient: bool,
+    ) -> FilledGather {
         let el = &*self.elements;
         let objects = field.objects();
         let object_mean = |e: u32| objects.get(&el.object(e)).and_then(|o| o.mean);
@@ -127,7 +134,7 @@ impl IrradianceOperator {
             })
             .collect();
         FilledGather {
-            irradiance: self.gather_sources(&sources, Gradient::Fit),
+            irradiance: self.gather_sources(&sources, if fit_gradient { Gradient::Fit } else { Gradient::Skip }),
             radiance,
         }
     }
@@ -191,7 +198,7 @@ mod tests {
             3 => Fill::Reflect(Rgb::splat(rho3)),
             _ => Fill::Unknown,
         };
-        let solved = op.gather_filled(&field, &fill, 20);
+        let solved = op.gather_filled(&field, &fill, 20, false);
         let lum = |e: u32| solved.radiance[e as usize].unwrap().x as f64;
         let hidden2 = |e: u32| el.object(e) == 2 && hidden(e);
         let mean2 = area_mean(&el, hidden2, lum);
@@ -224,7 +231,7 @@ mod tests {
         assert!((unknown - c).abs() < 0.03, "{unknown} vs {c}");
         // One sweep is one bounce: object 3 then misses the light it sends itself (a
         // relative `rho_3 c`, about 10 %).
-        let once = op.gather_filled(&field, &fill, 1);
+        let once = op.gather_filled(&field, &fill, 1, false);
         let once3 = area_mean(
             &el,
             |e| el.object(e) == 3,
@@ -242,6 +249,7 @@ mod tests {
                 }
             },
             5,
+            false,
         );
         assert!((0..el.len() as u32)
             .filter(|&e| el.object(e) == 3)
