@@ -418,26 +418,12 @@ pub(super) mod tests {
         .unwrap();
         let mesh = Mesh::new(room.positions, None, room.triangles, Some(room.face_object)).unwrap();
         let caster = RayCaster::new(&mesh);
-        let el = Arc::new(SurfaceElements::new(
-            &mesh,
-            &ElementOptions {
-                max_edge: 0.5,
-                max_splits: 64,
-            },
-        ));
+        let el = elements_of(&mesh, 0.5);
         // Observe all but the elements of triangle 0; they are filled from their object.
         let skip = el.elements_of_triangle(0);
         let field = observed_at_centroids(&mesh, &el, |e| (!skip.contains(&e)).then_some(Rgb::ONE));
         assert_eq!(field.observed_count(), el.len() - skip.len());
-        let mut op = IrradianceOperator::build(
-            &caster,
-            &field,
-            IrradianceOptions {
-                initial_samples: 64,
-                ..Default::default()
-            },
-            0,
-        );
+        let mut op = operator(&caster, &field, 64, 0);
         let g = op.gather(&field);
         let mut some_filled = false;
         let (mut unknown, mut total) = (0.0f64, 0.0f64);
@@ -500,28 +486,14 @@ pub(super) mod tests {
         .unwrap();
         mesh.append(&lamp);
         let caster = RayCaster::new(&mesh);
-        let el = Arc::new(SurfaceElements::new(
-            &mesh,
-            &ElementOptions {
-                max_edge: 0.2,
-                max_splits: 64,
-            },
-        ));
+        let el = elements_of(&mesh, 0.2);
         let underside = |e: u32| el.object(e) == 2 && el.normal(e).z < -0.9;
         let floor = |e: u32| el.object(e) == 1 && el.normal(e).z > 0.9;
         let field = observed_at_centroids(&mesh, &el, |e| {
             Some(if underside(e) { Rgb::splat(100.0) } else { Rgb::ONE })
         });
         assert_eq!(field.observed_count(), el.len());
-        let op = IrradianceOperator::build(
-            &caster,
-            &field,
-            IrradianceOptions {
-                initial_samples: 256,
-                ..Default::default()
-            },
-            0,
-        );
+        let op = operator(&caster, &field, 256, 0);
         let g = op.gather(&field);
         let inside = |p: Vec3| p.x > 0.6 && p.x < 1.1 && p.y > 0.5 && p.y < 0.9;
         let (mut partly, mut wholly, mut clear) = (Vec::new(), 0, Vec::new());
@@ -581,25 +553,11 @@ pub(super) mod tests {
         let triangles = vec![[0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6]];
         let mesh = Mesh::new(positions, None, triangles, Some(vec![1, 1, 2, 2])).unwrap();
         let caster = RayCaster::new(&mesh);
-        let el = Arc::new(SurfaceElements::new(
-            &mesh,
-            &ElementOptions {
-                max_edge: 0.5,
-                max_splits: 64,
-            },
-        ));
+        let el = elements_of(&mesh, 0.5);
         let field = observed_at_centroids(&mesh, &el, |e| {
             Some(Rgb::splat(if el.object(e) == 2 { radiance } else { 0.0 }))
         });
-        let op = IrradianceOperator::build(
-            &caster,
-            &field,
-            IrradianceOptions {
-                initial_samples: 2048,
-                ..Default::default()
-            },
-            3,
-        );
+        let op = operator(&caster, &field, 2048, 3);
         let g = op.gather(&field);
         // The direct irradiance at floor point `p`: a 200 x 200 midpoint rule over the lamp.
         let exact = |p: Vec3| {
@@ -641,6 +599,30 @@ pub(super) mod tests {
             err_linear <= err_mean / 3.0,
             "squared error: linear {err_linear}, mean {err_mean}"
         );
+    }
+
+    /// The elements of `mesh` at cells of at most `max_edge` metres.
+    fn elements_of(mesh: &Mesh, max_edge: f32) -> Arc<SurfaceElements> {
+        Arc::new(SurfaceElements::new(
+            mesh,
+            &ElementOptions {
+                max_edge,
+                max_splits: 64,
+            },
+        ))
+    }
+
+    /// The operator of `field` with `initial_samples` samples per element.
+    fn operator(caster: &RayCaster, field: &RadianceField, initial_samples: u32, seed: u64) -> IrradianceOperator {
+        IrradianceOperator::build(
+            caster,
+            field,
+            IrradianceOptions {
+                initial_samples,
+                ..Default::default()
+            },
+            seed,
+        )
     }
 
     /// A field over `el` (elements of `mesh`) with one frame seeing each element at its
