@@ -87,9 +87,9 @@
 //! of the variance of `E` comes from it (a lamp 50 times brighter than the walls, hit by 3 %
 //! of a floor element's samples, leaves about 20 % relative error at 256 samples), and
 //! ratios of sums over many elements average out only part of it. So once an object is
-//! detected as a light (apparent albedo `pi sum a L / sum a E` over its elements lit with
-//! confidence at least 0.5 above [`IrradianceOptions::light_min_apparent_albedo`], any
-//! channel), every observed element (except its own) also gets
+//! detected as a light (apparent albedo `pi sum a L / sum a E` over its elements whose
+//! samples found known radiance, observed or filled, in at least half their directions,
+//! above [`IrradianceOptions::light_min_apparent_albedo`], any channel), every observed element (except its own) also gets
 //! [`IrradianceOptions::light_samples`] next-event samples towards it (the elements of
 //! other lights included: a ceiling over a small bright lamp, its irradiance short of the
 //! lamp's light, reads as a light itself, and without the samples would stay so): a point uniform on

@@ -81,8 +81,15 @@ pub(super) struct LightGeometry {
     pub(super) area: f64,
 }
 
-/// Lit elements whose observed fraction is below this are left out of light detection.
-const LIGHT_MIN_CONFIDENCE: f32 = 0.5;
+/// Lit elements whose samples found known radiance (observed, or filled for the unseen part
+/// of a seen object) in less than this fraction are left out of light detection. Known
+/// rather than observed: a ceiling panel's samples reach mostly the floor's unseen part
+/// when the walk saw the floor from above at a slant (0.25-0.35 observed and 0.6 filled on
+/// zoo z03), and a panel left out of detection gets no next-event samples, so that a
+/// vertical face a few metres away finds it with one of its 128 cosine samples or none (its
+/// irradiance 0.35 or 0.95 where the truth is 0.6). A light detected by mistake costs only
+/// rays.
+const LIGHT_MIN_KNOWN_FRACTION: f32 = 0.5;
 
 impl IrradianceOperator {
     /// Detects the lights from `gathered` (module docs) and makes them the active ones.
@@ -93,7 +100,7 @@ impl IrradianceOperator {
             let Some(l) = field.mean(e) else {
                 continue;
             };
-            if g.observed_fraction < LIGHT_MIN_CONFIDENCE {
+            if g.observed_fraction + g.filled_fraction - g.guessed_fraction < LIGHT_MIN_KNOWN_FRACTION {
                 continue;
             }
             let a = el.area(e) as f64;
@@ -375,6 +382,47 @@ mod tests {
             rms_nee * 2.0 < rms_cos,
             "rms relative error: NEE {rms_nee}, cosine only {rms_cos}"
         );
+    }
+
+    /// A light whose samples reach mostly unseen surface is still detected: in the sphere
+    /// the top cap (object 1, a quarter of the area) is observed at 50, one band element in
+    /// eight at 0.1, the bottom cap not at all. The cap's cosine samples find observed
+    /// fronts in about 30 % of their directions (its own and the few band elements), the
+    /// band's filled part in a further 35 %: known radiance in 65 %, enough for the light
+    /// test (apparent albedo about 4), although its observed fraction alone is below one
+    /// half. Every observed band element gets its next-event samples towards the cap.
+    #[test]
+    fn a_light_lighting_mostly_unseen_surface_is_detected() {
+        let (_mesh, caster, el) = inward_sphere();
+        let seen: Vec<(u32, Rgb)> = (0..el.len() as u32)
+            .filter_map(|e| match el.object(e) {
+                1 => Some((e, Rgb::splat(50.0))),
+                2 if e % 8 == 0 => Some((e, Rgb::splat(0.1))),
+                _ => None,
+            })
+            .collect();
+        let field = observed(&el, &seen);
+        let mut op = IrradianceOperator::new(
+            el.clone(),
+            IrradianceOptions {
+                initial_samples: 64,
+                light_samples: 16,
+                ..Default::default()
+            },
+            0,
+        );
+        op.add_new_elements(&caster, &field);
+        let g = op.gather(&field);
+        let cap: Vec<&ElementIrradiance> = (0..el.len())
+            .filter(|&e| el.object(e as u32) == 1)
+            .map(|e| g[e].as_ref().unwrap())
+            .collect();
+        let mean_observed = cap.iter().map(|g| g.observed_fraction).sum::<f32>() / cap.len() as f32;
+        assert!(mean_observed < 0.45, "the cap's observed fraction {mean_observed}");
+        assert_eq!(op.lights(), &[1]);
+        for &(e, _) in seen.iter().filter(|s| el.object(s.0) == 2) {
+            assert_eq!(op.light_samples(e, 1), 16, "band element {e}");
+        }
     }
 
     /// Two lights in the sphere: the top cap (object 1) at 50 and the bottom cap (object 3)
