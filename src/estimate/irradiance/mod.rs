@@ -87,9 +87,10 @@
 //! of the variance of `E` comes from it (a lamp 50 times brighter than the walls, hit by 3 %
 //! of a floor element's samples, leaves about 20 % relative error at 256 samples), and
 //! ratios of sums over many elements average out only part of it. So once an object is
-//! detected as a light (apparent albedo `pi sum a L / sum a E` over its elements whose
-//! samples found known radiance, observed or filled, in at least half their directions,
-//! above [`IrradianceOptions::light_min_apparent_albedo`], any channel), every observed element (except its own) also gets
+//! detected as a light (apparent albedo `pi sum a L / sum a E` over its elements lit with
+//! confidence at least 0.5 above [`IrradianceOptions::light_min_apparent_albedo`], any
+//! channel; or over its elements below that confidence whose samples found observed or
+//! filled radiance in at least half their directions, above four times it), every observed element (except its own) also gets
 //! [`IrradianceOptions::light_samples`] next-event samples towards it (the elements of
 //! other lights included: a ceiling over a small bright lamp, its irradiance short of the
 //! lamp's light, reads as a light itself, and without the samples would stay so): a point uniform on
@@ -528,6 +529,50 @@ pub(super) mod tests {
         assert!(clear.iter().all(|c| c.1 < 1e-4), "{clear:?}");
     }
 
+    /// A lamp whose samples reach mostly unseen surface is still sampled as a light: a 2 m
+    /// floor with a 0.2 m lamp (radiance 10, facing down) 0.25 m above its middle, one
+    /// floor element in eight observed (radiance 0.1). The lamp's samples find observed
+    /// fronts in about a tenth of their directions and the floor's filled part in most of
+    /// the rest, so its irradiance is known but mostly filled, and its apparent albedo
+    /// (about 100) passes the test that elements lit mostly by filled light get. Every
+    /// observed floor element gets its next-event samples towards the lamp. A floor
+    /// element's apparent albedo is far below the threshold: the floor is not a light.
+    #[test]
+    fn a_lamp_lighting_mostly_unseen_surface_is_sampled_as_a_light() {
+        let (h, half) = (0.25f32, 0.1f32);
+        let l0 = Vec3::new(-half, -half, h);
+        let mesh = lamp_over_floor(-1.0, 1.0, l0, half);
+        let caster = RayCaster::new(&mesh);
+        let el = elements_of(&mesh, 0.25);
+        let seen = |e: u32| el.object(e) == 2 || e.is_multiple_of(8);
+        let field = observed_at_centroids(&mesh, &el, |e| {
+            seen(e).then(|| Rgb::splat(if el.object(e) == 2 { 10.0 } else { 0.1 }))
+        });
+        let opts = IrradianceOptions {
+            initial_samples: 256,
+            light_samples: 16,
+            ..Default::default()
+        };
+        let op = IrradianceOperator::build(&caster, &field, opts, 1);
+        let g = op.gather(&field);
+        let lamp: Vec<ElementIrradiance> = (0..el.len())
+            .filter(|&e| el.object(e as u32) == 2)
+            .map(|e| g[e].unwrap())
+            .collect();
+        let observed = lamp.iter().map(|g| g.observed_fraction).sum::<f32>() / lamp.len() as f32;
+        let filled = lamp.iter().map(|g| g.filled_fraction).sum::<f32>() / lamp.len() as f32;
+        assert!(
+            observed < 0.3 && filled > 0.5,
+            "the lamp's samples: observed {observed}, filled {filled}"
+        );
+        assert_eq!(op.lights(), &[2]);
+        let floor: Vec<u32> = (0..el.len() as u32).filter(|&e| el.object(e) == 1 && seen(e)).collect();
+        assert!(floor.len() >= 4, "{} observed floor elements", floor.len());
+        for e in floor {
+            assert_eq!(op.light_samples(e, 2), 16, "floor element {e}");
+        }
+    }
+
     /// A 1 m floor lit only by a small square lamp 0.25 m above one side of it: the light
     /// falls off several times across each 0.33 m element. The linear model of `E` along an
     /// element ([`ElementIrradiance::irradiance_at`]) must follow the light that a
@@ -539,19 +584,7 @@ pub(super) mod tests {
     fn the_gradient_follows_light_that_changes_along_an_element() {
         let (h, half, lamp_at, radiance) = (0.25f32, 0.1f32, Vec3::new(0.2, 0.5, 0.0), 10.0f32);
         let l0 = lamp_at + Vec3::new(-half, -half, h);
-        let positions = vec![
-            Vec3::new(0.0, 0.0, 0.0),
-            Vec3::new(1.0, 0.0, 0.0),
-            Vec3::new(1.0, 1.0, 0.0),
-            Vec3::new(0.0, 1.0, 0.0),
-            l0,
-            l0 + Vec3::new(2.0 * half, 0.0, 0.0),
-            l0 + Vec3::new(2.0 * half, 2.0 * half, 0.0),
-            l0 + Vec3::new(0.0, 2.0 * half, 0.0),
-        ];
-        // The floor faces up, the lamp down.
-        let triangles = vec![[0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6]];
-        let mesh = Mesh::new(positions, None, triangles, Some(vec![1, 1, 2, 2])).unwrap();
+        let mesh = lamp_over_floor(0.0, 1.0, l0, half);
         let caster = RayCaster::new(&mesh);
         let el = elements_of(&mesh, 0.5);
         let field = observed_at_centroids(&mesh, &el, |e| {
@@ -599,6 +632,23 @@ pub(super) mod tests {
             err_linear <= err_mean / 3.0,
             "squared error: linear {err_linear}, mean {err_mean}"
         );
+    }
+
+    /// The square floor `[lo, hi]^2` at z = 0 facing up (object 1) and a square lamp of side
+    /// `2 half` with corner `l0`, facing down (object 2).
+    fn lamp_over_floor(lo: f32, hi: f32, l0: Vec3, half: f32) -> Mesh {
+        let positions = vec![
+            Vec3::new(lo, lo, 0.0),
+            Vec3::new(hi, lo, 0.0),
+            Vec3::new(hi, hi, 0.0),
+            Vec3::new(lo, hi, 0.0),
+            l0,
+            l0 + Vec3::new(2.0 * half, 0.0, 0.0),
+            l0 + Vec3::new(2.0 * half, 2.0 * half, 0.0),
+            l0 + Vec3::new(0.0, 2.0 * half, 0.0),
+        ];
+        let triangles = vec![[0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6]];
+        Mesh::new(positions, None, triangles, Some(vec![1, 1, 2, 2])).unwrap()
     }
 
     /// The elements of `mesh` at cells of at most `max_edge` metres.
