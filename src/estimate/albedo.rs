@@ -359,7 +359,7 @@ pub fn estimate_albedo(
             b.observed_irradiance += known.as_dvec3() * a;
             b.samples += d.used as u64;
             b.estimated_irradiance += g.irradiance.as_dvec3() * a;
-            b.estimated_area += a * (c + (g.filled_fraction - g.guessed_fraction).max(0.0) as f64).min(1.0);
+            b.estimated_area += a * g.known_fraction();
         }
     }
     let clipped: BTreeSet<u32> = field.clipped_objects().into_keys().collect();

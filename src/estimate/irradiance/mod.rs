@@ -90,7 +90,8 @@
 //! detected as a light (apparent albedo `pi sum a L / sum a E` over its elements lit with
 //! confidence at least 0.5 above [`IrradianceOptions::light_min_apparent_albedo`], any
 //! channel; or over its elements below that confidence whose samples found observed or
-//! filled radiance in at least half their directions, above four times it), every observed element (except its own) also gets
+//! filled radiance in at least half their directions, above four times it), every observed
+//! element (except its own) also gets
 //! [`IrradianceOptions::light_samples`] next-event samples towards it (the elements of
 //! other lights included: a ceiling over a small bright lamp, its irradiance short of the
 //! lamp's light, reads as a light itself, and without the samples would stay so): a point uniform on
@@ -236,6 +237,15 @@ pub struct ElementIrradiance {
 }
 
 impl ElementIrradiance {
+    /// Fraction of samples that found known radiance: observed fronts, or the filled unseen
+    /// part of an object some frame saw (objects no frame saw, [`Self::guessed_fraction`],
+    /// left out). What the emitter test and light detection take as covered by estimated
+    /// light.
+    pub fn known_fraction(&self) -> f64 {
+        let filled = (self.filled_fraction - self.guessed_fraction).max(0.0);
+        (self.observed_fraction.clamp(0.0, 1.0) as f64 + filled as f64).min(1.0)
+    }
+
     /// The irradiance at the point `d` from the element's centroid
     /// ([`SurfaceElements::centroid`]) by the linear model of `E` along the element
     /// (module docs, "Light that changes along an element"); `irradiance` where no gradient
@@ -532,9 +542,9 @@ pub(super) mod tests {
     /// A lamp whose samples reach mostly unseen surface is still sampled as a light: a 2 m
     /// floor with a 0.2 m lamp (radiance 10, facing down) 0.25 m above its middle, one
     /// floor element in eight observed (radiance 0.1). The lamp's samples find observed
-    /// fronts in about a tenth of their directions and the floor's filled part in most of
-    /// the rest, so its irradiance is known but mostly filled, and its apparent albedo
-    /// (about 100) passes the test that elements lit mostly by filled light get. Every
+    /// fronts in about a twentieth of their directions and the floor's filled part in 90 %
+    /// (measured 0.05 and 0.90), so its irradiance is known but mostly filled, and its
+    /// apparent albedo (measured 105) passes the test that elements lit mostly by filled light get. Every
     /// observed floor element gets its next-event samples towards the lamp. A floor
     /// element's apparent albedo is far below the threshold: the floor is not a light.
     #[test]

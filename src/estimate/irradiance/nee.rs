@@ -86,13 +86,13 @@ pub(super) struct LightGeometry {
 const LIGHT_MIN_CONFIDENCE: f32 = 0.5;
 
 /// Lit elements below [`LIGHT_MIN_CONFIDENCE`] whose samples found *known* radiance
-/// (observed, or filled for a seen object's unseen part) in at least this fraction take part
+/// ([`ElementIrradiance::known_fraction`]) in at least this fraction take part
 /// too, in a test of their own at [`LIGHT_FILLED_RATIO`] times the threshold. A ceiling
 /// panel's samples reach mostly the floor's unseen part when the walk saw the floor from
 /// above at a slant (0.25-0.35 observed and 0.6 filled on zoo z03); left out of detection it
 /// gets no next-event samples, and a vertical face a few metres away finds it with one of
 /// its 128 cosine samples or none (its irradiance 0.35 or 0.95 where the truth is 0.6).
-const LIGHT_MIN_KNOWN_FRACTION: f32 = 0.5;
+const LIGHT_MIN_KNOWN_FRACTION: f64 = 0.5;
 
 /// How far above the threshold the elements that pass only by their filled light must put
 /// their object: filled light is a guess (a seen object's mean stands in for its unseen
@@ -113,7 +113,7 @@ impl IrradianceOperator {
             };
             let set = if g.observed_fraction >= LIGHT_MIN_CONFIDENCE {
                 0
-            } else if g.observed_fraction + g.filled_fraction - g.guessed_fraction >= LIGHT_MIN_KNOWN_FRACTION {
+            } else if g.known_fraction() >= LIGHT_MIN_KNOWN_FRACTION {
                 1
             } else {
                 continue;
